@@ -1,0 +1,149 @@
+"""``make bench``: speed of dynmap's reader against plain rosbags, written to docs/benchmarks.md.
+
+The log is generated once into ``benchmarks/.cache`` by the project's simulator:
+20 000 scans of 541 beams (50 Hz, 400 s) plus 50 Hz odometry and TF, as a ROS 1
+bag and as a ROS 2 bag with mcap storage.  Each reader runs three times; the best
+time counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import resource
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import rosbags
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+import dynmap_cli
+from dynmap_cli.bags import open_bag
+from dynmap_cli.sim import EPOCH_NS, emit, make_scenario
+from dynmap_cli.sim.writers import write_log
+
+CACHE = Path(__file__).resolve().parent / ".cache"
+SCANS = 20_000
+RATE = 50.0
+BEAMS = 541
+
+
+def reader_log(fmt: str) -> Path:
+    """The benchmark log in ``fmt`` (ros1 or ros2-mcap), generated when missing."""
+    CACHE.mkdir(exist_ok=True)
+    path = CACHE / f"reader-{SCANS}x{BEAMS}.{'bag' if fmt == 'ros1' else 'ros2'}"
+    if not path.exists():
+        sc = make_scenario("drive", duration=SCANS / RATE, scan_rate=RATE, beams=BEAMS)
+        tmp = path.with_name(path.name + ".tmp")
+        write_log(emit(sc), tmp, fmt, epoch_ns=EPOCH_NS)
+        tmp.rename(path)
+    return path
+
+
+def best_of(n: int, func: Callable[[], int]) -> tuple[float, int]:
+    """Best wall time of ``n`` runs and the count the function returned."""
+    times = []
+    count = 0
+    for _ in range(n):
+        t0 = time.perf_counter()
+        count = func()
+        times.append(time.perf_counter() - t0)
+    return min(times), count
+
+
+def ours(path: Path) -> int:
+    """Typed records of the scan, odometry and TF topics through ``open_bag``."""
+    n = 0
+    with open_bag(path) as bag:
+        for _ in bag:
+            n += 1
+    return n
+
+
+def plain_rosbags(path: Path) -> int:
+    """rosbags AnyReader: read and deserialise the same topics, nothing else."""
+    n = 0
+    store = get_typestore(Stores.LATEST)
+    with AnyReader([path], default_typestore=store) as reader:
+        conns = [c for c in reader.connections if c.topic in {"/scan", "/odom", "/tf", "/tf_static"}]
+        for conn, _t, raw in reader.messages(connections=conns):
+            reader.deserialize(raw, conn.msgtype)
+            n += 1
+    return n
+
+
+def machine() -> str:
+    """One line about the machine."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+    return (
+        f"{cpu}, {os.cpu_count()} cores, {mem:.0f} GiB; Python {platform.python_version()}, "
+        f"numpy {np.__version__}, rosbags {rosbags.__version__ if hasattr(rosbags, '__version__') else '?'}, "
+        f"dynmap {dynmap_cli.__version__}"
+    )
+
+
+def bench_reader() -> list[str]:
+    """Reader throughput table rows."""
+    rows = [
+        "## Reader: `open_bag` against rosbags `AnyReader`",
+        "",
+        f"Log: {SCANS} LaserScans of {BEAMS} beams at {RATE:.0f} Hz, odometry and TF at 50 Hz "
+        "(simulated `drive` scenario), read whole: scans, odometry, `/tf`, `/tf_static`.",
+        "dynmap decodes every message into typed records (a TF message with two transforms gives two);",
+        "rosbags reads and deserialises the same messages and does nothing else.",
+        "",
+        "| format | file MB | messages | dynmap s | dynmap records/s | rosbags s | rosbags msgs/s | ratio |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for fmt, label in (("ros1", "ROS 1 bag"), ("ros2-mcap", "ROS 2 mcap")):
+        path = reader_log(fmt)
+        size = sum(p.stat().st_size for p in ([*path.rglob("*")] if path.is_dir() else [path]) if p.is_file())
+        t_ours, n_rec = best_of(3, lambda p=path: ours(p))  # type: ignore[misc]
+        t_ref, n_msg = best_of(3, lambda p=path: plain_rosbags(p))  # type: ignore[misc]
+        rows.append(
+            f"| {label} | {size / 1e6:.1f} | {n_msg} | {t_ours:.2f} | {n_rec / t_ours:,.0f} | "
+            f"{t_ref:.2f} | {n_msg / t_ref:,.0f} | {t_ours / t_ref:.2f} |"
+        )
+        print(rows[-1], flush=True)
+    rows += ["", "Target: ratio (dynmap time / rosbags time) at most 1.5.", ""]
+    return rows
+
+
+def main() -> None:
+    """Run every benchmark and write the Markdown report."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--output", type=Path, default=Path("docs/benchmarks.md"))
+    args = parser.parse_args()
+    started = time.perf_counter()
+    lines = [
+        "# Benchmarks",
+        "",
+        "Written by `make bench` (`benchmarks/run.py`); numbers are wall times on the machine below,",
+        "best of three runs.",
+        "",
+        f"- date: {datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"- machine: {machine()}",
+        "",
+    ]
+    lines += bench_reader()
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    lines += [f"Whole benchmark run: {time.perf_counter() - started:.0f} s, peak RSS {peak:.0f} MB.", ""]
+    args.output.write_text("\n".join(lines), encoding="utf-8")
+    print(f"wrote {args.output}")
+
+
+if __name__ == "__main__":
+    main()

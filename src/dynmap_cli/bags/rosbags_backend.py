@@ -1,0 +1,208 @@
+"""ROS 1 bags and ROS 2 bags (sqlite3 / mcap storage, ros2-profile MCAP) through rosbags."""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Iterator
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+import yaml
+from rosbags.interfaces import (
+    Connection,
+    ConnectionExtRosbag1,
+    MessageDefinitionFormat,
+    QosDurability,
+)
+from rosbags.rosbag1 import Reader as Reader1
+from rosbags.rosbag2 import Reader as Reader2
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from dynmap_cli.bags.base import KIND_OF_TYPE, RawMessage, TopicInfo, normalize_msgtype
+from dynmap_cli.bags.convert import records_of
+from dynmap_cli.errors import BagError
+from dynmap_cli.records import Record
+
+_DEFAULT_STORES: dict[bool, Typestore] = {}
+
+
+def _default_store(ros2: bool) -> Typestore:
+    if ros2 not in _DEFAULT_STORES:
+        _DEFAULT_STORES[ros2] = get_typestore(Stores.LATEST if ros2 else Stores.ROS1_NOETIC)
+    return _DEFAULT_STORES[ros2]
+
+
+def _is_static(conn: Connection) -> bool:
+    if conn.topic.strip("/").endswith("tf_static"):
+        return True
+    ext = conn.ext
+    if isinstance(ext, ConnectionExtRosbag1):
+        return bool(ext.latching)
+    profiles = ext.offered_qos_profiles
+    return bool(profiles) and all(getattr(q, "durability", None) == QosDurability.TRANSIENT_LOCAL for q in profiles)
+
+
+def _serialization(conn: Connection) -> str:
+    ext = conn.ext
+    if isinstance(ext, ConnectionExtRosbag1):
+        return "ros1"
+    return ext.serialization_format
+
+
+def ros2_storage_files(folder: Path) -> tuple[list[Path], str]:
+    """Storage files of a ROS 2 bag folder from its ``metadata.yaml``, and the compression mode.
+
+    Raises:
+        BagError: the metadata cannot be read or names files that are missing.
+    """
+    meta_path = folder / "metadata.yaml"
+    try:
+        meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+        info = meta["rosbag2_bagfile_information"]
+        files = [folder / str(p) for p in info.get("relative_file_paths") or []]
+        mode = str(info.get("compression_mode") or "")
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+        msg = f"{meta_path}: cannot read the ROS 2 bag metadata ({err})"
+        raise BagError(msg) from err
+    missing = [p.name for p in files if not p.exists()]
+    if missing:
+        msg = f"{folder}: metadata.yaml lists storage files that are missing: {', '.join(missing)}"
+        raise BagError(msg)
+    return files, mode
+
+
+class RosbagsBackend:
+    """Reads ROS 1 ``.bag`` files (one or several) or one ROS 2 bag (folder, ``.db3``, ``.mcap``).
+
+    ROS 2 folders whose files are not compressed are read file by file, so a
+    metadata.yaml that disagrees with its storage files (QoS strings, old
+    versions) does not hide messages; compressed ones go through rosbags'
+    directory reader, which decompresses them.
+    """
+
+    def __init__(self, paths: list[Path], *, ros2: bool) -> None:
+        self.paths = paths
+        self.ros2 = ros2
+        self.display = ", ".join(str(p) for p in paths)
+        self._stack = ExitStack()
+        self._readers: list[Reader1 | Reader2] = []
+        self._typestores: dict[tuple[str, str], Typestore] = {}
+        self._conns: dict[str, list[Connection]] = {}
+        if ros2:
+            path = paths[0]
+            self.format = "ros2"
+            files, mode = ros2_storage_files(path) if path.is_dir() else ([path], "")
+            targets = [path] if (mode or not files) else files
+            self.storage = "mcap" if any(".mcap" in p.name for p in files) else "sqlite3"
+        else:
+            self.format = "ros1"
+            self.storage = "bag"
+            targets = paths
+        try:
+            for target in targets:
+                reader: Reader1 | Reader2 = Reader2(target) if ros2 else Reader1(target)
+                self._stack.enter_context(reader)
+                self._readers.append(reader)
+        except BagError:
+            self._stack.close()
+            raise
+        except Exception as err:  # rosbags raises ReaderError, AssertionError, struct/KeyError
+            self._stack.close()
+            raise BagError(f"{self.display}: cannot open the bag: {_why(err)}") from err
+        for reader in self._readers:
+            for raw_conn in reader.connections:
+                conn = raw_conn._replace(msgtype=normalize_msgtype(raw_conn.msgtype))
+                self._conns.setdefault(conn.topic, []).append(conn)
+
+    def topics(self) -> list[TopicInfo]:
+        """Every topic with its type and indexed message count."""
+        out = []
+        for name, conns in self._conns.items():
+            out.append(
+                TopicInfo(
+                    name=name,
+                    msgtype=conns[0].msgtype,
+                    count=sum(c.msgcount for c in conns),
+                    serialization=_serialization(conns[0]),
+                    static=all(_is_static(c) for c in conns),
+                )
+            )
+        return out
+
+    def raw(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
+        """Undecoded messages in log-time order, merged over all files."""
+        gens = []
+        for reader in self._readers:
+            conns = [c for c in reader.connections if topics is None or c.topic in topics]
+            if conns:
+                gens.append(self._iter(reader, conns))
+        try:
+            yield from heapq.merge(*gens, key=lambda m: m.stamp)
+        except BagError:
+            raise
+        except Exception as err:
+            raise BagError(f"{self.display}: error while reading messages: {_why(err)}") from err
+
+    @staticmethod
+    def _iter(reader: Reader1 | Reader2, conns: list[Connection]) -> Iterator[RawMessage]:
+        for conn, stamp, data in reader.messages(connections=conns):
+            yield RawMessage(conn.topic, stamp, (conn, data))
+
+    def _typestore(self, conn: Connection) -> Typestore:
+        key = (conn.msgtype, conn.msgdef.data)
+        store = self._typestores.get(key)
+        if store is not None:
+            return store
+        typs: dict[str, Any] = {}
+        fmt = conn.msgdef.format
+        try:
+            if fmt == MessageDefinitionFormat.MSG:
+                typs = dict(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+            elif fmt == MessageDefinitionFormat.IDL:
+                sep = "=" * 80 + "\n"
+                text = conn.msgdef.data
+                chunks = [c.split("\n", 1)[1] for c in text.split(sep)[1:]] if text.startswith(sep) else [text]
+                for chunk in chunks:
+                    typs.update(get_types_from_idl(chunk))
+        except Exception as err:
+            raise BagError(
+                f"{self.display}: topic {conn.topic!r}: cannot parse the definition of {conn.msgtype!r}: {_why(err)}"
+            ) from err
+        if typs:
+            store = get_typestore(Stores.EMPTY)
+            store.register(typs)
+        else:
+            store = _default_store(self.ros2)
+        self._typestores[key] = store
+        return store
+
+    def decode(self, message: RawMessage) -> list[Record]:
+        """Records of one message on a scan, odometry, TF or map topic."""
+        conn, data = message.payload
+        assert isinstance(conn, Connection)
+        kind = KIND_OF_TYPE[conn.msgtype]
+        if self.ros2 and _serialization(conn) != "cdr":
+            raise BagError(f"{self.display}: topic {conn.topic!r} uses serialization {_serialization(conn)!r}, not cdr")
+        store = self._typestore(conn)
+        try:
+            msg = store.deserialize_cdr(data, conn.msgtype) if self.ros2 else store.deserialize_ros1(data, conn.msgtype)
+            return records_of(kind, msg, conn.topic, message.stamp, static=_is_static(conn))
+        except Exception as err:  # SerdeError, bare KeyError, struct.error, IndexError
+            raise BagError(
+                f"{self.display}: topic {conn.topic!r}: cannot decode a {conn.msgtype} message "
+                f"at t={message.stamp / 1e9:.3f} s: {_why(err)}"
+            ) from err
+
+    def close(self) -> None:
+        """Close all files."""
+        self._stack.close()
+
+
+def _why(err: BaseException) -> str:
+    if isinstance(err, AssertionError) and not str(err):
+        return "its index is damaged or inconsistent (a consistency check of the reader failed)"
+    text = str(err).strip().splitlines()
+    first = text[0] if text else ""
+    return f"{type(err).__name__}: {first}" if first else type(err).__name__

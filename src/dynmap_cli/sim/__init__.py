@@ -1,0 +1,228 @@
+"""Deterministic scenario simulator writing ROS 1, ROS 2 and MCAP logs with ground truth.
+
+``make sample-bags`` calls :func:`write_samples`; ``dynmap simulate`` calls
+:func:`simulate_to`.  Ranges are rounded to 1 mm and poses to 1 µm so that the
+files come out byte for byte the same on every run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.errors import DynmapError
+from dynmap_cli.sim.scenarios import Scenario, ground_truth, make_scenario
+from dynmap_cli.sim.world import cast
+from dynmap_cli.sim.writers import write_log
+
+__all__ = ["SAMPLES", "Scenario", "make_scenario", "simulate_to", "write_samples"]
+
+EPOCH_NS = 1_700_000_000 * 1_000_000_000
+
+#: The bundled samples: file name, scenario, format.
+SAMPLES: tuple[tuple[str, str, str], ...] = (
+    ("box_removed.bag", "box-removed", "ros1"),
+    ("box_placed", "box-placed", "ros2-sqlite3"),
+    ("walking", "walking", "ros2-mcap"),
+    ("doors.mcap", "doors", "mcap"),
+)
+
+
+@dataclass(frozen=True)
+class Emitted:
+    """One message of a simulated log before serialisation."""
+
+    t: float
+    topic: str
+    kind: str
+    data: dict[str, Any]
+
+
+def _compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    x, y, th = a
+    return (x + b[0] * math.cos(th) - b[1] * math.sin(th), y + b[0] * math.sin(th) + b[1] * math.cos(th), th + b[2])
+
+
+def _inverse(a: tuple[float, float, float]) -> tuple[float, float, float]:
+    x, y, th = a
+    c, s = math.cos(th), math.sin(th)
+    return (-(c * x + s * y), -(-s * x + c * y), -th)
+
+
+def _rel(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Pose of ``b`` in the frame of ``a``."""
+    return _compose(_inverse(a), b)
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def _r6(p: tuple[float, float, float]) -> tuple[float, float, float]:
+    return (round(p[0], 6), round(p[1], 6), round(_wrap(p[2]), 6))
+
+
+class _CountingMap:
+    """The probabilistic 'slam map' of the thesis' modified gmapping: p = hits / visits."""
+
+    def __init__(self, sc: Scenario) -> None:
+        pts = [p for w in sc.world.walls for p in w]
+        xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+        self.res = sc.slam_map_resolution
+        self.x0, self.y0 = math.floor(min(xs)) - 1.0, math.floor(min(ys)) - 1.0
+        self.w = math.ceil((max(xs) + 1.0 - self.x0) / self.res)
+        self.h = math.ceil((max(ys) + 1.0 - self.y0) / self.res)
+        self.visits = np.zeros((self.h, self.w), np.int64)
+        self.hits = np.zeros((self.h, self.w), np.int64)
+        self.steps = np.arange(0.0, sc.max_range, self.res / 2)
+
+    def add(
+        self, origin: tuple[float, float], angles: NDArray[np.float64], ranges: NDArray[np.float64], rmax: float
+    ) -> None:
+        r = np.where(np.isfinite(ranges), ranges, rmax)
+        d = self.steps[None, :]
+        mask = d < r[:, None]
+        xs = origin[0] + d * np.cos(angles)[:, None]
+        ys = origin[1] + d * np.sin(angles)[:, None]
+        ix = np.floor((xs[mask] - self.x0) / self.res).astype(np.int64)
+        iy = np.floor((ys[mask] - self.y0) / self.res).astype(np.int64)
+        ok = (ix >= 0) & (ix < self.w) & (iy >= 0) & (iy < self.h)
+        free = np.zeros((self.h, self.w), bool)
+        free[iy[ok], ix[ok]] = True
+        hit = np.isfinite(ranges)
+        hx = np.floor((origin[0] + ranges[hit] * np.cos(angles[hit]) - self.x0) / self.res).astype(np.int64)
+        hy = np.floor((origin[1] + ranges[hit] * np.sin(angles[hit]) - self.y0) / self.res).astype(np.int64)
+        ok = (hx >= 0) & (hx < self.w) & (hy >= 0) & (hy < self.h)
+        hits = np.zeros((self.h, self.w), bool)
+        hits[hy[ok], hx[ok]] = True
+        self.visits += free | hits
+        self.hits += hits
+
+    def grid(self) -> NDArray[np.int8]:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            p = np.where(self.visits > 0, np.rint(100.0 * self.hits / np.maximum(self.visits, 1)), -1)
+        return p.astype(np.int8)
+
+
+def emit(sc: Scenario, *, seed: int = 0) -> Iterator[Emitted]:
+    """The messages of a scenario in time order (scans, odometry, TF, static TF, slam map)."""
+    rng = np.random.default_rng(seed + 1)
+    events: list[tuple[float, int, str]] = []
+    n_scans = math.floor(sc.duration * sc.scan_rate)
+    events += [(i / sc.scan_rate, 3, "scan") for i in range(n_scans)]
+    events += [(i / sc.odom_rate, 1, "odom") for i in range(int(sc.duration * sc.odom_rate))]
+    events += [(i / sc.tf_rate, 2, "tf") for i in range(int(sc.duration * sc.tf_rate))]
+    if sc.slam_map:
+        events += [((i + 1) * sc.slam_map_interval, 4, "map") for i in range(int(sc.duration / sc.slam_map_interval))]
+    events.sort()
+    yield Emitted(0.0, "/tf_static", "tf_static", {"transforms": [("base_link", "laser", _r6(sc.laser_offset))]})
+    angles = -sc.fov / 2 + np.arange(sc.beams) * (sc.fov / (sc.beams - 1))
+    cmap = _CountingMap(sc) if sc.slam_map else None
+    # odometry: integrate the true motion with a scale error and a yaw drift per metre
+    last_true = sc.robot_pose(0.0)
+    odom = (0.0, 0.0, 0.0)
+    for t, _prio, kind in events:
+        true = sc.robot_pose(t)
+        inc = _rel(last_true, true)
+        dist = math.hypot(inc[0], inc[1])
+        odom = _compose(odom, (inc[0] * sc.odom_scale, inc[1] * sc.odom_scale, inc[2] + sc.odom_yaw_drift * dist))
+        last_true = true
+        if kind == "odom":
+            yield Emitted(t, "/odom", "odom", {"pose": _r6(odom)})
+        elif kind == "tf":
+            map_to_odom = _compose(true, _inverse(odom))
+            yield Emitted(
+                t, "/tf", "tf", {"transforms": [("map", "odom", _r6(map_to_odom)), ("odom", "base_link", _r6(odom))]}
+            )
+        elif kind == "scan":
+            laser = _compose(true, sc.laser_offset)
+            beam_angles = (angles + laser[2]).astype(np.float64)
+            r = cast(sc.world, t, (laser[0], laser[1]), beam_angles, sc.max_range)
+            noisy = r + rng.normal(0.0, sc.noise, r.shape)
+            noisy = np.where(np.isfinite(r), np.clip(noisy, 0.05, sc.max_range), np.inf)
+            ranges = np.round(noisy, 3).astype(np.float32)
+            if cmap is not None:
+                cmap.add((laser[0], laser[1]), beam_angles, r, sc.max_range)
+            yield Emitted(
+                t,
+                "/scan",
+                "scan",
+                {
+                    "angle_min": float(angles[0]),
+                    "angle_increment": float(sc.fov / (sc.beams - 1)),
+                    "range_min": 0.05,
+                    "range_max": sc.max_range,
+                    "scan_time": 1.0 / sc.scan_rate,
+                    "ranges": ranges,
+                },
+            )
+        elif kind == "map" and cmap is not None:
+            yield Emitted(
+                t,
+                "/slam_map",
+                "map",
+                {
+                    "resolution": cmap.res,
+                    "origin": (cmap.x0, cmap.y0),
+                    "width": cmap.w,
+                    "height": cmap.h,
+                    "data": cmap.grid(),
+                },
+            )
+
+
+def simulate_to(
+    scenario: str,
+    output: str | Path,
+    *,
+    fmt: str | None = None,
+    duration: float | None = None,
+    scan_rate: float | None = None,
+    beams: int | None = None,
+    seed: int = 0,
+    overwrite: bool = False,
+    compression: str | None = None,
+) -> dict[str, Any]:
+    """Simulate ``scenario`` into ``output`` and write ``<output>.truth.json`` beside it.
+
+    Raises:
+        DynmapError: the output exists (without ``overwrite``) or cannot be written.
+    """
+    out = Path(output)
+    if fmt is None:
+        fmt = "ros1" if out.suffix == ".bag" else "mcap" if out.suffix == ".mcap" else "ros2-mcap"
+    if out.exists():
+        if not overwrite:
+            raise DynmapError(f"{out}: already exists (use --overwrite to replace it)")
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    sc = make_scenario(scenario, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed)
+    truth = ground_truth(sc)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent, prefix=".dynmap-sim-") as tmp:
+        target = Path(tmp) / out.name
+        scans = write_log(emit(sc, seed=seed), target, fmt, epoch_ns=EPOCH_NS, compression=compression)
+        target.rename(out)
+    truth.update({"format": fmt, "file": out.name, "scans": scans, "epoch_ns": EPOCH_NS, "seed": seed})
+    truth_file = out.parent / (out.name + ".truth.json")
+    truth_file.write_text(json.dumps(truth, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    truth["truth_file"] = str(truth_file)
+    return truth
+
+
+def write_samples(folder: str | Path) -> list[Path]:
+    """(Re)write the bundled sample logs into ``folder``."""
+    out = []
+    for name, scenario, fmt in SAMPLES:
+        path = Path(folder) / name
+        simulate_to(scenario, path, fmt=fmt, overwrite=True)
+        out.append(path)
+    return out

@@ -1,0 +1,254 @@
+"""The sample scenarios (thesis §6.3 experiments, plus a driving robot) and their ground truth."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dynmap_cli.sim.world import Box, Door, Person, Point, World, room
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines one simulated log.
+
+    The robot either stands at ``pose`` or drives the closed polyline ``path``
+    at ``speed``; odometry drifts by ``odom_scale`` (distance) and ``odom_yaw_drift``
+    (rad per metre driven), and a ``map -> odom`` transform corrects it.
+    """
+
+    name: str
+    world: World
+    duration: float
+    scan_rate: float = 5.0
+    beams: int = 181
+    fov: float = math.radians(270.0)
+    max_range: float = 8.0
+    noise: float = 0.01
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    path: tuple[Point, ...] = ()
+    speed: float = 0.5
+    odom_rate: float = 5.0
+    tf_rate: float = 10.0
+    odom_scale: float = 1.0
+    odom_yaw_drift: float = 0.0
+    laser_offset: tuple[float, float, float] = (0.2, 0.0, 0.0)
+    slam_map: bool = False
+    slam_map_interval: float = 2.0
+    slam_map_resolution: float = 0.1
+    notes: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def robot_pose(self, t: float) -> tuple[float, float, float]:
+        """True pose of ``base_link`` in ``map`` at time ``t``."""
+        if not self.path:
+            return self.pose
+        pts = (*self.path, self.path[0])
+        lengths = [math.dist(pts[i], pts[i + 1]) for i in range(len(pts) - 1)]
+        total = sum(lengths)
+
+        def at(s: float) -> Point:
+            s %= total
+            for i, d in enumerate(lengths):
+                if s <= d:
+                    f = s / d if d > 0 else 0.0
+                    return (pts[i][0] + f * (pts[i + 1][0] - pts[i][0]), pts[i][1] + f * (pts[i + 1][1] - pts[i][1]))
+                s -= d
+            return pts[0]
+
+        s = t * self.speed
+        p, q, r = at(s - 0.3), at(s), at(s + 0.3)
+        return q[0], q[1], math.atan2(r[1] - p[1], r[0] - p[0])
+
+
+def _jittered(start: float, interval: float, end: float, rng: np.random.Generator) -> tuple[float, ...]:
+    times = []
+    t = start
+    while True:
+        t += interval * float(rng.uniform(0.8, 1.2))
+        if t >= end:
+            break
+        times.append(round(t, 3))
+    return tuple(times)
+
+
+def make_scenario(
+    name: str,
+    *,
+    duration: float | None = None,
+    scan_rate: float | None = None,
+    beams: int | None = None,
+    seed: int = 0,
+) -> Scenario:
+    """One of ``box-removed``, ``box-placed``, ``walking``, ``doors``, ``drive``.
+
+    Raises:
+        ValueError: unknown name.
+    """
+    rng = np.random.default_rng(seed)
+    walls = room(-4.0, -3.0, 4.0, 3.0)
+    kw: dict[str, Any] = {}
+    if scan_rate is not None:
+        kw["scan_rate"] = scan_rate
+    if beams is not None:
+        kw["beams"] = beams
+    if name in {"box-removed", "box-placed"}:
+        d = duration or 60.0
+        half = d / 2
+        box = (
+            Box("box", 1.0, -0.5, 1.6, 0.3, vanish=half)
+            if name == "box-removed"
+            else Box("box", 1.0, -0.5, 1.6, 0.3, appear=half)
+        )
+        world = World(walls=walls, boxes=[box])
+        return Scenario(
+            name,
+            world,
+            d,
+            pose=(-2.5, 0.0, 0.0),
+            slam_map=name == "box-removed",
+            notes=f"box {name.split('-')[1]} at t = {half:.1f} s (thesis experiments 1-2)",
+            **kw,
+        )
+    if name == "walking":
+        d = duration or 120.0
+        person = Person("person", ((-2.0, -2.0), (2.5, 1.8)), speed=1.0, pause=1.0)
+        world = World(walls=walls, people=[person])
+        kw.setdefault("scan_rate", 10.0)
+        return Scenario(
+            name,
+            world,
+            d,
+            pose=(-3.2, 2.2, -0.6),
+            odom_rate=5.0,
+            tf_rate=5.0,
+            notes="one person walking the same path back and forth (thesis experiment 3)",
+            **kw,
+        )
+    if name == "doors":
+        d = duration or 180.0
+        # Two rooms off a corridor; door A toggles about every 6 s, door B every 18 s.
+        walls = [
+            ((-4.0, -2.0), (4.0, -2.0)),
+            ((-4.0, -2.0), (-4.0, 4.5)),
+            ((4.0, -2.0), (4.0, 4.5)),
+            ((-4.0, 4.5), (4.0, 4.5)),
+            ((0.0, 2.0), (0.0, 4.5)),
+            ((-4.0, 2.0), (-2.5, 2.0)),
+            ((-1.5, 2.0), (1.5, 2.0)),
+            ((2.5, 2.0), (4.0, 2.0)),
+        ]
+        doors = [
+            Door("door_a", (-2.5, 2.0), (-1.5, 2.0), _jittered(0.0, 6.0, d, rng)),
+            Door("door_b", (1.5, 2.0), (2.5, 2.0), _jittered(0.0, 18.0, d, rng)),
+        ]
+        world = World(walls=walls, doors=doors)
+        return Scenario(
+            name,
+            world,
+            d,
+            pose=(0.0, -1.2, math.pi / 2),
+            notes="two doors toggling at known intervals, about 6 s and 18 s (thesis experiment 4)",
+            **kw,
+        )
+    if name == "drive":
+        d = duration or 120.0
+        walls = room(-10.0, -10.0, 10.0, 10.0)
+        walls += [((-10.0, 0.0), (-3.0, 0.0)), ((-2.0, 0.0), (2.0, 0.0)), ((3.0, 0.0), (10.0, 0.0))]
+        walls += [
+            ((0.0, -10.0), (0.0, -6.0)),
+            ((0.0, -5.0), (0.0, -1.0)),
+            ((0.0, 1.0), (0.0, 5.0)),
+            ((0.0, 6.0), (0.0, 10.0)),
+        ]
+        doors = [
+            Door("door_w", (-3.0, 0.0), (-2.0, 0.0), _jittered(0.0, 20.0, d, rng), closed_at_start=False),
+            Door("door_e", (2.0, 0.0), (3.0, 0.0), _jittered(0.0, 60.0, d, rng), closed_at_start=False),
+        ]
+        people = [
+            Person("p1", ((-8.0, -8.0), (-8.0, 8.0)), speed=1.0),
+            Person("p2", ((8.0, 8.0), (2.0, 8.0), (2.0, 3.0)), speed=0.8, start=5.0),
+        ]
+        boxes = [Box("crate", 6.0, -7.0, 7.0, -6.0, vanish=d / 2)]
+        world = World(walls=walls, doors=doors, boxes=boxes, people=people)
+        kw.setdefault("scan_rate", 10.0)
+        return Scenario(
+            name,
+            world,
+            d,
+            path=((-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0)),
+            speed=0.6,
+            odom_rate=kw.get("scan_rate", 10.0),
+            tf_rate=kw.get("scan_rate", 10.0),
+            odom_scale=1.02,
+            odom_yaw_drift=0.01,
+            max_range=10.0,
+            notes="a robot driving a loop through four rooms with doors, people and a crate; drifting odometry "
+            "corrected by map -> odom",
+            **kw,
+        )
+    raise ValueError(f"unknown scenario {name!r}")
+
+
+def ground_truth(sc: Scenario) -> dict[str, Any]:
+    """What the simulator knows: geometry, toggle times and true mean intervals."""
+    doors = []
+    for d in sc.world.doors:
+        times = list(d.toggles)
+        gaps = [b - a for a, b in zip([0.0, *times], times, strict=False)]
+        doors.append(
+            {
+                "name": d.name,
+                "a": list(d.a),
+                "b": list(d.b),
+                "closed_at_start": d.closed_at_start,
+                "toggles": times,
+                "changes": len(times),
+                "true_mean_interval_s": round(float(np.mean(gaps)), 4) if gaps else None,
+            }
+        )
+    return {
+        "scenario": sc.name,
+        "notes": sc.notes,
+        "duration": sc.duration,
+        "scan_rate": sc.scan_rate,
+        "beams": sc.beams,
+        "fov_rad": sc.fov,
+        "max_range": sc.max_range,
+        "range_noise_sigma": sc.noise,
+        "laser_offset": list(sc.laser_offset),
+        "robot": {"pose": list(sc.pose)}
+        if not sc.path
+        else {
+            "path": [list(p) for p in sc.path],
+            "speed": sc.speed,
+            "odom_scale": sc.odom_scale,
+            "odom_yaw_drift_per_m": sc.odom_yaw_drift,
+        },
+        "walls": [[list(a), list(b)] for a, b in sc.world.walls],
+        "doors": doors,
+        "boxes": [
+            {
+                "name": b.name,
+                "rect": [b.x0, b.y0, b.x1, b.y1],
+                "appear": None if math.isinf(b.appear) else b.appear,
+                "vanish": None if math.isinf(b.vanish) else b.vanish,
+            }
+            for b in sc.world.boxes
+        ],
+        "people": [
+            {
+                "name": p.name,
+                "path": [list(q) for q in p.path],
+                "speed": p.speed,
+                "pause": p.pause,
+                "start": p.start,
+                "leg_radius": p.leg_radius,
+            }
+            for p in sc.world.people
+        ],
+        "slam_map": sc.slam_map,
+    }

@@ -1,0 +1,26 @@
+"""Shared fixtures: the ``../shared`` data folder and simulated logs in ``tmp_path``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = (ROOT / ".." / "shared").resolve()
+DATA = SHARED / "data"
+SAMPLES = ROOT / "sample_bags"
+
+
+def shared_path(*parts: str) -> Path:
+    """A path below ``../shared/data``; the test is skipped when it is absent."""
+    path = DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"{path} is absent (the ../shared data folder is not beside this clone)")
+    return path
+
+
+def shared_files(*parts: str, pattern: str = "*") -> list[Path]:
+    """Files below a shared folder, for parametrising (empty when absent)."""
+    folder = DATA.joinpath(*parts)
+    return sorted(p for p in folder.rglob(pattern) if p.is_file()) if folder.exists() else []
