@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 import numpy as np
@@ -121,3 +122,56 @@ def records_of(kind: str, msg: Any, topic: str, stamp: int, *, static: bool) -> 
     if kind == "tf":
         return list(transform_records(msg, topic, stamp, static=static))
     return [grid_record(msg, topic, stamp)]
+
+
+_U32 = struct.Struct("<I")
+_HDR1 = struct.Struct("<III")  # ROS 1 header: seq, secs, nsecs
+_STAMP2 = struct.Struct("<iI")  # ROS 2 builtin_interfaces/Time: sec, nanosec
+_SCAN_FLOATS = struct.Struct("<7f")  # angle_min .. range_max
+
+
+def _scan_tail(
+    data: bytes | memoryview, pos: int, *, stamp: int, header_stamp: int, frame: str, topic: str
+) -> Scan | None:
+    """The seven floats and the ranges array of a LaserScan body starting at ``pos``."""
+    if pos + 32 > len(data):
+        return None
+    amin, _amax, inc, _tinc, _stime, rmin, rmax = _SCAN_FLOATS.unpack_from(data, pos)
+    pos += 28
+    (n,) = _U32.unpack_from(data, pos)
+    pos += 4
+    if pos + 4 * n > len(data):
+        return None
+    ranges = np.frombuffer(data, dtype="<f4", count=n, offset=pos)
+    return Scan(stamp, header_stamp, topic, strip_frame(frame), amin, inc, rmin, rmax, ranges)
+
+
+def fast_scan_ros1(data: bytes | memoryview, topic: str, stamp: int) -> Scan | None:
+    """Decode a ROS 1 ``sensor_msgs/LaserScan`` without a generic deserialiser.
+
+    Returns ``None`` when the bytes do not fit the layout (the caller then uses
+    the generic deserialiser, which reports the problem).
+    """
+    if len(data) < 16:
+        return None
+    _seq, secs, nsecs = _HDR1.unpack_from(data, 0)
+    (flen,) = _U32.unpack_from(data, 12)
+    pos = 16 + flen
+    if pos > len(data):
+        return None
+    frame = bytes(data[16:pos]).decode("utf-8", "replace")
+    return _scan_tail(data, pos, stamp=stamp, header_stamp=secs * 1_000_000_000 + nsecs, frame=frame, topic=topic)
+
+
+def fast_scan_cdr(data: bytes | memoryview, topic: str, stamp: int) -> Scan | None:
+    """Decode a little-endian CDR ``sensor_msgs/LaserScan``; ``None`` when it does not fit."""
+    if len(data) < 16 or data[1] != 1:  # encapsulation 0x0001 = CDR little endian
+        return None
+    sec, nanosec = _STAMP2.unpack_from(data, 4)
+    (slen,) = _U32.unpack_from(data, 12)
+    if slen == 0 or 16 + slen > len(data):
+        return None
+    frame = bytes(data[16 : 16 + slen - 1]).decode("utf-8", "replace")
+    body = 16 + slen
+    body += (-(body - 4)) % 4  # CDR alignment is relative to the end of the encapsulation header
+    return _scan_tail(data, body, stamp=stamp, header_stamp=sec * 1_000_000_000 + nanosec, frame=frame, topic=topic)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
@@ -21,7 +21,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 from rosbags.typesys.store import Typestore
 
 from dynmap_cli.bags.base import KIND_OF_TYPE, RawMessage, TopicInfo, normalize_msgtype
-from dynmap_cli.bags.convert import records_of
+from dynmap_cli.bags.convert import fast_scan_cdr, fast_scan_ros1, records_of
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Record
 
@@ -89,6 +89,7 @@ class RosbagsBackend:
         self._stack = ExitStack()
         self._readers: list[Reader1 | Reader2] = []
         self._typestores: dict[tuple[str, str], Typestore] = {}
+        self._decoders: dict[int, Callable[[Any, str, int], list[Record]]] = {}
         self._conns: dict[str, list[Connection]] = {}
         if ros2:
             path = paths[0]
@@ -138,8 +139,10 @@ class RosbagsBackend:
             conns = [c for c in reader.connections if topics is None or c.topic in topics]
             if conns:
                 gens.append(self._iter(reader, conns))
+        if not gens:
+            return
         try:
-            yield from heapq.merge(*gens, key=lambda m: m.stamp)
+            yield from gens[0] if len(gens) == 1 else heapq.merge(*gens, key=lambda m: m.stamp)
         except BagError:
             raise
         except Exception as err:
@@ -178,17 +181,36 @@ class RosbagsBackend:
         self._typestores[key] = store
         return store
 
+    def _decoder(self, conn: Connection) -> Callable[[Any, str, int], list[Record]]:
+        """A decode function for one connection: bytes, topic, stamp -> records."""
+        msgtype = normalize_msgtype(conn.msgtype)
+        kind = KIND_OF_TYPE[msgtype]
+        if self.ros2 and _serialization(conn) != "cdr":
+            msg = f"{self.display}: topic {conn.topic!r} uses serialization {_serialization(conn)!r}, not cdr"
+            raise BagError(msg)
+        store = self._typestore(conn._replace(msgtype=msgtype))
+        deserialize = store.deserialize_cdr if self.ros2 else store.deserialize_ros1
+        static = _is_static(conn)
+        fast = (fast_scan_cdr if self.ros2 else fast_scan_ros1) if kind == "scan" else None
+
+        def decode(data: Any, topic: str, stamp: int) -> list[Record]:
+            if fast is not None:
+                scan = fast(data, topic, stamp)
+                if scan is not None:
+                    return [scan]
+            return records_of(kind, deserialize(data, msgtype), topic, stamp, static=static)
+
+        return decode
+
     def decode(self, message: RawMessage) -> list[Record]:
         """Records of one message on a scan, odometry, TF or map topic."""
         conn, data = message.payload
-        assert isinstance(conn, Connection)
-        kind = KIND_OF_TYPE[conn.msgtype]
-        if self.ros2 and _serialization(conn) != "cdr":
-            raise BagError(f"{self.display}: topic {conn.topic!r} uses serialization {_serialization(conn)!r}, not cdr")
-        store = self._typestore(conn)
+        key = id(conn)
+        decoder = self._decoders.get(key)
+        if decoder is None:
+            decoder = self._decoders[key] = self._decoder(conn)
         try:
-            msg = store.deserialize_cdr(data, conn.msgtype) if self.ros2 else store.deserialize_ros1(data, conn.msgtype)
-            return records_of(kind, msg, conn.topic, message.stamp, static=_is_static(conn))
+            return decoder(data, message.topic, message.stamp)
         except Exception as err:  # SerdeError, bare KeyError, struct.error, IndexError
             raise BagError(
                 f"{self.display}: topic {conn.topic!r}: cannot decode a {conn.msgtype} message "
