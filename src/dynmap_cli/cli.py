@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -97,6 +98,164 @@ def info(
         click.echo(json.dumps(result.as_dict(), indent=2))
     else:
         click.echo(format_info(result))
+
+
+def _floats(n: int) -> Callable[[click.Context, click.Parameter, str | None], tuple[float, ...] | None]:
+    """A callback parsing ``a,b,c`` into ``n`` finite floats."""
+
+    def parse(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, ...] | None:
+        if value is None:
+            return None
+        try:
+            out = tuple(float(v) for v in value.split(","))
+        except ValueError:
+            raise click.BadParameter(f"expected {n} numbers separated by commas, got {value!r}") from None
+        if len(out) != n or not all(math.isfinite(v) for v in out):
+            raise click.BadParameter(f"expected {n} finite numbers separated by commas, got {value!r}")
+        return out
+
+    return parse
+
+
+@main.command()
+@click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=str))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder.")
+@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), help="YAML file of parameters.")
+@click.option("--estimator", type=click.Choice(["thesis"]), default=None, help="Change estimator (default thesis).")
+@click.option(
+    "--events",
+    type=click.Choice(["laser", "extrema"]),
+    default=None,
+    help="Change events from laser maps or slam-map extrema.",
+)
+@click.option(
+    "--resolution",
+    type=click.FloatRange(min=0.001, max=10.0),
+    default=None,
+    help="Cell size in m (default 0.05, or the imported map's).",
+)
+@click.option(
+    "--max-urange",
+    type=click.FloatRange(min=0.01, min_open=False),
+    default=None,
+    help="Use beams up to this range (m).",
+)
+@click.option(
+    "--map-update-interval",
+    type=click.FloatRange(min=0.01),
+    default=None,
+    help="Seconds between own slam maps (default 2).",
+)
+@click.option("--fixed-frame", metavar="FRAME", default=None, help="Fixed frame (default map if present, else odom).")
+@click.option(
+    "--tf-tolerance",
+    type=click.FloatRange(min=0.0),
+    default=None,
+    help="Seconds a transform may be away from a scan (default 0.1).",
+)
+@click.option(
+    "--laser-offset",
+    callback=_floats(3),
+    metavar="X,Y,YAW",
+    help="Laser pose on the robot when poses come from odometry.",
+)
+@click.option(
+    "--clock", type=click.Choice(["log", "header"]), default=None, help="Log time (default) or header stamps."
+)
+@click.option(
+    "--extent", callback=_floats(4), metavar="X0,Y0,X1,Y1", help="Fix the map extent (m) instead of growing it."
+)
+@click.option(
+    "--max-cells", type=click.IntRange(min=1), default=None, help="Refuse grids larger than this (default 50 000 000)."
+)
+@click.option("--start", type=float, default=None, help="Seconds after the log start to begin mapping.")
+@click.option("--end", type=float, default=None, help="Seconds after the log start to stop mapping.")
+@click.option(
+    "--import", "import_map", type=click.Path(exists=True, dir_okay=False), help="Start from this map (YAML)."
+)
+@click.option(
+    "--initial-pose", callback=_floats(3), metavar="X,Y,YAW", help="Pose of this log's fixed frame in the imported map."
+)
+@click.option("--resample", is_flag=True, default=None, help="Resample an imported map of another resolution.")
+@click.option("--trend", is_flag=True, default=None, help="Write dynamic_trend into map.yaml.")
+@click.option("--time", "with_time", is_flag=True, default=None, help="Write dynamic_time into map.yaml.")
+@click.option("--area-size", type=click.IntRange(min=1), default=None, help="Thesis area_size (cells, default 10).")
+@click.option("--map-weight", type=click.FloatRange(0.0, 1.0), default=None, help="Thesis map_weight (default 0.8).")
+@click.option("--dilate-size", type=click.IntRange(min=1), default=None, help="Thesis dilate_size (cells, default 7).")
+@click.option(
+    "--dynamic-weight", type=click.FloatRange(0.0, 1.0), default=None, help="Thesis dynamic_weight (default 0.8)."
+)
+@click.option(
+    "--dynamic-time-max", type=click.IntRange(min=1), default=None, help="Colour reference (ms, default 600000)."
+)
+@click.option(
+    "--dynamic-remove-time", type=click.IntRange(min=1), default=None, help="Not dynamic above (ms, default 86400000)."
+)
+@click.option("--time-period", type=click.IntRange(min=1), default=None, help="Thesis clock period (ms, default 5000).")
+@click.option("--hysteresis", type=click.IntRange(min=0), default=None, help="Thesis trend hysteresis (default 0).")
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
+@topic_options
+def process(
+    paths: tuple[str, ...], output: str, config_file: str | None, import_map: str | None, overwrite: bool, **opts: Any
+) -> None:
+    """Build a dynamic map from a log (or several ROS 1 bags read as one) into OUTPUT.
+
+    Writes map.yaml, map.ppm, map.png, map.stats.npz, report.json, report.md and config.yaml.
+    """
+    from dynmap_cli.config import build_config
+    from dynmap_cli.process import process as run
+
+    opts["time"] = opts.pop("with_time")
+    cfg = build_config(config_file, **opts)
+    result = run(list(paths), output, cfg, import_map=import_map, overwrite=overwrite)
+    r = result.report
+    if not (click.get_current_context().obj or {}).get("quiet"):
+        m = r["map"]
+        click.echo(
+            f"{r['scans']['used']} scans used ({r['scans']['skipped_total']} skipped), "
+            f"{m['width']} x {m['height']} cells, {m['dynamic_cells']} dynamic, "
+            f"{r['timing']['realtime_factor']}x real time",
+            err=True,
+        )
+    click.echo(str(result.out / "map.png"))
+
+
+@main.command()
+@click.argument("map_yaml", type=click.Path(path_type=str))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder.")
+@click.option("--grey", is_flag=True, help="A grey map that map_server and nav2 load (default: the colour map).")
+@click.option(
+    "--grey-mode", type=click.Choice(["trinary", "raw", "scale", "thesis"]), default="trinary", show_default=True
+)
+@click.option("--trend", is_flag=True, help="Write dynamic_trend into map.yaml.")
+@click.option("--time", "with_time", is_flag=True, help="Write dynamic_time into map.yaml.")
+@click.option("--dynamic-time-max", type=click.IntRange(min=1), default=None, help="Colour reference in ms.")
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
+def export(
+    map_yaml: str,
+    output: str,
+    grey: bool,
+    grey_mode: str,
+    trend: bool,
+    with_time: bool,
+    dynamic_time_max: int | None,
+    overwrite: bool,
+) -> None:
+    """Re-export MAP_YAML: grey for map_server / nav2, or the colour map with other settings."""
+    from dynmap_cli.export import export_map
+
+    files = export_map(
+        map_yaml,
+        output,
+        grey=grey,
+        grey_mode=grey_mode,
+        trend=trend,
+        time=with_time,
+        dynamic_time_max=dynamic_time_max,
+        overwrite=overwrite,
+    )
+    for f in files:
+        click.echo(str(f))
 
 
 @main.command()

@@ -1,0 +1,173 @@
+"""Parameters of a run: frozen dataclasses; defaults < ``--config FILE`` < command-line flags.
+
+The effective configuration is written next to the results (``config.yaml``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dynmap_cli.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ThesisParams:
+    """The parameters of thesis §5.5.6, with its defaults (times in ms)."""
+
+    area_size: int = 10
+    map_weight: float = 0.8
+    dilate_size: int = 7
+    dynamic_weight: float = 0.8
+    dynamic_time_max: int = 600_000
+    dynamic_remove_time: int = 86_400_000
+    time_period: int = 5000
+    hysteresis: int = 0
+    events: str = "laser"
+
+
+@dataclass(frozen=True)
+class ProcessConfig:
+    """Everything ``dynmap process`` needs besides the input and output paths."""
+
+    estimator: str = "thesis"
+    resolution: float | None = None
+    max_urange: float | None = None
+    map_update_interval: float = 2.0
+    fixed_frame: str | None = None
+    tf_tolerance: float = 0.1
+    laser_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    clock: str = "log"
+    extent: tuple[float, float, float, float] | None = None
+    max_cells: int = 50_000_000
+    scan_topic: str | None = None
+    odom_topic: str | None = None
+    map_topic: str | None = None
+    start: float | None = None
+    end: float | None = None
+    initial_pose: tuple[float, float, float] | None = None
+    resample: bool = False
+    trend: bool = False
+    time: bool = False
+    thesis: ThesisParams = field(default_factory=ThesisParams)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data for ``config.yaml`` and the report."""
+        out = dataclasses.asdict(self)
+        for key, value in list(out.items()):
+            if isinstance(value, tuple):
+                out[key] = list(value)
+        return out
+
+
+_THESIS_KEYS = {f.name for f in fields(ThesisParams)}
+_TOP_KEYS = {f.name for f in fields(ProcessConfig)} - {"thesis"}
+_TUPLES = {"laser_offset": 3, "extent": 4, "initial_pose": 3}
+
+
+def _check(cfg: ProcessConfig) -> ProcessConfig:
+    t = cfg.thesis
+    problems = []
+    if cfg.estimator not in {"thesis"}:
+        problems.append(f"estimator must be 'thesis', not {cfg.estimator!r}")
+    if cfg.resolution is not None and not cfg.resolution > 0:
+        problems.append(f"resolution must be positive, not {cfg.resolution!r}")
+    if cfg.max_urange is not None and not cfg.max_urange > 0:
+        problems.append(f"max_urange must be positive, not {cfg.max_urange!r}")
+    if not cfg.map_update_interval > 0:
+        problems.append(f"map_update_interval must be positive, not {cfg.map_update_interval!r}")
+    if cfg.tf_tolerance < 0:
+        problems.append(f"tf_tolerance must not be negative, not {cfg.tf_tolerance!r}")
+    if cfg.clock not in {"log", "header"}:
+        problems.append(f"clock must be 'log' or 'header', not {cfg.clock!r}")
+    if cfg.max_cells < 1:
+        problems.append(f"max_cells must be positive, not {cfg.max_cells!r}")
+    if cfg.extent is not None and not (cfg.extent[0] < cfg.extent[2] and cfg.extent[1] < cfg.extent[3]):
+        problems.append(f"extent must be x0,y0,x1,y1 with x0 < x1 and y0 < y1, not {cfg.extent!r}")
+    if not 0 <= t.map_weight <= 1:
+        problems.append(f"map_weight must be between 0 and 1, not {t.map_weight!r}")
+    if not 0 <= t.dynamic_weight <= 1:
+        problems.append(f"dynamic_weight must be between 0 and 1, not {t.dynamic_weight!r}")
+    if t.area_size < 1 or t.dilate_size < 1:
+        problems.append("area_size and dilate_size must be at least 1")
+    if t.time_period < 1 or t.dynamic_time_max < 1 or t.dynamic_remove_time < 1:
+        problems.append("time_period, dynamic_time_max and dynamic_remove_time must be positive (ms)")
+    if t.hysteresis < 0:
+        problems.append(f"hysteresis must not be negative, not {t.hysteresis!r}")
+    if t.events not in {"laser", "extrema"}:
+        problems.append(f"events must be 'laser' or 'extrema', not {t.events!r}")
+    if problems:
+        raise ConfigError("; ".join(problems))
+    return cfg
+
+
+def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
+    """Defaults, then the YAML ``file`` (flat keys, or thesis keys under ``thesis:``), then ``flags``.
+
+    Flags whose value is ``None`` are not given.
+
+    Raises:
+        ConfigError: an unknown key (named), a wrong type or a value out of range.
+    """
+    values: dict[str, Any] = {}
+    if file is not None:
+        path = Path(file)
+        try:
+            loaded = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as err:
+            raise ConfigError(f"{path}: cannot read the configuration ({err})") from err
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"{path}: a configuration file must be a mapping of keys to values")
+        nested = loaded.pop("thesis", {}) or {}
+        if not isinstance(nested, dict):
+            raise ConfigError(f"{path}: 'thesis' must be a mapping")
+        for key, value in {**loaded, **nested}.items():
+            if key not in _THESIS_KEYS and key not in _TOP_KEYS:
+                known = ", ".join(sorted(_THESIS_KEYS | _TOP_KEYS))
+                raise ConfigError(f"{path}: unknown key {key!r} (known keys: {known})")
+            values[key] = value
+    values.update({k: v for k, v in flags.items() if v is not None})
+    thesis_values = {k: values.pop(k) for k in list(values) if k in _THESIS_KEYS}
+    unknown = set(values) - _TOP_KEYS
+    if unknown:
+        raise ConfigError(f"unknown parameter {sorted(unknown)[0]!r}")
+    try:
+        for key, n in _TUPLES.items():
+            if key in values and values[key] is not None:
+                seq = values[key]
+                if isinstance(seq, str):
+                    seq = [float(x) for x in seq.split(",")]
+                if len(seq) != n:
+                    raise ConfigError(f"{key} needs {n} numbers, got {seq!r}")
+                values[key] = tuple(float(x) for x in seq)
+        thesis = ThesisParams(**{**dataclasses.asdict(ThesisParams()), **thesis_values})
+        thesis = ThesisParams(
+            area_size=int(thesis.area_size),
+            map_weight=float(thesis.map_weight),
+            dilate_size=int(thesis.dilate_size),
+            dynamic_weight=float(thesis.dynamic_weight),
+            dynamic_time_max=int(thesis.dynamic_time_max),
+            dynamic_remove_time=int(thesis.dynamic_remove_time),
+            time_period=int(thesis.time_period),
+            hysteresis=int(thesis.hysteresis),
+            events=str(thesis.events),
+        )
+        for key in ("resolution", "map_update_interval", "tf_tolerance", "max_urange", "start", "end"):
+            if values.get(key) is not None:
+                values[key] = float(values[key])
+        if "max_cells" in values:
+            values["max_cells"] = int(values["max_cells"])
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"invalid parameter value: {err}") from err
+    return _check(ProcessConfig(**values, thesis=thesis))
+
+
+def write_config(cfg: ProcessConfig, path: Path) -> None:
+    """``config.yaml``: the effective parameters, loadable again with ``--config``."""
+    data = cfg.as_dict()
+    text = yaml.safe_dump(data, sort_keys=True, default_flow_style=None)
+    path.write_text(text, encoding="utf-8")

@@ -1,0 +1,1 @@
+"""The dynamic-map core: numpy (and small numba kernels) only, no I/O, no click, no rosbags."""

@@ -1,0 +1,127 @@
+"""Grid geometry: the one place where world and grid coordinates meet.
+
+A grid has width W, height H, resolution r (m per cell) and an origin (x0, y0):
+the lower-left corner of cell (0, 0) in the fixed frame, as in
+``nav_msgs/OccupancyGrid``.  Per-cell arrays have shape (H, W), index
+``[iy, ix]``, row 0 = lowest y; flattened, ``i = iy * W + ix``.  The grid yaw is
+always 0 here (maps with a rotated origin are rotated into this frame on import).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.errors import DynmapError
+
+#: how far beyond a scan's reach a growing grid is padded (cells are allocated in blocks)
+GROW_BLOCK = 64
+
+
+@dataclass(frozen=True)
+class GridGeometry:
+    """Size and placement of a grid."""
+
+    resolution: float
+    x0: float
+    y0: float
+    width: int
+    height: int
+
+    @property
+    def cells(self) -> int:
+        """W * H."""
+        return self.width * self.height
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W) of every per-cell array."""
+        return (self.height, self.width)
+
+    @property
+    def x1(self) -> float:
+        """Right edge in metres."""
+        return self.x0 + self.width * self.resolution
+
+    @property
+    def y1(self) -> float:
+        """Top edge in metres."""
+        return self.y0 + self.height * self.resolution
+
+    def world_to_cell(
+        self, x: NDArray[np.float64] | float, y: NDArray[np.float64] | float
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Cell indices (ix, iy) containing world points (may lie outside the grid)."""
+        ix = np.floor((np.asarray(x, dtype=np.float64) - self.x0) / self.resolution).astype(np.int64)
+        iy = np.floor((np.asarray(y, dtype=np.float64) - self.y0) / self.resolution).astype(np.int64)
+        return ix, iy
+
+    def cell_center(
+        self, ix: NDArray[np.int64] | int, iy: NDArray[np.int64] | int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """World coordinates of cell centres."""
+        x = self.x0 + (np.asarray(ix, dtype=np.float64) + 0.5) * self.resolution
+        y = self.y0 + (np.asarray(iy, dtype=np.float64) + 0.5) * self.resolution
+        return x, y
+
+    def contains(self, x0: float, y0: float, x1: float, y1: float) -> bool:
+        """Whether the box lies inside the grid."""
+        return x0 >= self.x0 and y0 >= self.y0 and x1 <= self.x1 and y1 <= self.y1
+
+    @staticmethod
+    def around(resolution: float, x0: float, y0: float, x1: float, y1: float, *, max_cells: int) -> GridGeometry:
+        """The smallest block-aligned grid (origin on a multiple of the resolution) covering the box."""
+        block = GROW_BLOCK * resolution
+        gx0 = math.floor(x0 / block) * block
+        gy0 = math.floor(y0 / block) * block
+        w = max(1, math.ceil((x1 - gx0) / block)) * GROW_BLOCK
+        h = max(1, math.ceil((y1 - gy0) / block)) * GROW_BLOCK
+        geo = GridGeometry(resolution, round(gx0, 9), round(gy0, 9), w, h)
+        geo.check(max_cells)
+        return geo
+
+    def union(self, x0: float, y0: float, x1: float, y1: float, *, max_cells: int) -> tuple[GridGeometry, int, int]:
+        """A grid covering this one and the box, and the (ix, iy) offset of this grid's cell (0, 0) in it.
+
+        Growth is in whole blocks of cells, so existing cells keep their positions exactly.
+        """
+        block = GROW_BLOCK * self.resolution
+        add_left = max(0, math.ceil((self.x0 - x0) / block)) * GROW_BLOCK
+        add_down = max(0, math.ceil((self.y0 - y0) / block)) * GROW_BLOCK
+        add_right = max(0, math.ceil((x1 - self.x1) / block)) * GROW_BLOCK
+        add_up = max(0, math.ceil((y1 - self.y1) / block)) * GROW_BLOCK
+        geo = GridGeometry(
+            self.resolution,
+            self.x0 - add_left * self.resolution,
+            self.y0 - add_down * self.resolution,
+            self.width + add_left + add_right,
+            self.height + add_down + add_up,
+        )
+        geo.check(max_cells)
+        return geo, add_left, add_down
+
+    def check(self, max_cells: int) -> None:
+        """Refuse a grid larger than ``max_cells``.
+
+        Raises:
+            DynmapError: the grid would be too large (a bad pose, or a map much larger than expected).
+        """
+        if self.cells > max_cells:
+            msg = (
+                f"the map would need {self.width} x {self.height} = {self.cells:,} cells at "
+                f"{self.resolution} m (x {self.x0:.1f}..{self.x1:.1f} m, y {self.y0:.1f}..{self.y1:.1f} m), "
+                f"more than --max-cells {max_cells:,}; check the poses, or set --extent, --max-urange or --max-cells"
+            )
+            raise DynmapError(msg)
+
+
+def embed(array: NDArray[Any], geo: GridGeometry, dx: int, dy: int, fill: float) -> NDArray[Any]:
+    """``array`` (H, W) placed at offset (dx, dy) in a new array of ``geo.shape`` filled with ``fill``."""
+    out = np.full(geo.shape, fill, dtype=array.dtype)
+    h, w = array.shape
+    out[dy : dy + h, dx : dx + w] = array
+    return out

@@ -1,0 +1,231 @@
+"""The mapper: turns posed scans (and optional external slam maps) into a dynamic map.
+
+It owns the clock (ticks every ``time_period``, own slam maps every
+``map_update_interval``), the counting map (visits and hits, p = b / v), the
+growth of the grid and the per-scan tri-state maps; the estimator does the rest.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.raycast import fill_polygon, polygon_free, trace_capacity, trace_scan
+from dynmap_cli.core.state import MapState
+from dynmap_cli.core.thesis import Estimator, round_half_up
+
+NS_PER_MS = 1_000_000
+
+
+@dataclass(frozen=True)
+class MapperParams:
+    """Parameters of the mapper itself (the estimator has its own)."""
+
+    resolution: float = 0.05
+    max_urange: float | None = None
+    map_update_interval_ns: int = 2_000_000_000
+    time_period_ms: int = 5000
+    extent: tuple[float, float, float, float] | None = None
+    max_cells: int = 50_000_000
+    own_slam_map: bool = True
+
+
+@dataclass
+class BeamStats:
+    """What happened to the beams (for the report)."""
+
+    beams: int = 0
+    hits: int = 0
+    nan: int = 0
+    inf: int = 0
+    below_min: int = 0
+    beyond_max: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        """Plain numbers."""
+        return dict(self.__dict__)
+
+
+@dataclass
+class Mapper:
+    """Feeds one estimator; :meth:`result` gives the map as of a time."""
+
+    params: MapperParams
+    estimator: Estimator
+    state: MapState | None = None
+    beam_stats: BeamStats = field(default_factory=BeamStats)
+    external_maps: int = 0
+    _mark: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    _stamp: int = 0
+    _free_buf: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    _hit_buf: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    _prev_cells: NDArray[np.int64] | None = None
+    _prev_cells_geo: GridGeometry | None = None
+
+    # -- grid ---------------------------------------------------------------------------------
+    def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:
+        """The state, grown (unless ``extent`` is fixed) to cover the box."""
+        p = self.params
+        if self.state is None:
+            if p.extent is not None:
+                ex0, ey0, ex1, ey1 = p.extent
+                geo = GridGeometry(
+                    p.resolution,
+                    ex0,
+                    ey0,
+                    max(1, math.ceil((ex1 - ex0) / p.resolution)),
+                    max(1, math.ceil((ey1 - ey0) / p.resolution)),
+                )
+                geo.check(p.max_cells)
+            else:
+                geo = GridGeometry.around(p.resolution, x0, y0, x1, y1, max_cells=p.max_cells)
+            self.state = MapState.empty(geo)
+        elif p.extent is None and not self.state.geometry.contains(x0, y0, x1, y1):
+            geo, dx, dy = self.state.geometry.union(x0, y0, x1, y1, max_cells=p.max_cells)
+            self.state.grow(geo, dx, dy)
+        if self._mark.size != self.state.geometry.cells:
+            self._mark = np.zeros(self.state.geometry.cells, np.int64)
+            self._stamp = 0
+        return self.state
+
+    # -- time ---------------------------------------------------------------------------------
+    def _advance(self, state: MapState, t_ns: int) -> None:
+        """Run the clock ticks and own slam-map merges due up to ``t_ns``, in time order."""
+        if state.next_tick_ns is None:
+            state.next_tick_ns = t_ns + self.params.time_period_ms * NS_PER_MS
+        if state.next_map_ns is None:
+            state.next_map_ns = t_ns + self.params.map_update_interval_ns
+        while True:
+            tick, merge = state.next_tick_ns, state.next_map_ns
+            own = self.params.own_slam_map
+            due_tick = tick <= t_ns
+            due_merge = own and merge <= t_ns
+            if not due_tick and not due_merge:
+                return
+            if due_tick and (not due_merge or tick <= merge):
+                self.estimator.on_tick(state, self._area(state), self.params.time_period_ms)
+                state.next_tick_ns = tick + self.params.time_period_ms * NS_PER_MS
+            else:
+                self.estimator.on_map(state, self.slam_map(state), merge)
+                state.next_map_ns = merge + self.params.map_update_interval_ns
+
+    def _area(self, state: MapState) -> NDArray[np.int64]:
+        """Cells in the latest scan's update area."""
+        if state.polygon.shape[1] < 3:
+            return np.zeros(0, np.int64)
+        geo = state.geometry
+        px = (state.polygon[0] - geo.x0) / geo.resolution
+        py = (state.polygon[1] - geo.y0) / geo.resolution
+        return fill_polygon(px, py, geo.width, geo.height)
+
+    @staticmethod
+    def slam_map(state: MapState) -> NDArray[np.int8]:
+        """The counting map as an occupancy grid: round(100 * hits / visits), -1 where never observed."""
+        v = state.layers["visits"]
+        b = state.layers["hits"]
+        p = round_half_up(100.0 * b.astype(np.float64) / np.maximum(v, 1))
+        return np.where(v > 0, p, -1).astype(np.int8)
+
+    # -- input --------------------------------------------------------------------------------
+    def add_scan(
+        self,
+        t_ns: int,
+        origin: tuple[float, float],
+        angles: NDArray[np.float64],
+        ranges: NDArray[np.float32],
+        range_min: float,
+        range_max: float,
+    ) -> None:
+        """One scan at its pose: ``angles`` are world-frame beam directions (rad)."""
+        limit = range_max if self.params.max_urange is None else min(range_max, self.params.max_urange)
+        r = ranges.astype(np.float64)
+        finite = np.isfinite(r)
+        with np.errstate(invalid="ignore"):
+            hit = finite & (r >= range_min) & (r <= limit)
+            st = self.beam_stats
+            st.beams += r.size
+            st.hits += int(hit.sum())
+            st.nan += int(np.isnan(r).sum())
+            st.inf += int(np.isinf(r).sum())
+            st.below_min += int((finite & (r < range_min)).sum())
+            st.beyond_max += int((finite & (r > limit)).sum())
+        dist = np.where(hit, r, limit)
+        ox, oy = origin
+        ex = ox + dist * np.cos(angles)
+        ey = oy + dist * np.sin(angles)
+        x0 = min(ox, float(ex.min())) if ex.size else ox
+        x1 = max(ox, float(ex.max())) if ex.size else ox
+        y0 = min(oy, float(ey.min())) if ey.size else oy
+        y1 = max(oy, float(ey.max())) if ey.size else oy
+        state = self._ensure(x0, y0, x1, y1)
+        self._advance(state, t_ns)
+        geo = state.geometry
+        gx, gy = (ox - geo.x0) / geo.resolution, (oy - geo.y0) / geo.resolution
+        gex, gey = (ex - geo.x0) / geo.resolution, (ey - geo.y0) / geo.resolution
+        px = np.concatenate([[gx], gex])
+        py = np.concatenate([[gy], gey])
+        area_cells = (px.max() - px.min() + 2) * (py.max() - py.min() + 2)
+        need = trace_capacity(r.size, limit / geo.resolution + 2) + int(area_cells)
+        if self._free_buf.size < need:
+            self._free_buf = np.empty(need, np.int64)
+        if self._hit_buf.size < r.size:
+            self._hit_buf = np.empty(max(r.size, 1), np.int64)
+        self._stamp += 2
+        nfree, nhit = trace_scan(
+            gx, gy, gex, gey, hit, geo.width, geo.height, self._mark, self._stamp, self._free_buf, self._hit_buf
+        )
+        if px.size >= 3:
+            nfree = polygon_free(px, py, geo.width, geo.height, self._mark, self._stamp, self._free_buf, nfree)
+        free = self._free_buf[:nfree].copy()
+        hits = self._hit_buf[:nhit].copy()
+        vis = state.layers["visits"].reshape(-1)
+        vis[free] += 1
+        vis[hits] += 1
+        state.layers["hits"].reshape(-1)[hits] += 1
+        self.estimator.on_scan(state, free, hits, t_ns)
+        prev = state.layers["laser_prev"].reshape(-1)
+        if self._prev_cells is None or self._prev_cells_geo != geo:
+            self._prev_cells = np.flatnonzero(prev >= 0)
+        prev[self._prev_cells] = -1
+        prev[free] = 0
+        prev[hits] = 1
+        self._prev_cells = np.concatenate([free, hits])
+        self._prev_cells_geo = geo
+        state.polygon = np.vstack([np.concatenate([[ox], ex]), np.concatenate([[oy], ey])])
+        state.last_scan_ns = t_ns
+        state.scans += 1
+
+    def add_slam_map(self, t_ns: int, slam: NDArray[np.int8]) -> None:
+        """An external slam map (``--map-topic``) on this grid's cells; call :meth:`ensure_bounds` first."""
+        if self.state is None:
+            msg = "ensure_bounds() must come first"
+            raise ValueError(msg)
+        state = self.state
+        self._advance(state, t_ns)
+        if slam.shape != state.geometry.shape:
+            msg = "external slam map does not match the grid"
+            raise ValueError(msg)
+        self.estimator.on_map(state, slam, t_ns)
+        self.external_maps += 1
+
+    def ensure_bounds(self, bounds: tuple[float, float, float, float]) -> GridGeometry:
+        """Grow the grid to cover ``bounds`` and return its geometry."""
+        return self._ensure(*bounds).geometry
+
+    def result(self, t_ns: int | None = None) -> MapState:
+        """A copy of the state with a final merge of the counting map (the map as of ``t_ns``).
+
+        The live state is not changed, so processing can go on (and a saved live
+        state resumes exactly).
+        """
+        if self.state is None:
+            msg = "no scan was mapped"
+            raise ValueError(msg)
+        out = self.state.copy()
+        if self.params.own_slam_map and out.scans:
+            self.estimator.on_map(out, self.slam_map(out), t_ns if t_ns is not None else out.last_scan_ns or 0)
+        return out

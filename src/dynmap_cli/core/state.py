@@ -1,0 +1,78 @@
+"""The per-cell layers of a dynamic map and their growth."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.core.grid import GridGeometry, embed
+
+#: every persistent layer: dtype and the value of a cell never observed
+LAYERS: dict[str, tuple[type[np.generic], int]] = {
+    "data": (np.int8, -1),  # D: the dynamic map's occupancy 0..100, -1 unknown
+    "dynamic": (np.uint32, 0),  # thesis: EMA time until change (ms), 0 = not dynamic
+    "dynamic_trend": (np.int8, -1),  # thesis: -1 unset, 1 rising, 0 falling
+    "dynamic_time": (np.uint32, 0),  # thesis: ms since the cell's last change
+    "visits": (np.uint32, 0),  # scans that observed the cell (free or hit)
+    "hits": (np.uint32, 0),  # scans that hit the cell
+    "laser_prev": (np.int8, -1),  # tri-state map of the latest scan: -1 unobserved, 0 free, 1 hit
+    "events": (np.uint32, 0),  # change events counted (after the area rule)
+}
+
+
+@dataclass
+class MapState:
+    """Geometry plus every layer, all of shape ``geometry.shape`` (row 0 = lowest y).
+
+    Attributes:
+        next_tick_ns: when the thesis clock next adds ``time_period`` (None before the first scan).
+        next_map_ns: when the next own slam map is merged (None before the first scan).
+        polygon: update area of the latest scan, world coordinates, shape (2, n); empty before any.
+    """
+
+    geometry: GridGeometry
+    layers: dict[str, NDArray[Any]]
+    next_tick_ns: int | None = None
+    next_map_ns: int | None = None
+    last_scan_ns: int | None = None
+    scans: int = 0
+    merges: int = 0
+    polygon: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 0)))
+
+    @classmethod
+    def empty(cls, geometry: GridGeometry) -> MapState:
+        """All cells unobserved."""
+        layers: dict[str, NDArray[Any]] = {
+            name: np.full(geometry.shape, fill, dtype=dtype) for name, (dtype, fill) in LAYERS.items()
+        }
+        return cls(geometry, layers)
+
+    def layer(self, name: str) -> NDArray[Any]:
+        """One layer by name."""
+        return self.layers[name]
+
+    def grow(self, geometry: GridGeometry, dx: int, dy: int) -> None:
+        """Re-embed every layer into a larger ``geometry`` (this grid's cell (0, 0) lands at (dx, dy))."""
+        for name, (_dtype, fill) in LAYERS.items():
+            self.layers[name] = embed(self.layers[name], geometry, dx, dy, fill)
+        self.geometry = geometry
+
+    def copy(self) -> MapState:
+        """A deep copy."""
+        return MapState(
+            self.geometry,
+            {k: v.copy() for k, v in self.layers.items()},
+            self.next_tick_ns,
+            self.next_map_ns,
+            self.last_scan_ns,
+            self.scans,
+            self.merges,
+            self.polygon.copy(),
+        )
+
+    def known(self) -> NDArray[np.bool_]:
+        """Cells known in the dynamic map D."""
+        return np.asarray(self.layers["data"] >= 0)

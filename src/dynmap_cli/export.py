@@ -1,0 +1,58 @@
+"""``dynmap export``: re-export a processed (or any readable) map."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from dynmap_cli.errors import DynmapError
+from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.io.outdir import atomic_folder
+from dynmap_cli.io.outputs import GREY_MODES, dynamic_arrays, write_colour_map, write_grey_map
+
+
+def export_map(
+    map_yaml: str | Path,
+    out: str | Path,
+    *,
+    grey: bool = False,
+    grey_mode: str = "trinary",
+    trend: bool = False,
+    time: bool = False,
+    dynamic_time_max: int | None = None,
+    remove_time: int | None = None,
+    overwrite: bool = False,
+) -> list[Path]:
+    """Write the map again into the folder ``out``; returns the files written.
+
+    The layers come from ``map.stats.npz`` when it is beside the YAML (lossless),
+    else from the YAML and its image.
+
+    Raises:
+        DynmapError: unreadable map, unknown mode, a layer asked for that the map does not have.
+    """
+    if grey_mode not in GREY_MODES:
+        raise DynmapError(f"unknown grey mode {grey_mode!r} (one of {', '.join(GREY_MODES)})")
+    loaded = load_map(map_yaml)
+    data, dynamic, trend_l, time_l = loaded.data, loaded.dynamic, loaded.dynamic_trend, loaded.dynamic_time
+    if loaded.output is not None:
+        data = loaded.output["data"]
+        dynamic = loaded.output["dynamic"]
+        trend_l = loaded.output["dynamic_trend"]
+        time_l = loaded.output["dynamic_time"]
+    dtm = int(dynamic_time_max if dynamic_time_max is not None else loaded.dynamic_time_max)
+    if dtm < 1:
+        raise DynmapError(f"--dynamic-time-max must be positive, not {dtm}")
+    remove = int(remove_time if remove_time is not None else loaded.meta.get("dynamic_remove_time", 86_400_000))
+    arrays = dynamic_arrays(dynamic, trend_l, time_l, with_trend=trend, with_time=time)
+    extra: dict[str, Any] = {k: loaded.meta[k] for k in ("dynamic_estimator",) if k in loaded.meta}
+    extra["dynamic_time_max"] = dtm
+    out = Path(out)
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        if grey:
+            names = write_grey_map(tmp, loaded.geometry, data, arrays, mode=grey_mode, extra=extra)
+        else:
+            names = write_colour_map(
+                tmp, loaded.geometry, data, arrays, dynamic_time_max=dtm, remove_time=remove, extra=extra
+            )
+    return [out / n for n in names]

@@ -1,0 +1,1 @@
+"""Map files, images, reports and output folders."""

@@ -1,0 +1,113 @@
+"""PGM/PPM (binary netpbm) and PNG images, and the pixel encodings of formats.md.
+
+Images are written with the top row = highest ``iy`` (map_server); arrays in
+this module are (H, W) with row 0 = lowest y, and are flipped on the way.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image
+
+from dynmap_cli.errors import MapFileError
+
+UNKNOWN_RGB = (200, 200, 255)
+
+
+def _half_up(x: NDArray[np.float64]) -> NDArray[np.int64]:
+    return np.floor(x + 0.5).astype(np.int64)
+
+
+def grey_of(data: NDArray[np.int8]) -> NDArray[np.int64]:
+    """Eq. 5.1: round((100 - data) * 255 / 100)."""
+    return _half_up(np.asarray((100.0 - data.astype(np.float64)) * 255.0 / 100.0, dtype=np.float64))
+
+
+def encode_colour(
+    data: NDArray[np.int8], dynamic: NDArray[np.uint32], dynamic_time_max: int, remove_time: int
+) -> NDArray[np.uint8]:
+    """The thesis colour map with the corrections of formats.md; (H, W, 3), row 0 = lowest y."""
+    rgb = np.empty((*data.shape, 3), dtype=np.uint8)
+    grey = grey_of(data)
+    dyn = (dynamic > 0) & (dynamic <= remove_time) & (data >= 0)
+    rgb[...] = np.clip(grey, 0, 255)[..., None].astype(np.uint8)
+    red = np.clip(
+        _half_up(np.asarray(255.0 * (1.0 - dynamic.astype(np.float64) / dynamic_time_max), np.float64)), 60, 255
+    )
+    gb = grey // 5
+    rgb[dyn, 0] = red[dyn].astype(np.uint8)
+    rgb[dyn, 1] = gb[dyn].astype(np.uint8)
+    rgb[dyn, 2] = gb[dyn].astype(np.uint8)
+    rgb[data < 0] = UNKNOWN_RGB
+    return rgb
+
+
+def decode_colour(rgb: NDArray[np.uint8]) -> NDArray[np.int8]:
+    """Occupancy from a colour map (Eq. 5.5 corrected): blue dominant unknown, red dominant dynamic."""
+    r = rgb[..., 0].astype(np.int64)
+    g = rgb[..., 1].astype(np.int64)
+    b = rgb[..., 2].astype(np.int64)
+    out = 100 - _half_up(np.asarray(r * 100.0 / 255.0, np.float64))
+    red = (r > g) & (r > b)
+    out[red] = (100 - _half_up(np.asarray(g * 5 * 100.0 / 255.0, np.float64)))[red]
+    out = np.clip(out, 0, 100)
+    out[(b > r) & (b > g)] = -1
+    return out.astype(np.int8)
+
+
+def write_pnm(path: Path, pixels: NDArray[np.uint8]) -> None:
+    """Binary PGM (H, W) or PPM (H, W, 3); row 0 of ``pixels`` is the lowest y (written last)."""
+    flipped = np.ascontiguousarray(pixels[::-1])
+    h, w = pixels.shape[:2]
+    magic = b"P6" if pixels.ndim == 3 else b"P5"
+    with path.open("wb") as f:
+        f.write(magic + b"\n%d %d\n255\n" % (w, h))
+        f.write(flipped.tobytes())
+
+
+def write_png(path: Path, pixels: NDArray[np.uint8]) -> None:
+    """PNG of grey (H, W), grey+alpha (H, W, 2), RGB or RGBA; row 0 = lowest y."""
+    Image.fromarray(np.ascontiguousarray(pixels[::-1])).save(path, format="PNG", compress_level=6)
+
+
+def png_bytes(pixels: NDArray[np.uint8]) -> bytes:
+    """The PNG file as bytes (for embedding)."""
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(pixels[::-1])).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def read_image(path: Path) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None, bool]:
+    """Pixels of a PGM/PPM/PNG map image as (H, W) grey or (H, W, 3) colour, row 0 = lowest y.
+
+    Returns:
+        (pixels, alpha or None, whether the image is colour).
+
+    Raises:
+        MapFileError: unreadable, truncated or of an unsupported kind.
+    """
+    try:
+        with Image.open(path) as img:
+            img.load()
+            mode = img.mode
+            if mode in {"L", "P"} and "transparency" not in img.info:
+                arr = np.asarray(img.convert("L"), dtype=np.uint8)
+                return arr[::-1].copy(), None, False
+            if mode in {"LA", "La"} or (mode in {"L", "P"} and "transparency" in img.info):
+                la = np.asarray(img.convert("LA"), dtype=np.uint8)
+                return la[::-1, :, 0].copy(), la[::-1, :, 1].copy(), False
+            if mode in {"I;16", "I", "F"}:
+                raise MapFileError(f"{path}: 16-bit map images are not supported")
+            if mode in {"RGBA", "PA"}:
+                rgba = np.asarray(img.convert("RGBA"), dtype=np.uint8)
+                return rgba[::-1, :, :3].copy(), rgba[::-1, :, 3].copy(), True
+            rgb = np.asarray(img.convert("RGB"), dtype=np.uint8)
+            return rgb[::-1].copy(), None, True
+    except MapFileError:
+        raise
+    except (OSError, ValueError, SyntaxError) as err:
+        raise MapFileError(f"{path}: cannot read the map image ({err})") from err

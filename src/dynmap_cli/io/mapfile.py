@@ -1,0 +1,308 @@
+"""Map files: ``map.yaml`` with its dynamic layers, the image, and ``map.stats.npz``.
+
+``map.yaml`` is valid YAML; its large arrays are written and read as one flow
+sequence per line without going through a generic YAML dump of Python lists.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.state import LAYERS, MapState
+from dynmap_cli.errors import MapFileError
+from dynmap_cli.io.images import decode_colour, read_image
+
+ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time")
+_ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time):\s*\[(.*)\]\s*$")
+STATE_VERSION = 1
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.6f}"
+
+
+def write_map_yaml(path: Path, meta: dict[str, Any], arrays: dict[str, NDArray[np.integer[Any]]]) -> None:
+    """Write ``meta`` (small values, in order) then each array as one flow sequence line."""
+    lines = []
+    for key, value in meta.items():
+        if key == "origin":
+            lines.append(f"origin: [{', '.join(_fmt(float(v)) for v in value)}]")
+        elif key == "resolution":
+            lines.append(f"resolution: {_fmt(float(value))}")
+        else:
+            lines.append(yaml.safe_dump({key: value}, default_flow_style=True, width=10_000).strip().strip("{}"))
+    for key, arr in arrays.items():
+        flat = np.asarray(arr).reshape(-1)
+        lines.append(f"{key}: [{','.join(map(str, flat.tolist()))}]")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def read_map_yaml(path: Path) -> tuple[dict[str, Any], dict[str, NDArray[np.int64]]]:
+    """Metadata and integer arrays of a map YAML (fast for one-line flow sequences).
+
+    Raises:
+        MapFileError: not readable, not YAML, not a mapping, or an array with non-integer values.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise MapFileError(f"{path}: cannot read the map YAML ({err})") from err
+    arrays: dict[str, NDArray[np.int64]] = {}
+    rest = []
+    for line in text.splitlines():
+        m = _ARRAY_LINE.match(line)
+        if m:
+            key, body = m.group(1), m.group(2).strip()
+            values = np.fromstring(body, dtype=np.int64, sep=",") if body else np.zeros(0, np.int64)
+            if body and values.size != body.count(",") + 1:
+                raise MapFileError(f"{path}: {key!r} holds values that are not integers")
+            arrays[key] = values
+        else:
+            rest.append(line)
+    try:
+        meta = yaml.safe_load("\n".join(rest)) or {}
+    except yaml.YAMLError as err:
+        raise MapFileError(f"{path}: not valid YAML ({err})") from err
+    if not isinstance(meta, dict):
+        raise MapFileError(f"{path}: a map YAML must be a mapping")
+    for key in ARRAY_KEYS:  # written in another style (block sequence, several lines)
+        if key in meta:
+            try:
+                arrays[key] = np.asarray(meta.pop(key), dtype=np.int64).reshape(-1)
+            except (TypeError, ValueError) as err:
+                raise MapFileError(f"{path}: {key!r} holds values that are not integers") from err
+    return meta, arrays
+
+
+@dataclass
+class LoadedMap:
+    """A map read back: geometry, occupancy, dynamic layers, and the full state when the npz is there."""
+
+    path: Path
+    geometry: GridGeometry
+    data: NDArray[np.int8]
+    dynamic: NDArray[np.uint32]
+    dynamic_trend: NDArray[np.int8] | None
+    dynamic_time: NDArray[np.uint32] | None
+    dynamic_time_max: int
+    estimator: str | None
+    encoding: str
+    meta: dict[str, Any] = field(default_factory=dict)
+    state: MapState | None = None
+    output: dict[str, NDArray[Any]] | None = None
+    origin_yaw: float = 0.0
+
+
+def _number(meta: dict[str, Any], key: str, path: Path, default: float | None = None) -> float:
+    if key not in meta:
+        if default is None:
+            raise MapFileError(f"{path}: missing key {key!r}")
+        return default
+    try:
+        value = float(meta[key])
+    except (TypeError, ValueError) as err:
+        raise MapFileError(f"{path}: {key!r} is not a number ({meta[key]!r})") from err
+    if not math.isfinite(value):
+        raise MapFileError(f"{path}: {key!r} is not finite")
+    return value
+
+
+def _mapserver(
+    grey: NDArray[np.uint8], alpha: NDArray[np.uint8] | None, meta: dict[str, Any], path: Path
+) -> NDArray[np.int8]:
+    """Occupancy of a plain map_server image (nav2 map_io rules, strict comparisons)."""
+    mode = str(meta.get("mode", "trinary")).lower()
+    negate = bool(int(_number(meta, "negate", path, 0)))
+    occ_t = _number(meta, "occupied_thresh", path, 0.65)
+    free_t = _number(meta, "free_thresh", path, 0.196)
+    shade = grey.astype(np.float64) / 255.0
+    occ = shade if negate else 1.0 - shade
+    if mode == "raw":
+        v = grey.astype(np.int64)
+        return np.where(v <= 100, v, -1).astype(np.int8)
+    if mode not in {"trinary", "scale"}:
+        raise MapFileError(f"{path}: unknown map mode {mode!r} (trinary, scale or raw)")
+    out = np.full(grey.shape, -1, dtype=np.int16)
+    out[occ > occ_t] = 100
+    out[occ < free_t] = 0
+    if mode == "scale":
+        mid = (occ >= free_t) & (occ <= occ_t)
+        out[mid] = np.rint((occ[mid] - free_t) / (occ_t - free_t) * 100.0).astype(np.int16)
+        if alpha is not None:
+            out[alpha < 255] = -1
+    return out.astype(np.int8)
+
+
+def decode_grey(
+    grey: NDArray[np.uint8], alpha: NDArray[np.uint8] | None, meta: dict[str, Any], path: Path
+) -> tuple[NDArray[np.int8], str]:
+    """Occupancy 0..100/-1 of a grey image by the map's encoding (formats.md, "Reading maps back")."""
+    enc = meta.get("dynmap_encoding")
+    mode = meta.get("mode")
+    if enc == "thesis" or (mode is None and meta.get("dynamic_map") is True):
+        g = grey.astype(np.int16)
+        out = np.where(g == 0, -1, np.where(g == 254, 0, g - 100))
+        return np.clip(out, -1, 100).astype(np.int8), "thesis"
+    if enc == "raw" or (mode is not None and str(mode).lower() == "raw"):
+        return _mapserver(grey, alpha, {**meta, "mode": "raw"}, path), "raw"
+    if mode is not None and str(mode).lower() == "scale" and enc == "scale":
+        g = grey.astype(np.float64)
+        out = np.rint(100.0 * (1.0 - g / 255.0)).astype(np.int16)
+        if alpha is not None:
+            out[alpha < 255] = -1
+        return out.astype(np.int8), "scale"
+    return _mapserver(grey, alpha, meta, path), f"map_server {str(mode or 'trinary').lower()}"
+
+
+def load_map(path: str | Path, *, use_stats: bool = True) -> LoadedMap:
+    """Read a map YAML written by dynmap, by the original ROS module, or by map_server.
+
+    Raises:
+        MapFileError: missing keys, wrong array lengths, an unreadable or mismatched image,
+            or an ``image`` that points outside the map's folder.
+    """
+    path = Path(path)
+    meta, arrays = read_map_yaml(path)
+    if "image" not in meta:
+        raise MapFileError(f"{path}: missing key 'image'")
+    folder = path.parent.resolve()
+    image = (folder / str(meta["image"])).resolve()
+    if folder not in image.parents:
+        raise MapFileError(f"{path}: image {meta['image']!r} points outside the map's folder; refused")
+    resolution = _number(meta, "resolution", path)
+    if resolution <= 0:
+        raise MapFileError(f"{path}: 'resolution' must be positive")
+    origin = meta.get("origin")
+    if not isinstance(origin, list) or len(origin) < 2:
+        raise MapFileError(f"{path}: 'origin' must be a list [x, y, yaw]")
+    try:
+        ox, oy = float(origin[0]), float(origin[1])
+        oyaw = float(origin[2]) if len(origin) > 2 else 0.0
+    except (TypeError, ValueError) as err:
+        raise MapFileError(f"{path}: 'origin' holds values that are not numbers") from err
+    pixels, alpha, colour = read_image(image)
+    h, w = pixels.shape[:2]
+    for key, expect in (("width", w), ("height", h), ("map_array_size", w * h)):
+        if key in meta and int(_number(meta, key, path)) != expect:
+            raise MapFileError(f"{path}: {key} {meta[key]} disagrees with the image {image.name} ({w} x {h})")
+    for key, arr in arrays.items():
+        if arr.size != w * h:
+            raise MapFileError(f"{path}: {key!r} has {arr.size} entries, the map has {w} x {h} = {w * h} cells")
+    if colour and meta.get("mode") is None:
+        data = decode_colour(pixels)
+        encoding = "colour"
+    else:
+        grey = pixels if pixels.ndim == 2 else np.rint(pixels.astype(np.float64).mean(axis=2)).astype(np.uint8)
+        data, encoding = decode_grey(grey, alpha, meta, path)
+    shape = (h, w)
+
+    def layer(key: str, dtype: type[np.generic], lo: int, hi: int) -> NDArray[Any] | None:
+        arr = arrays.get(key)
+        if arr is None:
+            return None
+        if arr.size and (arr.min() < lo or arr.max() > hi):
+            raise MapFileError(f"{path}: {key!r} has values outside {lo}..{hi}")
+        return arr.astype(dtype).reshape(shape)
+
+    dynamic = layer("dynamic", np.uint32, 0, 2**32 - 1)
+    loaded = LoadedMap(
+        path=path,
+        geometry=GridGeometry(resolution, ox, oy, w, h),
+        data=data,
+        dynamic=dynamic if dynamic is not None else np.zeros(shape, np.uint32),
+        dynamic_trend=layer("dynamic_trend", np.int8, -1, 1),
+        dynamic_time=layer("dynamic_time", np.uint32, 0, 2**32 - 1),
+        dynamic_time_max=int(_number(meta, "dynamic_time_max", path, 600_000)),
+        estimator=str(meta["dynamic_estimator"]) if "dynamic_estimator" in meta else None,
+        encoding=encoding,
+        meta=meta,
+        origin_yaw=oyaw,
+    )
+    stats = meta.get("stats")
+    if use_stats and isinstance(stats, str):
+        npz = (folder / stats).resolve()
+        if folder not in npz.parents:
+            raise MapFileError(f"{path}: stats {stats!r} points outside the map's folder; refused")
+        if npz.exists():
+            loaded.state, loaded.output = load_state(npz)
+            if loaded.state.geometry.shape != shape:
+                raise MapFileError(f"{npz}: its grid disagrees with {path.name}")
+    return loaded
+
+
+def save_state(path: Path, state: MapState, output: MapState, extra: dict[str, Any]) -> None:
+    """Every layer, lossless: the live state (for resume and merge) and the output layers."""
+    geo = state.geometry
+    arrays: dict[str, Any] = {f"state_{k}": v for k, v in state.layers.items()}
+    arrays.update(
+        {f"out_{k}": output.layers[k] for k in ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")}
+    )
+    np.savez_compressed(
+        path,
+        version=np.int64(STATE_VERSION),
+        geometry=np.array([geo.resolution, geo.x0, geo.y0, geo.width, geo.height], dtype=np.float64),
+        timing=np.array(
+            [
+                -1 if state.next_tick_ns is None else state.next_tick_ns,
+                -1 if state.next_map_ns is None else state.next_map_ns,
+                -1 if state.last_scan_ns is None else state.last_scan_ns,
+                state.scans,
+                state.merges,
+            ],
+            dtype=np.int64,
+        ),
+        polygon=state.polygon,
+        info=np.array(yaml.safe_dump(extra)),
+        **arrays,
+    )
+
+
+def load_state(path: Path) -> tuple[MapState, dict[str, NDArray[Any]]]:
+    """The live state saved by :func:`save_state`, and the output layers.
+
+    Raises:
+        MapFileError: unreadable, of another version, or with missing or mismatched layers.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if int(z["version"]) != STATE_VERSION:
+                raise MapFileError(f"{path}: stats version {int(z['version'])} is not {STATE_VERSION}")
+            g = z["geometry"]
+            geo = GridGeometry(float(g[0]), float(g[1]), float(g[2]), int(g[3]), int(g[4]))
+            layers = {}
+            for name, (dtype, _fill) in LAYERS.items():
+                arr = z[f"state_{name}"]
+                if arr.shape != geo.shape or arr.dtype != dtype:
+                    raise MapFileError(
+                        f"{path}: layer {name!r} has shape {arr.shape} {arr.dtype}, expected {geo.shape}"
+                    )
+                layers[name] = arr.copy()
+            output = {k: z[f"out_{k}"].copy() for k in ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")}
+            if any(v.shape != geo.shape for v in output.values()):
+                raise MapFileError(f"{path}: an output layer does not match the grid {geo.shape}")
+            t = [int(v) for v in z["timing"]]
+            polygon = z["polygon"].astype(np.float64)
+    except MapFileError:
+        raise
+    except (OSError, KeyError, ValueError, EOFError) as err:
+        raise MapFileError(f"{path}: cannot read the map statistics ({type(err).__name__}: {err})") from err
+    state = MapState(
+        geo,
+        layers,
+        next_tick_ns=None if t[0] < 0 else t[0],
+        next_map_ns=None if t[1] < 0 else t[1],
+        last_scan_ns=None if t[2] < 0 else t[2],
+        scans=t[3],
+        merges=t[4],
+        polygon=polygon,
+    )
+    return state, output

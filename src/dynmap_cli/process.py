@@ -1,0 +1,376 @@
+"""``dynmap process``: read a log, replay it into the dynamic-map core, write the results."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from dynmap_cli import __version__
+from dynmap_cli.bags import open_bag
+from dynmap_cli.config import ProcessConfig, write_config
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.mapper import Mapper, MapperParams
+from dynmap_cli.core.state import MapState
+from dynmap_cli.core.thesis import ThesisEstimator, dynamic_mask
+from dynmap_cli.errors import DynmapError, MapFileError, TopicError
+from dynmap_cli.io.mapfile import LoadedMap, load_map, save_state
+from dynmap_cli.io.outdir import atomic_folder, check_output
+from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
+from dynmap_cli.records import Grid
+from dynmap_cli.replay import PosedScan, Replay
+
+NS = 1_000_000_000
+DEFAULT_RESOLUTION = 0.05
+
+
+@dataclass
+class ProcessResult:
+    """What a run produced (also written as ``report.json``)."""
+
+    out: Path
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def resample_nearest(arr: NDArray[Any], src: GridGeometry, dst_res: float) -> tuple[NDArray[Any], GridGeometry]:
+    """Nearest-neighbour resampling of a layer to another resolution (same extent)."""
+    w = max(1, round(src.width * src.resolution / dst_res))
+    h = max(1, round(src.height * src.resolution / dst_res))
+    geo = GridGeometry(dst_res, src.x0, src.y0, w, h)
+    ix = np.floor((np.arange(w) + 0.5) * dst_res / src.resolution).astype(np.int64)
+    iy = np.floor((np.arange(h) + 0.5) * dst_res / src.resolution).astype(np.int64)
+    ix = np.clip(ix, 0, src.width - 1)
+    iy = np.clip(iy, 0, src.height - 1)
+    return arr[np.ix_(iy, ix)], geo
+
+
+def state_from_import(loaded: LoadedMap, resolution: float | None, *, resample: bool) -> MapState:
+    """The starting state of a run that imports a map (thesis §5.5.3)."""
+    if loaded.state is not None:
+        state = loaded.state
+    else:
+        state = MapState.empty(loaded.geometry)
+        state.layers["data"] = loaded.data.copy()
+        state.layers["dynamic"] = loaded.dynamic.copy()
+        if loaded.dynamic_trend is not None:
+            state.layers["dynamic_trend"] = loaded.dynamic_trend.copy()
+        if loaded.dynamic_time is not None:
+            state.layers["dynamic_time"] = loaded.dynamic_time.copy()
+    if abs(loaded.origin_yaw) > 1e-9:
+        raise MapFileError(
+            f"{loaded.path}: maps with a rotated origin (yaw {loaded.origin_yaw}) cannot be imported; "
+            "rotate the map or give its pose with --initial-pose"
+        )
+    if resolution is not None and not math.isclose(resolution, state.geometry.resolution, rel_tol=1e-9):
+        if not resample:
+            raise MapFileError(
+                f"{loaded.path}: resolution {state.geometry.resolution} differs from --resolution {resolution}; "
+                "use --resample to resample the imported map (nearest neighbour)"
+            )
+        src = state.geometry
+        layers = {}
+        geo = src
+        for name, arr in state.layers.items():
+            layers[name], geo = resample_nearest(arr, src, resolution)
+        fresh = MapState(geo, layers, merges=state.merges)
+        fresh.layers["visits"][:] = 0
+        fresh.layers["hits"][:] = 0
+        fresh.layers["laser_prev"][:] = -1
+        state = fresh
+    return state
+
+
+def regrid(grid: Grid, geo: GridGeometry) -> NDArray[np.int8]:
+    """An OccupancyGrid message on this grid's cells (nearest cell centre), -1 outside it."""
+    out = np.full(geo.shape, -1, np.int8)
+    c, s = math.cos(grid.origin.yaw), math.sin(grid.origin.yaw)
+    corners_u = np.array([0.0, grid.width, 0.0, grid.width]) * grid.resolution
+    corners_v = np.array([0.0, 0.0, grid.height, grid.height]) * grid.resolution
+    wx = grid.origin.x + c * corners_u - s * corners_v
+    wy = grid.origin.y + s * corners_u + c * corners_v
+    ix0 = max(0, math.floor((wx.min() - geo.x0) / geo.resolution))
+    ix1 = min(geo.width, math.ceil((wx.max() - geo.x0) / geo.resolution))
+    iy0 = max(0, math.floor((wy.min() - geo.y0) / geo.resolution))
+    iy1 = min(geo.height, math.ceil((wy.max() - geo.y0) / geo.resolution))
+    if ix1 <= ix0 or iy1 <= iy0:
+        return out
+    xs = geo.x0 + (np.arange(ix0, ix1) + 0.5) * geo.resolution - grid.origin.x
+    ys = geo.y0 + (np.arange(iy0, iy1) + 0.5) * geo.resolution - grid.origin.y
+    gx, gy = np.meshgrid(xs, ys)
+    u = (c * gx + s * gy) / grid.resolution
+    v = (-s * gx + c * gy) / grid.resolution
+    iu = np.floor(u).astype(np.int64)
+    iv = np.floor(v).astype(np.int64)
+    inside = (iu >= 0) & (iu < grid.width) & (iv >= 0) & (iv < grid.height)
+    data = grid.data.reshape(grid.height, grid.width)
+    window = np.full(iu.shape, -1, np.int8)
+    window[inside] = data[iv[inside], iu[inside]]
+    window[(window < -1) | (window > 100)] = -1
+    out[iy0:iy1, ix0:ix1] = window
+    return out
+
+
+def _grid_bounds(grid: Grid) -> tuple[float, float, float, float]:
+    c, s = math.cos(grid.origin.yaw), math.sin(grid.origin.yaw)
+    u = np.array([0.0, grid.width, 0.0, grid.width]) * grid.resolution
+    v = np.array([0.0, 0.0, grid.height, grid.height]) * grid.resolution
+    wx = grid.origin.x + c * u - s * v
+    wy = grid.origin.y + s * u + c * v
+    return float(wx.min()), float(wy.min()), float(wx.max()), float(wy.max())
+
+
+def process(
+    inputs: Sequence[str | Path],
+    out: str | Path,
+    cfg: ProcessConfig,
+    *,
+    import_map: str | Path | None = None,
+    overwrite: bool = False,
+) -> ProcessResult:
+    """Process one log (or several ROS 1 bags read as one) into ``out``.
+
+    Raises:
+        DynmapError: bad input, a missing topic, an import that does not fit, an output that cannot be written.
+    """
+    started = time.perf_counter()
+    out = Path(out)
+    check_output(out, overwrite=overwrite)
+    loaded = load_map(import_map) if import_map is not None else None
+    state = state_from_import(loaded, cfg.resolution, resample=cfg.resample) if loaded is not None else None
+    res = state.geometry.resolution if state is not None else (cfg.resolution or DEFAULT_RESOLUTION)
+    t = cfg.thesis
+    params = MapperParams(
+        resolution=res,
+        max_urange=cfg.max_urange,
+        map_update_interval_ns=round(cfg.map_update_interval * NS),
+        time_period_ms=t.time_period,
+        extent=cfg.extent if state is None else None,
+        max_cells=cfg.max_cells,
+        own_slam_map=cfg.map_topic is None,
+    )
+    mapper = Mapper(params, ThesisEstimator(t), state)
+    grid_skips: Counter[str] = Counter()
+    with open_bag(inputs, scan_topic=cfg.scan_topic, odom_topic=cfg.odom_topic, map_topic=cfg.map_topic) as bag:
+        sel = bag.selection()
+        if sel.problems:
+            raise TopicError(sel.problems[0])
+        log_start = None
+        topics_info = {ti.name: ti for ti in bag.topics}
+        replay = Replay(
+            fixed_frame=cfg.fixed_frame,
+            tf_tolerance_ns=round(cfg.tf_tolerance * NS),
+            laser_offset=cfg.laser_offset,
+            clock=cfg.clock,
+            start_ns=None,
+            end_ns=None,
+            initial_pose=cfg.initial_pose,
+        )
+        records = bag.records()
+        first = next(records, None)
+        if first is None:
+            raise DynmapError(f"{bag.display}: the log has no messages on the topics used")
+        log_start = first.header_stamp if cfg.clock == "header" else first.stamp
+        if cfg.start is not None:
+            replay.start_ns = log_start + round(cfg.start * NS)
+        if cfg.end is not None:
+            replay.end_ns = log_start + round(cfg.end * NS)
+
+        def stream() -> Any:
+            yield first
+            yield from records
+
+        for item in replay.feed(stream()):
+            if isinstance(item, PosedScan):
+                s = item.scan
+                mapper.add_scan(
+                    item.stamp, (item.pose[0], item.pose[1]), item.beam_angles(), s.ranges, s.range_min, s.range_max
+                )
+            else:
+                stamp, grid = item
+                if grid.data.size != grid.width * grid.height:
+                    grid_skips["data length differs from width x height"] += 1
+                    continue
+                if not grid.resolution > 0:
+                    grid_skips["resolution not positive"] += 1
+                    continue
+                geo = mapper.ensure_bounds(_grid_bounds(grid))
+                mapper.add_slam_map(stamp, regrid(grid, geo))
+        stats = replay.stats
+        if mapper.state is None or mapper.state.scans == 0:
+            reasons = "; ".join(f"{n} {why}" for why, n in stats.skipped.most_common()) or "no scans in the log"
+            raise DynmapError(f"{bag.display}: no scan could be used ({reasons})")
+        end_ns = stats.last_ns if replay.end_ns is None else min(stats.last_ns or 0, replay.end_ns)
+        result = mapper.result(end_ns)
+        fmt, storage, paths = bag.format, bag.storage, [str(p) for p in bag.paths]
+        scan_total = topics_info[sel.scan].count if sel.scan else None
+    wall = time.perf_counter() - started
+    report = _report(
+        cfg, paths, fmt, storage, sel, replay, mapper, result, scan_total, grid_skips, loaded, log_start, end_ns, wall
+    )
+    extra = {
+        "dynamic_estimator": "thesis",
+        "dynamic_remove_time": t.dynamic_remove_time,
+        "stats": "map.stats.npz",
+    }
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        o = result.layers
+        arrays = dynamic_arrays(
+            o["dynamic"],
+            o["dynamic_trend"],
+            o["dynamic_time"],
+            with_trend=cfg.trend,
+            with_time=cfg.time,
+        )
+        files = write_colour_map(
+            tmp,
+            result.geometry,
+            o["data"],
+            arrays,
+            dynamic_time_max=t.dynamic_time_max,
+            remove_time=t.dynamic_remove_time,
+            extra=extra,
+        )
+        save_state(
+            tmp / "map.stats.npz", mapper.state, result, {"dynmap_version": __version__, "parameters": cfg.as_dict()}
+        )
+        write_config(cfg, tmp / "config.yaml")
+        files += ["map.stats.npz", "config.yaml", "report.json", "report.md"]
+        report["outputs"] = files
+        (tmp / "report.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        (tmp / "report.md").write_text(report_markdown(report), encoding="utf-8")
+    return ProcessResult(out, report)
+
+
+def _report(
+    cfg: ProcessConfig,
+    paths: list[str],
+    fmt: str,
+    storage: str,
+    sel: Any,
+    replay: Replay,
+    mapper: Mapper,
+    result: MapState,
+    scan_total: int | None,
+    grid_skips: Counter[str],
+    loaded: LoadedMap | None,
+    log_start: int | None,
+    end_ns: int | None,
+    wall: float,
+) -> dict[str, Any]:
+    st = replay.stats
+    geo = result.geometry
+    data = result.layers["data"]
+    dyn = dynamic_mask(result.layers["dynamic"], cfg.thesis.dynamic_remove_time)
+    first = st.first_ns if replay.start_ns is None else max(st.first_ns or 0, replay.start_ns)
+    duration = ((end_ns or 0) - (first or 0)) / NS if first is not None and end_ns is not None else 0.0
+    used = st.scans_used
+    return {
+        "dynmap_version": __version__,
+        "command": "process",
+        "inputs": paths,
+        "format": fmt,
+        "storage": storage,
+        "topics": {"scan": sel.scan, "odom": sel.odom, "tf": list(sel.tf), "map": sel.map},
+        "fixed_frame": replay.fixed_frame,
+        "pose_source": replay.source,
+        "messages": dict(st.records),
+        "scans": {
+            "in_log": scan_total,
+            "used": used,
+            "skipped": dict(st.skipped),
+            "skipped_total": sum(st.skipped.values()),
+        },
+        "beams": mapper.beam_stats.as_dict(),
+        "maps": {"used": mapper.external_maps, "skipped": dict(grid_skips), "merges": result.merges},
+        "tf_problems": dict(replay.tf.conflicts),
+        "time": {
+            "log_start": None if log_start is None else log_start / NS,
+            "processed_from": None if first is None else first / NS,
+            "processed_to": None if end_ns is None else end_ns / NS,
+            "duration_s": duration,
+        },
+        "map": {
+            "width": geo.width,
+            "height": geo.height,
+            "resolution": geo.resolution,
+            "origin": [geo.x0, geo.y0, 0.0],
+            "cells": geo.cells,
+            "known_cells": int((data >= 0).sum()),
+            "occupied_cells": int((data >= 65).sum()),
+            "dynamic_cells": int(dyn.sum()),
+            "dynamic_area_m2": float(dyn.sum() * geo.resolution**2),
+            "events": int(result.layers["events"].sum()),
+        },
+        "import": None
+        if loaded is None
+        else {"path": str(loaded.path), "encoding": loaded.encoding, "with_stats": loaded.state is not None},
+        "estimator": "thesis",
+        "parameters": cfg.as_dict(),
+        "timing": {
+            "wall_s": round(wall, 3),
+            "scans_per_s": round(used / wall, 1) if wall > 0 else None,
+            "realtime_factor": round(duration / wall, 1) if wall > 0 else None,
+        },
+    }
+
+
+def report_markdown(r: dict[str, Any]) -> str:
+    """``report.md``: the same numbers for people."""
+    m, s, t = r["map"], r["scans"], r["timing"]
+    lines = [
+        "# dynmap process report",
+        "",
+        f"- input: {', '.join(r['inputs'])} ({r['format']}, {r['storage']})",
+        f"- topics: scan `{r['topics']['scan']}`, odometry `{r['topics']['odom']}`, "
+        f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map `{r['topics']['map']}`",
+        f"- fixed frame: `{r['fixed_frame']}`, poses from: {r['pose_source']}",
+        f"- processed: {r['time']['duration_s']:.1f} s of log",
+        f"- estimator: {r['estimator']}",
+        "",
+        "## Scans",
+        "",
+        f"- in the log: {s['in_log']}, used: {s['used']}, skipped: {s['skipped_total']}",
+    ]
+    lines += [f"  - {n} {why}" for why, n in sorted(s["skipped"].items(), key=lambda kv: -kv[1])]
+    b = r["beams"]
+    lines += [
+        f"- beams: {b['beams']}, with a hit: {b['hits']}, NaN: {b['nan']}, inf: {b['inf']}, "
+        f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}",
+        f"- messages read: {', '.join(f'{k} {v}' for k, v in sorted(r['messages'].items()))}",
+    ]
+    if r["tf_problems"]:
+        lines += ["- TF problems (transforms ignored):"] + [f"  - {n} x {why}" for why, n in r["tf_problems"].items()]
+    if r["maps"]["skipped"]:
+        lines += ["- map messages skipped:"] + [f"  - {n} {why}" for why, n in r["maps"]["skipped"].items()]
+    lines += [
+        "",
+        "## Map",
+        "",
+        f"- {m['width']} x {m['height']} cells at {m['resolution']} m, "
+        f"origin ({m['origin'][0]:.2f}, {m['origin'][1]:.2f})",
+        f"- known cells: {m['known_cells']}, occupied (>= 65): {m['occupied_cells']}",
+        f"- dynamic cells: {m['dynamic_cells']} ({m['dynamic_area_m2']:.2f} m²), change events: {m['events']}",
+        f"- slam-map merges: {r['maps']['merges']}",
+        "",
+        "## Timing",
+        "",
+        f"- wall time {t['wall_s']} s, {t['scans_per_s']} scans/s, {t['realtime_factor']}x real time",
+        "",
+        "## Parameters",
+        "",
+        "```yaml",
+    ]
+    lines += [yaml.safe_dump(r["parameters"], sort_keys=True).rstrip(), "```", ""]
+    return "\n".join(lines)
+
+
+__all__ = ["ProcessResult", "process", "regrid", "report_markdown"]
