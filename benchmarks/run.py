@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
+import math
 import os
 import platform
 import resource
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -122,10 +126,79 @@ def bench_reader() -> list[str]:
     return rows
 
 
+PROCESS_SECONDS = 600.0
+
+
+def process_log() -> Path:
+    """The thesis configuration: 10 min, 541 beams over 270 deg at 50 Hz, odometry and TF at 50 Hz."""
+    CACHE.mkdir(exist_ok=True)
+    path = CACHE / "thesis-10min-541x50Hz.bag"
+    if not path.exists():
+        sc = make_scenario("drive", duration=PROCESS_SECONDS, scan_rate=RATE, beams=BEAMS)
+        tmp = path.with_name(path.name + ".tmp")
+        write_log(emit(sc), tmp, "ros1", epoch_ns=EPOCH_NS)
+        tmp.rename(path)
+    return path
+
+
+def bench_process() -> list[str]:
+    """``dynmap process`` in its own process: wall time, real-time factor, peak RSS."""
+    path = process_log()
+    out = CACHE / "process-out"
+    cmd = [
+        sys.executable,
+        "-m",
+        "dynmap_cli.cli",
+        "-q",
+        "process",
+        str(path),
+        "-o",
+        str(out),
+        "--overwrite",
+        "--resolution",
+        "0.02",
+        "--max-urange",
+        "5",
+    ]
+    subprocess.run([*cmd[:4], "--help"], check=True, capture_output=True)  # warm the import and numba caches
+    best = math.inf
+    rss = 0.0
+    for _ in range(2):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        best = min(best, time.perf_counter() - t0)
+        rss = max(rss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before) / 1024
+    report = json.loads((out / "report.json").read_text())
+    t_read, n_msg = best_of(1, lambda: plain_rosbags(path))
+    m = report["map"]
+    rows = [
+        "## `dynmap process`: the thesis configuration",
+        "",
+        f"Log: {PROCESS_SECONDS / 60:.0f} minutes of a LMS100-like laser ({BEAMS} beams over 270 degrees, "
+        f"{RATE:.0f} Hz), odometry and TF at 50 Hz, a robot driving a loop through a 20 x 20 m world with "
+        "two doors, two walking people and a crate (simulated `drive` scenario, ROS 1 bag, "
+        f"{path.stat().st_size / 1e6:.0f} MB). Processed with `--resolution 0.02 --max-urange 5` "
+        "(thesis estimator), in its own process.",
+        "",
+        "| scans | map cells | wall s | real-time factor | peak RSS MB | rosbags read+deserialise s | wall / rosbags |",
+        "|---|---|---|---|---|---|---|",
+        f"| {report['scans']['used']} | {m['width']} x {m['height']} | {best:.1f} | "
+        f"{report['time']['duration_s'] / best:.0f}x | {rss:.0f} | {t_read:.1f} ({n_msg} messages) | "
+        f"{best / t_read:.1f} |",
+        "",
+        "Targets: at least 20x real time (aim 100x), peak RSS under 1 GB, one process on this machine.",
+        "",
+    ]
+    print(rows[-4], flush=True)
+    return rows
+
+
 def main() -> None:
     """Run every benchmark and write the Markdown report."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--output", type=Path, default=Path("docs/benchmarks.md"))
+    parser.add_argument("--only", choices=["reader", "process"], default=None, help="Run one benchmark.")
     args = parser.parse_args()
     started = time.perf_counter()
     lines = [
@@ -138,7 +211,10 @@ def main() -> None:
         f"- machine: {machine()}",
         "",
     ]
-    lines += bench_reader()
+    if args.only in (None, "reader"):
+        lines += bench_reader()
+    if args.only in (None, "process"):
+        lines += bench_process()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     lines += [f"Whole benchmark run: {time.perf_counter() - started:.0f} s, peak RSS {peak:.0f} MB.", ""]
     args.output.write_text("\n".join(lines), encoding="utf-8")

@@ -24,3 +24,18 @@ def shared_files(*parts: str, pattern: str = "*") -> list[Path]:
     """Files below a shared folder, for parametrising (empty when absent)."""
     folder = DATA.joinpath(*parts)
     return sorted(p for p in folder.rglob(pattern) if p.is_file()) if folder.exists() else []
+
+
+@pytest.fixture(scope="session")
+def processed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Each sample processed once with default parameters (``--trend --time``)."""
+    from dynmap_cli.config import build_config
+    from dynmap_cli.process import process
+
+    root = tmp_path_factory.mktemp("processed")
+    out = {}
+    for name in ("box_removed.bag", "box_placed", "walking", "doors.mcap"):
+        target = root / name.split(".")[0]
+        process([SAMPLES / name], target, build_config(trend=True, time=True))
+        out[name.split(".")[0]] = target
+    return out

@@ -8,29 +8,36 @@ from numpy.typing import NDArray
 
 
 @numba.njit(cache=True, nogil=True)
-def _pass_columns(dyn: NDArray[np.uint32], known: NDArray[np.bool_], k: int, limit: int) -> NDArray[np.uint32]:
-    """One vertical pass: read ``dyn``, return a new array (the rule does not see its own writes)."""
+def _fill(
+    dyn: NDArray[np.uint32], known: NDArray[np.bool_], out: NDArray[np.uint32], k: int, limit: int, axis: int
+) -> None:
+    """One pass along ``axis`` (0: columns, 1: rows), reading ``dyn`` and writing ``out``."""
     h, w = dyn.shape
-    out = dyn.copy()
-    for x in range(w):
-        prev = -1  # row of the last dynamic cell below the current row, -1 none
-        for y in range(h):
+    lines = w if axis == 0 else h
+    length = h if axis == 0 else w
+    for line in range(lines):
+        prev = -1  # position of the last dynamic cell on this line, -1 none
+        for pos in range(length):
+            y, x = (pos, line) if axis == 0 else (line, pos)
             v = dyn[y, x]
             if 0 < v <= limit:
-                if prev >= 0 and y - prev > 1 and y - prev <= 2 * k:
-                    # is there a known non-dynamic cell between with both within k?
+                if prev >= 0 and 1 < pos - prev <= 2 * k:
+                    # a known non-dynamic cell between with both ends within k?
                     ok = False
-                    for r in range(max(prev + 1, y - k), min(y, prev + k + 1)):
-                        if known[r, x]:
+                    for r in range(max(prev + 1, pos - k), min(pos, prev + k + 1)):
+                        ry, rx = (r, line) if axis == 0 else (line, r)
+                        if known[ry, rx]:
                             ok = True
                             break
                     if ok:
-                        fill = (np.uint64(dyn[prev, x]) + np.uint64(v)) // np.uint64(2)
-                        for r in range(prev + 1, y):
-                            if known[r, x] and not (0 < dyn[r, x] <= limit):
-                                out[r, x] = np.uint32(fill)
-                prev = y
-    return out
+                        py, px = (prev, line) if axis == 0 else (line, prev)
+                        fill = np.uint32((np.uint64(dyn[py, px]) + np.uint64(v)) // np.uint64(2))
+                        for r in range(prev + 1, pos):
+                            ry, rx = (r, line) if axis == 0 else (line, r)
+                            u = dyn[ry, rx]
+                            if known[ry, rx] and not (0 < u <= limit):
+                                out[ry, rx] = fill
+                prev = pos
 
 
 def dilate(dynamic: NDArray[np.uint32], known: NDArray[np.bool_], dilate_size: int, limit: int) -> NDArray[np.uint32]:
@@ -55,6 +62,10 @@ def dilate(dynamic: NDArray[np.uint32], known: NDArray[np.bool_], dilate_size: i
     k = dilate_size // 2
     if k < 1:
         return dynamic.copy()
-    vertical = _pass_columns(np.ascontiguousarray(dynamic), np.ascontiguousarray(known), k, limit)
-    horizontal = _pass_columns(np.ascontiguousarray(vertical.T), np.ascontiguousarray(known.T), k, limit)
-    return np.ascontiguousarray(horizontal.T)
+    src = np.ascontiguousarray(dynamic)
+    known = np.ascontiguousarray(known)
+    vertical = src.copy()
+    _fill(src, known, vertical, k, limit, 0)
+    out = vertical.copy()
+    _fill(vertical, known, out, k, limit, 1)
+    return out

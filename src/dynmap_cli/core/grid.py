@@ -69,8 +69,9 @@ class GridGeometry:
         return x, y
 
     def contains(self, x0: float, y0: float, x1: float, y1: float) -> bool:
-        """Whether the box lies inside the grid."""
-        return x0 >= self.x0 and y0 >= self.y0 and x1 <= self.x1 and y1 <= self.y1
+        """Whether the box lies inside the grid (to within 1e-9 m)."""
+        eps = 1e-9
+        return x0 >= self.x0 - eps and y0 >= self.y0 - eps and x1 <= self.x1 + eps and y1 <= self.y1 + eps
 
     @staticmethod
     def around(resolution: float, x0: float, y0: float, x1: float, y1: float, *, max_cells: int) -> GridGeometry:

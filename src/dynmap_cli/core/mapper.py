@@ -14,9 +14,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.raycast import fill_polygon, polygon_free, trace_capacity, trace_scan
+from dynmap_cli.core.raycast import clear_scan, counting_map, fill_polygon, polygon_spans, scan_update
 from dynmap_cli.core.state import MapState
-from dynmap_cli.core.thesis import Estimator, round_half_up
+from dynmap_cli.core.thesis import Estimator, LaserScanMaps
 
 NS_PER_MS = 1_000_000
 
@@ -59,12 +59,11 @@ class Mapper:
     state: MapState | None = None
     beam_stats: BeamStats = field(default_factory=BeamStats)
     external_maps: int = 0
-    _mark: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
-    _stamp: int = 0
-    _free_buf: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
-    _hit_buf: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
-    _prev_cells: NDArray[np.int64] | None = None
-    _prev_cells_geo: GridGeometry | None = None
+    _scratch: NDArray[np.int8] = field(default_factory=lambda: np.zeros(0, np.int8))
+    _scratch_written: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
+    _prev_written: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
+    _prev_hits: NDArray[np.int64] | None = None
+    _prev_geo: GridGeometry | None = None
 
     # -- grid ---------------------------------------------------------------------------------
     def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:
@@ -87,9 +86,6 @@ class Mapper:
         elif p.extent is None and not self.state.geometry.contains(x0, y0, x1, y1):
             geo, dx, dy = self.state.geometry.union(x0, y0, x1, y1, max_cells=p.max_cells)
             self.state.grow(geo, dx, dy)
-        if self._mark.size != self.state.geometry.cells:
-            self._mark = np.zeros(self.state.geometry.cells, np.int64)
-            self._stamp = 0
         return self.state
 
     # -- time ---------------------------------------------------------------------------------
@@ -125,10 +121,9 @@ class Mapper:
     @staticmethod
     def slam_map(state: MapState) -> NDArray[np.int8]:
         """The counting map as an occupancy grid: round(100 * hits / visits), -1 where never observed."""
-        v = state.layers["visits"]
-        b = state.layers["hits"]
-        p = round_half_up(100.0 * b.astype(np.float64) / np.maximum(v, 1))
-        return np.where(v > 0, p, -1).astype(np.int8)
+        out = np.empty(state.geometry.shape, np.int8)
+        counting_map(state.layers["visits"].reshape(-1), state.layers["hits"].reshape(-1), out.reshape(-1))
+        return out
 
     # -- input --------------------------------------------------------------------------------
     def add_scan(
@@ -164,37 +159,40 @@ class Mapper:
         state = self._ensure(x0, y0, x1, y1)
         self._advance(state, t_ns)
         geo = state.geometry
-        gx, gy = (ox - geo.x0) / geo.resolution, (oy - geo.y0) / geo.resolution
-        gex, gey = (ex - geo.x0) / geo.resolution, (ey - geo.y0) / geo.resolution
-        px = np.concatenate([[gx], gex])
-        py = np.concatenate([[gy], gey])
-        area_cells = (px.max() - px.min() + 2) * (py.max() - py.min() + 2)
-        need = trace_capacity(r.size, limit / geo.resolution + 2) + int(area_cells)
-        if self._free_buf.size < need:
-            self._free_buf = np.empty(need, np.int64)
-        if self._hit_buf.size < r.size:
-            self._hit_buf = np.empty(max(r.size, 1), np.int64)
-        self._stamp += 2
-        nfree, nhit = trace_scan(
-            gx, gy, gex, gey, hit, geo.width, geo.height, self._mark, self._stamp, self._free_buf, self._hit_buf
-        )
-        if px.size >= 3:
-            nfree = polygon_free(px, py, geo.width, geo.height, self._mark, self._stamp, self._free_buf, nfree)
-        free = self._free_buf[:nfree].copy()
-        hits = self._hit_buf[:nhit].copy()
-        vis = state.layers["visits"].reshape(-1)
-        vis[free] += 1
-        vis[hits] += 1
-        state.layers["hits"].reshape(-1)[hits] += 1
-        self.estimator.on_scan(state, free, hits, t_ns)
+        px = (np.concatenate([[ox], ex]) - geo.x0) / geo.resolution
+        py = (np.concatenate([[oy], ey]) - geo.y0) / geo.resolution
+        spans = polygon_spans(px, py, geo.width, geo.height)
         prev = state.layers["laser_prev"].reshape(-1)
-        if self._prev_cells is None or self._prev_cells_geo != geo:
-            self._prev_cells = np.flatnonzero(prev >= 0)
-        prev[self._prev_cells] = -1
-        prev[free] = 0
-        prev[hits] = 1
-        self._prev_cells = np.concatenate([free, hits])
-        self._prev_cells_geo = geo
+        if self._prev_geo != geo:  # first scan, a resumed state, or a grown grid
+            self._scratch = np.full(geo.cells, -1, np.int8)
+            self._scratch_written = None
+            self._prev_hits = None
+        elif self._scratch_written is None:
+            self._scratch.fill(-1)
+        else:
+            clear_scan(*self._scratch_written, geo.width, self._scratch)
+        cur = self._scratch
+        cur_hits = scan_update(
+            spans,
+            px[1:][hit],
+            py[1:][hit],
+            geo.width,
+            geo.height,
+            cur,
+            state.layers["visits"].reshape(-1),
+            state.layers["hits"].reshape(-1),
+        )
+        if self._prev_hits is None:
+            self._prev_hits = np.flatnonzero(prev == 1)
+            self._prev_written = None
+        self.estimator.on_scan(state, LaserScanMaps(prev, cur, self._prev_hits, cur_hits), t_ns)
+        # the new map becomes laser_prev; the old buffer is cleared before its next use
+        state.layers["laser_prev"] = cur.reshape(geo.shape)
+        self._scratch = prev
+        self._scratch_written = self._prev_written
+        self._prev_written = (spans, cur_hits)
+        self._prev_hits = cur_hits
+        self._prev_geo = geo
         state.polygon = np.vstack([np.concatenate([[ox], ex]), np.concatenate([[oy], ey])])
         state.last_scan_ns = t_ns
         state.scans += 1

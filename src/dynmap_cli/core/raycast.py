@@ -1,8 +1,10 @@
 """Per-scan tri-state laser maps and update areas (spec §2), as small numba kernels.
 
 Coordinates here are *grid units*: ``(x - x0) / resolution``, so cell ``(ix, iy)``
-covers ``[ix, ix + 1) x [iy, iy + 1)``.  Every kernel has a plain numpy/Python
-reference in :mod:`tests` that it is tested against.
+covers ``[ix, ix + 1) x [iy, iy + 1)``.  A scan observes the cells whose centre
+lies inside its update area (the polygon of the sensor origin and the beam end
+points); its hit cells are the end cells of valid beams; every other observed
+cell is free.  Each kernel is tested against a plain reference in ``tests``.
 """
 
 from __future__ import annotations
@@ -15,124 +17,25 @@ from numpy.typing import NDArray
 
 
 @numba.njit(cache=True, nogil=True)
-def trace_scan(
-    gx: float,
-    gy: float,
-    ex: NDArray[np.float64],
-    ey: NDArray[np.float64],
-    is_hit: NDArray[np.bool_],
-    width: int,
-    height: int,
-    mark: NDArray[np.int64],
-    stamp: int,
-    free_out: NDArray[np.int64],
-    hit_out: NDArray[np.int64],
-) -> tuple[int, int]:
-    """Cells a scan saw free and hit, each cell once (a hit wins over free).
-
-    Args:
-        gx: sensor origin x, grid units.
-        gy: sensor origin y, grid units.
-        ex: beam end x (the hit, or the range limit for beams without a hit), grid units.
-        ey: beam end y.
-        is_hit: whether a beam's end cell is a hit.
-        width: grid width (cells outside the grid are never written).
-        height: grid height.
-        mark: int64 (H*W,) scratch, values below ``stamp`` for cells not yet seen by this scan.
-        stamp: even number larger than every value in ``mark`` (``stamp + 1`` marks hits).
-        free_out: output, flat indices of free cells (large enough: see :func:`trace_capacity`).
-        hit_out: output, flat indices of hit cells (at least ``len(ex)``).
-
-    Returns:
-        (number of free cells, number of hit cells) written to the outputs.
-    """
-    n = ex.shape[0]
-    nhit = 0
-    for b in range(n):
-        if is_hit[b]:
-            cx = int(math.floor(ex[b]))
-            cy = int(math.floor(ey[b]))
-            if 0 <= cx < width and 0 <= cy < height:
-                c = cy * width + cx
-                if mark[c] != stamp + 1:
-                    mark[c] = stamp + 1
-                    hit_out[nhit] = c
-                    nhit += 1
-    nfree = 0
-    for b in range(n):
-        x = gx
-        y = gy
-        cx = int(math.floor(x))
-        cy = int(math.floor(y))
-        tx = int(math.floor(ex[b]))
-        ty = int(math.floor(ey[b]))
-        dx = ex[b] - x
-        dy = ey[b] - y
-        if dx > 0:
-            step_x = 1
-            t_max_x = (cx + 1 - x) / dx
-            t_dx = 1.0 / dx
-        elif dx < 0:
-            step_x = -1
-            t_max_x = (x - cx) / -dx
-            t_dx = -1.0 / dx
-        else:
-            step_x = 0
-            t_max_x = math.inf
-            t_dx = math.inf
-        if dy > 0:
-            step_y = 1
-            t_max_y = (cy + 1 - y) / dy
-            t_dy = 1.0 / dy
-        elif dy < 0:
-            step_y = -1
-            t_max_y = (y - cy) / -dy
-            t_dy = -1.0 / dy
-        else:
-            step_y = 0
-            t_max_y = math.inf
-            t_dy = math.inf
-        steps = abs(tx - cx) + abs(ty - cy) + 1
-        for _ in range(steps):
-            at_end = cx == tx and cy == ty
-            if at_end and is_hit[b]:
-                break
-            if 0 <= cx < width and 0 <= cy < height:
-                c = cy * width + cx
-                if mark[c] < stamp:
-                    mark[c] = stamp
-                    free_out[nfree] = c
-                    nfree += 1
-            if at_end:
-                break
-            if t_max_x < t_max_y:
-                cx += step_x
-                t_max_x += t_dx
-            else:
-                cy += step_y
-                t_max_y += t_dy
-    return nfree, nhit
-
-
-def trace_capacity(beams: int, reach_cells: float) -> int:
-    """Room ``free_out`` needs for ``beams`` beams of at most ``reach_cells`` cells."""
-    return beams * (2 * int(math.ceil(reach_cells)) + 4)
-
-
-@numba.njit(cache=True, nogil=True)
-def fill_polygon(px: NDArray[np.float64], py: NDArray[np.float64], width: int, height: int) -> NDArray[np.int64]:
-    """Flat indices of the cells whose centre lies inside a polygon (even-odd rule).
+def polygon_spans(px: NDArray[np.float64], py: NDArray[np.float64], width: int, height: int) -> NDArray[np.int64]:
+    """Row spans of the cells whose centre lies inside a polygon (even-odd rule), clipped to the grid.
 
     Args:
         px: vertex x in grid units (the polygon closes itself).
         py: vertex y in grid units.
-        width: grid width; cells outside the grid are left out.
+        width: grid width.
         height: grid height.
+
+    Returns:
+        int64 (k, 3): row ``iy``, first column, one past the last column.
     """
     n = px.shape[0]
+    if n < 3:
+        return np.zeros((0, 3), np.int64)
     ymin = max(0, int(math.floor(py.min() - 0.5)))
     ymax = min(height - 1, int(math.ceil(py.max() - 0.5)))
-    out = np.empty(max(0, ymax - ymin + 1) * width if ymax >= ymin else 0, dtype=np.int64)
+    rows = max(0, ymax - ymin + 1)
+    out = np.empty((rows * (n // 2 + 1), 3), dtype=np.int64)
     xs = np.empty(n, dtype=np.float64)
     count = 0
     for iy in range(ymin, ymax + 1):
@@ -149,35 +52,105 @@ def fill_polygon(px: NDArray[np.float64], py: NDArray[np.float64], width: int, h
         xs_k = np.sort(xs[:k])
         for m in range(0, k - 1, 2):
             # centre ix + 0.5 inside when xa <= ix + 0.5 < xb (half-open spans)
-            a = int(math.ceil(xs_k[m] - 0.5))
-            b = int(math.ceil(xs_k[m + 1] - 0.5)) - 1
-            a = max(a, 0)
-            b = min(b, width - 1)
-            for ix in range(a, b + 1):
-                out[count] = iy * width + ix
+            a = max(int(math.ceil(xs_k[m] - 0.5)), 0)
+            b = min(int(math.ceil(xs_k[m + 1] - 0.5)), width)
+            if b > a:
+                out[count, 0] = iy
+                out[count, 1] = a
+                out[count, 2] = b
                 count += 1
     return out[:count]
 
 
 @numba.njit(cache=True, nogil=True)
-def polygon_free(
-    px: NDArray[np.float64],
-    py: NDArray[np.float64],
+def spans_to_cells(spans: NDArray[np.int64], width: int) -> NDArray[np.int64]:
+    """Flat indices of the cells of row spans."""
+    total = 0
+    for s in range(spans.shape[0]):
+        total += spans[s, 2] - spans[s, 1]
+    out = np.empty(total, np.int64)
+    k = 0
+    for s in range(spans.shape[0]):
+        base = spans[s, 0] * width
+        for ix in range(spans[s, 1], spans[s, 2]):
+            out[k] = base + ix
+            k += 1
+    return out
+
+
+def fill_polygon(px: NDArray[np.float64], py: NDArray[np.float64], width: int, height: int) -> NDArray[np.int64]:
+    """Flat indices of the cells whose centre lies inside a polygon (grid units), clipped to the grid."""
+    return spans_to_cells(polygon_spans(px, py, width, height), width)
+
+
+@numba.njit(cache=True, nogil=True)
+def scan_update(
+    spans: NDArray[np.int64],
+    hit_x: NDArray[np.float64],
+    hit_y: NDArray[np.float64],
     width: int,
     height: int,
-    mark: NDArray[np.int64],
-    stamp: int,
-    free_out: NDArray[np.int64],
-    nfree: int,
-) -> int:
-    """Add the cells of the update area (centre inside the polygon) not yet seen by this scan to ``free_out``.
+    cur: NDArray[np.int8],
+    visits: NDArray[np.uint32],
+    hits: NDArray[np.uint32],
+) -> NDArray[np.int64]:
+    """Write one scan's tri-state map into ``cur`` and count it; returns its hit cells (each once).
 
-    Same conventions as :func:`trace_scan`; returns the new number of free cells.
+    ``cur`` (flat, H*W) must be -1 everywhere on entry.  Observed cells (the spans
+    and the hit cells) get ``visits += 1``, hit cells ``hits += 1``; ``cur`` becomes
+    0 on free and 1 on hit cells.  Cells outside the grid are never written.
+
+    Args:
+        spans: update-area row spans from :func:`polygon_spans`.
+        hit_x: end points of the beams with a hit, grid units.
+        hit_y: likewise.
+        width: grid width.
+        height: grid height.
+        cur: int8 (H*W,) tri-state output.
+        visits: uint32 (H*W,) counting map.
+        hits: uint32 (H*W,) counting map.
     """
-    cells = fill_polygon(px, py, width, height)
-    for c in cells:
-        if mark[c] < stamp:
-            mark[c] = stamp
-            free_out[nfree] = c
-            nfree += 1
-    return nfree
+    for s in range(spans.shape[0]):
+        base = spans[s, 0] * width
+        for ix in range(spans[s, 1], spans[s, 2]):
+            c = base + ix
+            cur[c] = 0
+            visits[c] += 1
+    out = np.empty(hit_x.shape[0], np.int64)
+    n = 0
+    for b in range(hit_x.shape[0]):
+        cx = int(math.floor(hit_x[b]))
+        cy = int(math.floor(hit_y[b]))
+        if 0 <= cx < width and 0 <= cy < height:
+            c = cy * width + cx
+            if cur[c] == 1:
+                continue
+            if cur[c] == -1:
+                visits[c] += 1
+            cur[c] = 1
+            hits[c] += 1
+            out[n] = c
+            n += 1
+    return out[:n]
+
+
+@numba.njit(cache=True, nogil=True)
+def clear_scan(spans: NDArray[np.int64], hit_cells: NDArray[np.int64], width: int, cur: NDArray[np.int8]) -> None:
+    """Set the cells a scan wrote back to -1 (unobserved)."""
+    for s in range(spans.shape[0]):
+        base = spans[s, 0] * width
+        for ix in range(spans[s, 1], spans[s, 2]):
+            cur[base + ix] = -1
+    for c in hit_cells:
+        cur[c] = -1
+
+
+@numba.njit(cache=True, nogil=True)
+def counting_map(visits: NDArray[np.uint32], hits: NDArray[np.uint32], out: NDArray[np.int8]) -> None:
+    """``out`` = round(100 * hits / visits) (halves up), -1 where never observed; flat arrays."""
+    for i in range(visits.shape[0]):
+        v = visits[i]
+        if v == 0:
+            out[i] = -1
+        else:
+            out[i] = np.int8(int(math.floor(100.0 * hits[i] / v + 0.5)))

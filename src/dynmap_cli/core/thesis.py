@@ -8,8 +8,11 @@ same methods (:class:`Estimator`).
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import Protocol
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -21,13 +24,23 @@ from dynmap_cli.core.state import MapState
 U32_MAX = np.iinfo(np.uint32).max
 
 
+@dataclass(frozen=True)
+class LaserScanMaps:
+    """The tri-state maps of the previous and the new scan (flat, -1 unobserved, 0 free, 1 hit)."""
+
+    prev: NDArray[np.int8]
+    cur: NDArray[np.int8]
+    prev_hits: NDArray[np.int64]
+    cur_hits: NDArray[np.int64]
+
+
 class Estimator(Protocol):
     """What the mapper calls; every method updates ``state`` in place."""
 
     name: str
 
-    def on_scan(self, state: MapState, free: NDArray[np.int64], hit: NDArray[np.int64], stamp_ns: int) -> None:
-        """A scan's tri-state map (flat indices of free and hit cells), before ``laser_prev`` is replaced."""
+    def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
+        """A new scan, already in the counting map; ``state.layers['laser_prev']`` is still the old map."""
         ...
 
     def on_map(self, state: MapState, slam: NDArray[np.int8], stamp_ns: int) -> None:
@@ -55,6 +68,27 @@ def area_ok(known: NDArray[np.bool_], area_size: int) -> NDArray[np.bool_]:
     return np.asarray(near == 0)
 
 
+@numba.njit(cache=True, nogil=True)
+def _area_ok_at(
+    data: NDArray[np.int8], visits: NDArray[np.uint32], cells: NDArray[np.int64], lo: int, hi: int
+) -> NDArray[np.bool_]:
+    h, w = data.shape
+    out = np.empty(cells.shape[0], np.bool_)
+    for k in range(cells.shape[0]):
+        iy = cells[k] // w
+        ix = cells[k] % w
+        ok = iy + lo >= 0 and iy + hi < h and ix + lo >= 0 and ix + hi < w
+        y = iy + lo
+        while ok and y <= iy + hi:
+            for x in range(ix + lo, ix + hi + 1):
+                if data[y, x] < 0 and visits[y, x] == 0:
+                    ok = False
+                    break
+            y += 1
+        out[k] = ok
+    return out
+
+
 def area_ok_at(state: MapState, cells: NDArray[np.int64], area_size: int) -> NDArray[np.bool_]:
     """The area rule at some cells, with "known" = known in D or already observed by a scan.
 
@@ -63,67 +97,93 @@ def area_ok_at(state: MapState, cells: NDArray[np.int64], area_size: int) -> NDA
     very scan that first uncovers the area behind it (a box taken away).  Same
     window as :func:`area_ok`.
     """
-    h, w = state.geometry.shape
-    known = (state.layers["data"] >= 0) | (state.layers["visits"] > 0)
     lo = -(area_size // 2)
     hi = area_size - area_size // 2 - 1
-    iy, ix = np.divmod(cells, w)
-    ok = (iy + lo >= 0) & (iy + hi < h) & (ix + lo >= 0) & (ix + hi < w)
-    for dy in range(lo, hi + 1):
-        yy = np.clip(iy + dy, 0, h - 1)
-        for dx in range(lo, hi + 1):
-            ok &= known[yy, np.clip(ix + dx, 0, w - 1)]
-    return np.asarray(ok)
+    data, visits = state.layers["data"], state.layers["visits"]
+    return _area_ok_at(data, visits, np.ascontiguousarray(cells, dtype=np.int64), lo, hi)
 
 
-_NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 0), (0, 1), (1, -1), (1, 0), (1, 1)]
+@numba.njit(cache=True, nogil=True)
+def _all_free(arr: NDArray[np.int8], c: int, width: int, height: int) -> bool:
+    iy = c // width
+    ix = c % width
+    if iy < 1 or ix < 1 or iy >= height - 1 or ix >= width - 1:
+        return False
+    for y in range(iy - 1, iy + 2):
+        base = y * width
+        for x in range(ix - 1, ix + 2):
+            if arr[base + x] != 0:
+                return False
+    return True
 
 
-def _neighbourhood(idx: NDArray[np.int64], shape: tuple[int, ...]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
-    """Flat indices of each cell's 3x3 neighbourhood, shape (9, n), and which of them lie inside."""
-    h, w = shape
-    iy, ix = np.divmod(idx, w)
-    cells = np.empty((9, idx.size), dtype=np.int64)
-    inside = np.empty((9, idx.size), dtype=bool)
-    for k, (oy, ox) in enumerate(_NEIGHBOURS):
-        ny, nx = iy + oy, ix + ox
-        ok = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
-        cells[k] = np.where(ok, ny * w + nx, 0)
-        inside[k] = ok
-    return cells, inside
-
-
+@numba.njit(cache=True, nogil=True)
 def laser_events(
-    prev: NDArray[np.int8], free: NDArray[np.int64], hit: NDArray[np.int64], free_now: NDArray[np.bool_]
+    prev: NDArray[np.int8],
+    cur: NDArray[np.int8],
+    prev_hits: NDArray[np.int64],
+    cur_hits: NDArray[np.int64],
+    width: int,
+    height: int,
 ) -> NDArray[np.int64]:
     """Flat indices where the laser maps show a change (spec §3.3).
 
     An event at i when i was hit before and now i and its 8 neighbours are free,
     or i and its 8 neighbours were free before and now i is hit.  Cells beyond the
-    grid are not free.
+    grid are not free (a cell on the border never has an event).
 
     Args:
-        prev: int8 (H, W), the previous tri-state map (-1 unobserved, 0 free, 1 hit).
-        free: flat indices free in the new map.
-        hit: flat indices hit in the new map.
-        free_now: bool (H*W,) scratch, all False; it is all False again on return.
+        prev: int8 (H*W,), the previous tri-state map (-1 unobserved, 0 free, 1 hit).
+        cur: int8 (H*W,), the new one.
+        prev_hits: the hit cells of ``prev``, each once.
+        cur_hits: the hit cells of ``cur``, each once.
+        width: grid width.
+        height: grid height.
     """
-    flat_prev = prev.reshape(-1)
-    out = []
-    free_now[free] = True
-    try:
-        was_hit = np.flatnonzero(flat_prev == 1)
-        if was_hit.size and free.size:
-            cells, inside = _neighbourhood(was_hit, prev.shape)
-            gone = np.all(inside & free_now[cells], axis=0)
-            out.append(was_hit[gone])
-    finally:
-        free_now[free] = False
-    if hit.size:
-        cells, inside = _neighbourhood(hit, prev.shape)
-        came = np.all(inside & (flat_prev[cells] == 0), axis=0)
-        out.append(hit[came])
-    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
+    out = np.empty(prev_hits.shape[0] + cur_hits.shape[0], np.int64)
+    n = 0
+    for c in prev_hits:
+        if prev[c] == 1 and _all_free(cur, c, width, height):
+            out[n] = c
+            n += 1
+    for c in cur_hits:
+        if cur[c] == 1 and _all_free(prev, c, width, height):
+            out[n] = c
+            n += 1
+    return out[:n]
+
+
+@numba.njit(cache=True, nogil=True)
+def _merge_kernel(
+    slam: NDArray[np.int8],
+    data: NDArray[np.int8],
+    trend: NDArray[np.int8],
+    hysteresis: int,
+    map_weight: float,
+    new_data: NDArray[np.int8],
+    extremum: NDArray[np.bool_],
+) -> None:
+    """Eq. 5.17 (``trend`` in place), extrema, and the §5.5.4 merge into ``new_data``; flat arrays."""
+    for i in range(slam.shape[0]):
+        s = np.int16(slam[i])
+        d = np.int16(data[i])
+        t = trend[i]
+        if s < 0:
+            nt = np.int8(-1)
+        elif s > d + hysteresis:
+            nt = np.int8(1)
+        elif s < d - hysteresis:
+            nt = np.int8(0)
+        else:
+            nt = t
+        extremum[i] = (t == 0 and nt == 1) or (t == 1 and nt == 0)
+        trend[i] = nt
+        if d >= 0 and s >= 0:
+            new_data[i] = np.int8(int(math.floor(map_weight * d + (1.0 - map_weight) * s + 0.5)))
+        elif s >= 0:
+            new_data[i] = np.int8(s)
+        else:
+            new_data[i] = np.int8(d)
 
 
 class ThesisEstimator:
@@ -133,7 +193,6 @@ class ThesisEstimator:
 
     def __init__(self, params: ThesisParams) -> None:
         self.p = params
-        self._free_now: NDArray[np.bool_] = np.zeros(0, dtype=bool)
 
     def _count_events(self, state: MapState, cells: NDArray[np.int64]) -> None:
         """Area rule, then Eq. 5.18 and the remove rule at the event cells."""
@@ -153,36 +212,32 @@ class ThesisEstimator:
         dtime[cells] = 0
         state.layers["events"].reshape(-1)[cells] += 1
 
-    def on_scan(self, state: MapState, free: NDArray[np.int64], hit: NDArray[np.int64], stamp_ns: int) -> None:
+    def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Laser-map events (``events: laser``); the counting map already includes this scan."""
         if self.p.events != "laser":
             return
-        if self._free_now.size != state.geometry.cells:
-            self._free_now = np.zeros(state.geometry.cells, dtype=bool)
-        prev: NDArray[np.int8] = state.layers["laser_prev"]
-        self._count_events(state, laser_events(prev, free, hit, self._free_now))
+        h, w = state.geometry.shape
+        self._count_events(state, laser_events(scan.prev, scan.cur, scan.prev_hits, scan.cur_hits, w, h))
 
     def on_map(self, state: MapState, slam: NDArray[np.int8], stamp_ns: int) -> None:
         """Trend (Eq. 5.17), extrema events (``events: extrema``), merge (§5.5.4), dilation (§5.5.5)."""
-        d = state.layers["data"]
-        trend = state.layers["dynamic_trend"]
-        s16 = slam.astype(np.int16)
-        d16 = d.astype(np.int16)
-        h = self.p.hysteresis
-        new_trend = np.where(slam < 0, -1, np.where(s16 > d16 + h, 1, np.where(s16 < d16 - h, 0, trend))).astype(
-            np.int8
+        new_data = np.empty(state.geometry.shape, np.int8)
+        extremum = np.empty(state.geometry.shape, np.bool_)
+        _merge_kernel(
+            np.ascontiguousarray(slam).reshape(-1),
+            state.layers["data"].reshape(-1),
+            state.layers["dynamic_trend"].reshape(-1),
+            self.p.hysteresis,
+            self.p.map_weight,
+            new_data.reshape(-1),
+            extremum.reshape(-1),
         )
         if self.p.events == "extrema":
-            extremum = ((trend == 0) & (new_trend == 1)) | ((trend == 1) & (new_trend == 0))
-            self._count_events(state, np.flatnonzero(extremum))
-        state.layers["dynamic_trend"] = new_trend
-        w = self.p.map_weight
-        both = (d >= 0) & (slam >= 0)
-        merged = np.where(slam >= 0, slam, d).astype(np.int8)
-        merged[both] = round_half_up(w * d16[both] + (1.0 - w) * s16[both]).astype(np.int8)
-        state.layers["data"] = merged
-        dyn: NDArray[np.uint32] = state.layers["dynamic"]
-        state.layers["dynamic"] = dilate(dyn, merged >= 0, self.p.dilate_size, self.p.dynamic_remove_time)
+            self._count_events(state, np.flatnonzero(extremum))  # area rule on D before the merge
+        state.layers["data"] = new_data
+        state.layers["dynamic"] = dilate(
+            state.layers["dynamic"], new_data >= 0, self.p.dilate_size, self.p.dynamic_remove_time
+        )
         state.merges += 1
 
     def on_tick(self, state: MapState, area: NDArray[np.int64], period_ms: int) -> None:

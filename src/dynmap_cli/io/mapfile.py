@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,7 +63,12 @@ def read_map_yaml(path: Path) -> tuple[dict[str, Any], dict[str, NDArray[np.int6
         m = _ARRAY_LINE.match(line)
         if m:
             key, body = m.group(1), m.group(2).strip()
-            values = np.fromstring(body, dtype=np.int64, sep=",") if body else np.zeros(0, np.int64)
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error")
+                    values = np.fromstring(body, dtype=np.int64, sep=",") if body else np.zeros(0, np.int64)
+            except (ValueError, DeprecationWarning) as err:
+                raise MapFileError(f"{path}: {key!r} holds values that are not integers") from err
             if body and values.size != body.count(",") + 1:
                 raise MapFileError(f"{path}: {key!r} holds values that are not integers")
             arrays[key] = values

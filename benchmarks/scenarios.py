@@ -1,0 +1,183 @@
+"""``make figures``: process the samples and real logs, measure against ground truth, write docs.
+
+Writes ``docs/scenarios.md`` and the pictures in ``docs/images/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from dynmap_cli.config import build_config
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.process import process
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "sample_bags"
+DATA = (ROOT / ".." / "shared" / "data").resolve()
+REMOVE = 86_400_000
+
+
+def cells_along(geo: GridGeometry, a: list[float], b: list[float], pad: int = 1) -> set[tuple[int, int]]:
+    """Cells within ``pad`` of a segment."""
+    n = int(math.dist(a, b) / geo.resolution * 4) + 2
+    out = set()
+    for t in np.linspace(0, 1, n):
+        x, y = a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])
+        ix, iy = int((x - geo.x0) // geo.resolution), int((y - geo.y0) // geo.resolution)
+        out |= {(iy + dy, ix + dx) for dy in range(-pad, pad + 1) for dx in range(-pad, pad + 1)}
+    return out
+
+
+def dynamic_values(dyn: np.ndarray, cells: set[tuple[int, int]]) -> np.ndarray:
+    """Dynamic values (ms) of the dynamic cells among ``cells``."""
+    vals = np.array([dyn[c] for c in cells if 0 <= c[0] < dyn.shape[0] and 0 <= c[1] < dyn.shape[1]])
+    return vals[(vals > 0) & (vals <= REMOVE)]
+
+
+def picture(src: Path, dst: Path, scale: int) -> None:
+    """The map PNG cropped to its known part and enlarged."""
+    with Image.open(src) as img:
+        rgb = np.asarray(img.convert("RGB"))
+    known = np.any(rgb != [200, 200, 255], axis=2)
+    ys, xs = np.nonzero(known)
+    crop = rgb[max(ys.min() - 4, 0) : ys.max() + 5, max(xs.min() - 4, 0) : xs.max() + 5]
+    Image.fromarray(crop).resize((crop.shape[1] * scale, crop.shape[0] * scale), Image.Resampling.NEAREST).save(dst)
+
+
+def sample_rows(work: Path, images: Path) -> list[str]:
+    """Ground-truth checks of the four samples."""
+    rows = [
+        "| sample | scenario | truth | measured |",
+        "|---|---|---|---|",
+    ]
+    for name in ("box_removed.bag", "box_placed", "walking", "doors.mcap"):
+        out = work / name.split(".")[0]
+        r = process([SAMPLES / name], out, build_config()).report
+        truth = json.loads((SAMPLES / f"{name}.truth.json").read_text())
+        m = load_map(out / "map.yaml")
+        assert m.output is not None
+        dyn, geo = m.output["dynamic"], m.geometry
+        picture(out / "map.png", images / f"{name.split('.')[0]}.png", 3)
+        total = int(((dyn > 0) & (dyn <= REMOVE)).sum())
+        if truth["doors"]:
+            parts = []
+            for d in truth["doors"]:
+                cells = cells_along(geo, d["a"], d["b"])
+                vals = dynamic_values(dyn, cells)
+                parts.append(
+                    f"{d['name']}: {vals.size} of {len(cells)} cells along the door dynamic, median dynamic "
+                    f"{np.median(vals) / 1000:.1f} s (true mean interval {d['true_mean_interval_s']:.2f} s, "
+                    f"{d['changes']} changes)"
+                )
+            door_cells = set().union(*(cells_along(geo, d["a"], d["b"], pad=3) for d in truth["doors"]))
+            wall_cells = set().union(*(cells_along(geo, a, b) for a, b in truth["walls"])) - door_cells
+            parts.append(f"dynamic wall cells: {dynamic_values(dyn, wall_cells).size} of {len(wall_cells)}")
+            measured = "; ".join(parts)
+            what = "two doors toggling"
+            tr = ", ".join(f"{d['name']} every {d['true_mean_interval_s']:.1f} s" for d in truth["doors"])
+        elif truth["people"]:
+            p = truth["people"][0]
+            path = cells_along(geo, p["path"][0], p["path"][1], pad=0)
+            walls = set().union(*(cells_along(geo, a, b) for a, b in truth["walls"]))
+            measured = (
+                f"{dynamic_values(dyn, path).size} of {len(path)} cells on the walked line dynamic; "
+                f"dynamic wall cells: {dynamic_values(dyn, walls).size} of {len(walls)}; {total} dynamic cells in all"
+            )
+            what, tr = "a person walking", f"path {p['path']} at {p['speed']} m/s"
+        else:
+            b = truth["boxes"][0]
+            x0, y0, _x1, y1 = b["rect"]
+            face = cells_along(geo, [x0, y0], [x0, y1])
+            when = b["vanish"] if b["vanish"] is not None else b["appear"]
+            measured = (
+                f"{dynamic_values(dyn, face).size} dynamic cells on the box face seen by the robot; {total} in all"
+            )
+            what = "box removed" if b["vanish"] is not None else "box placed"
+            tr = f"at t = {when:.0f} s"
+        rows.append(f"| `{name}` | {what} | {tr} | {measured}; {r['timing']['realtime_factor']}x real time |")
+    return rows
+
+
+def real_rows(work: Path, images: Path) -> list[str]:
+    """The real logs used in the tests, with their pictures."""
+    rows = ["| log | options | scans used | map | dynamic cells | real-time factor |", "|---|---|---|---|---|---|"]
+    runs: list[tuple[str, Path, dict[str, Any]]] = [
+        ("intel", DATA / "real" / "carmen" / "intel-corrected.log.gz", {"max_urange": 20.0}),
+        (
+            "leg_tracker",
+            DATA / "real" / "bags" / "leg_tracker" / "demos__demo_stationary_simple_environment.bag",
+            {"fixed_frame": "laser"},
+        ),
+    ]
+    for name, path, opts in runs:
+        if not path.exists():
+            rows.append(f"| {name} | - | skipped: {path} is absent | | | |")
+            continue
+        out = work / name
+        r = process([path], out, build_config(**opts)).report
+        picture(out / "map.png", images / f"{name}.png", 1 if name == "intel" else 3)
+        m = r["map"]
+        flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in opts.items())
+        rows.append(
+            f"| `{path.name}` | `{flags}` | {r['scans']['used']} of {r['scans']['in_log']} | "
+            f"{m['width']} x {m['height']} at {m['resolution']} m, {m['known_cells']} known, "
+            f"{m['occupied_cells']} occupied | {m['dynamic_cells']} | {r['timing']['realtime_factor']}x |"
+        )
+    return rows
+
+
+def main() -> None:
+    """Write docs/scenarios.md and docs/images/."""
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    args = parser.parse_args()
+    images = args.docs / "images"
+    images.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="dynmap-figures-"))
+    try:
+        lines = [
+            "# The sample experiments and real logs, measured",
+            "",
+            "Written by `make figures` (`benchmarks/scenarios.py`) with the thesis estimator and default "
+            "parameters; `dynamic` is the thesis' exponential moving average time until change.",
+            "",
+            "## Samples against their ground truth",
+            "",
+            *sample_rows(work, images),
+            "",
+            "The thesis estimator ticks its clock every `time_period` (5 s), so its time until change is a "
+            "multiple of 5 s smoothed by the moving average: it orders the doors correctly (thesis experiment 4) "
+            "but does not measure their intervals.",
+            "",
+            "| doors | walking | box removed | box placed |",
+            "|---|---|---|---|",
+            "| ![](images/doors.png) | ![](images/walking.png) | ![](images/box_removed.png) "
+            "| ![](images/box_placed.png) |",
+            "",
+            "## Real logs",
+            "",
+            *real_rows(work, images),
+            "",
+            "![Intel Research Lab](images/intel.png)",
+            "",
+            "![leg_tracker stationary demo](images/leg_tracker.png)",
+            "",
+        ]
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    (args.docs / "scenarios.md").write_text("\n".join(lines), encoding="utf-8")
+    print(f"wrote {args.docs / 'scenarios.md'}")
+
+
+if __name__ == "__main__":
+    main()
