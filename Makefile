@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test check lint typecheck pytest bench sample-bags clean
+.PHONY: demo test check lint typecheck pytest bench figures sample-bags clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -12,9 +12,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
-## demo: run the main job on a bundled sample log
+## demo: run the main job on a bundled sample log; prints where map.png is
 demo: $(STAMP)
 	$(BIN)/dynmap info sample_bags/doors.mcap
+	$(BIN)/dynmap process sample_bags/doors.mcap -o out/demo --overwrite
 
 ## test: lint, type-check, then the whole test suite
 test: check pytest
@@ -35,9 +36,13 @@ pytest: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py --output docs/benchmarks.md
 
+## figures: process the samples and real logs; writes docs/scenarios.md and docs/images/
+figures: $(STAMP)
+	$(BIN)/python benchmarks/scenarios.py
+
 ## sample-bags: regenerate sample_bags/ byte for byte
 sample-bags: $(STAMP)
 	$(BIN)/python -m dynmap_cli.sim sample_bags
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache out

@@ -184,9 +184,14 @@ def process(
         if cfg.end is not None:
             replay.end_ns = log_start + round(cfg.end * NS)
 
+        stop_after = None if replay.end_ns is None else replay.end_ns + round(cfg.tf_tolerance * NS)
+
         def stream() -> Any:
             yield first
-            yield from records
+            for rec in records:
+                if stop_after is not None and (rec.header_stamp if cfg.clock == "header" else rec.stamp) > stop_after:
+                    break  # everything that can still matter for scans before --end has been read
+                yield rec
 
         for item in replay.feed(stream()):
             if isinstance(item, PosedScan):

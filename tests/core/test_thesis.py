@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from dynmap_cli.config import ThesisParams
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.raycast import encode_tristate
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import LaserScanMaps, ThesisEstimator, area_ok, area_ok_at, laser_events
 
@@ -18,12 +20,21 @@ def _state(h: int = 20, w: int = 20, *, known: bool = True) -> MapState:
     return st
 
 
-def _scan(st: MapState, free: np.ndarray, hits: np.ndarray) -> LaserScanMaps:
+def _scan(st: MapState, free: NDArray[np.int64], hits: NDArray[np.int64]) -> LaserScanMaps:
     prev = st.layers["laser_prev"].reshape(-1)
     cur = np.full(prev.size, -1, np.int8)
     cur[free] = 0
     cur[hits] = 1
-    return LaserScanMaps(prev, cur, np.flatnonzero(prev == 1), hits.astype(np.int64))
+    return LaserScanMaps(
+        encode_tristate(prev, 2), 2, encode_tristate(cur, 4), 4, np.flatnonzero(prev == 1), hits.astype(np.int64)
+    )
+
+
+def _events(
+    prev: NDArray[np.int8], cur: NDArray[np.int8], ph: NDArray[np.int64], ch: NDArray[np.int64], w: int, h: int
+) -> list[int]:
+    out = laser_events(encode_tristate(prev, 2), 2, encode_tristate(cur, 4), 4, ph, ch, w, h)
+    return [int(c) for c in out]
 
 
 def test_eq_5_17_trend_with_hysteresis() -> None:
@@ -74,21 +85,21 @@ def test_laser_events_need_the_neighbourhood_free() -> None:
     cur = np.zeros(25, np.int8)
     none = np.zeros(0, np.int64)
     # now all free: disappearance at (2, 2)
-    assert laser_events(prev, cur, np.array([2 * w + 2]), none, w, h).tolist() == [2 * w + 2]
+    assert _events(prev, cur, np.array([2 * w + 2]), none, w, h) == [2 * w + 2]
     # a neighbour not observed now: no event
     cur[1 * w + 1] = -1
-    assert laser_events(prev, cur, np.array([2 * w + 2]), none, w, h).size == 0
+    assert _events(prev, cur, np.array([2 * w + 2]), none, w, h) == []
     # appearance: all free before, now hit at (1, 3)
     prev[2 * w + 2] = 0
     cur[:] = 0
     cur[1 * w + 3] = 1
-    assert laser_events(prev, cur, none, np.array([1 * w + 3]), w, h).tolist() == [1 * w + 3]
+    assert _events(prev, cur, none, np.array([1 * w + 3]), w, h) == [1 * w + 3]
     # on the border a neighbour is outside the grid: no event
     cur[0] = 1
-    assert laser_events(prev, cur, none, np.array([0]), w, h).size == 0
+    assert _events(prev, cur, none, np.array([0]), w, h) == []
     # hit in both maps: no event
     prev[1 * w + 3] = 1
-    assert laser_events(prev, cur, np.array([1 * w + 3]), np.array([1 * w + 3]), w, h).size == 0
+    assert _events(prev, cur, np.array([1 * w + 3]), np.array([1 * w + 3]), w, h) == []
 
 
 def test_area_rule_window() -> None:

@@ -8,36 +8,54 @@ from numpy.typing import NDArray
 
 
 @numba.njit(cache=True, nogil=True)
-def _fill(
-    dyn: NDArray[np.uint32], known: NDArray[np.bool_], out: NDArray[np.uint32], k: int, limit: int, axis: int
+def _fill_columns(
+    dyn: NDArray[np.uint32], known: NDArray[np.bool_], out: NDArray[np.uint32], k: int, limit: int
 ) -> None:
-    """One pass along ``axis`` (0: columns, 1: rows), reading ``dyn`` and writing ``out``."""
+    """The vertical pass, row by row (contiguous reads), reading ``dyn`` and writing ``out``."""
     h, w = dyn.shape
-    lines = w if axis == 0 else h
-    length = h if axis == 0 else w
-    for line in range(lines):
-        prev = -1  # position of the last dynamic cell on this line, -1 none
-        for pos in range(length):
-            y, x = (pos, line) if axis == 0 else (line, pos)
+    prev = np.full(w, -1, np.int64)  # row of the last dynamic cell in each column
+    for y in range(h):
+        for x in range(w):
             v = dyn[y, x]
             if 0 < v <= limit:
-                if prev >= 0 and 1 < pos - prev <= 2 * k:
-                    # a known non-dynamic cell between with both ends within k?
+                p = prev[x]
+                if p >= 0 and 1 < y - p <= 2 * k:
                     ok = False
-                    for r in range(max(prev + 1, pos - k), min(pos, prev + k + 1)):
-                        ry, rx = (r, line) if axis == 0 else (line, r)
-                        if known[ry, rx]:
+                    for r in range(max(p + 1, y - k), min(y, p + k + 1)):
+                        if known[r, x]:
                             ok = True
                             break
                     if ok:
-                        py, px = (prev, line) if axis == 0 else (line, prev)
-                        fill = np.uint32((np.uint64(dyn[py, px]) + np.uint64(v)) // np.uint64(2))
-                        for r in range(prev + 1, pos):
-                            ry, rx = (r, line) if axis == 0 else (line, r)
-                            u = dyn[ry, rx]
-                            if known[ry, rx] and not (0 < u <= limit):
-                                out[ry, rx] = fill
-                prev = pos
+                        fill = np.uint32((np.uint64(dyn[p, x]) + np.uint64(v)) // np.uint64(2))
+                        for r in range(p + 1, y):
+                            u = dyn[r, x]
+                            if known[r, x] and not (0 < u <= limit):
+                                out[r, x] = fill
+                prev[x] = y
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_rows(dyn: NDArray[np.uint32], known: NDArray[np.bool_], out: NDArray[np.uint32], k: int, limit: int) -> None:
+    """The horizontal pass, reading ``dyn`` and writing ``out``."""
+    h, w = dyn.shape
+    for y in range(h):
+        p = -1
+        for x in range(w):
+            v = dyn[y, x]
+            if 0 < v <= limit:
+                if p >= 0 and 1 < x - p <= 2 * k:
+                    ok = False
+                    for r in range(max(p + 1, x - k), min(x, p + k + 1)):
+                        if known[y, r]:
+                            ok = True
+                            break
+                    if ok:
+                        fill = np.uint32((np.uint64(dyn[y, p]) + np.uint64(v)) // np.uint64(2))
+                        for r in range(p + 1, x):
+                            u = dyn[y, r]
+                            if known[y, r] and not (0 < u <= limit):
+                                out[y, r] = fill
+                p = x
 
 
 def dilate(dynamic: NDArray[np.uint32], known: NDArray[np.bool_], dilate_size: int, limit: int) -> NDArray[np.uint32]:
@@ -65,7 +83,7 @@ def dilate(dynamic: NDArray[np.uint32], known: NDArray[np.bool_], dilate_size: i
     src = np.ascontiguousarray(dynamic)
     known = np.ascontiguousarray(known)
     vertical = src.copy()
-    _fill(src, known, vertical, k, limit, 0)
+    _fill_columns(src, known, vertical, k, limit)
     out = vertical.copy()
-    _fill(vertical, known, out, k, limit, 1)
+    _fill_rows(vertical, known, out, k, limit)
     return out

@@ -14,7 +14,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.raycast import clear_scan, counting_map, fill_polygon, polygon_spans, scan_update
+from dynmap_cli.core.raycast import (
+    counting_map,
+    decode_tristate,
+    encode_tristate,
+    fill_polygon,
+    polygon_spans,
+    scan_update,
+)
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import Estimator, LaserScanMaps
 
@@ -59,11 +66,9 @@ class Mapper:
     state: MapState | None = None
     beam_stats: BeamStats = field(default_factory=BeamStats)
     external_maps: int = 0
-    _scratch: NDArray[np.int8] = field(default_factory=lambda: np.zeros(0, np.int8))
-    _scratch_written: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
-    _prev_written: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
-    _prev_hits: NDArray[np.int64] | None = None
-    _prev_geo: GridGeometry | None = None
+    _maps: list[NDArray[np.int64]] | None = None
+    _last: tuple[NDArray[np.int64], int] | None = None
+    _prev_hits: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
 
     # -- grid ---------------------------------------------------------------------------------
     def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:
@@ -85,8 +90,24 @@ class Mapper:
             self.state = MapState.empty(geo)
         elif p.extent is None and not self.state.geometry.contains(x0, y0, x1, y1):
             geo, dx, dy = self.state.geometry.union(x0, y0, x1, y1, max_cells=p.max_cells)
+            self.sync()
             self.state.grow(geo, dx, dy)
+            self._maps = None
         return self.state
+
+    def sync(self) -> None:
+        """Write the latest tri-state map into ``state.layers['laser_prev']`` (int8)."""
+        if self.state is not None and self._maps is not None and self._last is not None:
+            arr, code = self._last
+            self.state.layers["laser_prev"] = decode_tristate(arr, code).reshape(self.state.geometry.shape)
+
+    def _tristate_maps(self, state: MapState) -> None:
+        """(Re)build the two stamp-coded maps from ``laser_prev`` (a new, resumed or grown grid)."""
+        code = 2
+        prev = encode_tristate(state.layers["laser_prev"].reshape(-1), code)
+        self._maps = [prev, np.zeros(state.geometry.cells, np.int64)]
+        self._last = (prev, code)
+        self._prev_hits = np.flatnonzero(prev == code + 1)
 
     # -- time ---------------------------------------------------------------------------------
     def _advance(self, state: MapState, t_ns: int) -> None:
@@ -162,16 +183,13 @@ class Mapper:
         px = (np.concatenate([[ox], ex]) - geo.x0) / geo.resolution
         py = (np.concatenate([[oy], ey]) - geo.y0) / geo.resolution
         spans = polygon_spans(px, py, geo.width, geo.height)
-        prev = state.layers["laser_prev"].reshape(-1)
-        if self._prev_geo != geo:  # first scan, a resumed state, or a grown grid
-            self._scratch = np.full(geo.cells, -1, np.int8)
-            self._scratch_written = None
-            self._prev_hits = None
-        elif self._scratch_written is None:
-            self._scratch.fill(-1)
-        else:
-            clear_scan(*self._scratch_written, geo.width, self._scratch)
-        cur = self._scratch
+        if self._maps is None or self._last is None:
+            self._tristate_maps(state)
+        assert self._maps is not None
+        assert self._last is not None
+        prev, prev_code = self._last
+        cur = self._maps[1] if prev is self._maps[0] else self._maps[0]
+        code = prev_code + 2
         cur_hits = scan_update(
             spans,
             px[1:][hit],
@@ -179,20 +197,13 @@ class Mapper:
             geo.width,
             geo.height,
             cur,
+            code,
             state.layers["visits"].reshape(-1),
             state.layers["hits"].reshape(-1),
         )
-        if self._prev_hits is None:
-            self._prev_hits = np.flatnonzero(prev == 1)
-            self._prev_written = None
-        self.estimator.on_scan(state, LaserScanMaps(prev, cur, self._prev_hits, cur_hits), t_ns)
-        # the new map becomes laser_prev; the old buffer is cleared before its next use
-        state.layers["laser_prev"] = cur.reshape(geo.shape)
-        self._scratch = prev
-        self._scratch_written = self._prev_written
-        self._prev_written = (spans, cur_hits)
+        self.estimator.on_scan(state, LaserScanMaps(prev, prev_code, cur, code, self._prev_hits, cur_hits), t_ns)
+        self._last = (cur, code)
         self._prev_hits = cur_hits
-        self._prev_geo = geo
         state.polygon = np.vstack([np.concatenate([[ox], ex]), np.concatenate([[oy], ey])])
         state.last_scan_ns = t_ns
         state.scans += 1
@@ -223,6 +234,7 @@ class Mapper:
         if self.state is None:
             msg = "no scan was mapped"
             raise ValueError(msg)
+        self.sync()
         out = self.state.copy()
         if self.params.own_slam_map and out.scans:
             self.estimator.on_map(out, self.slam_map(out), t_ns if t_ns is not None else out.last_scan_ns or 0)

@@ -20,6 +20,10 @@ from numpy.typing import NDArray
 def polygon_spans(px: NDArray[np.float64], py: NDArray[np.float64], width: int, height: int) -> NDArray[np.int64]:
     """Row spans of the cells whose centre lies inside a polygon (even-odd rule), clipped to the grid.
 
+    Edge-based scan conversion: each edge adds its crossings with the rows of
+    cell centres it spans, so the work grows with the polygon's perimeter, not
+    with rows x edges.
+
     Args:
         px: vertex x in grid units (the polygon closes itself).
         py: vertex y in grid units.
@@ -30,32 +34,57 @@ def polygon_spans(px: NDArray[np.float64], py: NDArray[np.float64], width: int, 
         int64 (k, 3): row ``iy``, first column, one past the last column.
     """
     n = px.shape[0]
-    if n < 3:
+    if n < 3 or height <= 0:
         return np.zeros((0, 3), np.int64)
     ymin = max(0, int(math.floor(py.min() - 0.5)))
     ymax = min(height - 1, int(math.ceil(py.max() - 0.5)))
-    rows = max(0, ymax - ymin + 1)
-    out = np.empty((rows * (n // 2 + 1), 3), dtype=np.int64)
-    xs = np.empty(n, dtype=np.float64)
+    if ymax < ymin:
+        return np.zeros((0, 3), np.int64)
+    rows = ymax - ymin + 1
+    counts = np.zeros(rows + 1, np.int64)
+    j = n - 1
+    for i in range(n):  # rows whose centre yc = iy + 0.5 satisfies min(y) <= yc < max(y)
+        lo = min(py[i], py[j])
+        hi = max(py[i], py[j])
+        r0 = max(ymin, int(math.ceil(lo - 0.5)))
+        r1 = min(ymax, int(math.ceil(hi - 0.5)) - 1)
+        for iy in range(r0, r1 + 1):
+            counts[iy - ymin + 1] += 1
+        j = i
+    for r in range(rows):
+        counts[r + 1] += counts[r]
+    xs = np.empty(counts[rows], np.float64)
+    fill = counts[:rows].copy()
+    j = n - 1
+    for i in range(n):
+        yi, yj = py[i], py[j]
+        lo = min(yi, yj)
+        hi = max(yi, yj)
+        r0 = max(ymin, int(math.ceil(lo - 0.5)))
+        r1 = min(ymax, int(math.ceil(hi - 0.5)) - 1)
+        for iy in range(r0, r1 + 1):
+            yc = iy + 0.5
+            xs[fill[iy - ymin]] = px[j] + (yc - yj) * (px[i] - px[j]) / (yi - yj)
+            fill[iy - ymin] += 1
+        j = i
+    out = np.empty((counts[rows] // 2 + 1, 3), dtype=np.int64)
     count = 0
-    for iy in range(ymin, ymax + 1):
-        yc = iy + 0.5
-        k = 0
-        j = n - 1
-        for i in range(n):
-            yi = py[i]
-            yj = py[j]
-            if (yi > yc) != (yj > yc):
-                xs[k] = px[j] + (yc - yj) * (px[i] - px[j]) / (yi - yj)
-                k += 1
-            j = i
-        xs_k = np.sort(xs[:k])
-        for m in range(0, k - 1, 2):
+    for r in range(rows):
+        lo, hi = counts[r], counts[r + 1]
+        for i in range(lo + 1, hi):  # insertion sort: a row has few crossings
+            v = xs[i]
+            k = i - 1
+            while k >= lo and xs[k] > v:
+                xs[k + 1] = xs[k]
+                k -= 1
+            xs[k + 1] = v
+        row = xs[lo:hi]
+        for m in range(0, row.shape[0] - 1, 2):
             # centre ix + 0.5 inside when xa <= ix + 0.5 < xb (half-open spans)
-            a = max(int(math.ceil(xs_k[m] - 0.5)), 0)
-            b = min(int(math.ceil(xs_k[m + 1] - 0.5)), width)
+            a = max(int(math.ceil(row[m] - 0.5)), 0)
+            b = min(int(math.ceil(row[m + 1] - 0.5)), width)
             if b > a:
-                out[count, 0] = iy
+                out[count, 0] = r + ymin
                 out[count, 1] = a
                 out[count, 2] = b
                 count += 1
@@ -90,15 +119,18 @@ def scan_update(
     hit_y: NDArray[np.float64],
     width: int,
     height: int,
-    cur: NDArray[np.int8],
+    cur: NDArray[np.int64],
+    code: int,
     visits: NDArray[np.uint32],
     hits: NDArray[np.uint32],
 ) -> NDArray[np.int64]:
     """Write one scan's tri-state map into ``cur`` and count it; returns its hit cells (each once).
 
-    ``cur`` (flat, H*W) must be -1 everywhere on entry.  Observed cells (the spans
-    and the hit cells) get ``visits += 1``, hit cells ``hits += 1``; ``cur`` becomes
-    0 on free and 1 on hit cells.  Cells outside the grid are never written.
+    The map is stamp-coded, so it never needs clearing: a cell is free in this
+    scan when ``cur == code``, hit when ``cur == code + 1``, and unobserved for any
+    other value (``code`` is even and larger than every value already in ``cur``).
+    Observed cells (the spans and the hit cells) get ``visits += 1``, hit cells
+    ``hits += 1``.  Cells outside the grid are never written.
 
     Args:
         spans: update-area row spans from :func:`polygon_spans`.
@@ -106,7 +138,8 @@ def scan_update(
         hit_y: likewise.
         width: grid width.
         height: grid height.
-        cur: int8 (H*W,) tri-state output.
+        cur: int64 (H*W,) stamp-coded tri-state map.
+        code: this scan's even code.
         visits: uint32 (H*W,) counting map.
         hits: uint32 (H*W,) counting map.
     """
@@ -114,7 +147,7 @@ def scan_update(
         base = spans[s, 0] * width
         for ix in range(spans[s, 1], spans[s, 2]):
             c = base + ix
-            cur[c] = 0
+            cur[c] = code
             visits[c] += 1
     out = np.empty(hit_x.shape[0], np.int64)
     n = 0
@@ -123,26 +156,28 @@ def scan_update(
         cy = int(math.floor(hit_y[b]))
         if 0 <= cx < width and 0 <= cy < height:
             c = cy * width + cx
-            if cur[c] == 1:
+            if cur[c] == code + 1:
                 continue
-            if cur[c] == -1:
+            if cur[c] != code:
                 visits[c] += 1
-            cur[c] = 1
+            cur[c] = code + 1
             hits[c] += 1
             out[n] = c
             n += 1
     return out[:n]
 
 
-@numba.njit(cache=True, nogil=True)
-def clear_scan(spans: NDArray[np.int64], hit_cells: NDArray[np.int64], width: int, cur: NDArray[np.int8]) -> None:
-    """Set the cells a scan wrote back to -1 (unobserved)."""
-    for s in range(spans.shape[0]):
-        base = spans[s, 0] * width
-        for ix in range(spans[s, 1], spans[s, 2]):
-            cur[base + ix] = -1
-    for c in hit_cells:
-        cur[c] = -1
+def decode_tristate(arr: NDArray[np.int64], code: int) -> NDArray[np.int8]:
+    """The int8 tri-state map (-1 unobserved, 0 free, 1 hit) of the scan with ``code``."""
+    out = np.full(arr.shape, -1, np.int8)
+    out[arr == code] = 0
+    out[arr == code + 1] = 1
+    return out
+
+
+def encode_tristate(tri: NDArray[np.int8], code: int) -> NDArray[np.int64]:
+    """The stamp-coded map of an int8 tri-state map (inverse of :func:`decode_tristate`)."""
+    return np.where(tri == 0, code, np.where(tri == 1, code + 1, 0)).astype(np.int64)
 
 
 @numba.njit(cache=True, nogil=True)

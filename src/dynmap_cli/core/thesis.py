@@ -26,10 +26,16 @@ U32_MAX = np.iinfo(np.uint32).max
 
 @dataclass(frozen=True)
 class LaserScanMaps:
-    """The tri-state maps of the previous and the new scan (flat, -1 unobserved, 0 free, 1 hit)."""
+    """The tri-state maps of the previous and the new scan, stamp-coded (see ``raycast.scan_update``).
 
-    prev: NDArray[np.int8]
-    cur: NDArray[np.int8]
+    A cell is free in a map when its value equals the map's code, hit when it
+    equals code + 1, unobserved otherwise.
+    """
+
+    prev: NDArray[np.int64]
+    prev_code: int
+    cur: NDArray[np.int64]
+    cur_code: int
     prev_hits: NDArray[np.int64]
     cur_hits: NDArray[np.int64]
 
@@ -104,7 +110,7 @@ def area_ok_at(state: MapState, cells: NDArray[np.int64], area_size: int) -> NDA
 
 
 @numba.njit(cache=True, nogil=True)
-def _all_free(arr: NDArray[np.int8], c: int, width: int, height: int) -> bool:
+def _all_free(arr: NDArray[np.int64], code: int, c: int, width: int, height: int) -> bool:
     iy = c // width
     ix = c % width
     if iy < 1 or ix < 1 or iy >= height - 1 or ix >= width - 1:
@@ -112,15 +118,17 @@ def _all_free(arr: NDArray[np.int8], c: int, width: int, height: int) -> bool:
     for y in range(iy - 1, iy + 2):
         base = y * width
         for x in range(ix - 1, ix + 2):
-            if arr[base + x] != 0:
+            if arr[base + x] != code:
                 return False
     return True
 
 
 @numba.njit(cache=True, nogil=True)
 def laser_events(
-    prev: NDArray[np.int8],
-    cur: NDArray[np.int8],
+    prev: NDArray[np.int64],
+    prev_code: int,
+    cur: NDArray[np.int64],
+    cur_code: int,
     prev_hits: NDArray[np.int64],
     cur_hits: NDArray[np.int64],
     width: int,
@@ -133,8 +141,10 @@ def laser_events(
     grid are not free (a cell on the border never has an event).
 
     Args:
-        prev: int8 (H*W,), the previous tri-state map (-1 unobserved, 0 free, 1 hit).
-        cur: int8 (H*W,), the new one.
+        prev: the previous stamp-coded tri-state map (H*W,).
+        prev_code: its code (free = code, hit = code + 1).
+        cur: the new map.
+        cur_code: its code.
         prev_hits: the hit cells of ``prev``, each once.
         cur_hits: the hit cells of ``cur``, each once.
         width: grid width.
@@ -143,11 +153,11 @@ def laser_events(
     out = np.empty(prev_hits.shape[0] + cur_hits.shape[0], np.int64)
     n = 0
     for c in prev_hits:
-        if prev[c] == 1 and _all_free(cur, c, width, height):
+        if prev[c] == prev_code + 1 and _all_free(cur, cur_code, c, width, height):
             out[n] = c
             n += 1
     for c in cur_hits:
-        if cur[c] == 1 and _all_free(prev, c, width, height):
+        if cur[c] == cur_code + 1 and _all_free(prev, prev_code, c, width, height):
             out[n] = c
             n += 1
     return out[:n]
@@ -217,7 +227,8 @@ class ThesisEstimator:
         if self.p.events != "laser":
             return
         h, w = state.geometry.shape
-        self._count_events(state, laser_events(scan.prev, scan.cur, scan.prev_hits, scan.cur_hits, w, h))
+        cells = laser_events(scan.prev, scan.prev_code, scan.cur, scan.cur_code, scan.prev_hits, scan.cur_hits, w, h)
+        self._count_events(state, cells)
 
     def on_map(self, state: MapState, slam: NDArray[np.int8], stamp_ns: int) -> None:
         """Trend (Eq. 5.17), extrema events (``events: extrema``), merge (§5.5.4), dilation (§5.5.5)."""
