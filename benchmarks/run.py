@@ -20,6 +20,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rosbags
@@ -194,11 +195,43 @@ def bench_process() -> list[str]:
     return rows
 
 
+def bench_yaml() -> list[str]:
+    """Writing and reading a 1000 x 1000 map's YAML with all three dynamic arrays."""
+    from dynmap_cli.io.mapfile import read_map_yaml, write_map_yaml
+
+    rng = np.random.default_rng(0)
+    n = 1000 * 1000
+    arrays: dict[str, Any] = {
+        "dynamic": np.where(rng.random(n) < 0.05, rng.integers(1, 600_000, n), 0).astype(np.uint32),
+        "dynamic_trend": rng.integers(-1, 2, n).astype(np.int8),
+        "dynamic_time": rng.integers(0, 10**7, n).astype(np.uint32),
+    }
+    path = CACHE / "yaml-1000x1000.yaml"
+    CACHE.mkdir(exist_ok=True)
+
+    def write() -> int:
+        write_map_yaml(path, {"image": "map.ppm"}, arrays)
+        return 0
+
+    t_write, _ = best_of(3, write)
+    t_read, _ = best_of(3, lambda: len(read_map_yaml(path)[1]))
+    rows = [
+        "## Map YAML: 1000 x 1000 cells, three arrays of a million entries",
+        "",
+        "| file MB | write s | read s |",
+        "|---|---|---|",
+        f"| {path.stat().st_size / 1e6:.1f} | {t_write:.2f} | {t_read:.2f} |",
+        "",
+    ]
+    print(rows[-2], flush=True)
+    return rows
+
+
 def main() -> None:
     """Run every benchmark and write the Markdown report."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--output", type=Path, default=Path("docs/benchmarks.md"))
-    parser.add_argument("--only", choices=["reader", "process"], default=None, help="Run one benchmark.")
+    parser.add_argument("--only", choices=["reader", "process", "yaml"], default=None, help="Run one benchmark.")
     args = parser.parse_args()
     started = time.perf_counter()
     lines = [
@@ -213,6 +246,8 @@ def main() -> None:
     ]
     if args.only in (None, "reader"):
         lines += bench_reader()
+    if args.only in (None, "yaml"):
+        lines += bench_yaml()
     if args.only in (None, "process"):
         lines += bench_process()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

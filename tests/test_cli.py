@@ -134,3 +134,23 @@ def test_simulate_writes_log_and_truth(tmp_path: Path) -> None:
     code, _, err = run("simulate", "doors", "-o", str(out), "--duration", "5")
     assert code == 2
     assert "already exists" in err
+
+
+def test_export_cli_errors(tmp_path: Path) -> None:
+    code, _, err = run("export", str(tmp_path / "nope.yaml"), "-o", str(tmp_path / "o"))
+    assert code == 2
+    assert err.startswith("Error: ")
+    assert "nope.yaml" in err
+    code, _, err = run("export", str(tmp_path / "nope.yaml"), "-o", str(tmp_path / "o"), "--grey-mode", "odd")
+    assert code == 2
+    assert "Invalid value for '--grey-mode'" in err
+
+
+def test_process_cli_errors(tmp_path: Path) -> None:
+    code, _, err = run("process", str(tmp_path / "nope.bag"), "-o", str(tmp_path / "o"))
+    assert code == 2
+    assert "nope.bag: no such file" in err
+    code, _, err = run("process", str(SAMPLES / "doors.mcap"), "-o", str(tmp_path / "o"), "--map-weight", "2")
+    assert code == 2
+    assert "--map-weight" in err
+    assert not (tmp_path / "o").exists()

@@ -181,3 +181,64 @@ def test_no_usable_scan_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(DynmapError, match="no scan could be used"):
         process([SAMPLES / "doors.mcap"], tmp_path / "o", build_config(fixed_frame="nowhere"))
     assert not (tmp_path / "o").exists()
+
+
+def test_import_without_stats_restores_the_dynamic_layers(tmp_path: Path, processed: dict[str, Path]) -> None:
+    from dynmap_cli.export import export_map
+
+    export_map(processed["doors"] / "map.yaml", tmp_path / "plain", trend=True, time=True)
+    plain = load_map(tmp_path / "plain" / "map.yaml")
+    assert plain.state is None
+    assert plain.dynamic_trend is not None
+    assert plain.dynamic_time is not None
+    from dynmap_cli.process import state_from_import
+
+    state = state_from_import(plain, None, resample=False)
+    np.testing.assert_array_equal(state.layers["dynamic"], plain.dynamic)
+    np.testing.assert_array_equal(state.layers["dynamic_trend"], plain.dynamic_trend)
+    np.testing.assert_array_equal(state.layers["dynamic_time"], plain.dynamic_time)
+    assert (state.layers["visits"] == 0).all()
+    r = process(
+        [SAMPLES / "doors.mcap"], tmp_path / "o", build_config(end=20.0), import_map=tmp_path / "plain" / "map.yaml"
+    ).report
+    assert r["import"] == {"path": str(tmp_path / "plain" / "map.yaml"), "encoding": "colour", "with_stats": False}
+    assert r["map"]["dynamic_cells"] > 0
+
+
+def test_map_topic_whose_size_and_origin_change(tmp_path: Path) -> None:
+    from dynmap_cli.sim import EPOCH_NS, Emitted, emit, make_scenario
+    from dynmap_cli.sim.writers import write_log
+
+    sc = make_scenario("doors", duration=6.0)
+    small = np.zeros((20, 30), np.int8)
+    big = np.full((40, 60), 50, np.int8)
+    big[:15] = -1  # y -2.0 .. -0.5 unknown in the second message
+    grids = [
+        Emitted(
+            2.0, "/map", "map", {"resolution": 0.1, "origin": (-1.0, -1.0), "width": 30, "height": 20, "data": small}
+        ),
+        Emitted(
+            4.0, "/map", "map", {"resolution": 0.1, "origin": (-3.0, -2.0), "width": 60, "height": 40, "data": big}
+        ),
+    ]
+    msgs = sorted([*emit(sc), *grids], key=lambda m: m.t)
+    bag = tmp_path / "grids.bag"
+    write_log(iter(msgs), bag, "ros1", epoch_ns=EPOCH_NS)
+    r = process([bag], tmp_path / "o", build_config(map_topic="/map")).report
+    assert r["maps"]["used"] == 2
+    m = load_map(tmp_path / "o" / "map.yaml")
+    assert m.output is not None
+    g = m.geometry
+    data = m.output["data"]
+
+    def at(x: float, y: float) -> int:
+        return int(data[int((y - g.y0) // g.resolution), int((x - g.x0) // g.resolution)])
+
+    # (0, 0): 0 in the first message, 50 in the second: round(0.8 * 0 + 0.2 * 50) = 10
+    assert at(0.02, 0.02) == 10
+    # (2.5, 1.5): only in the second message
+    assert at(2.52, 1.52) == 50
+    # unknown in both
+    assert at(-0.98, -1.52) == -1
+    # unknown in the second message: the first message's 0 stays
+    assert at(-0.98, -0.98) == 0
