@@ -19,11 +19,11 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rosbags
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
@@ -95,7 +95,7 @@ def machine() -> str:
     mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
     return (
         f"{cpu}, {os.cpu_count()} cores, {mem:.0f} GiB; Python {platform.python_version()}, "
-        f"numpy {np.__version__}, rosbags {rosbags.__version__ if hasattr(rosbags, '__version__') else '?'}, "
+        f"numpy {np.__version__}, rosbags {metadata.version('rosbags')}, numba {metadata.version('numba')}, "
         f"dynmap {dynmap_cli.__version__}"
     )
 
@@ -238,7 +238,7 @@ def main() -> None:
         "# Benchmarks",
         "",
         "Written by `make bench` (`benchmarks/run.py`); numbers are wall times on the machine below,",
-        "best of three runs.",
+        "best of three runs (two for `process`).",
         "",
         f"- date: {datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')}",
         f"- machine: {machine()}",
