@@ -28,14 +28,20 @@ def shared_files(*parts: str, pattern: str = "*") -> list[Path]:
 
 @pytest.fixture(scope="session")
 def processed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Each sample processed once with default parameters (``--trend --time``)."""
+    """Each sample processed once (``--trend --time``): ``NAME`` with the default (Markov)
+    estimator, ``NAME_thesis`` with the thesis estimator, and the box samples also as
+    ``NAME_moved`` with ``--min-events 1`` (a moved object changes once)."""
     from dynmap_cli.config import build_config
     from dynmap_cli.process import process
 
     root = tmp_path_factory.mktemp("processed")
     out = {}
     for name in ("box_removed.bag", "box_placed", "walking", "doors.mcap"):
-        target = root / name.split(".")[0]
-        process([SAMPLES / name], target, build_config(trend=True, time=True))
-        out[name.split(".")[0]] = target
+        key = name.split(".")[0]
+        runs: dict[str, dict[str, object]] = {key: {}, f"{key}_thesis": {"estimator": "thesis"}}
+        if key.startswith("box"):
+            runs[f"{key}_moved"] = {"min_events": 1}
+        for k, opts in runs.items():
+            process([SAMPLES / name], root / k, build_config(trend=True, time=True, **opts))
+            out[k] = root / k
     return out

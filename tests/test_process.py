@@ -34,7 +34,7 @@ def test_outputs_of_a_run(processed: dict[str, Path]) -> None:
     assert meta["image"] == "map.ppm"
     assert meta["dynamic_map"] is True
     assert meta["dynamic_time_max"] == 600_000
-    assert meta["dynamic_estimator"] == "thesis"
+    assert meta["dynamic_estimator"] == "markov"
     report = json.loads((out / "report.json").read_text())
     assert report["scans"]["used"] == 900
     assert report["scans"]["skipped_total"] == 0
@@ -124,14 +124,15 @@ def _layers(out: Path) -> dict[str, np.ndarray]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("events", ["laser", "extrema"])
-def test_import_and_resume_equals_one_run(tmp_path: Path, events: str) -> None:
-    whole = process([SAMPLES / "doors.mcap"], tmp_path / "whole", build_config(events=events))
-    first = process([SAMPLES / "doors.mcap"], tmp_path / "first", build_config(events=events, end=77.3))
+@pytest.mark.parametrize(("estimator", "events"), [("markov", "laser"), ("thesis", "laser"), ("thesis", "extrema")])
+def test_import_and_resume_equals_one_run(tmp_path: Path, estimator: str, events: str) -> None:
+    opts = {"estimator": estimator, "events": events}
+    whole = process([SAMPLES / "doors.mcap"], tmp_path / "whole", build_config(**opts))
+    first = process([SAMPLES / "doors.mcap"], tmp_path / "first", build_config(**opts, end=77.3))
     second = process(
         [SAMPLES / "doors.mcap"],
         tmp_path / "second",
-        build_config(events=events, start=77.3),
+        build_config(**opts, start=77.3),
         import_map=tmp_path / "first" / "map.yaml",
     )
     assert first.report["scans"]["used"] + second.report["scans"]["used"] == whole.report["scans"]["used"]
@@ -224,7 +225,7 @@ def test_map_topic_whose_size_and_origin_change(tmp_path: Path) -> None:
     msgs = sorted([*emit(sc), *grids], key=lambda m: m.t)
     bag = tmp_path / "grids.bag"
     write_log(iter(msgs), bag, "ros1", epoch_ns=EPOCH_NS)
-    r = process([bag], tmp_path / "o", build_config(map_topic="/map")).report
+    r = process([bag], tmp_path / "o", build_config(map_topic="/map", estimator="thesis")).report
     assert r["maps"]["used"] == 2
     m = load_map(tmp_path / "o" / "map.yaml")
     assert m.output is not None

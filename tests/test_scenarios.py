@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 from numpy.typing import NDArray
 
 from dynmap_cli.core.grid import GridGeometry
@@ -43,8 +44,9 @@ def _truth(name: str) -> dict:  # type: ignore[type-arg]
     return json.loads((SAMPLES / name).read_text())  # type: ignore[no-any-return]
 
 
-def test_doors_become_dynamic_and_walls_do_not(processed: dict[str, Path]) -> None:
-    m, dyn = _load(processed["doors"])
+@pytest.mark.parametrize("run", ["doors", "doors_thesis"])
+def test_doors_become_dynamic_and_walls_do_not(processed: dict[str, Path], run: str) -> None:
+    m, dyn = _load(processed[run])
     truth = _truth("doors.mcap.truth.json")
     medians = {}
     for door in truth["doors"]:
@@ -60,8 +62,9 @@ def test_doors_become_dynamic_and_walls_do_not(processed: dict[str, Path]) -> No
     assert set(zip(ys.tolist(), xs.tolist(), strict=True)) <= door_cells
 
 
-def test_removed_box_edge_becomes_dynamic(processed: dict[str, Path]) -> None:
-    m, dyn = _load(processed["box_removed"])
+@pytest.mark.parametrize("run", ["box_removed_moved", "box_removed_thesis"])
+def test_removed_box_edge_becomes_dynamic(processed: dict[str, Path], run: str) -> None:
+    m, dyn = _load(processed[run])
     x0, y0, x1, y1 = _truth("box_removed.bag.truth.json")["boxes"][0]["rect"]
     front = _cells_along(m.geometry, [x0, y0], [x0, y1])  # the face the robot saw
     assert _dyn(dyn, front).size >= 3
@@ -71,25 +74,33 @@ def test_removed_box_edge_becomes_dynamic(processed: dict[str, Path]) -> None:
     assert set(zip(ys.tolist(), xs.tolist(), strict=True)) <= box
 
 
-def test_placed_box_edge_becomes_dynamic(processed: dict[str, Path]) -> None:
-    m, dyn = _load(processed["box_placed"])
+@pytest.mark.parametrize("run", ["box_placed_moved", "box_placed_thesis"])
+def test_placed_box_edge_becomes_dynamic(processed: dict[str, Path], run: str) -> None:
+    m, dyn = _load(processed[run])
     x0, y0, _x1, y1 = _truth("box_placed.truth.json")["boxes"][0]["rect"]
     assert _dyn(dyn, _cells_along(m.geometry, [x0, y0], [x0, y1])).size >= 5
 
 
-def test_walked_path_is_dynamic(processed: dict[str, Path]) -> None:
-    m, dyn = _load(processed["walking"])
+@pytest.mark.parametrize("run", ["walking", "walking_thesis"])
+def test_walked_path_is_dynamic(processed: dict[str, Path], run: str) -> None:
+    m, dyn = _load(processed[run])
     person = _truth("walking.truth.json")["people"][0]
     (ax, ay), (bx, by) = person["path"]
-    path = _cells_along(m.geometry, [ax, ay], [bx, by], pad=0)
+    # the legs walk 0.125 m either side of the path line
+    path = _cells_along(m.geometry, [ax, ay], [bx, by], pad=3)
+    line = _cells_along(m.geometry, [ax, ay], [bx, by], pad=0)
     hits = _dyn(dyn, path)
-    assert hits.size >= 0.5 * len(path)
+    assert hits.size >= 0.5 * len(line)
+    ys, xs = np.nonzero((dyn > 0) & (dyn <= REMOVE))
+    # legs: 0.125 m either side, 0.06 m radius, a 0.15 m swing: nothing dynamic farther than 0.35 m
+    assert set(zip(ys.tolist(), xs.tolist(), strict=True)) <= _cells_along(m.geometry, [ax, ay], [bx, by], pad=7)
     walls = set().union(*(_cells_along(m.geometry, a, b) for a, b in _truth("walking.truth.json")["walls"]))
     assert _dyn(dyn, walls).size == 0
 
 
-def test_walls_are_occupied_and_free_space_is_free(processed: dict[str, Path]) -> None:
-    m, _dyn_layer = _load(processed["doors"])
+@pytest.mark.parametrize("run", ["doors", "doors_thesis"])
+def test_walls_are_occupied_and_free_space_is_free(processed: dict[str, Path], run: str) -> None:
+    m, _dyn_layer = _load(processed[run])
     assert m.output is not None
     data = m.output["data"]
     geo = m.geometry

@@ -121,7 +121,21 @@ def _floats(n: int) -> Callable[[click.Context, click.Parameter, str | None], tu
 @click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=str))
 @click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder.")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), help="YAML file of parameters.")
-@click.option("--estimator", type=click.Choice(["thesis"]), default=None, help="Change estimator (default thesis).")
+@click.option(
+    "--estimator", type=click.Choice(["markov", "thesis"]), default=None, help="Change estimator (default markov)."
+)
+@click.option(
+    "--max-gap",
+    type=click.FloatRange(min=0.001),
+    default=None,
+    help="Markov: longest gap (s) between observations that counts as observed time (default 1).",
+)
+@click.option(
+    "--min-events",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Markov: changes a cell needs to be dynamic (default 2).",
+)
 @click.option(
     "--events",
     type=click.Choice(["laser", "extrema"]),

@@ -34,7 +34,9 @@ class ThesisParams:
 class ProcessConfig:
     """Everything ``dynmap process`` needs besides the input and output paths."""
 
-    estimator: str = "thesis"
+    estimator: str = "markov"
+    max_gap: float = 1.0
+    min_events: int = 2
     resolution: float | None = None
     max_urange: float | None = None
     map_update_interval: float = 2.0
@@ -72,8 +74,12 @@ _TUPLES = {"laser_offset": 3, "extent": 4, "initial_pose": 3}
 def _check(cfg: ProcessConfig) -> ProcessConfig:
     t = cfg.thesis
     problems = []
-    if cfg.estimator not in {"thesis"}:
-        problems.append(f"estimator must be 'thesis', not {cfg.estimator!r}")
+    if cfg.estimator not in {"markov", "thesis"}:
+        problems.append(f"estimator must be 'markov' or 'thesis', not {cfg.estimator!r}")
+    if not cfg.max_gap > 0:
+        problems.append(f"max_gap must be positive, not {cfg.max_gap!r}")
+    if cfg.min_events < 1:
+        problems.append(f"min_events must be at least 1, not {cfg.min_events!r}")
     if cfg.resolution is not None and not cfg.resolution > 0:
         problems.append(f"resolution must be positive, not {cfg.resolution!r}")
     if cfg.max_urange is not None and not cfg.max_urange > 0:
@@ -156,11 +162,12 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
             hysteresis=int(thesis.hysteresis),
             events=str(thesis.events),
         )
-        for key in ("resolution", "map_update_interval", "tf_tolerance", "max_urange", "start", "end"):
+        for key in ("resolution", "map_update_interval", "tf_tolerance", "max_urange", "start", "end", "max_gap"):
             if values.get(key) is not None:
                 values[key] = float(values[key])
-        if "max_cells" in values:
-            values["max_cells"] = int(values["max_cells"])
+        for key in ("max_cells", "min_events"):
+            if key in values:
+                values[key] = int(values[key])
     except (TypeError, ValueError) as err:
         raise ConfigError(f"invalid parameter value: {err}") from err
     return _check(ProcessConfig(**values, thesis=thesis))

@@ -20,6 +20,7 @@ from dynmap_cli.bags import open_bag
 from dynmap_cli.config import ProcessConfig, write_config
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.mapper import Mapper, MapperParams
+from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator, dynamic_mask
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
@@ -157,7 +158,12 @@ def process(
         max_cells=cfg.max_cells,
         own_slam_map=cfg.map_topic is None,
     )
-    mapper = Mapper(params, ThesisEstimator(t), state)
+    estimator: ThesisEstimator | MarkovEstimator = (
+        ThesisEstimator(t)
+        if cfg.estimator == "thesis"
+        else MarkovEstimator(MarkovParams(max_gap=cfg.max_gap, min_events=cfg.min_events, area_size=t.area_size))
+    )
+    mapper = Mapper(params, estimator, state)
     grid_skips: Counter[str] = Counter()
     with open_bag(inputs, scan_topic=cfg.scan_topic, odom_topic=cfg.odom_topic, map_topic=cfg.map_topic) as bag:
         sel = bag.selection()
@@ -222,7 +228,7 @@ def process(
         cfg, paths, fmt, storage, sel, replay, mapper, result, scan_total, grid_skips, loaded, log_start, end_ns, wall
     )
     extra = {
-        "dynamic_estimator": "thesis",
+        "dynamic_estimator": cfg.estimator,
         "dynamic_remove_time": t.dynamic_remove_time,
         "stats": "map.stats.npz",
     }
@@ -318,7 +324,7 @@ def _report(
         "import": None
         if loaded is None
         else {"path": str(loaded.path), "encoding": loaded.encoding, "with_stats": loaded.state is not None},
-        "estimator": "thesis",
+        "estimator": cfg.estimator,
         "parameters": cfg.as_dict(),
         "timing": {
             "wall_s": round(wall, 3),

@@ -26,7 +26,13 @@ def _scan(st: MapState, free: NDArray[np.int64], hits: NDArray[np.int64]) -> Las
     cur[free] = 0
     cur[hits] = 1
     return LaserScanMaps(
-        encode_tristate(prev, 2), 2, encode_tristate(cur, 4), 4, np.flatnonzero(prev == 1), hits.astype(np.int64)
+        encode_tristate(prev, 2),
+        2,
+        encode_tristate(cur, 4),
+        4,
+        np.flatnonzero(prev == 1),
+        hits.astype(np.int64),
+        np.zeros((0, 3), np.int64),
     )
 
 

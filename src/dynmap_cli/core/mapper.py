@@ -201,7 +201,8 @@ class Mapper:
             state.layers["visits"].reshape(-1),
             state.layers["hits"].reshape(-1),
         )
-        self.estimator.on_scan(state, LaserScanMaps(prev, prev_code, cur, code, self._prev_hits, cur_hits), t_ns)
+        maps = LaserScanMaps(prev, prev_code, cur, code, self._prev_hits, cur_hits, spans)
+        self.estimator.on_scan(state, maps, t_ns)
         self._last = (cur, code)
         self._prev_hits = cur_hits
         state.polygon = np.vstack([np.concatenate([[ox], ex]), np.concatenate([[oy], ey])])
@@ -236,6 +237,8 @@ class Mapper:
             raise ValueError(msg)
         self.sync()
         out = self.state.copy()
+        end = t_ns if t_ns is not None else out.last_scan_ns or 0
         if self.params.own_slam_map and out.scans:
-            self.estimator.on_map(out, self.slam_map(out), t_ns if t_ns is not None else out.last_scan_ns or 0)
+            self.estimator.on_map(out, self.slam_map(out), end)
+        self.estimator.finalize(out, end)
         return out

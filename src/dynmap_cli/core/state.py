@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from dynmap_cli.core.grid import GridGeometry, embed
 
 #: every persistent layer: dtype and the value of a cell never observed
-LAYERS: dict[str, tuple[type[np.generic], int]] = {
+LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "data": (np.int8, -1),  # D: the dynamic map's occupancy 0..100, -1 unknown
     "dynamic": (np.uint32, 0),  # thesis: EMA time until change (ms), 0 = not dynamic
     "dynamic_trend": (np.int8, -1),  # thesis: -1 unset, 1 rising, 0 falling
@@ -20,6 +20,15 @@ LAYERS: dict[str, tuple[type[np.generic], int]] = {
     "hits": (np.uint32, 0),  # scans that hit the cell
     "laser_prev": (np.int8, -1),  # tri-state map of the latest scan: -1 unobserved, 0 free, 1 hit
     "events": (np.uint32, 0),  # change events counted (after the area rule)
+    # Markov estimator (spec §4): filtered state and additive sufficient statistics
+    "m_logodds": (np.float32, 0),  # clamped log-odds of the filtered state
+    "m_state": (np.int8, -1),  # filtered state: 1 occupied, 0 free, -1 not yet confirmed
+    "m_last_obs_ns": (np.int64, -1),  # when a scan last observed the cell
+    "m_last_flip_ns": (np.int64, -1),  # when the filtered state last changed
+    "t_occ": (np.float64, 0),  # s observed while occupied
+    "t_free": (np.float64, 0),  # s observed while free
+    "n_entry": (np.uint32, 0),  # free -> occupied changes
+    "n_exit": (np.uint32, 0),  # occupied -> free changes
 }
 
 

@@ -38,6 +38,7 @@ class LaserScanMaps:
     cur_code: int
     prev_hits: NDArray[np.int64]
     cur_hits: NDArray[np.int64]
+    spans: NDArray[np.int64]
 
 
 class Estimator(Protocol):
@@ -56,6 +57,32 @@ class Estimator(Protocol):
     def on_tick(self, state: MapState, area: NDArray[np.int64], period_ms: int) -> None:
         """The clock: ``period_ms`` passed; ``area`` = flat cells in the latest scan's update area."""
         ...
+
+    def finalize(self, state: MapState, end_ns: int) -> None:
+        """Turn the statistics into the output layers (``dynamic``...) of a map as of ``end_ns``."""
+        ...
+
+
+class EventLog:
+    """Where and when change events were counted: world coordinates (m) of the cells, stamps (ns)."""
+
+    def __init__(self) -> None:
+        self.parts: list[tuple[int, NDArray[np.float32], NDArray[np.float32]]] = []
+
+    def add(self, state: MapState, stamp_ns: int, cells: NDArray[np.int64]) -> None:
+        """Record events at flat ``cells`` of the current grid."""
+        if cells.size:
+            geo = state.geometry
+            iy, ix = np.divmod(cells, geo.width)
+            x, y = geo.cell_center(ix, iy)
+            self.parts.append((stamp_ns, x.astype(np.float32), y.astype(np.float32)))
+
+    def arrays(self) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]:
+        """(stamps, x, y), one entry per event."""
+        if not self.parts:
+            return np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32)
+        t = np.concatenate([np.full(x.size, s, np.int64) for s, x, _ in self.parts])
+        return t, np.concatenate([p[1] for p in self.parts]), np.concatenate([p[2] for p in self.parts])
 
 
 def round_half_up(x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -203,6 +230,8 @@ class ThesisEstimator:
 
     def __init__(self, params: ThesisParams) -> None:
         self.p = params
+        self.event_log = EventLog()
+        self._now = 0
 
     def _count_events(self, state: MapState, cells: NDArray[np.int64]) -> None:
         """Area rule, then Eq. 5.18 and the remove rule at the event cells."""
@@ -221,11 +250,13 @@ class ThesisEstimator:
         dyn[cells] = np.minimum(new, U32_MAX).astype(np.uint32)
         dtime[cells] = 0
         state.layers["events"].reshape(-1)[cells] += 1
+        self.event_log.add(state, self._now, cells)
 
     def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Laser-map events (``events: laser``); the counting map already includes this scan."""
         if self.p.events != "laser":
             return
+        self._now = stamp_ns
         h, w = state.geometry.shape
         cells = laser_events(scan.prev, scan.prev_code, scan.cur, scan.cur_code, scan.prev_hits, scan.cur_hits, w, h)
         self._count_events(state, cells)
@@ -244,6 +275,7 @@ class ThesisEstimator:
             extremum.reshape(-1),
         )
         if self.p.events == "extrema":
+            self._now = stamp_ns
             self._count_events(state, np.flatnonzero(extremum))  # area rule on D before the merge
         state.layers["data"] = new_data
         state.layers["dynamic"] = dilate(
@@ -261,6 +293,9 @@ class ThesisEstimator:
         dtime[cells] = np.minimum(t, U32_MAX).astype(np.uint32)
         quiet = cells[dtime[cells] > self.p.dynamic_remove_time]
         state.layers["dynamic"].reshape(-1)[quiet] = 0
+
+    def finalize(self, state: MapState, end_ns: int) -> None:
+        """The thesis layers are the output as they are."""
 
 
 def dynamic_mask(dynamic: NDArray[np.uint32], remove_time: int) -> NDArray[np.bool_]:
