@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -38,7 +39,7 @@ def processed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = {}
     for name in ("box_removed.bag", "box_placed", "walking", "doors.mcap"):
         key = name.split(".")[0]
-        runs: dict[str, dict[str, object]] = {key: {}, f"{key}_thesis": {"estimator": "thesis"}}
+        runs: dict[str, dict[str, Any]] = {key: {}, f"{key}_thesis": {"estimator": "thesis"}}
         if key.startswith("box"):
             runs[f"{key}_moved"] = {"min_events": 1}
         for k, opts in runs.items():

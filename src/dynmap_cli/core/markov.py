@@ -258,8 +258,11 @@ class MarkovEstimator:
 
 
 def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[str, NDArray[np.float32]]:
-    """λe, λx (1/s) with their Gamma-posterior interval, mean time until change (s), long-run occupancy,
-    expected wait for a blocked cell to clear (s); NaN where a cell has no observed time in a state.
+    """The per-cell Markov layers, NaN where a cell has no observed time in a state.
+
+    λe and λx (1/s) with their Gamma-posterior interval (``_lo``, ``_hi``), mean
+    time until change (s), long-run occupancy, expected wait for a blocked cell to
+    clear (s).
     """
     t_occ, t_free = layers["t_occ"], layers["t_free"]
     ne, nx = layers["n_entry"].astype(np.float64), layers["n_exit"].astype(np.float64)
