@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test check lint typecheck pytest bench figures sample-bags clean
+.PHONY: demo test check browser lint typecheck pytest bench figures accuracy sample-bags clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,7 +18,15 @@ demo: $(STAMP)
 	$(BIN)/dynmap process sample_bags/doors.mcap -o out/demo --overwrite
 
 ## test: lint, type-check, then the whole test suite
-test: check pytest
+test: check browser pytest
+
+## browser: Debian's chromium for the report test (skipped with its reason when it cannot be installed)
+browser:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } >/dev/null 2>&1 && \
+	    echo "installed chromium for the report test"; } || \
+	  echo "chromium is not installed and could not be installed: the browser test will be skipped"
 
 check: lint typecheck
 

@@ -218,10 +218,16 @@ def process(
     """
     from dynmap_cli.config import build_config
     from dynmap_cli.process import process as run
+    from dynmap_cli.progress import Progress
 
     opts["time"] = opts.pop("with_time")
     cfg = build_config(config_file, **opts)
-    result = run(list(paths), output, cfg, import_map=import_map, overwrite=overwrite)
+    quiet = bool((click.get_current_context().obj or {}).get("quiet"))
+    bar = Progress("scans", enabled=False if quiet else None)
+    try:
+        result = run(list(paths), output, cfg, import_map=import_map, overwrite=overwrite, progress=bar)
+    finally:
+        bar.close()
     r = result.report
     if not (click.get_current_context().obj or {}).get("quiet"):
         m = r["map"]
@@ -270,6 +276,35 @@ def export(
     )
     for f in files:
         click.echo(str(f))
+
+
+@main.command()
+@click.argument("map_yaml", type=click.Path(path_type=str))
+@click.option("-o", "--output", type=click.Path(path_type=str), default=None, help="Folder (default: the map's).")
+def report(map_yaml: str, output: str | None) -> None:
+    """Regenerate report.md, report.html, report.json and figures/ of MAP_YAML."""
+    from dynmap_cli.reports import regenerate_report
+
+    for f in regenerate_report(map_yaml, output):
+        click.echo(str(f))
+
+
+@main.command()
+@click.argument("map_yaml", type=click.Path(path_type=str))
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON list on stdout, nothing else.")
+def areas(map_yaml: str, as_json: bool) -> None:
+    """The dynamic areas of MAP_YAML: id, size, centroid, bounding box, time until change, class."""
+    from dynmap_cli.io.report import areas_table
+    from dynmap_cli.reports import map_areas
+
+    _m, found = map_areas(map_yaml)
+    rows = [a.as_dict() for a in found]
+    if as_json:
+        click.echo(json.dumps(rows, indent=2))
+    elif rows:
+        click.echo("\n".join(areas_table(rows)))
+    else:
+        click.echo("no dynamic area")
 
 
 @main.command()

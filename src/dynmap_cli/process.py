@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
 from dynmap_cli import __version__
@@ -27,6 +25,7 @@ from dynmap_cli.errors import DynmapError, MapFileError, TopicError
 from dynmap_cli.io.mapfile import LoadedMap, load_map, save_state
 from dynmap_cli.io.outdir import atomic_folder, check_output
 from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
+from dynmap_cli.io.report import write_reports
 from dynmap_cli.records import Grid
 from dynmap_cli.replay import PosedScan, Replay
 
@@ -136,6 +135,7 @@ def process(
     *,
     import_map: str | Path | None = None,
     overwrite: bool = False,
+    progress: Callable[[int, int | None], None] | None = None,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out``.
 
@@ -199,7 +199,10 @@ def process(
                     break  # everything that can still matter for scans before --end has been read
                 yield rec
 
+        total = topics_info[sel.scan].count if sel.scan else None
         for item in replay.feed(stream()):
+            if progress is not None:
+                progress(replay.stats.records.get("Scan", 0), total)
             if isinstance(item, PosedScan):
                 s = item.scan
                 mapper.add_scan(
@@ -250,14 +253,20 @@ def process(
             remove_time=t.dynamic_remove_time,
             extra=extra,
         )
+        events = estimator.event_log.arrays()
+        if loaded is not None and loaded.events is not None:
+            events = tuple(np.concatenate([a, b]) for a, b in zip(loaded.events, events, strict=True))  # type: ignore[assignment]
         save_state(
-            tmp / "map.stats.npz", mapper.state, result, {"dynmap_version": __version__, "parameters": cfg.as_dict()}
+            tmp / "map.stats.npz",
+            mapper.state,
+            result,
+            {"dynmap_version": __version__, "estimator": cfg.estimator, "parameters": cfg.as_dict()},
+            events=events,
         )
         write_config(cfg, tmp / "config.yaml")
-        files += ["map.stats.npz", "config.yaml", "report.json", "report.md"]
-        report["outputs"] = files
-        (tmp / "report.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        (tmp / "report.md").write_text(report_markdown(report), encoding="utf-8")
+        files += ["map.stats.npz", "config.yaml"]
+        report["outputs"] = [*files, "report.json", "report.md", "report.html", "figures/"]
+        write_reports(tmp, report, result.geometry, result.layers, events)
     return ProcessResult(out, report)
 
 
@@ -334,54 +343,4 @@ def _report(
     }
 
 
-def report_markdown(r: dict[str, Any]) -> str:
-    """``report.md``: the same numbers for people."""
-    m, s, t = r["map"], r["scans"], r["timing"]
-    lines = [
-        "# dynmap process report",
-        "",
-        f"- input: {', '.join(r['inputs'])} ({r['format']}, {r['storage']})",
-        f"- topics: scan `{r['topics']['scan']}`, odometry `{r['topics']['odom']}`, "
-        f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map `{r['topics']['map']}`",
-        f"- fixed frame: `{r['fixed_frame']}`, poses from: {r['pose_source']}",
-        f"- processed: {r['time']['duration_s']:.1f} s of log",
-        f"- estimator: {r['estimator']}",
-        "",
-        "## Scans",
-        "",
-        f"- in the log: {s['in_log']}, used: {s['used']}, skipped: {s['skipped_total']}",
-    ]
-    lines += [f"  - {n} {why}" for why, n in sorted(s["skipped"].items(), key=lambda kv: -kv[1])]
-    b = r["beams"]
-    lines += [
-        f"- beams: {b['beams']}, with a hit: {b['hits']}, NaN: {b['nan']}, inf: {b['inf']}, "
-        f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}",
-        f"- messages read: {', '.join(f'{k} {v}' for k, v in sorted(r['messages'].items()))}",
-    ]
-    if r["tf_problems"]:
-        lines += ["- TF problems (transforms ignored):"] + [f"  - {n} x {why}" for why, n in r["tf_problems"].items()]
-    if r["maps"]["skipped"]:
-        lines += ["- map messages skipped:"] + [f"  - {n} {why}" for why, n in r["maps"]["skipped"].items()]
-    lines += [
-        "",
-        "## Map",
-        "",
-        f"- {m['width']} x {m['height']} cells at {m['resolution']} m, "
-        f"origin ({m['origin'][0]:.2f}, {m['origin'][1]:.2f})",
-        f"- known cells: {m['known_cells']}, occupied (>= 65): {m['occupied_cells']}",
-        f"- dynamic cells: {m['dynamic_cells']} ({m['dynamic_area_m2']:.2f} m²), change events: {m['events']}",
-        f"- slam-map merges: {r['maps']['merges']}",
-        "",
-        "## Timing",
-        "",
-        f"- wall time {t['wall_s']} s, {t['scans_per_s']} scans/s, {t['realtime_factor']}x real time",
-        "",
-        "## Parameters",
-        "",
-        "```yaml",
-    ]
-    lines += [yaml.safe_dump(r["parameters"], sort_keys=True).rstrip(), "```", ""]
-    return "\n".join(lines)
-
-
-__all__ = ["ProcessResult", "process", "regrid", "report_markdown"]
+__all__ = ["ProcessResult", "process", "regrid"]

@@ -18,6 +18,7 @@ import yaml
 from numpy.typing import NDArray
 
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.state import LAYERS, MapState
 from dynmap_cli.errors import MapFileError
 from dynmap_cli.io.images import decode_colour, read_image
@@ -106,6 +107,24 @@ class LoadedMap:
     state: MapState | None = None
     output: dict[str, NDArray[Any]] | None = None
     origin_yaw: float = 0.0
+
+    @property
+    def events(self) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]] | None:
+        """The event log of the run that wrote the statistics (stamps ns, x, y), if any."""
+        if self.output is None:
+            return None
+        o = self.output
+        return (o["events_t"].astype(np.int64), o["events_x"].astype(np.float32), o["events_y"].astype(np.float32))
+
+    def layers(self) -> dict[str, NDArray[Any]]:
+        """Output layers plus the live statistics (what areas and reports read)."""
+        out: dict[str, NDArray[Any]] = {}
+        if self.state is not None:
+            out.update(self.state.layers)
+        out.update({"data": self.data, "dynamic": self.dynamic, "events": np.zeros(self.data.shape, np.uint32)})
+        if self.output is not None:
+            out.update({k: v for k, v in self.output.items() if k in OUTPUT_LAYERS})
+        return out
 
 
 def _number(meta: dict[str, Any], key: str, path: Path, default: float | None = None) -> float:
@@ -245,13 +264,29 @@ def load_map(path: str | Path, *, use_stats: bool = True) -> LoadedMap:
     return loaded
 
 
-def save_state(path: Path, state: MapState, output: MapState, extra: dict[str, Any]) -> None:
-    """Every layer, lossless: the live state (for resume and merge) and the output layers."""
+OUTPUT_LAYERS = ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")
+
+
+def save_state(
+    path: Path,
+    state: MapState,
+    output: MapState,
+    extra: dict[str, Any],
+    *,
+    events: tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]] | None = None,
+) -> None:
+    """Every layer, lossless: the live state (for resume and merge), the output layers, the event log.
+
+    The Markov rate layers (λe, λx with intervals, mean time until change,
+    long-run occupancy, wait to clear) are stored too, as ``rate_*``.
+    """
     geo = state.geometry
     arrays: dict[str, Any] = {f"state_{k}": v for k, v in state.layers.items()}
-    arrays.update(
-        {f"out_{k}": output.layers[k] for k in ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")}
-    )
+    arrays.update({f"out_{k}": output.layers[k] for k in OUTPUT_LAYERS})
+    arrays.update({f"rate_{k}": v for k, v in rate_layers(output.layers).items()})
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
+    t, x, y = events if events is not None else empty
+    arrays.update({"events_t": t, "events_x": x, "events_y": y})
     np.savez_compressed(
         path,
         version=np.int64(STATE_VERSION),
@@ -273,7 +308,7 @@ def save_state(path: Path, state: MapState, output: MapState, extra: dict[str, A
 
 
 def load_state(path: Path) -> tuple[MapState, dict[str, NDArray[Any]]]:
-    """The live state saved by :func:`save_state`, and the output layers.
+    """The live state saved by :func:`save_state`, and the output layers (with ``events_t/x/y``, ``estimator``).
 
     Raises:
         MapFileError: unreadable, of another version, or with missing or mismatched layers.
@@ -292,9 +327,13 @@ def load_state(path: Path) -> tuple[MapState, dict[str, NDArray[Any]]]:
                         f"{path}: layer {name!r} has shape {arr.shape} {arr.dtype}, expected {geo.shape}"
                     )
                 layers[name] = arr.copy()
-            output = {k: z[f"out_{k}"].copy() for k in ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")}
+            output = {k: z[f"out_{k}"].copy() for k in OUTPUT_LAYERS}
             if any(v.shape != geo.shape for v in output.values()):
                 raise MapFileError(f"{path}: an output layer does not match the grid {geo.shape}")
+            for key in ("events_t", "events_x", "events_y"):
+                output[key] = z[key].copy() if key in z else np.zeros(0)
+            info = yaml.safe_load(str(z["info"])) if "info" in z else {}
+            output["estimator"] = np.array(str((info or {}).get("estimator", "thesis")))
             t = [int(v) for v in z["timing"]]
             polygon = z["polygon"].astype(np.float64)
     except MapFileError:

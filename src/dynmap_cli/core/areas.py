@@ -1,0 +1,169 @@
+"""Dynamic areas (spec §5): connected components of dynamic cells, with their numbers and a class guess.
+
+Class guess (thesis §4.1.3), on the pooled numbers of an area:
+
+- *moved object*: its cells changed once (median changes per cell below 2): a box
+  taken away or put down;
+- *door-like*: it changes often (median at least 2) and is often occupied
+  (long-run occupancy π at least 0.2);
+- *walking path*: it changes often but is rarely occupied (π below 0.2) and a
+  blocked cell clears quickly (expected wait 1/λx at most 5 s): people passing;
+- *unclassified*: anything else.
+
+For the thesis estimator, which has no rates, π is the area's mean occupancy
+(0..1) and the wait is not known, so "walking path" needs only π below 0.2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov import pooled_rate
+
+DOOR_OCCUPANCY = 0.2
+PATH_WAIT_S = 5.0
+
+
+@dataclass
+class Area:
+    """One dynamic area."""
+
+    id: int
+    cells: int
+    area_m2: float
+    centroid: tuple[float, float]
+    bbox: tuple[float, float, float, float]
+    time_until_change_s: float
+    time_until_change_interval_s: tuple[float, float] | None
+    mean_occupancy: float | None
+    lambda_e: tuple[float, float, float] | None
+    lambda_x: tuple[float, float, float] | None
+    events: int
+    changes_per_cell: float
+    kind: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready, NaN as None."""
+        d = asdict(self)
+
+        def clean(v: Any) -> Any:
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, tuple | list):
+                return [clean(x) for x in v]
+            return v
+
+        return {k: clean(v) for k, v in d.items()}
+
+
+def dynamic_cells(layers: dict[str, NDArray[Any]], estimator: str, remove_time: int) -> NDArray[np.bool_]:
+    """The dynamic cells of a map's output layers."""
+    dyn = layers["dynamic"]
+    if estimator == "thesis":
+        return np.asarray((dyn > 0) & (dyn <= remove_time))
+    return np.asarray(dyn > 0)
+
+
+def classify(changes_per_cell: float, occupancy: float | None, wait_s: float | None) -> str:
+    """The class guess of the module docstring."""
+    if changes_per_cell < 2:
+        return "moved object"
+    if occupancy is None or not math.isfinite(occupancy):
+        return "unclassified"
+    if occupancy >= DOOR_OCCUPANCY:
+        return "door-like"
+    if wait_s is None or (math.isfinite(wait_s) and wait_s <= PATH_WAIT_S):
+        return "walking path"
+    return "unclassified"
+
+
+def find_areas(
+    layers: dict[str, NDArray[Any]], geometry: GridGeometry, estimator: str, remove_time: int
+) -> tuple[list[Area], NDArray[np.int32]]:
+    """Dynamic areas, largest first, and the label image (0 = none, else the area id).
+
+    Args:
+        layers: output layers (``dynamic``, ``events``, ``data``) and, for the Markov
+            estimator, the statistics (``t_occ``, ``t_free``, ``n_entry``, ``n_exit``).
+        geometry: the grid.
+        estimator: ``markov`` or ``thesis``.
+        remove_time: ``dynamic_remove_time`` (thesis).
+    """
+    mask = dynamic_cells(layers, estimator, remove_time)
+    labels, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return [], labels.astype(np.int32)
+    idx = np.arange(1, n + 1)
+    sizes = ndimage.sum_labels(mask, labels, idx)
+    order = np.argsort(-sizes, kind="stable")
+    relabel = np.zeros(n + 1, np.int32)
+    relabel[idx[order]] = np.arange(1, n + 1, dtype=np.int32)
+    labels = relabel[labels]
+    idx = np.arange(1, n + 1)
+    res = geometry.resolution
+    ys, xs = np.indices(geometry.shape)
+    cx = ndimage.mean(xs, labels, idx)
+    cy = ndimage.mean(ys, labels, idx)
+    slices = ndimage.find_objects(labels)
+    events = layers["events"].astype(np.float64)
+    dyn_s = layers["dynamic"].astype(np.float64) / 1000.0
+    sums = {k: ndimage.sum_labels(events, labels, idx) for k in ("events",)}
+    med_changes = ndimage.median(events, labels, idx)
+    med_time = ndimage.median(dyn_s, labels, idx)
+    markov = estimator == "markov" and "t_occ" in layers
+    if markov:
+        t_occ = ndimage.sum_labels(layers["t_occ"], labels, idx)
+        t_free = ndimage.sum_labels(layers["t_free"], labels, idx)
+        ne = ndimage.sum_labels(layers["n_entry"].astype(np.float64), labels, idx)
+        nx = ndimage.sum_labels(layers["n_exit"].astype(np.float64), labels, idx)
+    occ_mean = ndimage.mean(np.clip(layers["data"].astype(np.float64), 0, 100) / 100.0, labels, idx)
+    areas = []
+    for k in range(n):
+        sl = slices[k]
+        assert sl is not None
+        size = int(sizes[order[k]])
+        bbox = (
+            geometry.x0 + sl[1].start * res,
+            geometry.y0 + sl[0].start * res,
+            geometry.x0 + sl[1].stop * res,
+            geometry.y0 + sl[0].stop * res,
+        )
+        centroid = (geometry.x0 + (cx[k] + 0.5) * res, geometry.y0 + (cy[k] + 0.5) * res)
+        interval = None
+        le = lx = None
+        occupancy: float | None = float(occ_mean[k])
+        wait = None
+        time_s = float(med_time[k])
+        if markov:
+            le = pooled_rate(float(ne[k]), float(t_free[k]))
+            lx = pooled_rate(float(nx[k]), float(t_occ[k]))
+            rate = pooled_rate(float(ne[k] + nx[k]), float(t_occ[k] + t_free[k]))
+            interval = (1.0 / rate[2], 1.0 / rate[1]) if rate[1] > 0 else (1.0 / rate[2], math.inf)
+            occupancy = le[0] / (le[0] + lx[0]) if (le[0] + lx[0]) > 0 else math.nan
+            wait = 1.0 / lx[0] if lx[0] > 0 else math.inf
+        changes = float(med_changes[k])
+        areas.append(
+            Area(
+                id=k + 1,
+                cells=size,
+                area_m2=size * res * res,
+                centroid=(round(centroid[0], 3), round(centroid[1], 3)),
+                bbox=(round(bbox[0], 3), round(bbox[1], 3), round(bbox[2], 3), round(bbox[3], 3)),
+                time_until_change_s=time_s,
+                time_until_change_interval_s=interval,
+                mean_occupancy=occupancy,
+                lambda_e=le,
+                lambda_x=lx,
+                events=int(sums["events"][k]),
+                changes_per_cell=changes,
+                kind=classify(changes, occupancy, wait),
+            )
+        )
+    return areas, labels.astype(np.int32)

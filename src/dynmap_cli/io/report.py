@@ -1,0 +1,354 @@
+"""Reports people read and CI parses: ``report.json``, ``report.md``, ``report.html`` and ``figures/``.
+
+The figures are drawn with matplotlib (Agg, no display needed) and embedded in
+``report.html`` as data URIs, so the HTML file stands alone.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import yaml
+from matplotlib.colors import LogNorm
+from numpy.typing import NDArray
+
+from dynmap_cli.core.areas import Area, find_areas
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.io.images import encode_colour
+
+MAX_AREA_PLOTS = 12
+FIGURES = ("map_areas", "change_rate", "coverage", "time_hist", "area_events")
+
+
+def _extent(geo: GridGeometry) -> tuple[float, float, float, float]:
+    return (geo.x0, geo.x1, geo.y0, geo.y1)
+
+
+def _save(fig: Any, path: Path) -> None:
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def make_figures(
+    folder: Path,
+    geo: GridGeometry,
+    layers: dict[str, NDArray[Any]],
+    areas: list[Area],
+    labels: NDArray[np.int32],
+    events: tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]],
+    *,
+    estimator: str,
+    dynamic_time_max: int,
+    remove_time: int,
+    start_ns: int | None,
+) -> dict[str, Path]:
+    """Draw the five figures into ``folder``; returns their paths by name."""
+    folder.mkdir(parents=True, exist_ok=True)
+    out: dict[str, Path] = {}
+    data = layers["data"]
+    dyn = layers["dynamic"]
+    size = (8, 8 * geo.height / max(geo.width, 1) + 0.6)
+    size = (size[0], min(max(size[1], 3.0), 12.0))
+    stats = estimator == "markov" and "t_occ" in layers
+
+    # 1. the colour map with the areas numbered
+    fig, ax = plt.subplots(figsize=size)
+    rgb = encode_colour(data, dyn, dynamic_time_max, remove_time)
+    ax.imshow(rgb, origin="lower", extent=_extent(geo), interpolation="nearest")
+    for a in areas[:50]:
+        ax.annotate(
+            str(a.id),
+            a.centroid,
+            color="black",
+            fontsize=8,
+            ha="center",
+            va="center",
+            bbox={"boxstyle": "round,pad=0.15", "fc": "yellow", "alpha": 0.8, "lw": 0},
+        )
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title("Dynamic map: red = dynamic (light red changes often), numbers = areas")
+    out["map_areas"] = folder / "map_areas.png"
+    _save(fig, out["map_areas"])
+
+    # 2. change rate, log scale
+    fig, ax = plt.subplots(figsize=size)
+    if stats:
+        n = layers["n_entry"].astype(np.float64) + layers["n_exit"]
+        t = layers["t_occ"] + layers["t_free"]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rate = np.where((dyn > 0) & (t > 0), n / np.where(t > 0, t, 1), np.nan)
+    else:  # thesis, or a map without statistics: one change per time until change
+        with np.errstate(divide="ignore"):
+            rate = np.where((dyn > 0) & (dyn <= remove_time), 1000.0 / np.maximum(dyn, 1), np.nan)
+    ax.imshow(np.where(data >= 0, 0.85, 1.0), origin="lower", extent=_extent(geo), cmap="gray", vmin=0, vmax=1)
+    finite = rate[np.isfinite(rate)]
+    if finite.size:
+        lo, hi = float(finite.min()), float(finite.max())
+        im = ax.imshow(
+            rate,
+            origin="lower",
+            extent=_extent(geo),
+            cmap="viridis",
+            interpolation="nearest",
+            norm=LogNorm(vmin=lo, vmax=max(hi, lo * 1.0001)),
+        )
+        fig.colorbar(im, ax=ax, label="changes per second (log scale)", shrink=0.8)
+    ax.set_title("Change rate of the dynamic cells")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    out["change_rate"] = folder / "change_rate.png"
+    _save(fig, out["change_rate"])
+
+    # 3. coverage: how long (Markov) or how often (thesis) each cell was observed
+    fig, ax = plt.subplots(figsize=size)
+    if stats:
+        cover = layers["t_occ"] + layers["t_free"]
+        label = "observed time (s)"
+    elif "visits" in layers:
+        cover = layers["visits"].astype(np.float64)
+        label = "scans that observed the cell"
+    else:
+        cover = np.where(data >= 0, 1.0, 0.0)
+        label = "known (no statistics beside this map)"
+    cover = np.where(cover > 0, cover, np.nan)
+    if np.isfinite(cover).any():
+        im = ax.imshow(cover, origin="lower", extent=_extent(geo), cmap="magma", interpolation="nearest")
+        fig.colorbar(im, ax=ax, label=label, shrink=0.8)
+    ax.set_title("Observation coverage")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    out["coverage"] = folder / "coverage.png"
+    _save(fig, out["coverage"])
+
+    # 4. histogram of time until change
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    mask = (dyn > 0) & ((dyn <= remove_time) if estimator == "thesis" else True)
+    values = dyn[mask].astype(np.float64) / 1000.0
+    if values.size:
+        lo, hi = max(values.min(), 1e-3), max(values.max(), 1e-3)
+        bins = list(np.logspace(math.log10(lo), math.log10(hi * 1.001), 30)) if hi > lo else 10
+        ax.hist(values, bins=bins, color="tab:red")
+        if hi > lo:
+            ax.set_xscale("log")
+    ax.set_xlabel("time until change (s)")
+    ax.set_ylabel("dynamic cells")
+    ax.set_title(f"Time until change of {values.size} dynamic cells")
+    out["time_hist"] = folder / "time_hist.png"
+    _save(fig, out["time_hist"])
+
+    # 5. per area: its events over time
+    shown = areas[:MAX_AREA_PLOTS]
+    fig, ax = plt.subplots(figsize=(8, 0.45 * max(len(shown), 1) + 1.5))
+    t, ex, ey = events
+    if t.size and shown:
+        ix = np.floor((ex - geo.x0) / geo.resolution).astype(np.int64)
+        iy = np.floor((ey - geo.y0) / geo.resolution).astype(np.int64)
+        inside = (ix >= 0) & (ix < geo.width) & (iy >= 0) & (iy < geo.height)
+        which = np.zeros(t.size, np.int32)
+        which[inside] = labels[iy[inside], ix[inside]]
+        t0 = start_ns if start_ns is not None else int(t.min())
+        for row, a in enumerate(shown):
+            sel = which == a.id
+            ts = (t[sel] - t0) / 1e9
+            ax.scatter(ts, np.full(ts.size, row), s=6, marker="|", color="tab:red")
+        ax.set_yticks(range(len(shown)), [f"area {a.id} ({a.kind})" for a in shown])
+        ax.invert_yaxis()
+    ax.set_xlabel("time since the start of the log (s)")
+    ax.set_title("Change events per area")
+    out["area_events"] = folder / "area_events.png"
+    _save(fig, out["area_events"])
+    return out
+
+
+def _fmt(v: Any, digits: int = 2) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def areas_table(areas: list[dict[str, Any]]) -> list[str]:
+    """Markdown table rows of the areas."""
+    rows = [
+        "| id | class | cells | m² | centroid (m) | time until change (s) | 90% interval (s) | occupancy "
+        "| changes/cell |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for a in areas:
+        iv = a["time_until_change_interval_s"]
+        rows.append(
+            f"| {a['id']} | {a['kind']} | {a['cells']} | {_fmt(a['area_m2'], 3)} | "
+            f"({a['centroid'][0]:.2f}, {a['centroid'][1]:.2f}) | {_fmt(a['time_until_change_s'])} | "
+            f"{'-' if iv is None else _fmt(iv[0]) + ' - ' + _fmt(iv[1])} | {_fmt(a['mean_occupancy'])} | "
+            f"{_fmt(a['changes_per_cell'], 1)} |"
+        )
+    return rows
+
+
+def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) -> str:
+    """``report.md``: the numbers of ``report.json`` for people."""
+    m, s, t = r["map"], r["scans"], r["timing"]
+    lines = [
+        "# dynmap process report",
+        "",
+        f"- input: {', '.join(r['inputs'])} ({r['format']}, {r['storage']})",
+        f"- topics: scan `{r['topics']['scan']}`, odometry `{r['topics']['odom']}`, "
+        f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map `{r['topics']['map']}`",
+        f"- fixed frame: `{r['fixed_frame']}`, poses from: {r['pose_source']}",
+        f"- processed: {r['time']['duration_s']:.1f} s of log",
+        f"- estimator: {r['estimator']}",
+        "",
+        "## Scans",
+        "",
+        f"- in the log: {s['in_log']}, used: {s['used']}, skipped: {s['skipped_total']}",
+    ]
+    lines += [f"  - {n} {why}" for why, n in sorted(s["skipped"].items(), key=lambda kv: -kv[1])]
+    b = r["beams"]
+    lines += [
+        f"- beams: {b['beams']}, with a hit: {b['hits']}, NaN: {b['nan']}, inf: {b['inf']}, "
+        f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}",
+        f"- messages read: {', '.join(f'{k} {v}' for k, v in sorted(r['messages'].items()))}",
+    ]
+    if r["tf_problems"]:
+        lines += ["- TF problems (transforms ignored):"] + [f"  - {n} x {why}" for why, n in r["tf_problems"].items()]
+    if r["maps"]["skipped"]:
+        lines += ["- map messages skipped:"] + [f"  - {n} {why}" for why, n in r["maps"]["skipped"].items()]
+    lines += [
+        "",
+        "## Map",
+        "",
+        f"- {m['width']} x {m['height']} cells at {m['resolution']} m, "
+        f"origin ({m['origin'][0]:.2f}, {m['origin'][1]:.2f})",
+        f"- known cells: {m['known_cells']}, occupied (>= 65): {m['occupied_cells']}",
+        f"- dynamic cells: {m['dynamic_cells']} ({m['dynamic_area_m2']:.2f} m²), change events: {m['events']}",
+        f"- slam-map merges: {r['maps']['merges']}",
+        "",
+        f"## Dynamic areas ({len(r.get('areas', []))})",
+        "",
+    ]
+    areas = r.get("areas", [])
+    lines += areas_table(areas[:50]) if areas else ["No dynamic area."]
+    if len(areas) > 50:
+        lines.append(f"\n{len(areas) - 50} smaller areas are in report.json.")
+    if figures:
+        lines += ["", "## Figures", ""]
+        lines += [f"![{name}]({p})" for name, p in figures.items()]
+    lines += [
+        "",
+        "## Timing",
+        "",
+        f"- wall time {t['wall_s']} s, {t['scans_per_s']} scans/s, {t['realtime_factor']}x real time",
+        "",
+        "## Parameters",
+        "",
+        "```yaml",
+        yaml.safe_dump(r["parameters"], sort_keys=True).rstrip(),
+        "```",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _md_to_html_table(rows: list[str]) -> str:
+    head = [c.strip() for c in rows[0].strip("|").split("|")]
+    body = [[c.strip() for c in row.strip("|").split("|")] for row in rows[2:]]
+    out = ["<table><thead><tr>", *[f"<th>{html.escape(h)}</th>" for h in head], "</tr></thead><tbody>"]
+    for row in body:
+        out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
+
+
+def report_html(r: dict[str, Any], figures: dict[str, Path]) -> str:
+    """A self-contained ``report.html`` (figures embedded as PNG data URIs)."""
+    m, s = r["map"], r["scans"]
+    titles = {
+        "map_areas": "Map with numbered dynamic areas",
+        "change_rate": "Change rate",
+        "coverage": "Observation coverage",
+        "time_hist": "Time until change",
+        "area_events": "Events over time per area",
+    }
+    imgs = []
+    for name, path in figures.items():
+        data = base64.b64encode(path.read_bytes()).decode("ascii")
+        imgs.append(
+            f'<figure><img alt="{html.escape(titles.get(name, name))}" src="data:image/png;base64,{data}">'
+            f"<figcaption>{html.escape(titles.get(name, name))}</figcaption></figure>"
+        )
+    skipped = "".join(f"<li>{n} {html.escape(why)}</li>" for why, n in s["skipped"].items())
+    areas = r.get("areas", [])
+    table = _md_to_html_table(areas_table(areas[:50])) if areas else "<p>No dynamic area.</p>"
+    esc = html.escape
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>dynmap report: {esc(", ".join(r["inputs"]))}</title>
+<style>
+body {{ font-family: sans-serif; margin: 2em; max-width: 70em; }}
+table {{ border-collapse: collapse; }} td, th {{ border: 1px solid #ccc; padding: 0.2em 0.5em; }}
+figure {{ display: inline-block; margin: 1em; vertical-align: top; }} img {{ max-width: 100%; }}
+</style></head><body>
+<h1>dynmap report</h1>
+<ul>
+<li>input: {esc(", ".join(r["inputs"]))} ({esc(r["format"])}, {esc(r["storage"])})</li>
+<li>estimator: {esc(r["estimator"])}; fixed frame <code>{esc(str(r["fixed_frame"]))}</code>;
+poses from {esc(str(r["pose_source"]))}</li>
+<li>processed {r["time"]["duration_s"]:.1f} s of log; scans used {s["used"]} of {s["in_log"]},
+skipped {s["skipped_total"]}</li>
+<li>map {m["width"]} x {m["height"]} cells at {m["resolution"]} m; {m["known_cells"]} known,
+{m["dynamic_cells"]} dynamic ({m["dynamic_area_m2"]:.2f} m²)</li>
+<li>wall time {r["timing"]["wall_s"]} s, {r["timing"]["realtime_factor"]}x real time</li>
+</ul>
+{"<h2>Skipped scans</h2><ul>" + skipped + "</ul>" if skipped else ""}
+<h2>Dynamic areas ({len(areas)})</h2>
+{table}
+<h2>Figures</h2>
+{"".join(imgs)}
+<h2>Parameters</h2>
+<pre>{esc(json.dumps(r["parameters"], indent=1))}</pre>
+</body></html>
+"""
+
+
+def write_reports(
+    folder: Path,
+    report: dict[str, Any],
+    geo: GridGeometry,
+    layers: dict[str, NDArray[Any]],
+    events: tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]],
+) -> list[str]:
+    """Find the areas, draw the figures, write report.json/.md/.html; returns the file names written."""
+    estimator = report["estimator"]
+    params = report["parameters"]["thesis"]
+    remove = int(params["dynamic_remove_time"])
+    areas, labels = find_areas(layers, geo, estimator, remove)
+    report["areas"] = [a.as_dict() for a in areas]
+    figs = make_figures(
+        folder / "figures",
+        geo,
+        layers,
+        areas,
+        labels,
+        events,
+        estimator=estimator,
+        dynamic_time_max=int(params["dynamic_time_max"]),
+        remove_time=remove,
+        start_ns=None if report["time"]["processed_from"] is None else round(report["time"]["processed_from"] * 1e9),
+    )
+    rel = {name: f"figures/{p.name}" for name, p in figs.items()}
+    report["figures"] = rel
+    (folder / "report.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    (folder / "report.md").write_text(report_markdown(report, rel), encoding="utf-8")
+    (folder / "report.html").write_text(report_html(report, figs), encoding="utf-8")
+    return ["report.json", "report.md", "report.html", *rel.values()]

@@ -1,0 +1,173 @@
+"""Dynamic areas, the reports and their figures, ``dynmap report`` and ``dynmap areas``."""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from PIL import Image
+
+from dynmap_cli.cli import main
+from dynmap_cli.core.areas import classify
+from dynmap_cli.progress import Progress
+from dynmap_cli.reports import map_areas
+
+
+def run(*args: str) -> tuple[int, str, str]:
+    result = CliRunner().invoke(main, list(args))
+    return result.exit_code, result.stdout, result.stderr
+
+
+def test_areas_and_their_classes(processed: dict[str, Path]) -> None:
+    _m, doors = map_areas(processed["doors"] / "map.yaml")
+    assert [a.kind for a in doors] == ["door-like", "door-like"]
+    by_x = sorted(doors, key=lambda a: a.centroid[0])
+    assert by_x[0].centroid[0] == pytest.approx(-2.0, abs=0.2)  # door_a at x -2.5..-1.5
+    assert by_x[0].time_until_change_s < by_x[1].time_until_change_s
+    iv = by_x[0].time_until_change_interval_s
+    assert iv is not None
+    assert iv[0] < by_x[0].time_until_change_s < iv[1]
+    assert by_x[0].lambda_e is not None
+    _m, walk = map_areas(processed["walking"] / "map.yaml")
+    assert walk[0].kind == "walking path"
+    assert walk[0].mean_occupancy is not None
+    assert walk[0].mean_occupancy < 0.2
+    _m, box = map_areas(processed["box_removed_moved"] / "map.yaml")
+    assert box[0].kind == "moved object"
+    _m, thesis = map_areas(processed["doors_thesis"] / "map.yaml")
+    assert len(thesis) >= 2
+    assert thesis[0].lambda_e is None
+
+
+def test_classify_rule() -> None:
+    assert classify(1.0, 0.5, 1.0) == "moved object"
+    assert classify(10, 0.45, 5.0) == "door-like"
+    assert classify(10, 0.05, 0.4) == "walking path"
+    assert classify(10, 0.05, 60.0) == "unclassified"
+    assert classify(10, None, None) == "unclassified"
+
+
+def test_report_json_md_html_and_figures(processed: dict[str, Path]) -> None:
+    out = processed["doors"]
+    report = json.loads((out / "report.json").read_text())
+    assert len(report["areas"]) == 2
+    assert set(report["figures"]) == {"map_areas", "change_rate", "coverage", "time_hist", "area_events"}
+    for rel in report["figures"].values():
+        with Image.open(out / rel) as img:
+            assert img.size[0] > 300
+            assert len(set(np.asarray(img.convert("L")).reshape(-1).tolist())) > 5  # not blank
+    md = (out / "report.md").read_text()
+    assert "| 1 | door-like |" in md
+    assert "![map_areas](figures/map_areas.png)" in md
+    html = (out / "report.html").read_text()
+    assert html.count('src="data:image/png;base64,') == 5
+    assert "figures/" not in html  # self-contained
+
+
+def test_report_command_regenerates(processed: dict[str, Path], tmp_path: Path) -> None:
+    src = tmp_path / "copy"
+    shutil.copytree(processed["walking"], src)
+    for name in ("report.json", "report.md", "report.html"):
+        (src / name).unlink()
+    shutil.rmtree(src / "figures")
+    code, out, err = run("report", str(src / "map.yaml"))
+    assert code == 0, err
+    assert (src / "report.html").exists()
+    assert len(list((src / "figures").glob("*.png"))) == 5
+    assert json.loads((src / "report.json").read_text())["areas"][0]["kind"] == "walking path"
+    assert str(src / "report.html") in out
+
+
+def test_report_of_a_plain_map(processed: dict[str, Path], tmp_path: Path) -> None:
+    code, _, err = run("export", str(processed["doors"] / "map.yaml"), "-o", str(tmp_path / "nav"), "--grey")
+    assert code == 0, err
+    code, _, err = run("report", str(tmp_path / "nav" / "map.yaml"))
+    assert code == 0, err
+    assert json.loads((tmp_path / "nav" / "report.json").read_text())["command"] == "report"
+
+
+def test_areas_command(processed: dict[str, Path]) -> None:
+    code, out, _ = run("areas", str(processed["doors"] / "map.yaml"), "--json")
+    assert code == 0
+    rows = json.loads(out)
+    assert {r["kind"] for r in rows} == {"door-like"}
+    assert set(rows[0]) >= {"id", "cells", "area_m2", "centroid", "bbox", "time_until_change_s", "kind", "events"}
+    code, out, _ = run("areas", str(processed["doors"] / "map.yaml"))
+    assert "door-like" in out
+    code, _, err = run("areas", "/nonexistent/map.yaml")
+    assert code == 2
+    assert err.startswith("Error: ")
+
+
+def test_progress_only_on_a_terminal() -> None:
+    buf = io.StringIO()
+    bar = Progress("scans", buf)
+    bar(5, 10)
+    bar.close()
+    assert buf.getvalue() == ""  # not a terminal
+    buf = io.StringIO()
+    bar = Progress("scans", buf, enabled=True)
+    bar(5, 10)
+    bar(10, 10)
+    bar.close()
+    assert "100%  10/10 scans" in buf.getvalue()
+    assert buf.getvalue().endswith("\n")
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    CHROMIUM is None, reason="chromium is not installed ('make test' installs Debian's chromium where apt reaches it)"
+)
+def test_report_html_in_a_real_browser(processed: dict[str, Path], tmp_path: Path) -> None:
+    assert CHROMIUM is not None
+    html = (processed["doors"] / "report.html").read_text()
+    probe = (
+        "<script>window.addEventListener('load', () => { const i = [...document.images];"
+        " document.body.setAttribute('data-images', i.length);"
+        " document.body.setAttribute('data-broken', i.filter(x => !(x.complete && x.naturalWidth > 0)).length);"
+        " });</script></body>"
+    )
+    page = tmp_path / "report.html"
+    page.write_text(html.replace("</body>", probe))
+    common = [CHROMIUM, *FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000"]
+    dom = subprocess.run(
+        [*common, "--dump-dom", page.as_uri()], capture_output=True, text=True, timeout=120, check=True
+    ).stdout
+    images = re.search(r'data-images="(\d+)"', dom)
+    broken = re.search(r'data-broken="(\d+)"', dom)
+    assert images is not None
+    assert broken is not None
+    assert int(images.group(1)) == 5
+    assert int(broken.group(1)) == 0
+    shot = tmp_path / "shot.png"
+    subprocess.run(
+        [*common, "--window-size=1280,2400", f"--screenshot={shot}", page.as_uri()],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
+    with Image.open(shot) as img:
+        pixels = np.asarray(img.convert("RGB"))
+    assert pixels.shape[0] >= 2000
+    reds = np.count_nonzero((pixels[..., 0] > 200) & (pixels[..., 1] < 80) & (pixels[..., 2] < 80))
+    assert reds > 50  # the dynamic doors and the event marks were drawn
