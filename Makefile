@@ -42,11 +42,15 @@ pytest: $(STAMP)
 
 ## bench: speed benchmarks; writes docs/benchmarks.md
 bench: $(STAMP)
-	$(BIN)/python benchmarks/run.py --output docs/benchmarks.md
+	$(BIN)/python -m benchmarks.run --output docs/benchmarks.md
 
 ## figures: process the samples and real logs; writes docs/scenarios.md and docs/images/
 figures: $(STAMP)
-	$(BIN)/python benchmarks/scenarios.py
+	$(BIN)/python -m benchmarks.scenarios
+
+## accuracy: both estimators against the ground truth of simulated scenarios; writes docs/accuracy.md
+accuracy: $(STAMP)
+	$(BIN)/python -m benchmarks.accuracy
 
 ## sample-bags: regenerate sample_bags/ byte for byte
 sample-bags: $(STAMP)

@@ -62,7 +62,8 @@ def sample_rows(work: Path, images: Path) -> list[str]:
     ]
     for name in ("box_removed.bag", "box_placed", "walking", "doors.mcap"):
         out = work / name.split(".")[0]
-        r = process([SAMPLES / name], out, build_config()).report
+        opts: dict[str, Any] = {"min_events": 1} if name.startswith("box") else {}
+        r = process([SAMPLES / name], out, build_config(**opts)).report
         truth = json.loads((SAMPLES / f"{name}.truth.json").read_text())
         m = load_map(out / "map.yaml")
         assert m.output is not None
@@ -148,16 +149,16 @@ def main() -> None:
         lines = [
             "# The sample experiments and real logs, measured",
             "",
-            "Written by `make figures` (`benchmarks/scenarios.py`) with the thesis estimator and default "
-            "parameters; `dynamic` is the thesis' exponential moving average time until change.",
+            "Written by `make figures` (`benchmarks/scenarios.py`) with default parameters (the Markov "
+            "estimator, `--min-events 1` for the box samples, whose box changes once); `dynamic` is the mean "
+            "time until change. docs/accuracy.md compares both estimators on longer scenarios.",
             "",
             "## Samples against their ground truth",
             "",
             *sample_rows(work, images),
             "",
-            "The thesis estimator ticks its clock every `time_period` (5 s), so its time until change is a "
-            "multiple of 5 s smoothed by the moving average: it orders the doors correctly (thesis experiment 4) "
-            "but does not measure their intervals.",
+            "The bundled doors sample is 3 minutes long: door_b changes 9 times, and its estimate carries the "
+            "edge of the recording (the time after its last change counts as observed time).",
             "",
             "| doors | walking | box removed | box placed |",
             "|---|---|---|---|",

@@ -26,7 +26,17 @@ def run(*args: str) -> tuple[int, str, str]:
 def test_outputs_of_a_run(processed: dict[str, Path]) -> None:
     out = processed["doors"]
     names = {p.name for p in out.iterdir()}
-    assert names == {"map.yaml", "map.ppm", "map.png", "map.stats.npz", "report.json", "report.md", "config.yaml"}
+    assert names == {
+        "map.yaml",
+        "map.ppm",
+        "map.png",
+        "map.stats.npz",
+        "report.json",
+        "report.md",
+        "report.html",
+        "figures",
+        "config.yaml",
+    }
     meta = yaml.safe_load((out / "map.yaml").read_text())
     n = meta["width"] * meta["height"]
     assert meta["map_array_size"] == n

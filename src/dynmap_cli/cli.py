@@ -137,6 +137,12 @@ def _floats(n: int) -> Callable[[click.Context, click.Parameter, str | None], tu
     help="Markov: changes a cell needs to be dynamic (default 2).",
 )
 @click.option(
+    "--markov-area-size",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Markov: side of the area rule's square (cells, default 3).",
+)
+@click.option(
     "--events",
     type=click.Choice(["laser", "extrema"]),
     default=None,

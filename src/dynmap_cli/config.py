@@ -37,6 +37,7 @@ class ProcessConfig:
     estimator: str = "markov"
     max_gap: float = 1.0
     min_events: int = 2
+    markov_area_size: int = 3
     resolution: float | None = None
     max_urange: float | None = None
     map_update_interval: float = 2.0
@@ -78,6 +79,8 @@ def _check(cfg: ProcessConfig) -> ProcessConfig:
         problems.append(f"estimator must be 'markov' or 'thesis', not {cfg.estimator!r}")
     if not cfg.max_gap > 0:
         problems.append(f"max_gap must be positive, not {cfg.max_gap!r}")
+    if cfg.markov_area_size < 1:
+        problems.append(f"markov_area_size must be at least 1, not {cfg.markov_area_size!r}")
     if cfg.min_events < 1:
         problems.append(f"min_events must be at least 1, not {cfg.min_events!r}")
     if cfg.resolution is not None and not cfg.resolution > 0:
@@ -165,7 +168,7 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
         for key in ("resolution", "map_update_interval", "tf_tolerance", "max_urange", "start", "end", "max_gap"):
             if values.get(key) is not None:
                 values[key] = float(values[key])
-        for key in ("max_cells", "min_events"):
+        for key in ("max_cells", "min_events", "markov_area_size"):
             if key in values:
                 values[key] = int(values[key])
     except (TypeError, ValueError) as err:

@@ -161,7 +161,9 @@ def process(
     estimator: ThesisEstimator | MarkovEstimator = (
         ThesisEstimator(t)
         if cfg.estimator == "thesis"
-        else MarkovEstimator(MarkovParams(max_gap=cfg.max_gap, min_events=cfg.min_events, area_size=t.area_size))
+        else MarkovEstimator(
+            MarkovParams(max_gap=cfg.max_gap, min_events=cfg.min_events, area_size=cfg.markov_area_size)
+        )
     )
     mapper = Mapper(params, estimator, state)
     grid_skips: Counter[str] = Counter()
@@ -253,20 +255,22 @@ def process(
             remove_time=t.dynamic_remove_time,
             extra=extra,
         )
-        events = estimator.event_log.arrays()
+        live = estimator.event_log.arrays()
+        shown = estimator.event_log.arrays(mapper.final_events)
         if loaded is not None and loaded.events is not None:
-            events = tuple(np.concatenate([a, b]) for a, b in zip(loaded.events, events, strict=True))  # type: ignore[assignment]
+            live = tuple(np.concatenate([a, b]) for a, b in zip(loaded.events, live, strict=True))  # type: ignore[assignment]
+            shown = tuple(np.concatenate([a, b]) for a, b in zip(loaded.events, shown, strict=True))  # type: ignore[assignment]
         save_state(
             tmp / "map.stats.npz",
             mapper.state,
             result,
             {"dynmap_version": __version__, "estimator": cfg.estimator, "parameters": cfg.as_dict()},
-            events=events,
+            events=live,
         )
         write_config(cfg, tmp / "config.yaml")
         files += ["map.stats.npz", "config.yaml"]
         report["outputs"] = [*files, "report.json", "report.md", "report.html", "figures/"]
-        write_reports(tmp, report, result.geometry, result.layers, events)
+        write_reports(tmp, report, result.geometry, result.layers, shown)
     return ProcessResult(out, report)
 
 

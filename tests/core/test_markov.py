@@ -94,19 +94,18 @@ def test_gaps_longer_than_max_gap_count_neither_time_nor_change() -> None:
     for _ in range(5):
         cell.scan([])
     t_free = cell.layer("t_free")
-    cell.scan([C], dt=5.0)  # seen again after 5 s
+    cell.scan([C], dt=5.0)  # seen again after 5 s, now hit
     assert cell.layer("t_free") == t_free
     cell.scan([C])
     assert cell.layer("m_state") == 1
-    # the flip happened 0.2 s after an observation: counted
-    assert cell.layer("n_entry") == 1
-    for _ in range(3):
+    # the flip shows 0.2 s after the gap: it may have happened during the gap, so it is not counted
+    assert cell.layer("n_entry") == 0
+    for _ in range(10):  # 2 s later: settled
         cell.scan([C])
-    cell.scan([], dt=5.0)
-    for _ in range(3):
+    for _ in range(4):
         cell.scan([])
     assert cell.layer("m_state") == 0
-    assert cell.layer("n_exit") == 1  # flipped within counted time
+    assert cell.layer("n_exit") == 1  # a change seen while observed without a gap is counted
 
 
 def test_unobserved_scans_change_nothing() -> None:

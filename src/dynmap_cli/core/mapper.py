@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,6 +66,7 @@ class Mapper:
     estimator: Estimator
     state: MapState | None = None
     beam_stats: BeamStats = field(default_factory=BeamStats)
+    final_events: list[Any] = field(default_factory=list)
     external_maps: int = 0
     _maps: list[NDArray[np.int64]] | None = None
     _last: tuple[NDArray[np.int64], int] | None = None
@@ -201,7 +203,21 @@ class Mapper:
             state.layers["visits"].reshape(-1),
             state.layers["hits"].reshape(-1),
         )
-        maps = LaserScanMaps(prev, prev_code, cur, code, self._prev_hits, cur_hits, spans)
+        spacing = float(np.median(np.abs(np.diff(angles)))) if angles.size > 1 else 0.0
+        maps = LaserScanMaps(
+            prev,
+            prev_code,
+            cur,
+            code,
+            self._prev_hits,
+            cur_hits,
+            spans,
+            px[1:],
+            py[1:],
+            hit,
+            (float(px[0]), float(py[0])),
+            spacing,
+        )
         self.estimator.on_scan(state, maps, t_ns)
         self._last = (cur, code)
         self._prev_hits = cur_hits
@@ -238,7 +254,12 @@ class Mapper:
         self.sync()
         out = self.state.copy()
         end = t_ns if t_ns is not None else out.last_scan_ns or 0
+        log = getattr(self.estimator, "event_log", None)
+        kept = len(log.parts) if log is not None else 0
         if self.params.own_slam_map and out.scans:
             self.estimator.on_map(out, self.slam_map(out), end)
         self.estimator.finalize(out, end)
+        if log is not None:  # events of the final merge belong to the output, not to the live state
+            self.final_events = log.parts[kept:]
+            del log.parts[kept:]
         return out

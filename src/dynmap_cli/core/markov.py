@@ -21,7 +21,8 @@ Filtered state (constants justified by ``tests/core/test_markov.py``):
 Sufficient statistics, all additive: T_occ and T_free (s observed in each state:
 the time between consecutive scans that observe the cell, gaps longer than
 ``max_gap`` not counted), n_entry and n_exit (changes; a change seen after an
-uncounted gap is not counted either, since its time was not observed).
+uncounted gap, or within ``max_gap`` after it while the filter settles, is not
+counted either: it may have happened while the cell was not observed).
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ L_HIT = 0.9
 L_FREE = -0.5
 L_CLAMP = 1.2
 L_FLIP = 0.5
+#: free evidence only where neighbouring beams are at most this many cells apart
+FREE_SPACING_CELLS = 3.0
 #: Gamma prior shape for the rates (Jeffreys-like), prior rate 0
 PRIOR_SHAPE = 0.5
 
@@ -52,61 +55,7 @@ class MarkovParams:
 
     max_gap: float = 1.0
     min_events: int = 2
-    area_size: int = 10
-
-
-@numba.njit(cache=True, nogil=True)
-def _observe(
-    c: int,
-    evidence: int,
-    t: int,
-    max_gap_ns: int,
-    logodds: NDArray[np.float32],
-    mstate: NDArray[np.int8],
-    last_obs: NDArray[np.int64],
-    last_flip: NDArray[np.int64],
-    t_occ: NDArray[np.float64],
-    t_free: NDArray[np.float64],
-    n_entry: NDArray[np.uint32],
-    n_exit: NDArray[np.uint32],
-    events: NDArray[np.int64],
-    n_events: int,
-) -> int:
-    prev_t = last_obs[c]
-    counted = prev_t >= 0 and t - prev_t <= max_gap_ns
-    st = mstate[c]
-    if counted and st >= 0:
-        dt = (t - prev_t) * 1e-9
-        if st == 1:
-            t_occ[c] += dt
-        else:
-            t_free[c] += dt
-    last_obs[c] = t
-    if evidence == 0:  # a hit two cells away: neither free nor occupied
-        return n_events
-    lo = logodds[c] + (L_HIT if evidence > 0 else L_FREE)
-    lo = min(max(lo, -L_CLAMP), L_CLAMP)
-    logodds[c] = lo
-    if st < 0:
-        if lo >= L_CLAMP:
-            mstate[c] = 1
-        elif lo <= -L_CLAMP:
-            mstate[c] = 0
-    elif st == 0 and lo >= L_FLIP:
-        mstate[c] = 1
-        last_flip[c] = t
-        if counted:
-            n_entry[c] += 1
-            events[n_events] = c
-            n_events += 1
-    elif st == 1 and lo <= -L_FLIP:
-        mstate[c] = 0
-        last_flip[c] = t
-        if counted:
-            n_exit[c] += 1
-            events[n_events] = c
-            n_events += 1
-    return n_events
+    area_size: int = 3
 
 
 @numba.njit(cache=True, nogil=True)
@@ -125,12 +74,32 @@ def markov_scan(
     mstate: NDArray[np.int8],
     last_obs: NDArray[np.int64],
     last_flip: NDArray[np.int64],
+    reacq: NDArray[np.int64],
     t_occ: NDArray[np.float64],
     t_free: NDArray[np.float64],
     n_entry: NDArray[np.uint32],
     n_exit: NDArray[np.uint32],
+    end_x: NDArray[np.float64],
+    end_y: NDArray[np.float64],
+    end_hit: NDArray[np.bool_],
+    gx: float,
+    gy: float,
+    free_reach2: float,
 ) -> NDArray[np.int64]:
     """One scan's evidence for every observed cell; returns the cells whose state changed (counted)."""
+    for b in range(end_x.shape[0] - 1):  # the update area's edge between two hits is not free space
+        if not (end_hit[b] and end_hit[b + 1]):
+            continue
+        dx = end_x[b + 1] - end_x[b]
+        dy = end_y[b + 1] - end_y[b]
+        steps = int(2.0 * max(abs(dx), abs(dy))) + 1
+        for k in range(steps + 1):
+            f = k / steps
+            cx = int(math.floor(end_x[b] + f * dx))
+            cy = int(math.floor(end_y[b] + f * dy))
+            for y in range(max(cy - 1, 0), min(cy + 2, height)):
+                for x in range(max(cx - 1, 0), min(cx + 2, width)):
+                    far[y * width + x] = code
     for c in cur_hits:  # mark the 3x3 and 5x5 neighbourhoods of every hit with this scan's code
         iy = c // width
         ix = c % width
@@ -139,55 +108,76 @@ def markov_scan(
                 far[y * width + x] = code
                 if abs(y - iy) <= 1 and abs(x - ix) <= 1:
                     near[y * width + x] = code
+    n_cells = 0
+    for s in range(spans.shape[0]):
+        n_cells += spans[s, 2] - spans[s, 1]
+    total = n_cells + cur_hits.shape[0]
     events = np.empty(64, np.int64)
     n = 0
-    for s in range(spans.shape[0]):
-        base = spans[s, 0] * width
-        for ix in range(spans[s, 1], spans[s, 2]):
-            c = base + ix
-            if n + 1 >= events.shape[0]:
+    s = 0
+    ix = spans[0, 1] if spans.shape[0] else 0
+    for k in range(total):
+        if k < n_cells:  # the cells of the update area, span by span
+            while ix >= spans[s, 2]:
+                s += 1
+                ix = spans[s, 1]
+            c = spans[s, 0] * width + ix
+            ix += 1
+        else:  # hit cells outside the update area
+            c = cur_hits[k - n_cells]
+            if last_obs[c] == t:
+                continue
+        if near[c] == code:
+            step = L_HIT
+        elif far[c] == code:  # a hit two cells away: neither free nor occupied, but observed
+            step = 0.0
+        else:
+            ddx = (c % width) + 0.5 - gx
+            ddy = (c // width) + 0.5 - gy
+            step = L_FREE if ddx * ddx + ddy * ddy <= free_reach2 else 0.0
+        prev_t = last_obs[c]
+        counted = prev_t >= 0 and t - prev_t <= max_gap_ns
+        if not counted:
+            reacq[c] = t
+        # a change the filter shows soon after a gap may have happened during the gap: not counted
+        settled = counted and t - reacq[c] > max_gap_ns
+        st = mstate[c]
+        if counted and st >= 0:
+            dt = (t - prev_t) * 1e-9
+            if st == 1:
+                t_occ[c] += dt
+            else:
+                t_free[c] += dt
+        last_obs[c] = t
+        if step == 0.0:
+            continue
+        lo = min(max(logodds[c] + step, -L_CLAMP), L_CLAMP)
+        logodds[c] = lo
+        flipped = False
+        if st < 0:
+            if lo >= L_CLAMP:
+                mstate[c] = 1
+            elif lo <= -L_CLAMP:
+                mstate[c] = 0
+        elif st == 0 and lo >= L_FLIP:
+            mstate[c] = 1
+            last_flip[c] = t
+            if settled:
+                n_entry[c] += 1
+                flipped = True
+        elif st == 1 and lo <= -L_FLIP:
+            mstate[c] = 0
+            last_flip[c] = t
+            if settled:
+                n_exit[c] += 1
+                flipped = True
+        if flipped:
+            if n >= events.shape[0]:
                 grown = np.empty(events.shape[0] * 2, np.int64)
                 grown[:n] = events[:n]
                 events = grown
-            ev = 1 if near[c] == code else (0 if far[c] == code else -1)
-            n = _observe(
-                c,
-                ev,
-                t,
-                max_gap_ns,
-                logodds,
-                mstate,
-                last_obs,
-                last_flip,
-                t_occ,
-                t_free,
-                n_entry,
-                n_exit,
-                events,
-                n,
-            )
-    for c in cur_hits:  # hit cells outside the update area
-        if last_obs[c] != t:
-            if n + 1 >= events.shape[0]:
-                grown = np.empty(events.shape[0] * 2, np.int64)
-                grown[:n] = events[:n]
-                events = grown
-            n = _observe(
-                c,
-                1,
-                t,
-                max_gap_ns,
-                logodds,
-                mstate,
-                last_obs,
-                last_flip,
-                t_occ,
-                t_free,
-                n_entry,
-                n_exit,
-                events,
-                n,
-            )
+            events[n] = c
+            n += 1
     return events[:n]
 
 
@@ -209,6 +199,10 @@ class MarkovEstimator:
             self._near = np.zeros(h * w, np.int64)
             self._far = np.zeros(h * w, np.int64)
         lay = state.layers
+        empty = np.zeros(0, np.float64)
+        ex = scan.end_x if scan.end_x is not None else empty
+        ey = scan.end_y if scan.end_y is not None else empty
+        eh = scan.end_hit if scan.end_hit is not None else np.zeros(0, np.bool_)
         changed = markov_scan(
             scan.spans,
             scan.cur,
@@ -224,10 +218,17 @@ class MarkovEstimator:
             lay["m_state"].reshape(-1),
             lay["m_last_obs_ns"].reshape(-1),
             lay["m_last_flip_ns"].reshape(-1),
+            lay["m_reacq_ns"].reshape(-1),
             lay["t_occ"].reshape(-1),
             lay["t_free"].reshape(-1),
             lay["n_entry"].reshape(-1),
             lay["n_exit"].reshape(-1),
+            ex,
+            ey,
+            eh,
+            scan.origin[0],
+            scan.origin[1],
+            (FREE_SPACING_CELLS / max(scan.beam_spacing, 1e-6)) ** 2,
         )
         if changed.size:
             lay["events"].reshape(-1)[changed] += 1

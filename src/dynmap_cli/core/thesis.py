@@ -39,6 +39,11 @@ class LaserScanMaps:
     prev_hits: NDArray[np.int64]
     cur_hits: NDArray[np.int64]
     spans: NDArray[np.int64]
+    end_x: NDArray[np.float64] | None = None
+    end_y: NDArray[np.float64] | None = None
+    end_hit: NDArray[np.bool_] | None = None
+    origin: tuple[float, float] = (0.0, 0.0)
+    beam_spacing: float = 0.0  # rad between neighbouring beams (0: free evidence everywhere)
 
 
 class Estimator(Protocol):
@@ -77,12 +82,15 @@ class EventLog:
             x, y = geo.cell_center(ix, iy)
             self.parts.append((stamp_ns, x.astype(np.float32), y.astype(np.float32)))
 
-    def arrays(self) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]:
-        """(stamps, x, y), one entry per event."""
-        if not self.parts:
+    def arrays(
+        self, extra: list[tuple[int, NDArray[np.float32], NDArray[np.float32]]] | None = None
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]:
+        """(stamps, x, y), one entry per event (then those of ``extra``)."""
+        parts = self.parts + (extra or [])
+        if not parts:
             return np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32)
-        t = np.concatenate([np.full(x.size, s, np.int64) for s, x, _ in self.parts])
-        return t, np.concatenate([p[1] for p in self.parts]), np.concatenate([p[2] for p in self.parts])
+        t = np.concatenate([np.full(x.size, s, np.int64) for s, x, _ in parts])
+        return t, np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts])
 
 
 def round_half_up(x: NDArray[np.float64]) -> NDArray[np.float64]:
