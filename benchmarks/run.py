@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import math
 import os
 import platform
 import resource
@@ -142,56 +141,55 @@ def process_log() -> Path:
     return path
 
 
+def _timed(cmd: list[str]) -> tuple[float, float]:
+    """Wall seconds and peak RSS (MB) of one child process (GNU time when present)."""
+    t0 = time.perf_counter()
+    if Path("/usr/bin/time").exists():
+        done = subprocess.run(["/usr/bin/time", "-f", "%M", *cmd], check=True, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        return wall, int(done.stderr.strip().splitlines()[-1]) / 1024
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+
+
 def bench_process() -> list[str]:
-    """``dynmap process`` in its own process: wall time, real-time factor, peak RSS."""
+    """``dynmap process`` in its own process, each estimator: wall time, real-time factor, peak RSS."""
     path = process_log()
     out = CACHE / "process-out"
-    cmd = [
-        sys.executable,
-        "-m",
-        "dynmap_cli.cli",
-        "-q",
-        "process",
-        str(path),
-        "-o",
-        str(out),
-        "--overwrite",
-        "--resolution",
-        "0.02",
-        "--max-urange",
-        "5",
-    ]
-    subprocess.run([*cmd[:4], "--help"], check=True, capture_output=True)  # warm the import and numba caches
-    best = math.inf
-    rss = 0.0
-    for _ in range(2):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
-        best = min(best, time.perf_counter() - t0)
-        rss = max(rss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, before) / 1024
-    report = json.loads((out / "report.json").read_text())
+    base = [sys.executable, "-m", "dynmap_cli.cli", "-q", "process", str(path), "-o", str(out), "--overwrite"]
+    base += ["--resolution", "0.02", "--max-urange", "5"]
     t_read, n_msg = best_of(1, lambda: plain_rosbags(path))
-    m = report["map"]
     rows = [
         "## `dynmap process`: the thesis configuration",
         "",
         f"Log: {PROCESS_SECONDS / 60:.0f} minutes of a LMS100-like laser ({BEAMS} beams over 270 degrees, "
         f"{RATE:.0f} Hz), odometry and TF at 50 Hz, a robot driving a loop through a 20 x 20 m world with "
         "two doors, two walking people and a crate (simulated `drive` scenario, ROS 1 bag, "
-        f"{path.stat().st_size / 1e6:.0f} MB). Processed with `--resolution 0.02 --max-urange 5` "
-        "(thesis estimator), in its own process.",
+        f"{path.stat().st_size / 1e6:.0f} MB). Processed with `--resolution 0.02 --max-urange 5`, in its own "
+        f"process, reports and figures included. Plain rosbags needs {t_read:.1f} s to read and deserialise "
+        f"the same file ({n_msg} messages).",
         "",
-        "| scans | map cells | wall s | real-time factor | peak RSS MB | rosbags read+deserialise s | wall / rosbags |",
+        "| estimator | scans | map cells | wall s | real-time factor | peak RSS MB | wall / rosbags |",
         "|---|---|---|---|---|---|---|",
-        f"| {report['scans']['used']} | {m['width']} x {m['height']} | {best:.1f} | "
-        f"{report['time']['duration_s'] / best:.0f}x | {rss:.0f} | {t_read:.1f} ({n_msg} messages) | "
-        f"{best / t_read:.1f} |",
+    ]
+    for est in ("thesis", "markov"):
+        cmd = [*base, "--estimator", est]
+        subprocess.run([*cmd[:4], "--help"], check=True, capture_output=True)  # warm the imports
+        runs = [_timed(cmd) for _ in range(2)]
+        best = min(r[0] for r in runs)
+        rss = max(r[1] for r in runs)
+        report = json.loads((out / "report.json").read_text())
+        m = report["map"]
+        rows.append(
+            f"| {est} | {report['scans']['used']} | {m['width']} x {m['height']} | {best:.1f} | "
+            f"{report['time']['duration_s'] / best:.0f}x | {rss:.0f} | {best / t_read:.1f} |"
+        )
+        print(rows[-1], flush=True)
+    rows += [
         "",
         "Targets: at least 20x real time (aim 100x), peak RSS under 1 GB, one process on this machine.",
         "",
     ]
-    print(rows[-4], flush=True)
     return rows
 
 

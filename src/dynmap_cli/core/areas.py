@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.markov import pooled_rate
+from dynmap_cli.core.markov import pooled_rates
 
 DOOR_OCCUPANCY = 0.2
 PATH_WAIT_S = 5.0
@@ -123,6 +123,9 @@ def find_areas(
         t_free = ndimage.sum_labels(layers["t_free"], labels, idx)
         ne = ndimage.sum_labels(layers["n_entry"].astype(np.float64), labels, idx)
         nx = ndimage.sum_labels(layers["n_exit"].astype(np.float64), labels, idx)
+        r_e = pooled_rates(ne, t_free)
+        r_x = pooled_rates(nx, t_occ)
+        r_all = pooled_rates(ne + nx, t_occ + t_free)
     occ_mean = ndimage.mean(np.clip(layers["data"].astype(np.float64), 0, 100) / 100.0, labels, idx)
     areas = []
     for k in range(n):
@@ -142,9 +145,9 @@ def find_areas(
         wait = None
         time_s = float(med_time[k])
         if markov:
-            le = pooled_rate(float(ne[k]), float(t_free[k]))
-            lx = pooled_rate(float(nx[k]), float(t_occ[k]))
-            rate = pooled_rate(float(ne[k] + nx[k]), float(t_occ[k] + t_free[k]))
+            le = (float(r_e[0][k]), float(r_e[1][k]), float(r_e[2][k]))
+            lx = (float(r_x[0][k]), float(r_x[1][k]), float(r_x[2][k]))
+            rate = (float(r_all[0][k]), float(r_all[1][k]), float(r_all[2][k]))
             interval = (1.0 / rate[2], 1.0 / rate[1]) if rate[1] > 0 else (1.0 / rate[2], math.inf)
             occupancy = le[0] / (le[0] + lx[0]) if (le[0] + lx[0]) > 0 else math.nan
             wait = 1.0 / lx[0] if lx[0] > 0 else math.inf

@@ -58,14 +58,14 @@ class MarkovParams:
     area_size: int = 3
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 def markov_scan(
     spans: NDArray[np.int64],
     cur: NDArray[np.int64],
     code: int,
     cur_hits: NDArray[np.int64],
-    near: NDArray[np.int64],
-    far: NDArray[np.int64],
+    near: NDArray[np.int32],
+    far: NDArray[np.int32],
     width: int,
     height: int,
     t: int,
@@ -108,33 +108,67 @@ def markov_scan(
                 far[y * width + x] = code
                 if abs(y - iy) <= 1 and abs(x - ix) <= 1:
                     near[y * width + x] = code
-    n_cells = 0
+    total = cur_hits.shape[0]
     for s in range(spans.shape[0]):
-        n_cells += spans[s, 2] - spans[s, 1]
-    total = n_cells + cur_hits.shape[0]
-    events = np.empty(64, np.int64)
+        total += spans[s, 2] - spans[s, 1]
+    events = np.empty(total, np.int64)
     n = 0
-    s = 0
-    ix = spans[0, 1] if spans.shape[0] else 0
-    for k in range(total):
-        if k < n_cells:  # the cells of the update area, span by span
-            while ix >= spans[s, 2]:
-                s += 1
-                ix = spans[s, 1]
-            c = spans[s, 0] * width + ix
-            ix += 1
-        else:  # hit cells outside the update area
-            c = cur_hits[k - n_cells]
-            if last_obs[c] == t:
+    for s in range(spans.shape[0]):  # the cells of the update area, row span by row span
+        iy = spans[s, 0]
+        base = iy * width
+        ddy = iy + 0.5 - gy
+        for ix in range(spans[s, 1], spans[s, 2]):
+            c = base + ix
+            if near[c] == code:
+                step = L_HIT
+            elif far[c] == code:  # a hit two cells away, or the edge between hits: observed, no evidence
+                step = 0.0
+            else:
+                ddx = ix + 0.5 - gx
+                step = L_FREE if ddx * ddx + ddy * ddy <= free_reach2 else 0.0
+            prev_t = last_obs[c]
+            counted = prev_t >= 0 and t - prev_t <= max_gap_ns
+            if not counted:
+                reacq[c] = t
+            # a change the filter shows soon after a gap may have happened during the gap: not counted
+            settled = counted and t - reacq[c] > max_gap_ns
+            st = mstate[c]
+            if counted and st >= 0:
+                dt = (t - prev_t) * 1e-9
+                if st == 1:
+                    t_occ[c] += dt
+                else:
+                    t_free[c] += dt
+            last_obs[c] = t
+            if step == 0.0:
                 continue
-        if near[c] == code:
-            step = L_HIT
-        elif far[c] == code:  # a hit two cells away: neither free nor occupied, but observed
-            step = 0.0
-        else:
-            ddx = (c % width) + 0.5 - gx
-            ddy = (c // width) + 0.5 - gy
-            step = L_FREE if ddx * ddx + ddy * ddy <= free_reach2 else 0.0
+            lo = min(max(logodds[c] + step, -L_CLAMP), L_CLAMP)
+            logodds[c] = lo
+            flipped = False
+            if st < 0:
+                if lo >= L_CLAMP:
+                    mstate[c] = 1
+                elif lo <= -L_CLAMP:
+                    mstate[c] = 0
+            elif st == 0 and lo >= L_FLIP:
+                mstate[c] = 1
+                last_flip[c] = t
+                if settled:
+                    n_entry[c] += 1
+                    flipped = True
+            elif st == 1 and lo <= -L_FLIP:
+                mstate[c] = 0
+                last_flip[c] = t
+                if settled:
+                    n_exit[c] += 1
+                    flipped = True
+            if flipped:
+                events[n] = c
+                n += 1
+    for c in cur_hits:  # hit cells outside the update area (same update, occupied evidence)
+        if last_obs[c] == t:
+            continue
+        step = L_HIT
         prev_t = last_obs[c]
         counted = prev_t >= 0 and t - prev_t <= max_gap_ns
         if not counted:
@@ -172,10 +206,6 @@ def markov_scan(
                 n_exit[c] += 1
                 flipped = True
         if flipped:
-            if n >= events.shape[0]:
-                grown = np.empty(events.shape[0] * 2, np.int64)
-                grown[:n] = events[:n]
-                events = grown
             events[n] = c
             n += 1
     return events[:n]
@@ -188,16 +218,16 @@ class MarkovEstimator:
 
     def __init__(self, params: MarkovParams) -> None:
         self.p = params
-        self._near: NDArray[np.int64] = np.zeros(0, np.int64)
-        self._far: NDArray[np.int64] = np.zeros(0, np.int64)
+        self._near: NDArray[np.int32] = np.zeros(0, np.int32)
+        self._far: NDArray[np.int32] = np.zeros(0, np.int32)
         self.event_log = EventLog()
 
     def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Evidence of one scan: filtered state, observed time and changes."""
         h, w = state.geometry.shape
         if self._near.size != h * w:
-            self._near = np.zeros(h * w, np.int64)
-            self._far = np.zeros(h * w, np.int64)
+            self._near = np.zeros(h * w, np.int32)
+            self._far = np.zeros(h * w, np.int32)
         lay = state.layers
         empty = np.zeros(0, np.float64)
         ex = scan.end_x if scan.end_x is not None else empty
@@ -258,6 +288,12 @@ class MarkovEstimator:
         lay["dynamic_trend"] = lay["m_state"].copy()
 
 
+def _gamma_ppf(q: float, shape: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Gamma quantiles of unit scale, computed once per distinct shape (counts are integers: few of them)."""
+    values, inverse = np.unique(shape, return_inverse=True)
+    return np.asarray(sps.gamma.ppf(q, values)[inverse].reshape(shape.shape), dtype=np.float64)
+
+
 def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[str, NDArray[np.float32]]:
     """The per-cell Markov layers, NaN where a cell has no observed time in a state.
 
@@ -275,8 +311,8 @@ def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[
             out[key] = np.where(ok, n / np.where(ok, t, 1), np.nan).astype(np.float32)
             a = n + PRIOR_SHAPE
             scale = 1.0 / np.where(ok, t, 1)
-            out[f"{key}_lo"] = np.where(ok, sps.gamma.ppf(lo, a, scale=scale), np.nan).astype(np.float32)
-            out[f"{key}_hi"] = np.where(ok, sps.gamma.ppf(hi, a, scale=scale), np.nan).astype(np.float32)
+            out[f"{key}_lo"] = np.where(ok, _gamma_ppf(lo, a) * scale, np.nan).astype(np.float32)
+            out[f"{key}_hi"] = np.where(ok, _gamma_ppf(hi, a) * scale, np.nan).astype(np.float32)
         total = t_occ + t_free
         n = ne + nx
         out["mean_time_until_change"] = np.where(n > 0, total / np.where(n > 0, n, 1), np.nan).astype(np.float32)
@@ -284,6 +320,19 @@ def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[
         out["occupancy_long_run"] = np.where((le + lx) > 0, le / (le + lx), np.nan).astype(np.float32)
         out["wait_to_clear"] = np.where(lx > 0, 1.0 / lx, np.nan).astype(np.float32)
     return out
+
+
+def pooled_rates(
+    n: NDArray[np.float64], t: NDArray[np.float64], *, level: float = 0.9
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Rates n / t (1/s) and their Gamma-posterior intervals, for many (n, t) at once; NaN where t <= 0."""
+    lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
+    ok = t > 0
+    scale = 1.0 / np.where(ok, t, 1.0)
+    a = n + PRIOR_SHAPE
+    rate = np.where(ok, n * scale, np.nan)
+    low = np.where(ok, _gamma_ppf(lo, a) * scale, np.nan)
+    return rate, low, np.where(ok, _gamma_ppf(hi, a) * scale, np.nan)
 
 
 def pooled_rate(n: float, t: float, *, level: float = 0.9) -> tuple[float, float, float]:
