@@ -59,6 +59,86 @@ class MarkovParams:
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+def _observe_spans(
+    spans: NDArray[np.int64],
+    near: NDArray[np.int32],
+    far: NDArray[np.int32],
+    code: int,
+    width: int,
+    gx: float,
+    gy: float,
+    free_reach2: float,
+    t: int,
+    max_gap_ns: int,
+    logodds: NDArray[np.float32],
+    mstate: NDArray[np.int8],
+    last_obs: NDArray[np.int64],
+    last_flip: NDArray[np.int64],
+    reacq: NDArray[np.int64],
+    t_occ: NDArray[np.float64],
+    t_free: NDArray[np.float64],
+    n_entry: NDArray[np.uint32],
+    n_exit: NDArray[np.uint32],
+    events: NDArray[np.int64],
+    n: int,
+) -> int:
+    """Evidence, observed time and changes for the cells of row spans; counted changes go to ``events``."""
+    for s in range(spans.shape[0]):  # the cells of the update area, row span by row span
+        iy = spans[s, 0]
+        base = iy * width
+        ddy = iy + 0.5 - gy
+        for ix in range(spans[s, 1], spans[s, 2]):
+            c = base + ix
+            if near[c] == code:
+                step = L_HIT
+            elif far[c] == code:  # a hit two cells away, or the edge between hits: observed, no evidence
+                step = 0.0
+            else:
+                ddx = ix + 0.5 - gx
+                step = L_FREE if ddx * ddx + ddy * ddy <= free_reach2 else 0.0
+            prev_t = last_obs[c]
+            counted = prev_t >= 0 and t - prev_t <= max_gap_ns
+            if not counted:
+                reacq[c] = t
+            # a change the filter shows soon after a gap may have happened during the gap: not counted
+            settled = counted and t - reacq[c] > max_gap_ns
+            st = mstate[c]
+            if counted and st >= 0:
+                dt = (t - prev_t) * 1e-9
+                if st == 1:
+                    t_occ[c] += dt
+                else:
+                    t_free[c] += dt
+            last_obs[c] = t
+            if step == 0.0:
+                continue
+            lo = min(max(logodds[c] + step, -L_CLAMP), L_CLAMP)
+            logodds[c] = lo
+            flipped = False
+            if st < 0:
+                if lo >= L_CLAMP:
+                    mstate[c] = 1
+                elif lo <= -L_CLAMP:
+                    mstate[c] = 0
+            elif st == 0 and lo >= L_FLIP:
+                mstate[c] = 1
+                last_flip[c] = t
+                if settled:
+                    n_entry[c] += 1
+                    flipped = True
+            elif st == 1 and lo <= -L_FLIP:
+                mstate[c] = 0
+                last_flip[c] = t
+                if settled:
+                    n_exit[c] += 1
+                    flipped = True
+            if flipped:
+                events[n] = c
+                n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
 def markov_scan(
     spans: NDArray[np.int64],
     cur: NDArray[np.int64],
@@ -112,102 +192,61 @@ def markov_scan(
     for s in range(spans.shape[0]):
         total += spans[s, 2] - spans[s, 1]
     events = np.empty(total, np.int64)
-    n = 0
-    for s in range(spans.shape[0]):  # the cells of the update area, row span by row span
-        iy = spans[s, 0]
-        base = iy * width
-        ddy = iy + 0.5 - gy
-        for ix in range(spans[s, 1], spans[s, 2]):
-            c = base + ix
-            if near[c] == code:
-                step = L_HIT
-            elif far[c] == code:  # a hit two cells away, or the edge between hits: observed, no evidence
-                step = 0.0
-            else:
-                ddx = ix + 0.5 - gx
-                step = L_FREE if ddx * ddx + ddy * ddy <= free_reach2 else 0.0
-            prev_t = last_obs[c]
-            counted = prev_t >= 0 and t - prev_t <= max_gap_ns
-            if not counted:
-                reacq[c] = t
-            # a change the filter shows soon after a gap may have happened during the gap: not counted
-            settled = counted and t - reacq[c] > max_gap_ns
-            st = mstate[c]
-            if counted and st >= 0:
-                dt = (t - prev_t) * 1e-9
-                if st == 1:
-                    t_occ[c] += dt
-                else:
-                    t_free[c] += dt
-            last_obs[c] = t
-            if step == 0.0:
-                continue
-            lo = min(max(logodds[c] + step, -L_CLAMP), L_CLAMP)
-            logodds[c] = lo
-            flipped = False
-            if st < 0:
-                if lo >= L_CLAMP:
-                    mstate[c] = 1
-                elif lo <= -L_CLAMP:
-                    mstate[c] = 0
-            elif st == 0 and lo >= L_FLIP:
-                mstate[c] = 1
-                last_flip[c] = t
-                if settled:
-                    n_entry[c] += 1
-                    flipped = True
-            elif st == 1 and lo <= -L_FLIP:
-                mstate[c] = 0
-                last_flip[c] = t
-                if settled:
-                    n_exit[c] += 1
-                    flipped = True
-            if flipped:
-                events[n] = c
-                n += 1
-    for c in cur_hits:  # hit cells outside the update area (same update, occupied evidence)
-        if last_obs[c] == t:
-            continue
-        step = L_HIT
-        prev_t = last_obs[c]
-        counted = prev_t >= 0 and t - prev_t <= max_gap_ns
-        if not counted:
-            reacq[c] = t
-        # a change the filter shows soon after a gap may have happened during the gap: not counted
-        settled = counted and t - reacq[c] > max_gap_ns
-        st = mstate[c]
-        if counted and st >= 0:
-            dt = (t - prev_t) * 1e-9
-            if st == 1:
-                t_occ[c] += dt
-            else:
-                t_free[c] += dt
-        last_obs[c] = t
-        if step == 0.0:
-            continue
-        lo = min(max(logodds[c] + step, -L_CLAMP), L_CLAMP)
-        logodds[c] = lo
-        flipped = False
-        if st < 0:
-            if lo >= L_CLAMP:
-                mstate[c] = 1
-            elif lo <= -L_CLAMP:
-                mstate[c] = 0
-        elif st == 0 and lo >= L_FLIP:
-            mstate[c] = 1
-            last_flip[c] = t
-            if settled:
-                n_entry[c] += 1
-                flipped = True
-        elif st == 1 and lo <= -L_FLIP:
-            mstate[c] = 0
-            last_flip[c] = t
-            if settled:
-                n_exit[c] += 1
-                flipped = True
-        if flipped:
-            events[n] = c
-            n += 1
+    n = _observe_spans(
+        spans,
+        near,
+        far,
+        code,
+        width,
+        gx,
+        gy,
+        free_reach2,
+        t,
+        max_gap_ns,
+        logodds,
+        mstate,
+        last_obs,
+        last_flip,
+        reacq,
+        t_occ,
+        t_free,
+        n_entry,
+        n_exit,
+        events,
+        0,
+    )
+    # hit cells outside the update area: one-cell spans (their own hit gives occupied evidence)
+    extra = np.empty((cur_hits.shape[0], 3), np.int64)
+    k = 0
+    for c in cur_hits:
+        if last_obs[c] != t:
+            extra[k, 0] = c // width
+            extra[k, 1] = c % width
+            extra[k, 2] = c % width + 1
+            k += 1
+    n = _observe_spans(
+        extra[:k],
+        near,
+        far,
+        code,
+        width,
+        gx,
+        gy,
+        free_reach2,
+        t,
+        max_gap_ns,
+        logodds,
+        mstate,
+        last_obs,
+        last_flip,
+        reacq,
+        t_occ,
+        t_free,
+        n_entry,
+        n_exit,
+        events,
+        n,
+    )
     return events[:n]
 
 
