@@ -16,16 +16,17 @@ from numpy.typing import NDArray
 from dynmap_cli import __version__
 from dynmap_cli.bags import open_bag
 from dynmap_cli.config import ProcessConfig, write_config
+from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.state import MapState
-from dynmap_cli.core.thesis import ThesisEstimator, dynamic_mask
+from dynmap_cli.core.thesis import ThesisEstimator
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
 from dynmap_cli.io.mapfile import LoadedMap, load_map, save_state
 from dynmap_cli.io.outdir import atomic_folder, check_output
 from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
-from dynmap_cli.io.report import write_reports
+from dynmap_cli.io.report import map_summary, write_reports
 from dynmap_cli.records import Grid
 from dynmap_cli.replay import PosedScan, Replay
 
@@ -293,7 +294,7 @@ def _report(
     st = replay.stats
     geo = result.geometry
     data = result.layers["data"]
-    dyn = dynamic_mask(result.layers["dynamic"], cfg.thesis.dynamic_remove_time)
+    dyn = dynamic_cells(result.layers, cfg.estimator, cfg.thesis.dynamic_remove_time)
     first = st.first_ns if replay.start_ns is None else max(st.first_ns or 0, replay.start_ns)
     duration = ((end_ns or 0) - (first or 0)) / NS if first is not None and end_ns is not None else 0.0
     used = st.scans_used
@@ -322,18 +323,7 @@ def _report(
             "processed_to": None if end_ns is None else end_ns / NS,
             "duration_s": duration,
         },
-        "map": {
-            "width": geo.width,
-            "height": geo.height,
-            "resolution": geo.resolution,
-            "origin": [geo.x0, geo.y0, 0.0],
-            "cells": geo.cells,
-            "known_cells": int((data >= 0).sum()),
-            "occupied_cells": int((data >= 65).sum()),
-            "dynamic_cells": int(dyn.sum()),
-            "dynamic_area_m2": float(dyn.sum() * geo.resolution**2),
-            "events": int(result.layers["events"].sum()),
-        },
+        "map": map_summary(geo, data, dyn, int(result.layers["events"].sum())),
         "import": None
         if loaded is None
         else {"path": str(loaded.path), "encoding": loaded.encoding, "with_stats": loaded.state is not None},

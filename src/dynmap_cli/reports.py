@@ -11,11 +11,10 @@ import numpy as np
 
 from dynmap_cli import __version__
 from dynmap_cli.config import ProcessConfig
-from dynmap_cli.core.areas import Area, find_areas
-from dynmap_cli.core.thesis import dynamic_mask
+from dynmap_cli.core.areas import Area, dynamic_cells, find_areas
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
-from dynmap_cli.io.report import write_reports
+from dynmap_cli.io.report import map_summary, write_reports
 
 
 def _estimator(m: LoadedMap) -> str:
@@ -36,7 +35,7 @@ def _minimal_report(m: LoadedMap) -> dict[str, Any]:
     """Report fields for a map that was not written by ``dynmap process`` (no report.json)."""
     geo = m.geometry
     remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
-    dyn = dynamic_mask(m.dynamic, remove)
+    dyn = dynamic_cells({"dynamic": m.dynamic}, _estimator(m), remove)
     params = ProcessConfig().as_dict()
     params["thesis"]["dynamic_time_max"] = m.dynamic_time_max
     params["thesis"]["dynamic_remove_time"] = remove
@@ -55,18 +54,7 @@ def _minimal_report(m: LoadedMap) -> dict[str, Any]:
         "maps": {"used": 0, "skipped": {}, "merges": 0},
         "tf_problems": {},
         "time": {"log_start": None, "processed_from": None, "processed_to": None, "duration_s": 0.0},
-        "map": {
-            "width": geo.width,
-            "height": geo.height,
-            "resolution": geo.resolution,
-            "origin": [geo.x0, geo.y0, 0.0],
-            "cells": geo.cells,
-            "known_cells": int((m.data >= 0).sum()),
-            "occupied_cells": int((m.data >= 65).sum()),
-            "dynamic_cells": int(dyn.sum()),
-            "dynamic_area_m2": float(dyn.sum() * geo.resolution**2),
-            "events": 0,
-        },
+        "map": map_summary(geo, m.data, dyn, 0),
         "import": None,
         "estimator": _estimator(m),
         "parameters": params,

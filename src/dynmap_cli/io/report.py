@@ -30,6 +30,22 @@ MAX_AREA_PLOTS = 12
 FIGURES = ("map_areas", "change_rate", "coverage", "time_hist", "area_events")
 
 
+def map_summary(geo: GridGeometry, data: NDArray[np.int8], dynamic: NDArray[np.bool_], events: int) -> dict[str, Any]:
+    """The ``map`` section of a report."""
+    return {
+        "width": geo.width,
+        "height": geo.height,
+        "resolution": geo.resolution,
+        "origin": [geo.x0, geo.y0, 0.0],
+        "cells": geo.cells,
+        "known_cells": int((data >= 0).sum()),
+        "occupied_cells": int((data >= 65).sum()),
+        "dynamic_cells": int(dynamic.sum()),
+        "dynamic_area_m2": float(dynamic.sum() * geo.resolution**2),
+        "events": events,
+    }
+
+
 def _extent(geo: GridGeometry) -> tuple[float, float, float, float]:
     return (geo.x0, geo.x1, geo.y0, geo.y1)
 
