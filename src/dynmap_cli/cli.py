@@ -8,14 +8,16 @@ from __future__ import annotations
 import json
 import logging
 import math
+import signal
 import sys
+import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 import click
 
 from dynmap_cli import __version__
-from dynmap_cli.errors import DynmapError
+from dynmap_cli.errors import DynmapError, Terminated
 
 EXIT_ERROR = 2
 F = TypeVar("F", bound=Callable[..., Any])
@@ -27,7 +29,10 @@ class DynmapGroup(click.Group):
     """Turns every :class:`DynmapError` into ``Error: <one line>`` and exit code 2."""
 
     def invoke(self, ctx: click.Context) -> Any:
-        """Run the command; report library errors on one line."""
+        """Run the command; report library errors on one line; SIGINT and SIGTERM end it cleanly."""
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGTERM, _terminate)
         try:
             return super().invoke(ctx)
         except DynmapError as err:
@@ -39,14 +44,24 @@ class DynmapGroup(click.Group):
         except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
             raise
         except KeyboardInterrupt:
-            click.echo("Error: interrupted", err=True)
+            click.echo("Error: interrupted; no partial output is left", err=True)
             ctx.exit(130)
+        except Terminated:
+            click.echo("Error: terminated by SIGTERM; no partial output is left", err=True)
+            ctx.exit(143)
         except Exception as err:
             if ctx.obj and ctx.obj.get("debug"):
                 raise
             message = " ".join(f"{type(err).__name__}: {err}".split())
             click.echo(f"Error: internal error ({message}); run with --debug for the traceback", err=True)
             ctx.exit(EXIT_ERROR)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
 
 
 def topic_options(func: F) -> F:

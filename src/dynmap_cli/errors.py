@@ -29,3 +29,7 @@ class ConfigError(DynmapError):
 
 class MapFileError(DynmapError):
     """A map file (YAML, image, npz) is missing, damaged or inconsistent."""
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwind (removing temporary output) and exit with 143."""

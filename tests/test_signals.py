@@ -1,0 +1,77 @@
+"""SIGTERM and SIGINT during ``process``: prompt exit, no partial output, earlier output intact."""
+
+from __future__ import annotations
+
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+
+from dynmap_cli.cli import main
+from dynmap_cli.io.report import write_reports
+from dynmap_cli.replay import Replay
+from tests.conftest import SAMPLES
+
+
+def _earlier(tmp_path: Path) -> tuple[Path, bytes]:
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["-q", "process", str(SAMPLES / "box_placed"), "-o", str(out), "--end", "5"])
+    assert result.exit_code == 0, result.stderr
+    return out, (out / "map.yaml").read_bytes()
+
+
+def _no_partial(tmp_path: Path) -> None:
+    assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name or ".old-" in p.name]
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "word"), [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")]
+)
+def test_signal_while_replaying(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sig: int, code: int, word: str
+) -> None:
+    out, before = _earlier(tmp_path)
+    feed = Replay.feed
+
+    def feed_then_signal(self: Any, records: Any) -> Iterator[Any]:
+        for k, item in enumerate(feed(self, records)):
+            if k == 50:
+                os.kill(os.getpid(), sig)
+            yield item
+
+    monkeypatch.setattr(Replay, "feed", feed_then_signal)
+    result = CliRunner().invoke(main, ["-q", "process", str(SAMPLES / "box_placed"), "-o", str(out), "--overwrite"])
+    assert result.exit_code == code
+    assert word in result.stderr
+    assert (out / "map.yaml").read_bytes() == before
+    _no_partial(tmp_path)
+
+
+def test_sigterm_while_writing_removes_the_temporary_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out, before = _earlier(tmp_path)
+    write = write_reports
+
+    def write_then_signal(folder: Path, *args: Any, **kwargs: Any) -> Any:
+        assert ".partial-" in folder.name
+        (folder / "half-written").write_text("x")
+        os.kill(os.getpid(), signal.SIGTERM)
+        return write(folder, *args, **kwargs)
+
+    monkeypatch.setattr("dynmap_cli.process.write_reports", write_then_signal)
+    result = CliRunner().invoke(main, ["-q", "process", str(SAMPLES / "box_placed"), "-o", str(out), "--overwrite"])
+    assert result.exit_code == 143
+    assert (out / "map.yaml").read_bytes() == before
+    assert not (out / "half-written").exists()
+    _no_partial(tmp_path)
+
+
+def test_the_previous_sigterm_handler_comes_back() -> None:
+    before = signal.getsignal(signal.SIGTERM)
+    CliRunner().invoke(main, ["--version"])
+    result = CliRunner().invoke(main, ["info", str(SAMPLES / "doors.mcap"), "--json"])
+    assert result.exit_code == 0
+    assert signal.getsignal(signal.SIGTERM) == before
