@@ -175,3 +175,87 @@ def fast_scan_cdr(data: bytes | memoryview, topic: str, stamp: int) -> Scan | No
     body = 16 + slen
     body += (-(body - 4)) % 4  # CDR alignment is relative to the end of the encapsulation header
     return _scan_tail(data, body, stamp=stamp, header_stamp=sec * 1_000_000_000 + nanosec, frame=frame, topic=topic)
+
+
+_F64X7 = struct.Struct("<7d")
+
+
+def _ros1_string(data: bytes | memoryview, pos: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(data, pos)
+    pos += 4
+    if pos + n > len(data):
+        raise ValueError("string beyond the message")
+    return bytes(data[pos : pos + n]).decode("utf-8", "replace"), pos + n
+
+
+def fast_tf_ros1(data: bytes | memoryview, topic: str, stamp: int, *, static: bool) -> list[Transform] | None:
+    """Decode a ROS 1 ``tf2_msgs/TFMessage`` (or ``tf/tfMessage``); ``None`` when the bytes do not fit."""
+    try:
+        (count,) = _U32.unpack_from(data, 0)
+        pos = 4
+        out = []
+        for _ in range(count):
+            _seq, secs, nsecs = _HDR1.unpack_from(data, pos)
+            parent, pos = _ros1_string(data, pos + 12)
+            child, pos = _ros1_string(data, pos)
+            x, y, _z, qx, qy, qz, qw = _F64X7.unpack_from(data, pos)
+            pos += 56
+            out.append(
+                Transform(
+                    stamp,
+                    secs * 1_000_000_000 + nsecs,
+                    topic,
+                    strip_frame(parent),
+                    strip_frame(child),
+                    x,
+                    y,
+                    yaw_from_quaternion(qx, qy, qz, qw),
+                    static,
+                )
+            )
+    except (struct.error, ValueError):
+        return None
+    return out if pos == len(data) else None
+
+
+def _cdr_string(data: bytes | memoryview, pos: int) -> tuple[str, int]:
+    pos += (-(pos - 4)) % 4
+    (n,) = _U32.unpack_from(data, pos)
+    pos += 4
+    if n == 0 or pos + n > len(data):
+        raise ValueError("string beyond the message")
+    return bytes(data[pos : pos + n - 1]).decode("utf-8", "replace"), pos + n
+
+
+def fast_tf_cdr(data: bytes | memoryview, topic: str, stamp: int, *, static: bool) -> list[Transform] | None:
+    """Decode a little-endian CDR ``tf2_msgs/TFMessage``; ``None`` when the bytes do not fit."""
+    if len(data) < 8 or data[1] != 1:
+        return None
+    try:
+        (count,) = _U32.unpack_from(data, 4)
+        pos = 8
+        out = []
+        for _ in range(count):
+            pos += (-(pos - 4)) % 4
+            sec, nanosec = _STAMP2.unpack_from(data, pos)
+            parent, pos = _cdr_string(data, pos + 8)
+            child, pos = _cdr_string(data, pos)
+            pos += (-(pos - 4)) % 8
+            x, y, _z, qx, qy, qz, qw = _F64X7.unpack_from(data, pos)
+            pos += 56
+            out.append(
+                Transform(
+                    stamp,
+                    sec * 1_000_000_000 + nanosec,
+                    topic,
+                    strip_frame(parent),
+                    strip_frame(child),
+                    x,
+                    y,
+                    yaw_from_quaternion(qx, qy, qz, qw),
+                    static,
+                )
+            )
+    except (struct.error, ValueError):
+        return None
+    return out if len(data) - pos < 8 else None

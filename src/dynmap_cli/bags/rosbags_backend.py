@@ -21,7 +21,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 from rosbags.typesys.store import Typestore
 
 from dynmap_cli.bags.base import KIND_OF_TYPE, RawMessage, TopicInfo, normalize_msgtype
-from dynmap_cli.bags.convert import fast_scan_cdr, fast_scan_ros1, records_of
+from dynmap_cli.bags.convert import fast_scan_cdr, fast_scan_ros1, fast_tf_cdr, fast_tf_ros1, records_of
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Record
 
@@ -192,12 +192,17 @@ class RosbagsBackend:
         deserialize = store.deserialize_cdr if self.ros2 else store.deserialize_ros1
         static = _is_static(conn)
         fast = (fast_scan_cdr if self.ros2 else fast_scan_ros1) if kind == "scan" else None
+        fast_tf = (fast_tf_cdr if self.ros2 else fast_tf_ros1) if kind == "tf" else None
 
         def decode(data: Any, topic: str, stamp: int) -> list[Record]:
             if fast is not None:
                 scan = fast(data, topic, stamp)
                 if scan is not None:
                     return [scan]
+            elif fast_tf is not None:
+                tfs = fast_tf(data, topic, stamp, static=static)
+                if tfs is not None:
+                    return list(tfs)
             return records_of(kind, deserialize(data, msgtype), topic, stamp, static=static)
 
         return decode
