@@ -228,7 +228,7 @@ def process(
         end_ns = stats.last_ns if replay.end_ns is None else min(stats.last_ns or 0, replay.end_ns)
         result = mapper.result(end_ns)
         fmt, storage, paths = bag.format, bag.storage, [str(p) for p in bag.paths]
-        scan_total = topics_info[sel.scan].count if sel.scan else None
+        scan_total = total
     wall = time.perf_counter() - started
     report = _report(
         cfg, paths, fmt, storage, sel, replay, mapper, result, scan_total, grid_skips, loaded, log_start, end_ns, wall

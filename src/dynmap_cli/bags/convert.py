@@ -180,6 +180,32 @@ def fast_scan_cdr(data: bytes | memoryview, topic: str, stamp: int) -> Scan | No
 _F64X7 = struct.Struct("<7d")
 
 
+def _transform(
+    data: bytes | memoryview,
+    pos: int,
+    stamp: int,
+    header_stamp: int,
+    topic: str,
+    parent: str,
+    child: str,
+    *,
+    static: bool,
+) -> Transform:
+    """The planar part of a ``geometry_msgs/Transform`` (7 float64 at ``pos``) as a :class:`Transform`."""
+    x, y, _z, qx, qy, qz, qw = _F64X7.unpack_from(data, pos)
+    return Transform(
+        stamp,
+        header_stamp,
+        topic,
+        strip_frame(parent),
+        strip_frame(child),
+        x,
+        y,
+        yaw_from_quaternion(qx, qy, qz, qw),
+        static,
+    )
+
+
 def _ros1_string(data: bytes | memoryview, pos: int) -> tuple[str, int]:
     (n,) = _U32.unpack_from(data, pos)
     pos += 4
@@ -198,21 +224,8 @@ def fast_tf_ros1(data: bytes | memoryview, topic: str, stamp: int, *, static: bo
             _seq, secs, nsecs = _HDR1.unpack_from(data, pos)
             parent, pos = _ros1_string(data, pos + 12)
             child, pos = _ros1_string(data, pos)
-            x, y, _z, qx, qy, qz, qw = _F64X7.unpack_from(data, pos)
+            out.append(_transform(data, pos, stamp, secs * 1_000_000_000 + nsecs, topic, parent, child, static=static))
             pos += 56
-            out.append(
-                Transform(
-                    stamp,
-                    secs * 1_000_000_000 + nsecs,
-                    topic,
-                    strip_frame(parent),
-                    strip_frame(child),
-                    x,
-                    y,
-                    yaw_from_quaternion(qx, qy, qz, qw),
-                    static,
-                )
-            )
     except (struct.error, ValueError):
         return None
     return out if pos == len(data) else None
@@ -241,21 +254,8 @@ def fast_tf_cdr(data: bytes | memoryview, topic: str, stamp: int, *, static: boo
             parent, pos = _cdr_string(data, pos + 8)
             child, pos = _cdr_string(data, pos)
             pos += (-(pos - 4)) % 8
-            x, y, _z, qx, qy, qz, qw = _F64X7.unpack_from(data, pos)
+            out.append(_transform(data, pos, stamp, sec * 1_000_000_000 + nanosec, topic, parent, child, static=static))
             pos += 56
-            out.append(
-                Transform(
-                    stamp,
-                    sec * 1_000_000_000 + nanosec,
-                    topic,
-                    strip_frame(parent),
-                    strip_frame(child),
-                    x,
-                    y,
-                    yaw_from_quaternion(qx, qy, qz, qw),
-                    static,
-                )
-            )
     except (struct.error, ValueError):
         return None
     return out if len(data) - pos < 8 else None

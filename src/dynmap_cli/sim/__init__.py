@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.errors import DynmapError
+from dynmap_cli.replay import compose, inverse
 from dynmap_cli.sim.scenarios import Scenario, ground_truth, make_scenario
 from dynmap_cli.sim.world import cast
 from dynmap_cli.sim.writers import write_log
@@ -47,20 +48,9 @@ class Emitted:
     data: dict[str, Any]
 
 
-def _compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
-    x, y, th = a
-    return (x + b[0] * math.cos(th) - b[1] * math.sin(th), y + b[0] * math.sin(th) + b[1] * math.cos(th), th + b[2])
-
-
-def _inverse(a: tuple[float, float, float]) -> tuple[float, float, float]:
-    x, y, th = a
-    c, s = math.cos(th), math.sin(th)
-    return (-(c * x + s * y), -(-s * x + c * y), -th)
-
-
 def _rel(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
     """Pose of ``b`` in the frame of ``a``."""
-    return _compose(_inverse(a), b)
+    return compose(inverse(a), b)
 
 
 def _wrap(a: float) -> float:
@@ -134,17 +124,17 @@ def emit(sc: Scenario, *, seed: int = 0) -> Iterator[Emitted]:
         true = sc.robot_pose(t)
         inc = _rel(last_true, true)
         dist = math.hypot(inc[0], inc[1])
-        odom = _compose(odom, (inc[0] * sc.odom_scale, inc[1] * sc.odom_scale, inc[2] + sc.odom_yaw_drift * dist))
+        odom = compose(odom, (inc[0] * sc.odom_scale, inc[1] * sc.odom_scale, inc[2] + sc.odom_yaw_drift * dist))
         last_true = true
         if kind == "odom":
             yield Emitted(t, "/odom", "odom", {"pose": _r6(odom)})
         elif kind == "tf":
-            map_to_odom = _compose(true, _inverse(odom))
+            map_to_odom = compose(true, inverse(odom))
             yield Emitted(
                 t, "/tf", "tf", {"transforms": [("map", "odom", _r6(map_to_odom)), ("odom", "base_link", _r6(odom))]}
             )
         elif kind == "scan":
-            laser = _compose(true, sc.laser_offset)
+            laser = compose(true, sc.laser_offset)
             beam_angles = (angles + laser[2]).astype(np.float64)
             r = cast(sc.world, t, (laser[0], laser[1]), beam_angles, sc.max_range)
             noisy = r + rng.normal(0.0, sc.noise, r.shape)
