@@ -27,7 +27,10 @@ from dynmap_cli.config import build_config
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.process import process
+from dynmap_cli.replay import compose
 from dynmap_cli.sim import simulate_to
+from dynmap_cli.sim.scenarios import ground_truth, make_scenario
+from dynmap_cli.sim.world import Person, World, cast
 
 CACHE = Path(__file__).resolve().parent / ".cache" / "accuracy"
 REMOVE = 86_400_000
@@ -37,9 +40,9 @@ TARGETS = {"rel_error": 0.10, "recall": 0.9, "wall_fp": 0.005}
 SCENARIOS = [
     ("doors-600s", "doors", 600.0, 5.0, "standing robot, two doors about 6 s and 18 s apart (3x)"),
     (
-        "drive-600s",
+        "drive-3600s",
         "drive",
-        600.0,
+        3600.0,
         10.0,
         "robot driving a loop, drifting odometry corrected by map -> odom, "
         "doors about 20 s and 60 s apart, two people, a crate removed at half time",
@@ -94,7 +97,60 @@ def _box_segments(rect: list[float]) -> list[tuple[list[float], list[float]]]:
     return [(c[i], c[(i + 1) % 4]) for i in range(4)]
 
 
-def measure(out: Path, truth: dict[str, Any], estimator: str) -> dict[str, Any]:
+def _swept(geo: GridGeometry, p: dict[str, Any], duration: float, rate: float) -> NDArray[np.bool_]:
+    """The cells a person's legs covered at some scan time (centre within the leg radius)."""
+    person = Person(p["name"], tuple(tuple(q) for q in p["path"]), p["speed"], p["pause"], p["start"], p["leg_radius"])
+    out = np.zeros(geo.shape, bool)
+    reach = int(math.ceil(p["leg_radius"] / geo.resolution)) + 1
+    for i in range(int(duration * rate)):
+        for lx, ly in person.legs(i / rate):
+            cx, cy = int((lx - geo.x0) / geo.resolution), int((ly - geo.y0) / geo.resolution)
+            for iy in range(max(cy - reach, 0), min(cy + reach + 1, geo.height)):
+                for ix in range(max(cx - reach, 0), min(cx + reach + 1, geo.width)):
+                    x, y = geo.x0 + (ix + 0.5) * geo.resolution, geo.y0 + (iy + 0.5) * geo.resolution
+                    if math.hypot(x - lx, y - ly) <= p["leg_radius"]:
+                        out[iy, ix] = True
+    return out
+
+
+def _seen_legs(geo: GridGeometry, scenario: str, truth: dict[str, Any]) -> dict[str, NDArray[np.bool_]]:
+    """Per person, the cells in which a beam of the (noise-free) simulated laser ended on one of its legs."""
+    sc = make_scenario(scenario, duration=truth["duration"], scan_rate=truth["scan_rate"])
+    angles = (-sc.fov / 2 + np.arange(sc.beams) * (sc.fov / (sc.beams - 1))).astype(np.float64)
+    out = {p.name: np.zeros(geo.shape, bool) for p in sc.world.people}
+    for i in range(math.floor(sc.duration * sc.scan_rate)):
+        t = i / sc.scan_rate
+        laser = compose(sc.robot_pose(t), sc.laser_offset)
+        a = angles + laser[2]
+        full = cast(sc.world, t, (laser[0], laser[1]), a, sc.max_range)
+        for p in sc.world.people:
+            only = cast(World(walls=[], people=[p]), t, (laser[0], laser[1]), a, sc.max_range)
+            on = np.isfinite(only) & (only <= full + 1e-9)
+            ix = np.floor((laser[0] + only[on] * np.cos(a[on]) - geo.x0) / geo.resolution).astype(int)
+            iy = np.floor((laser[1] + only[on] * np.sin(a[on]) - geo.y0) / geo.resolution).astype(int)
+            ok = (ix >= 0) & (iy >= 0) & (ix < geo.width) & (iy < geo.height)
+            out[p.name][iy[ok], ix[ok]] = True
+    return out
+
+
+def _sensor_points(truth: dict[str, Any]) -> NDArray[np.float64]:
+    """Where the laser was: the standing pose with its mounting offset, or points along the driven loop."""
+    robot = truth["robot"]
+    if "pose" in robot:
+        x, y, yaw = robot["pose"]
+        ox, oy = truth["laser_offset"][:2]
+        return np.array([[x + ox * math.cos(yaw) - oy * math.sin(yaw), y + ox * math.sin(yaw) + oy * math.cos(yaw)]])
+    path = np.array(robot["path"], dtype=np.float64)
+    loop = np.vstack([path, path[:1]])
+    pts = [a + f * (b - a) for a, b in zip(loop[:-1], loop[1:], strict=True) for f in np.linspace(0, 1, 200)]
+    return np.array(pts)
+
+
+def _side(px: NDArray[np.float64], py: NDArray[np.float64], a: list[float], b: list[float]) -> NDArray[np.float64]:
+    return np.sign((b[0] - a[0]) * (py - a[1]) - (b[1] - a[1]) * (px - a[0]))
+
+
+def measure(out: Path, truth: dict[str, Any], estimator: str, scenario: str) -> dict[str, Any]:
     """The numbers of one processed scenario."""
     m = load_map(out / "map.yaml")
     assert m.state is not None
@@ -105,9 +161,15 @@ def measure(out: Path, truth: dict[str, Any], estimator: str) -> dict[str, Any]:
     observed = lay["visits"] > 0
     moving = np.zeros(geo.shape, bool)
     doors = []
+    sensor = _sensor_points(truth)
+    gx, gy = _centres(geo)
     for d in truth["doors"]:
         a, b = _shrink(d["a"], d["b"], geo.resolution)
-        cells = _near(geo, [(a, b)], half) & observed
+        leaf = _near(geo, [(a, b)], half) & observed
+        # a cell behind the closed leaf as seen from every sensor position is never observed occupied
+        sides = sorted(set(_side(sensor[:, 0], sensor[:, 1], d["a"], d["b"]).tolist()))
+        side = _side(gx, gy, d["a"], d["b"])
+        cells = leaf & ((side == 0) | np.isin(side, sides))
         moving |= _near(geo, [(d["a"], d["b"])], 0.3)
         if estimator == "markov":
             n = (lay["n_entry"].astype(np.float64) + lay["n_exit"])[cells]
@@ -130,6 +192,8 @@ def measure(out: Path, truth: dict[str, Any], estimator: str) -> dict[str, Any]:
                 "rel_error": abs(est - true) / true if true and math.isfinite(est) else math.nan,
                 "cells": int(cells.sum()),
                 "recall": float(dyn[cells].mean()) if cells.any() else math.nan,
+                "leaf_cells": int(leaf.sum()),
+                "recall_leaf": float(dyn[leaf].mean()) if leaf.any() else math.nan,
             }
         )
     boxes = []
@@ -145,15 +209,19 @@ def measure(out: Path, truth: dict[str, Any], estimator: str) -> dict[str, Any]:
             }
         )
     paths = []
+    seen_legs = _seen_legs(geo, scenario, truth) if truth["people"] else {}
     for p in truth["people"]:
         seg = [(p["path"][i], p["path"][i + 1]) for i in range(len(p["path"]) - 1)]
-        cells = _near(geo, seg, 0.15) & observed
+        cells = _swept(geo, p, truth["duration"], truth["scan_rate"]) & observed
+        legs = seen_legs[p["name"]] & observed
         moving |= _near(geo, seg, 0.5)
         paths.append(
             {
                 "name": p["name"],
                 "cells": int(cells.sum()),
                 "detected": float(dyn[cells].mean()) if cells.any() else math.nan,
+                "seen_cells": int(legs.sum()),
+                "detected_seen": float(dyn[legs].mean()) if legs.any() else math.nan,
             }
         )
     walls = _near(geo, [(a, b) for a, b in truth["walls"]], half) & observed & ~moving
@@ -232,14 +300,18 @@ def main() -> None:
     results: dict[str, dict[str, Any]] = {}
     for name, scenario, duration, rate, _what in SCENARIOS:
         log = CACHE / f"{name}.bag"
-        if not log.exists():
+        truth_file = CACHE / f"{name}.bag.truth.json"
+        # simulate again when the scenario's definition changed since the cached log was written
+        expected = json.loads(json.dumps(ground_truth(make_scenario(scenario, duration=duration, scan_rate=rate))))
+        cached = json.loads(truth_file.read_text()) if truth_file.exists() and log.exists() else {}
+        if {k: v for k, v in cached.items() if k in expected} != expected:
             simulate_to(scenario, log, fmt="ros1", duration=duration, scan_rate=rate, overwrite=True)
-        truth = json.loads((CACHE / f"{name}.bag.truth.json").read_text())
+        truth = json.loads(truth_file.read_text())
         results[name] = {}
         for run, opts in RUNS.items():
             out = CACHE / f"{name}-{run.split()[0]}{'-1' if 'min' in run else ''}"
             r = process([log], out, build_config(**opts), overwrite=True).report
-            res = measure(out, truth, opts["estimator"])
+            res = measure(out, truth, opts["estimator"], scenario)
             res["rtf"] = r["timing"]["realtime_factor"]
             results[name][run] = res
             print(name, run, json.dumps({k: v for k, v in res.items() if k != "doors"})[:200], flush=True)
@@ -266,8 +338,8 @@ def main() -> None:
         "## Doors",
         "",
         "| scenario | door | true interval (s) | true / observed changes | estimator | estimate (s) | rel. error "
-        "| recall | target met |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| recall | recall, all leaf cells | target met |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, runs in results.items():
         for run, res in runs.items():
@@ -281,20 +353,28 @@ def main() -> None:
                 seen = f"{d['observed_changes']:.0f}" if run == "markov" else "-"
                 lines.append(
                     f"| `{name}` | {d['name']} | {d['true_interval_s']:.2f} | {d['true_changes']} / {seen} | "
-                    f"{run} | {_f(d['estimate_s'])} | {_f(d['rel_error'], True)} | {_f(d['recall'])} | {met} |"
+                    f"{run} | {_f(d['estimate_s'])} | {_f(d['rel_error'], True)} | {_f(d['recall'])} | "
+                    f"{_f(d['recall_leaf'])} | {met} |"
                 )
     lines += [
         "",
         "## Boxes and paths (share of their cells that are dynamic)",
         "",
-        "| scenario | object | markov | markov (min-events 1) | thesis |",
-        "|---|---|---|---|---|",
+        "Box cells: within half a cell of its outline. Path cells, *swept*: covered by a leg at some scan time; "
+        "*seen*: a beam of the noise-free laser ended on a leg there (a leg hides its own far side).",
+        "",
+        "| scenario | object | cells | markov | markov (min-events 1) | thesis |",
+        "|---|---|---|---|---|---|",
     ]
     for name, runs in results.items():
         for kind in ("boxes", "paths"):
             for i, obj in enumerate(runs["markov"][kind]):
-                vals = [_f(runs[r][kind][i]["detected"], True) for r in RUNS]
-                lines.append(f"| `{name}` | {obj['name']} | {' | '.join(vals)} |")
+                keys = [("detected", "outline" if kind == "boxes" else "swept", "cells")]
+                if kind == "paths":
+                    keys.append(("detected_seen", "seen", "seen_cells"))
+                for key, label, count in keys:
+                    vals = [_f(runs[r][kind][i][key], True) for r in RUNS]
+                    lines.append(f"| `{name}` | {obj['name']} | {label} {obj[count]} | {' | '.join(vals)} |")
     lines += [
         "",
         "## False positives",

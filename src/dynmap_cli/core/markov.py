@@ -4,25 +4,30 @@ Each cell is a two-state continuous-time Markov chain, free <-> occupied, with
 entry rate λe (free -> occupied) and exit rate λx (occupied -> free) in 1/s,
 learned from the time the cell is actually observed in each state.
 
-Filtered state (constants justified by ``tests/core/test_markov.py``):
+Evidence a scan gives a cell (docs/markov.md has the reasons, ``tests/core/test_markov.py``
+the tests), only within the *free reach* (where neighbouring beams are at most
+``FREE_SPACING_CELLS`` apart: farther out a cell could be seen occupied but never
+free, so it is not observed at all):
 
-- evidence per scan, only at cells the scan observes: *occupied* when the cell
-  or one of its 8 neighbours is hit by this scan, *free* otherwise.  Taking the
-  neighbourhood as the unit of evidence is the thesis' own rule for laser-map
-  changes (§3.3); it keeps the two cell rows that a wall on a cell boundary is
-  hit in, and the edge of a wall, from flickering;
-- log-odds L += ``L_HIT`` (0.9) on occupied evidence, += ``L_FREE`` (-0.5) on
-  free evidence, clamped to ±``L_CLAMP`` (1.5);
-- the state is first set when L reaches a clamp (not counted as a change), then
-  flips to occupied when L >= ``L_FLIP`` (0.5) and to free when L <= -``L_FLIP``.
-  A door that closes flips after 2 hit scans, one that opens after 4 free scans;
-  a cell hit in one scan of three stays free.
+- *occupied* (``L_HIT``): the cell is hit, or lies on the edge between two
+  neighbouring hits at most ``EDGE_CELLS`` apart with no depth jump (the surface
+  between them), unless a beam passes through it and on beyond;
+- *none*: within two cells of a hit or one cell of such an edge, unless a beam
+  passes through it and ends more than ``CROSS_MARGIN_CELLS`` beyond; and a
+  cell the filter holds occupied whose surface a beam meets at less than
+  ``GRAZING_DEG`` (a beam along a wall crosses the free part of its cells);
+- *free* (``L_FREE``): any other cell of the update area, which leaves out the
+  wedge behind a depth discontinuity (:func:`shadow_polygon`).
+
+The log-odds are clamped to ±``L_CLAMP``; the state is first set at a clamp (not
+a change), then flips to occupied at ``L_FLIP`` and to free at -``L_FLIP``.
 
 Sufficient statistics, all additive: T_occ and T_free (s observed in each state:
-the time between consecutive scans that observe the cell, gaps longer than
-``max_gap`` not counted), n_entry and n_exit (changes; a change seen after an
-uncounted gap, or within ``max_gap`` after it while the filter settles, is not
-counted either: it may have happened while the cell was not observed).
+the time between consecutive scans that give the cell evidence, gaps longer than
+``max_gap`` not counted), n_entry and n_exit.  A change is counted when the cell
+was seen in its old state at most ``max_gap`` before the contrary evidence
+began, so that it happened while the cell was observed.  After a gap longer than
+``max_gap`` the filter starts afresh (state unknown, log-odds 0).
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats as sps
 
+from dynmap_cli.core.raycast import polygon_spans
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
 
@@ -45,6 +51,17 @@ L_CLAMP = 1.2
 L_FLIP = 0.5
 #: free evidence only where neighbouring beams are at most this many cells apart
 FREE_SPACING_CELLS = 3.0
+#: neighbouring beams whose ranges differ by more than this (cells) see a depth discontinuity
+DISCONTINUITY_CELLS = 2.0
+#: neighbouring hits at most this many cells apart lie on one surface: the cells between them are occupied
+EDGE_CELLS = 3.0
+#: a beam crosses a cell next to a hit when it passes within half a cell of its centre and ends this far beyond
+CROSS_MARGIN_CELLS = 5.0
+#: free evidence at an occupied cell is ignored when the beam meets the cell's surface at less than this angle
+GRAZING_DEG = 20.0
+#: a surface is trusted where that gradient is at least this (3.8 to 7.6 at a straight face, 3.6 one cell
+#: inside a face with occupied cells behind, 1 where a row of cells is half flipped)
+SURFACE_GRADIENT = 2.5
 #: Gamma prior shape for the rates (Jeffreys-like), prior rate 0
 PRIOR_SHAPE = 0.5
 
@@ -59,12 +76,71 @@ class MarkovParams:
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+def _grazing(mstate: NDArray[np.int8], ix: int, iy: int, width: int, height: int, bx: float, by: float) -> bool:
+    """Whether a beam along (bx, by) meets the surface at occupied cell (ix, iy) at a grazing angle.
+
+    The surface normal is the gradient of the filtered state over the 5x5
+    neighbours (occupied +1, free -1, unknown 0), each offset weighted by
+    1/distance²: it points from the free side into the obstacle, and is also
+    found one cell inside a surface.  A cell with the same state all round has
+    no surface.
+    """
+    gx = 0.0
+    gy = 0.0
+    for dy in range(-2, 3):
+        for dx in range(-2, 3):
+            x = ix + dx
+            y = iy + dy
+            if (dx == 0 and dy == 0) or x < 0 or y < 0 or x >= width or y >= height:
+                continue
+            st = mstate[y * width + x]
+            if st >= 0:
+                w = (2.0 * st - 1.0) / (dx * dx + dy * dy)
+                gx += w * dx
+                gy += w * dy
+    g = math.hypot(gx, gy)
+    norm = math.hypot(bx, by)
+    if g < SURFACE_GRADIENT or norm == 0.0:
+        return False
+    return abs(gx * bx + gy * by) / (g * norm) < math.sin(math.radians(GRAZING_DEG))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+def _crossed(beam_t: NDArray[np.float64], beam_r: NDArray[np.float64], dx: float, dy: float) -> bool:
+    """Whether a beam passes within half a cell of the cell centre at (dx, dy) from the origin and ends
+    more than ``CROSS_MARGIN_CELLS`` beyond it (beams in angle order, evenly spaced, as in a LaserScan).
+    """
+    nb = beam_t.shape[0]
+    if nb < 2:
+        return False
+    r = math.hypot(dx, dy)
+    if r < 1.0:
+        return False
+    inc = (beam_t[nb - 1] - beam_t[0]) / (nb - 1)
+    if inc == 0.0:
+        return False
+    th = math.atan2(dy, dx)
+    mid = 0.5 * (beam_t[0] + beam_t[nb - 1])  # bring the cell's angle next to the scan's middle
+    while th - mid > math.pi:
+        th -= 2 * math.pi
+    while th - mid < -math.pi:
+        th += 2 * math.pi
+    k = int(math.floor((th - beam_t[0]) / inc))
+    for b in range(max(k - 1, 0), min(k + 3, nb)):
+        if beam_r[b] > r + CROSS_MARGIN_CELLS and r * abs(math.sin(th - beam_t[b])) <= 0.5:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 def _observe_spans(
     spans: NDArray[np.int64],
+    cur: NDArray[np.int64],
     near: NDArray[np.int32],
     far: NDArray[np.int32],
     code: int,
     width: int,
+    height: int,
     gx: float,
     gy: float,
     free_reach2: float,
@@ -74,11 +150,14 @@ def _observe_spans(
     mstate: NDArray[np.int8],
     last_obs: NDArray[np.int64],
     last_flip: NDArray[np.int64],
-    reacq: NDArray[np.int64],
+    agree: NDArray[np.int64],
+    contra: NDArray[np.int64],
     t_occ: NDArray[np.float64],
     t_free: NDArray[np.float64],
     n_entry: NDArray[np.uint32],
     n_exit: NDArray[np.uint32],
+    beam_t: NDArray[np.float64],
+    beam_r: NDArray[np.float64],
     events: NDArray[np.int64],
     n: int,
 ) -> int:
@@ -89,29 +168,46 @@ def _observe_spans(
         ddy = iy + 0.5 - gy
         for ix in range(spans[s, 1], spans[s, 2]):
             c = base + ix
-            if near[c] == code:
+            ddx = ix + 0.5 - gx
+            if ddx * ddx + ddy * ddy > free_reach2:
+                # beyond the free reach a cell could be seen occupied but never free: observing it there
+                # would make what is observed depend on the state, so it is not observed at all
+                continue
+            if cur[c] == code + 1:
                 step = L_HIT
-            elif far[c] == code:  # a hit two cells away, or the edge between hits: observed, no evidence
+            elif (near[c] == code or far[c] == code) and not _crossed(beam_t, beam_r, ddx, ddy):
+                # on the surface between two neighbouring hits: occupied; next to one: no evidence
+                step = L_HIT if near[c] == code else 0.0
+            # free: inside the update area away from hits, or next to them but crossed by a beam that goes on;
+            # a beam along a surface crosses the free part of its cells, which is no evidence that it went
+            elif mstate[c] == 1 and _grazing(mstate, ix, iy, width, height, ddx, ddy):
                 step = 0.0
             else:
-                ddx = ix + 0.5 - gx
-                step = L_FREE if ddx * ddx + ddy * ddy <= free_reach2 else 0.0
+                step = L_FREE
+            if step == 0.0:  # in the update area, but this scan tells nothing about the cell
+                continue
             prev_t = last_obs[c]
-            counted = prev_t >= 0 and t - prev_t <= max_gap_ns
-            if not counted:
-                reacq[c] = t
-            # a change the filter shows soon after a gap may have happened during the gap: not counted
-            settled = counted and t - reacq[c] > max_gap_ns
+            if prev_t >= 0 and t - prev_t > max_gap_ns:
+                # after a gap the filter starts afresh: what it held is stale, and a session that starts
+                # later then adds exactly the statistics it would add as a separate run (merge is exact)
+                logodds[c] = 0.0
+                mstate[c] = -1
+                agree[c] = -1
+                contra[c] = -1
             st = mstate[c]
-            if counted and st >= 0:
+            if st >= 0 and prev_t >= 0 and t - prev_t <= max_gap_ns:
                 dt = (t - prev_t) * 1e-9
                 if st == 1:
                     t_occ[c] += dt
                 else:
                     t_free[c] += dt
             last_obs[c] = t
-            if step == 0.0:
-                continue
+            if st >= 0:
+                if (step > 0.0) == (st == 1):
+                    agree[c] = t
+                    contra[c] = -1
+                elif contra[c] < 0:
+                    contra[c] = t
             lo = min(max(logodds[c] + step, -L_CLAMP), L_CLAMP)
             logodds[c] = lo
             flipped = False
@@ -120,18 +216,22 @@ def _observe_spans(
                     mstate[c] = 1
                 elif lo <= -L_CLAMP:
                     mstate[c] = 0
-            elif st == 0 and lo >= L_FLIP:
-                mstate[c] = 1
+                if mstate[c] >= 0:
+                    agree[c] = t
+                    contra[c] = -1
+            elif (st == 0 and lo >= L_FLIP) or (st == 1 and lo <= -L_FLIP):
+                mstate[c] = 1 - st
                 last_flip[c] = t
-                if settled:
-                    n_entry[c] += 1
+                # counted when the cell was seen in its old state at most max_gap before the contrary
+                # evidence began: the change happened while the cell was observed
+                if agree[c] >= 0 and contra[c] - agree[c] <= max_gap_ns:
+                    if st == 0:
+                        n_entry[c] += 1
+                    else:
+                        n_exit[c] += 1
                     flipped = True
-            elif st == 1 and lo <= -L_FLIP:
-                mstate[c] = 0
-                last_flip[c] = t
-                if settled:
-                    n_exit[c] += 1
-                    flipped = True
+                agree[c] = t
+                contra[c] = -1
             if flipped:
                 events[n] = c
                 n += 1
@@ -154,7 +254,8 @@ def markov_scan(
     mstate: NDArray[np.int8],
     last_obs: NDArray[np.int64],
     last_flip: NDArray[np.int64],
-    reacq: NDArray[np.int64],
+    agree: NDArray[np.int64],
+    contra: NDArray[np.int64],
     t_occ: NDArray[np.float64],
     t_free: NDArray[np.float64],
     n_entry: NDArray[np.uint32],
@@ -167,37 +268,65 @@ def markov_scan(
     free_reach2: float,
 ) -> NDArray[np.int64]:
     """One scan's evidence for every observed cell; returns the cells whose state changed (counted)."""
-    for b in range(end_x.shape[0] - 1):  # the update area's edge between two hits is not free space
+    # the edge between two neighbouring hits on one surface: the cells it passes through are that surface
+    # (occupied evidence, when the hits are at most EDGE_CELLS apart), the cells next to it get no evidence
+    bound = 0
+    for b in range(end_x.shape[0] - 1):
+        if end_hit[b] and end_hit[b + 1]:
+            bound += int(2.0 * max(abs(end_x[b + 1] - end_x[b]), abs(end_y[b + 1] - end_y[b]))) + 2
+    edge = np.empty(bound, np.int64)
+    ne = 0
+    for b in range(end_x.shape[0] - 1):
         if not (end_hit[b] and end_hit[b + 1]):
+            continue
+        rb = math.hypot(end_x[b] - gx, end_y[b] - gy)
+        rn = math.hypot(end_x[b + 1] - gx, end_y[b + 1] - gy)
+        if abs(rb - rn) > DISCONTINUITY_CELLS:  # a depth discontinuity: the shadow polygon leaves it out
             continue
         dx = end_x[b + 1] - end_x[b]
         dy = end_y[b + 1] - end_y[b]
+        surface = dx * dx + dy * dy <= EDGE_CELLS * EDGE_CELLS
         steps = int(2.0 * max(abs(dx), abs(dy))) + 1
         for k in range(steps + 1):
             f = k / steps
             cx = int(math.floor(end_x[b] + f * dx))
             cy = int(math.floor(end_y[b] + f * dy))
+            if surface and 0 <= cx < width and 0 <= cy < height and near[cy * width + cx] != code:
+                near[cy * width + cx] = code
+                edge[ne] = cy * width + cx
+                ne += 1
             for y in range(max(cy - 1, 0), min(cy + 2, height)):
                 for x in range(max(cx - 1, 0), min(cx + 2, width)):
                     far[y * width + x] = code
-    for c in cur_hits:  # mark the 3x3 and 5x5 neighbourhoods of every hit with this scan's code
+    for c in cur_hits:  # the 5x5 neighbourhood of every hit gets no evidence (unless a beam crosses it)
         iy = c // width
         ix = c % width
         for y in range(max(iy - 2, 0), min(iy + 3, height)):
             for x in range(max(ix - 2, 0), min(ix + 3, width)):
                 far[y * width + x] = code
-                if abs(y - iy) <= 1 and abs(x - ix) <= 1:
-                    near[y * width + x] = code
+    nb = end_x.shape[0]
+    beam_t = np.empty(nb, np.float64)  # beam directions (rad, unwrapped) and lengths (cells) from the origin
+    beam_r = np.empty(nb, np.float64)
+    for b in range(nb):
+        beam_t[b] = math.atan2(end_y[b] - gy, end_x[b] - gx)
+        beam_r[b] = math.hypot(end_x[b] - gx, end_y[b] - gy)
+        if b > 0:
+            while beam_t[b] - beam_t[b - 1] > math.pi:
+                beam_t[b] -= 2 * math.pi
+            while beam_t[b] - beam_t[b - 1] < -math.pi:
+                beam_t[b] += 2 * math.pi
     total = cur_hits.shape[0]
     for s in range(spans.shape[0]):
         total += spans[s, 2] - spans[s, 1]
     events = np.empty(total, np.int64)
     n = _observe_spans(
         spans,
+        cur,
         near,
         far,
         code,
         width,
+        height,
         gx,
         gy,
         free_reach2,
@@ -207,29 +336,45 @@ def markov_scan(
         mstate,
         last_obs,
         last_flip,
-        reacq,
+        agree,
+        contra,
         t_occ,
         t_free,
         n_entry,
         n_exit,
+        beam_t,
+        beam_r,
         events,
         0,
     )
-    # hit cells outside the update area: one-cell spans (their own hit gives occupied evidence)
-    extra = np.empty((cur_hits.shape[0], 3), np.int64)
-    k = 0
+    # hit cells and surface cells outside the update area (a surface hides the cells just behind it; when it
+    # moves one cell toward the sensor the hidden cell is still seen occupied): one-cell spans
+    cand = np.empty(cur_hits.shape[0] + ne, np.int64)
+    m = 0
     for c in cur_hits:
         if last_obs[c] != t:
-            extra[k, 0] = c // width
-            extra[k, 1] = c % width
-            extra[k, 2] = c % width + 1
-            k += 1
+            cand[m] = c
+            m += 1
+    for i in range(ne):
+        if last_obs[edge[i]] != t:
+            cand[m] = edge[i]
+            m += 1
+    cells = np.unique(cand[:m])
+    extra = np.empty((cells.shape[0], 3), np.int64)
+    k = 0
+    for c in cells:
+        extra[k, 0] = c // width
+        extra[k, 1] = c % width
+        extra[k, 2] = c % width + 1
+        k += 1
     n = _observe_spans(
         extra[:k],
+        cur,
         near,
         far,
         code,
         width,
+        height,
         gx,
         gy,
         free_reach2,
@@ -239,15 +384,51 @@ def markov_scan(
         mstate,
         last_obs,
         last_flip,
-        reacq,
+        agree,
+        contra,
         t_occ,
         t_free,
         n_entry,
         n_exit,
+        beam_t,
+        beam_r,
         events,
         n,
     )
     return events[:n]
+
+
+def shadow_polygon(
+    origin: tuple[float, float], end_x: NDArray[np.float64], end_y: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The update polygon without the space behind range discontinuities (grid units).
+
+    Between two neighbouring beams the straight edge from a near end point to a
+    far one cuts through the space behind the near obstacle's edge, which neither
+    beam saw.  A vertex on the longer beam at the shorter beam's range keeps that
+    wedge out: the area between two beams is observed up to the nearer end.
+    Only where the ranges differ by more than ``DISCONTINUITY_CELLS``: along a
+    surface seen head-on the straight edge is the surface itself.
+    """
+    ox, oy = origin
+    n = end_x.shape[0]
+    if n < 2:
+        return np.concatenate([[ox], end_x]), np.concatenate([[oy], end_y])
+    dx, dy = end_x - ox, end_y - oy
+    r = np.hypot(dx, dy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ux, uy = np.where(r > 0, dx / r, 0.0), np.where(r > 0, dy / r, 0.0)
+    near_first = r[:-1] <= r[1:]
+    short = np.minimum(r[:-1], r[1:])
+    jump = np.abs(r[1:] - r[:-1]) > DISCONTINUITY_CELLS
+    qx = np.where(jump, ox + short * np.where(near_first, ux[1:], ux[:-1]), end_x[1:])
+    qy = np.where(jump, oy + short * np.where(near_first, uy[1:], uy[:-1]), end_y[1:])
+    px = np.empty(2 * n, np.float64)
+    py = np.empty(2 * n, np.float64)
+    px[0], py[0] = ox, oy
+    px[1::2], py[1::2] = end_x, end_y
+    px[2::2], py[2::2] = qx, qy
+    return px, py
 
 
 class MarkovEstimator:
@@ -272,8 +453,12 @@ class MarkovEstimator:
         ex = scan.end_x if scan.end_x is not None else empty
         ey = scan.end_y if scan.end_y is not None else empty
         eh = scan.end_hit if scan.end_hit is not None else np.zeros(0, np.bool_)
+        spans = scan.spans
+        if scan.end_x is not None and scan.end_y is not None and scan.end_x.size > 1:
+            px, py = shadow_polygon(scan.origin, scan.end_x, scan.end_y)
+            spans = polygon_spans(px, py, w, h)
         changed = markov_scan(
-            scan.spans,
+            spans,
             scan.cur,
             scan.cur_code,
             scan.cur_hits,
@@ -287,7 +472,8 @@ class MarkovEstimator:
             lay["m_state"].reshape(-1),
             lay["m_last_obs_ns"].reshape(-1),
             lay["m_last_flip_ns"].reshape(-1),
-            lay["m_reacq_ns"].reshape(-1),
+            lay["m_agree_ns"].reshape(-1),
+            lay["m_contra_ns"].reshape(-1),
             lay["t_occ"].reshape(-1),
             lay["t_free"].reshape(-1),
             lay["n_entry"].reshape(-1),

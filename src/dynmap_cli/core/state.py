@@ -25,7 +25,8 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "m_state": (np.int8, -1),  # filtered state: 1 occupied, 0 free, -1 not yet confirmed
     "m_last_obs_ns": (np.int64, -1),  # when a scan last observed the cell
     "m_last_flip_ns": (np.int64, -1),  # when the filtered state last changed
-    "m_reacq_ns": (np.int64, -1),  # first observation after a gap longer than max_gap
+    "m_agree_ns": (np.int64, -1),  # latest evidence that agreed with the filtered state
+    "m_contra_ns": (np.int64, -1),  # first evidence of the current run against the filtered state, -1 none
     "t_occ": (np.float64, 0),  # s observed while occupied
     "t_free": (np.float64, 0),  # s observed while free
     "n_entry": (np.uint32, 0),  # free -> occupied changes

@@ -25,7 +25,7 @@ from dynmap_cli.io.images import decode_colour, read_image
 
 ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time")
 _ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time):\s*\[(.*)\]\s*$")
-STATE_VERSION = 1
+STATE_VERSION = 2
 
 
 def _fmt(v: float) -> str:

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from dynmap_cli.sim.world import Box, Door, Person, Point, World, room
+from dynmap_cli.sim.world import Box, Door, Person, Point, World, room, thick_wall
 
 
 @dataclass(frozen=True)
@@ -156,30 +156,44 @@ def make_scenario(
         )
     if name == "drive":
         d = duration or 120.0
-        walls = room(-10.0, -10.0, 10.0, 10.0)
-        walls += [((-10.0, 0.0), (-3.0, 0.0)), ((-2.0, 0.0), (2.0, 0.0)), ((3.0, 0.0), (10.0, 0.0))]
-        walls += [
-            ((0.0, -10.0), (0.0, -6.0)),
-            ((0.0, -5.0), (0.0, -1.0)),
-            ((0.0, 1.0), (0.0, 5.0)),
-            ((0.0, 6.0), (0.0, 10.0)),
+        # Round coordinates would put every wall face and end on a cell boundary of a 0.05 m grid (a worst
+        # case real buildings do not have): the world is shifted by a quarter of 0.1 m.
+        o = 0.025
+
+        def sh(p: Point) -> Point:
+            return (round(p[0] + o, 9), round(p[1] + o, 9))
+
+        # Four rooms; the robot's loop passes through permanent openings (x = +-5 and y = +-5.5), the two
+        # doors close openings of their own.  Walls are 0.12 m thick, their faces off the cell boundaries.
+        inner = [
+            ((-10.0, 0.0), (-5.6, 0.0)),
+            ((-4.4, 0.0), (-3.0, 0.0)),
+            ((-2.0, 0.0), (2.0, 0.0)),
+            ((3.0, 0.0), (4.4, 0.0)),
+            ((5.6, 0.0), (10.0, 0.0)),
+            ((0.0, -10.0), (0.0, -6.1)),
+            ((0.0, -4.9), (0.0, -1.0)),
+            ((0.0, 1.0), (0.0, 4.9)),
+            ((0.0, 6.1), (0.0, 10.0)),
         ]
+        walls = [face for a, b in room(-10.0, -10.0, 10.0, 10.0) + inner for face in thick_wall(sh(a), sh(b), 0.12)]
         doors = [
-            Door("door_w", (-3.0, 0.0), (-2.0, 0.0), _jittered(0.0, 20.0, d, rng), closed_at_start=False),
-            Door("door_e", (2.0, 0.0), (3.0, 0.0), _jittered(0.0, 60.0, d, rng), closed_at_start=False),
+            Door("door_w", sh((-3.0, 0.0)), sh((-2.0, 0.0)), _jittered(0.0, 5.0, d, rng), closed_at_start=False),
+            Door("door_e", sh((2.0, 0.0)), sh((3.0, 0.0)), _jittered(0.0, 15.0, d, rng), closed_at_start=False),
         ]
         people = [
-            Person("p1", ((-8.0, -8.0), (-8.0, 8.0)), speed=1.0),
-            Person("p2", ((8.0, 8.0), (2.0, 8.0), (2.0, 3.0)), speed=0.8, start=5.0),
+            Person("p1", (sh((-8.0, -8.0)), sh((-8.0, -1.0))), speed=1.0),
+            Person("p2", (sh((8.0, 8.0)), sh((2.0, 8.0)), sh((2.0, 3.0))), speed=0.8, start=5.0),
         ]
-        boxes = [Box("crate", 6.0, -7.0, 7.0, -6.0, vanish=d / 2)]
+        boxes = [Box("crate", 6.0 + o, -7.0 + o, 7.0 + o, -6.0 + o, vanish=d / 2)]
         world = World(walls=walls, doors=doors, boxes=boxes, people=people)
         kw.setdefault("scan_rate", 10.0)
+        kw.setdefault("beams", 541)  # 0.5 degree, the thesis' LMS1xx: free space is seen out to 17 m
         return Scenario(
             name,
             world,
             d,
-            path=((-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0)),
+            path=(sh((-5.0, -5.5)), sh((5.0, -5.5)), sh((5.0, 5.5)), sh((-5.0, 5.5))),
             speed=0.6,
             odom_rate=kw.get("scan_rate", 10.0),
             tf_rate=kw.get("scan_rate", 10.0),

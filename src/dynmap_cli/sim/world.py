@@ -182,3 +182,16 @@ def room(x0: float, y0: float, x1: float, y1: float) -> list[tuple[Point, Point]
     """The four walls of a rectangle."""
     c = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
     return [(c[i], c[(i + 1) % 4]) for i in range(4)]
+
+
+def thick_wall(a: Point, b: Point, width: float) -> list[tuple[Point, Point]]:
+    """A wall of ``width`` (m) centred on the segment ``a``-``b``: the four faces of its rectangle.
+
+    Real walls have a thickness; a zero-thickness wall is a line that a beam
+    travelling along it (a robot passing its end, a grazing view through a
+    doorway) crosses without touching.
+    """
+    length = math.dist(a, b)
+    nx, ny = (-(b[1] - a[1]) / length * width / 2, (b[0] - a[0]) / length * width / 2) if length else (0.0, 0.0)
+    c = [(a[0] + nx, a[1] + ny), (b[0] + nx, b[1] + ny), (b[0] - nx, b[1] - ny), (a[0] - nx, a[1] - ny)]
+    return [(c[i], c[(i + 1) % 4]) for i in range(4)]
