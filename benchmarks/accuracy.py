@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import itertools
 import json
 import math
 import shutil
@@ -101,7 +102,7 @@ def _swept(geo: GridGeometry, p: dict[str, Any], duration: float, rate: float) -
     """The cells a person's legs covered at some scan time (centre within the leg radius)."""
     person = Person(p["name"], tuple(tuple(q) for q in p["path"]), p["speed"], p["pause"], p["start"], p["leg_radius"])
     out = np.zeros(geo.shape, bool)
-    reach = int(math.ceil(p["leg_radius"] / geo.resolution)) + 1
+    reach = math.ceil(p["leg_radius"] / geo.resolution) + 1
     for i in range(int(duration * rate)):
         for lx, ly in person.legs(i / rate):
             cx, cy = int((lx - geo.x0) / geo.resolution), int((ly - geo.y0) / geo.resolution)
@@ -142,7 +143,7 @@ def _sensor_points(truth: dict[str, Any]) -> NDArray[np.float64]:
         return np.array([[x + ox * math.cos(yaw) - oy * math.sin(yaw), y + ox * math.sin(yaw) + oy * math.cos(yaw)]])
     path = np.array(robot["path"], dtype=np.float64)
     loop = np.vstack([path, path[:1]])
-    pts = [a + f * (b - a) for a, b in zip(loop[:-1], loop[1:], strict=True) for f in np.linspace(0, 1, 200)]
+    pts = [a + f * (b - a) for a, b in itertools.pairwise(loop) for f in np.linspace(0, 1, 200)]
     return np.array(pts)
 
 
