@@ -107,8 +107,11 @@ def _grazing(mstate: NDArray[np.int8], ix: int, iy: int, width: int, height: int
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 def _crossed(beam_t: NDArray[np.float64], beam_r: NDArray[np.float64], dx: float, dy: float) -> bool:
-    """Whether a beam passes within half a cell of the cell centre at (dx, dy) from the origin and ends
-    more than ``CROSS_MARGIN_CELLS`` beyond it (beams in angle order, evenly spaced, as in a LaserScan).
+    """Whether a beam passes through the cell centred at (dx, dy) from the origin and on beyond it.
+
+    Through: within half a cell of the centre; beyond: ending more than
+    ``CROSS_MARGIN_CELLS`` past it.  Beams are in angle order, evenly spaced, as
+    in a LaserScan.
     """
     nb = beam_t.shape[0]
     if nb < 2:
