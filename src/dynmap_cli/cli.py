@@ -329,6 +329,81 @@ def areas(map_yaml: str, as_json: bool) -> None:
 
 
 @main.command()
+@click.argument("map_a", metavar="OLD", type=click.Path(path_type=str))
+@click.argument("map_b", metavar="NEW", type=click.Path(path_type=str))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout instead of the summary.")
+@click.option("--image", type=click.Path(path_type=str), default=None, help="Write a colour-coded PNG of the changes.")
+@click.option(
+    "--min-area", type=click.FloatRange(min=0.0), default=0.0, show_default=True, help="Ignore changes smaller (m²)."
+)
+@click.option(
+    "--occupancy-tolerance",
+    type=click.FloatRange(0.0, 1.0),
+    default=0.0,
+    show_default=True,
+    help="Ignore occupancy changes up to this (probability 0..1).",
+)
+@click.option(
+    "--rate-tolerance",
+    type=click.FloatRange(min=0.0),
+    default=0.5,
+    show_default=True,
+    help="A matched area changed when its time until change moved by more than this (relative).",
+)
+@click.option("--resample", is_flag=True, help="Resample NEW onto OLD's grid when resolutions or cells differ.")
+def diff(
+    map_a: str,
+    map_b: str,
+    as_json: bool,
+    image: str | None,
+    min_area: float,
+    occupancy_tolerance: float,
+    rate_tolerance: float,
+    resample: bool,
+) -> None:
+    """What changed from map OLD to map NEW.
+
+    Exit 0 when nothing differs beyond the tolerances, 1 when something does, 2 on an error (like diff(1)).
+    """
+    from dynmap_cli.diff import Tolerances, diff_maps, format_diff, write_diff_image
+
+    result = diff_maps(
+        map_a,
+        map_b,
+        Tolerances(min_area=min_area, occupancy=occupancy_tolerance, rate=rate_tolerance),
+        resample=resample,
+    )
+    if image is not None:
+        result.report["image"] = str(write_diff_image(result, image))
+    click.echo(json.dumps(result.report, indent=2) if as_json else format_diff(result.report))
+    click.get_current_context().exit(1 if result.different else 0)
+
+
+@main.command()
+@click.argument("maps", nargs=-1, required=True, type=click.Path(path_type=str))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder.")
+@click.option("--min-events", type=click.IntRange(min=1), default=None, help="Changes a cell needs to be dynamic.")
+@click.option("--markov-area-size", type=click.IntRange(min=1), default=None, help="Side of the area rule's square.")
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
+def merge(
+    maps: tuple[str, ...], output: str, min_events: int | None, markov_area_size: int | None, overwrite: bool
+) -> None:
+    """Fuse MAPS (map.yaml written by dynmap process, same fixed frame) by adding their statistics.
+
+    Exact and associative: the order and grouping of merges do not matter.
+    """
+    from dynmap_cli.merge import merge_maps
+
+    result = merge_maps(list(maps), output, min_events=min_events, area_size=markov_area_size, overwrite=overwrite)
+    m = result.report["map"]
+    if not (click.get_current_context().obj or {}).get("quiet"):
+        click.echo(
+            f"{len(maps)} maps merged, {m['width']} x {m['height']} cells, {m['dynamic_cells']} dynamic", err=True
+        )
+    click.echo(str(result.out / "map.yaml"))
+
+
+@main.command()
 @click.argument("scenario", type=click.Choice(["box-removed", "box-placed", "walking", "doors", "drive"]))
 @click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Log to write.")
 @click.option(
@@ -342,6 +417,9 @@ def areas(map_yaml: str, as_json: bool) -> None:
 @click.option("--scan-rate", type=click.FloatRange(min=0.1, max=200.0), default=None, help="Scans per second.")
 @click.option("--beams", type=click.IntRange(min=3, max=4000), default=None, help="Beams per scan.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (range noise, drift).")
+@click.option(
+    "--time-offset", type=float, default=0.0, show_default=True, help="Seconds added to the log's clock (sessions)."
+)
 @click.option("--overwrite", is_flag=True, help="Replace an existing output.")
 def simulate(
     scenario: str,
@@ -351,6 +429,7 @@ def simulate(
     scan_rate: float | None,
     beams: int | None,
     seed: int,
+    time_offset: float,
     overwrite: bool,
 ) -> None:
     """Write a simulated log of a SCENARIO with its ground truth (OUTPUT.truth.json)."""
@@ -365,6 +444,7 @@ def simulate(
         beams=beams,
         seed=seed,
         overwrite=overwrite,
+        time_offset=time_offset,
     )
     click.echo(f"wrote {output} ({truth['scans']} scans, {truth['duration']:.1f} s) and {truth['truth_file']}")
 

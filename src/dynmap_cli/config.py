@@ -176,6 +176,22 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
     return _check(ProcessConfig(**values, thesis=thesis))
 
 
+def config_from_dict(data: dict[str, Any], *, source: str) -> ProcessConfig:
+    """The configuration saved with a map (``config.yaml``, the statistics' info), keys as written.
+
+    Raises:
+        ConfigError: an unknown key or a bad value (naming ``source``).
+    """
+    flat = dict(data)
+    nested = flat.pop("thesis", {}) or {}
+    if not isinstance(nested, dict):
+        raise ConfigError(f"{source}: 'thesis' must be a mapping")
+    try:
+        return build_config(None, **{**flat, **nested})
+    except ConfigError as err:
+        raise ConfigError(f"{source}: {err}") from err
+
+
 def write_config(cfg: ProcessConfig, path: Path) -> None:
     """``config.yaml``: the effective parameters, loadable again with ``--config``."""
     data = cfg.as_dict()

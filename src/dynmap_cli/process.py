@@ -233,6 +233,39 @@ def process(
     report = _report(
         cfg, paths, fmt, storage, sel, replay, mapper, result, scan_total, grid_skips, loaded, log_start, end_ns, wall
     )
+    live = estimator.event_log.arrays()
+    shown = estimator.event_log.arrays(mapper.final_events)
+    if loaded is not None and loaded.events is not None:
+        live = _concat_events(loaded.events, live)
+        shown = _concat_events(loaded.events, shown)
+    assert mapper.state is not None
+    write_map_folder(out, mapper.state, result, cfg, report, live, shown, overwrite=overwrite)
+    return ProcessResult(out, report)
+
+
+Events = tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]
+
+
+def _concat_events(a: Events, b: Events) -> Events:
+    return (np.concatenate([a[0], b[0]]), np.concatenate([a[1], b[1]]), np.concatenate([a[2], b[2]]))
+
+
+def write_map_folder(
+    out: Path,
+    live: MapState,
+    result: MapState,
+    cfg: ProcessConfig,
+    report: dict[str, Any],
+    live_events: Events,
+    shown_events: Events,
+    *,
+    overwrite: bool,
+) -> None:
+    """Every output of a map into ``out``, atomically: map.yaml + images, map.stats.npz, config.yaml, reports.
+
+    ``live`` is the state to resume or merge from, ``result`` the map as written (final merge, finalized).
+    """
+    t = cfg.thesis
     extra = {
         "dynamic_estimator": cfg.estimator,
         "dynamic_remove_time": t.dynamic_remove_time,
@@ -241,11 +274,7 @@ def process(
     with atomic_folder(out, overwrite=overwrite) as tmp:
         o = result.layers
         arrays = dynamic_arrays(
-            o["dynamic"],
-            o["dynamic_trend"],
-            o["dynamic_time"],
-            with_trend=cfg.trend,
-            with_time=cfg.time,
+            o["dynamic"], o["dynamic_trend"], o["dynamic_time"], with_trend=cfg.trend, with_time=cfg.time
         )
         files = write_colour_map(
             tmp,
@@ -256,23 +285,17 @@ def process(
             remove_time=t.dynamic_remove_time,
             extra=extra,
         )
-        live = estimator.event_log.arrays()
-        shown = estimator.event_log.arrays(mapper.final_events)
-        if loaded is not None and loaded.events is not None:
-            live = tuple(np.concatenate([a, b]) for a, b in zip(loaded.events, live, strict=True))  # type: ignore[assignment]
-            shown = tuple(np.concatenate([a, b]) for a, b in zip(loaded.events, shown, strict=True))  # type: ignore[assignment]
         save_state(
             tmp / "map.stats.npz",
-            mapper.state,
+            live,
             result,
             {"dynmap_version": __version__, "estimator": cfg.estimator, "parameters": cfg.as_dict()},
-            events=live,
+            events=live_events,
         )
         write_config(cfg, tmp / "config.yaml")
         files += ["map.stats.npz", "config.yaml"]
         report["outputs"] = [*files, "report.json", "report.md", "report.html", "figures/"]
-        write_reports(tmp, report, result.geometry, result.layers, shown)
-    return ProcessResult(out, report)
+        write_reports(tmp, report, result.geometry, result.layers, shown_events)
 
 
 def _report(
@@ -337,4 +360,4 @@ def _report(
     }
 
 
-__all__ = ["ProcessResult", "process", "regrid"]
+__all__ = ["Events", "ProcessResult", "process", "regrid", "write_map_folder"]

@@ -76,14 +76,24 @@ class MarkovParams:
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
-def _grazing(mstate: NDArray[np.int8], ix: int, iy: int, width: int, height: int, bx: float, by: float) -> bool:
+def _grazing(
+    mstate: NDArray[np.int8],
+    last_obs: NDArray[np.int64],
+    since: int,
+    ix: int,
+    iy: int,
+    width: int,
+    height: int,
+    bx: float,
+    by: float,
+) -> bool:
     """Whether a beam along (bx, by) meets the surface at occupied cell (ix, iy) at a grazing angle.
 
     The surface normal is the gradient of the filtered state over the 5x5
-    neighbours (occupied +1, free -1, unknown 0), each offset weighted by
-    1/distance²: it points from the free side into the obstacle, and is also
-    found one cell inside a surface.  A cell with the same state all round has
-    no surface.
+    neighbours (occupied +1, free -1, unknown 0; a state not observed since
+    ``since`` is unknown), each offset weighted by 1/distance²: it points from
+    the free side into the obstacle, and is also found one cell inside a
+    surface.  A cell with the same state all round has no surface.
     """
     gx = 0.0
     gy = 0.0
@@ -94,7 +104,7 @@ def _grazing(mstate: NDArray[np.int8], ix: int, iy: int, width: int, height: int
             if (dx == 0 and dy == 0) or x < 0 or y < 0 or x >= width or y >= height:
                 continue
             st = mstate[y * width + x]
-            if st >= 0:
+            if st >= 0 and last_obs[y * width + x] >= since:
                 w = (2.0 * st - 1.0) / (dx * dx + dy * dy)
                 gx += w * dx
                 gy += w * dy
@@ -183,7 +193,7 @@ def _observe_spans(
                 step = L_HIT if near[c] == code else 0.0
             # free: inside the update area away from hits, or next to them but crossed by a beam that goes on;
             # a beam along a surface crosses the free part of its cells, which is no evidence that it went
-            elif mstate[c] == 1 and _grazing(mstate, ix, iy, width, height, ddx, ddy):
+            elif mstate[c] == 1 and _grazing(mstate, last_obs, t - max_gap_ns, ix, iy, width, height, ddx, ddy):
                 step = 0.0
             else:
                 step = L_FREE

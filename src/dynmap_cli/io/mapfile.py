@@ -107,6 +107,7 @@ class LoadedMap:
     state: MapState | None = None
     output: dict[str, NDArray[Any]] | None = None
     origin_yaw: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)  # the run's info from map.stats.npz (parameters, version)
 
     @property
     def events(self) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]] | None:
@@ -259,6 +260,7 @@ def load_map(path: str | Path, *, use_stats: bool = True) -> LoadedMap:
             raise MapFileError(f"{path}: stats {stats!r} points outside the map's folder; refused")
         if npz.exists():
             loaded.state, loaded.output = load_state(npz)
+            loaded.info = load_info(npz)
             if loaded.state.geometry.shape != shape:
                 raise MapFileError(f"{npz}: its grid disagrees with {path.name}")
     return loaded
@@ -305,6 +307,20 @@ def save_state(
         info=np.array(yaml.safe_dump(extra)),
         **arrays,
     )
+
+
+def load_info(path: Path) -> dict[str, Any]:
+    """The ``info`` mapping :func:`save_state` stored (version, estimator, parameters); empty if none.
+
+    Raises:
+        MapFileError: unreadable.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            info = yaml.safe_load(str(z["info"])) if "info" in z else {}
+    except (OSError, KeyError, ValueError, EOFError, yaml.YAMLError) as err:
+        raise MapFileError(f"{path}: cannot read the map statistics ({type(err).__name__}: {err})") from err
+    return info if isinstance(info, dict) else {}
 
 
 def load_state(path: Path) -> tuple[MapState, dict[str, NDArray[Any]]]:

@@ -181,8 +181,11 @@ def simulate_to(
     seed: int = 0,
     overwrite: bool = False,
     compression: str | None = None,
+    time_offset: float = 0.0,
 ) -> dict[str, Any]:
     """Simulate ``scenario`` into ``output`` and write ``<output>.truth.json`` beside it.
+
+    ``time_offset`` (s) moves the log's clock: sessions of one place recorded one after the other.
 
     Raises:
         DynmapError: the output exists (without ``overwrite``) or cannot be written.
@@ -199,9 +202,10 @@ def simulate_to(
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=".dynmap-sim-") as tmp:
         target = Path(tmp) / out.name
-        scans = write_log(emit(sc, seed=seed), target, fmt, epoch_ns=EPOCH_NS, compression=compression)
+        epoch = EPOCH_NS + round(time_offset * 1e9)
+        scans = write_log(emit(sc, seed=seed), target, fmt, epoch_ns=epoch, compression=compression)
         target.rename(out)
-    truth.update({"format": fmt, "file": out.name, "scans": scans, "epoch_ns": EPOCH_NS, "seed": seed})
+    truth.update({"format": fmt, "file": out.name, "scans": scans, "epoch_ns": epoch, "seed": seed})
     truth_file = out.parent / (out.name + ".truth.json")
     truth_file.write_text(json.dumps(truth, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     truth["truth_file"] = str(truth_file)

@@ -1,0 +1,119 @@
+"""Exact merging of sessions of one fixed frame (Markov statistics), on the union of their grids.
+
+Additive layers are summed: the counting map (``visits``, ``hits``), the
+observed times (``t_occ``, ``t_free``), the changes (``n_entry``, ``n_exit``) and
+the change events (``events``).  Occupancy is recomputed from the summed
+counting map; a cell no session observed keeps the most occupied value any input
+knows (an imported map).  The filter state (``m_*``, ``laser_prev``) is taken per
+cell from the session that observed the cell last, so a merged map resumes like
+the latest session.  Sums, maxima and "latest" are associative and commutative,
+so the order and the grouping of merges do not matter (ties on the time are
+broken by the values themselves).
+
+A merge equals one run over the sessions one after the other when they are more
+than ``--max-gap`` apart: the Markov filter starts afresh after such a gap, so a
+later session adds exactly what it adds as a separate run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.raycast import counting_map
+from dynmap_cli.core.state import LAYERS, MapState
+from dynmap_cli.errors import DynmapError
+
+ADDITIVE = ("visits", "hits", "t_occ", "t_free", "n_entry", "n_exit", "events")
+#: per-cell filter state, taken from the session that observed the cell last
+LATEST = ("m_logodds", "m_state", "m_last_obs_ns", "m_last_flip_ns", "m_agree_ns", "m_contra_ns", "laser_prev")
+
+
+def union_geometry(geos: Sequence[GridGeometry], *, what: Sequence[str] | None = None) -> GridGeometry:
+    """The smallest grid covering every grid of ``geos`` on their common cell lattice.
+
+    Raises:
+        DynmapError: the resolutions differ, or the grids' cells do not line up.
+    """
+    names = list(what) if what is not None else [f"map {i + 1}" for i in range(len(geos))]
+    first = geos[0]
+    res = first.resolution
+    for g, name in zip(geos[1:], names[1:], strict=True):
+        if not math.isclose(g.resolution, res, rel_tol=1e-9):
+            raise DynmapError(f"{name}: resolution {g.resolution} differs from {res} ({names[0]}); maps must share it")
+        for a, b, axis in ((g.x0, first.x0, "x"), (g.y0, first.y0, "y")):
+            k = (a - b) / res
+            if abs(k - round(k)) > 1e-6:
+                off = abs(k - round(k)) * res
+                raise DynmapError(
+                    f"{name}: its cells are offset from those of {names[0]} by {off:.4f} m in {axis}; "
+                    "the grids do not line up"
+                )
+    x0 = min(g.x0 for g in geos)
+    y0 = min(g.y0 for g in geos)
+    x1 = max(g.x1 for g in geos)
+    y1 = max(g.y1 for g in geos)
+    return GridGeometry(res, x0, y0, round((x1 - x0) / res), round((y1 - y0) / res))
+
+
+def place(arr: NDArray[Any], src: GridGeometry, dst: GridGeometry, fill: float) -> NDArray[Any]:
+    """``arr`` of grid ``src`` placed into the (larger, aligned) grid ``dst``, ``fill`` elsewhere."""
+    out = np.full(dst.shape, fill, dtype=arr.dtype)
+    dx = round((src.x0 - dst.x0) / dst.resolution)
+    dy = round((src.y0 - dst.y0) / dst.resolution)
+    out[dy : dy + src.height, dx : dx + src.width] = arr
+    return out
+
+
+def _latest_key(layers: dict[str, NDArray[Any]]) -> NDArray[np.float64]:
+    """A total order on a session's filter state per cell: time last observed, then the values."""
+    return np.asarray(layers["m_last_obs_ns"], dtype=np.float64)
+
+
+def merge_states(states: Sequence[MapState], *, what: Sequence[str] | None = None) -> MapState:
+    """The merged live state of several sessions (see the module docstring).
+
+    Raises:
+        DynmapError: the grids do not share a resolution and a cell lattice.
+    """
+    if not states:
+        raise DynmapError("nothing to merge")
+    geo = union_geometry([s.geometry for s in states], what=what)
+    out = MapState.empty(geo)
+    placed = [{k: place(v, s.geometry, geo, LAYERS[k][1]) for k, v in s.layers.items()} for s in states]
+    for k in ADDITIVE:
+        dtype: Any = LAYERS[k][0]
+        total: NDArray[Any] = np.zeros(geo.shape, np.float64 if np.issubdtype(dtype, np.floating) else np.uint64)
+        for p in placed:
+            total = total + p[k]
+        if not np.issubdtype(dtype, np.floating) and total.max(initial=0) > np.iinfo(dtype).max:
+            raise DynmapError(f"the merged {k!r} count overflows {np.dtype(dtype).name}")
+        out.layers[k] = total.astype(dtype)
+    # the filter state of the session that observed each cell last (ties: larger log-odds, then state)
+    key = np.stack([_latest_key(p) for p in placed])
+    lo = np.stack([p["m_logodds"].astype(np.float64) for p in placed])
+    st = np.stack([p["m_state"].astype(np.float64) for p in placed])
+    order = np.lexsort((st, lo, key), axis=0)  # the last index along axis 0 is the largest (key, lo, st)
+    best = order[-1]
+    rows, cols = np.indices(geo.shape)
+    for k in LATEST:
+        stack = np.stack([p[k] for p in placed])
+        out.layers[k] = stack[best, rows, cols]
+    # occupancy: the summed counting map; elsewhere the most occupied value an input knows
+    counted = np.empty(geo.shape, np.int8)
+    counting_map(out.layers["visits"].reshape(-1), out.layers["hits"].reshape(-1), counted.reshape(-1))
+    known = np.max(np.stack([p["data"] for p in placed]), axis=0)
+    out.layers["data"] = np.where(out.layers["visits"] > 0, counted, known).astype(np.int8)
+    out.scans = sum(s.scans for s in states)
+    out.merges = sum(s.merges for s in states)
+    last = [s.last_scan_ns for s in states if s.last_scan_ns is not None]
+    out.last_scan_ns = max(last) if last else None
+    return out
+
+
+__all__ = ["ADDITIVE", "LATEST", "merge_states", "place", "union_geometry"]
