@@ -132,79 +132,123 @@ def _floats(n: int) -> Callable[[click.Context, click.Parameter, str | None], tu
     return parse
 
 
+def process_options(func: F) -> F:
+    """The mapping options shared by ``process`` and ``batch``."""
+    for option in reversed(_PROCESS_OPTIONS):
+        func = option(func)
+    return func
+
+
+_PROCESS_OPTIONS: list[Callable[[F], F]] = [
+    click.option(
+        "--config", "config_file", type=click.Path(exists=True, dir_okay=False), help="YAML file of parameters."
+    ),
+    click.option(
+        "--estimator", type=click.Choice(["markov", "thesis"]), default=None, help="Change estimator (default markov)."
+    ),
+    click.option(
+        "--max-gap",
+        type=click.FloatRange(min=0.001),
+        default=None,
+        help="Markov: longest gap (s) between observations that counts as observed time (default 1).",
+    ),
+    click.option(
+        "--min-events",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Markov: changes a cell needs to be dynamic (default 2).",
+    ),
+    click.option(
+        "--markov-area-size",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Markov: side of the area rule's square (cells, default 3).",
+    ),
+    click.option(
+        "--events",
+        type=click.Choice(["laser", "extrema"]),
+        default=None,
+        help="Change events from laser maps or slam-map extrema.",
+    ),
+    click.option(
+        "--resolution",
+        type=click.FloatRange(min=0.001, max=10.0),
+        default=None,
+        help="Cell size in m (default 0.05, or the imported map's).",
+    ),
+    click.option(
+        "--max-urange",
+        type=click.FloatRange(min=0.01, min_open=False),
+        default=None,
+        help="Use beams up to this range (m).",
+    ),
+    click.option(
+        "--map-update-interval",
+        type=click.FloatRange(min=0.01),
+        default=None,
+        help="Seconds between own slam maps (default 2).",
+    ),
+    click.option(
+        "--fixed-frame", metavar="FRAME", default=None, help="Fixed frame (default map if present, else odom)."
+    ),
+    click.option(
+        "--tf-tolerance",
+        type=click.FloatRange(min=0.0),
+        default=None,
+        help="Seconds a transform may be away from a scan (default 0.1).",
+    ),
+    click.option(
+        "--laser-offset",
+        callback=_floats(3),
+        metavar="X,Y,YAW",
+        help="Laser pose on the robot when poses come from odometry.",
+    ),
+    click.option(
+        "--clock", type=click.Choice(["log", "header"]), default=None, help="Log time (default) or header stamps."
+    ),
+    click.option(
+        "--extent", callback=_floats(4), metavar="X0,Y0,X1,Y1", help="Fix the map extent (m) instead of growing it."
+    ),
+    click.option(
+        "--max-cells",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Refuse grids larger than this (default 50 000 000).",
+    ),
+    click.option("--start", type=float, default=None, help="Seconds after the log start to begin mapping."),
+    click.option("--end", type=float, default=None, help="Seconds after the log start to stop mapping."),
+    click.option("--trend", is_flag=True, default=None, help="Write dynamic_trend into map.yaml."),
+    click.option("--time", "with_time", is_flag=True, default=None, help="Write dynamic_time into map.yaml."),
+    click.option("--area-size", type=click.IntRange(min=1), default=None, help="Thesis area_size (cells, default 10)."),
+    click.option(
+        "--map-weight", type=click.FloatRange(0.0, 1.0), default=None, help="Thesis map_weight (default 0.8)."
+    ),
+    click.option(
+        "--dilate-size", type=click.IntRange(min=1), default=None, help="Thesis dilate_size (cells, default 7)."
+    ),
+    click.option(
+        "--dynamic-weight", type=click.FloatRange(0.0, 1.0), default=None, help="Thesis dynamic_weight (default 0.8)."
+    ),
+    click.option(
+        "--dynamic-time-max", type=click.IntRange(min=1), default=None, help="Colour reference (ms, default 600000)."
+    ),
+    click.option(
+        "--dynamic-remove-time",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Not dynamic above (ms, default 86400000).",
+    ),
+    click.option(
+        "--time-period", type=click.IntRange(min=1), default=None, help="Thesis clock period (ms, default 5000)."
+    ),
+    click.option("--hysteresis", type=click.IntRange(min=0), default=None, help="Thesis trend hysteresis (default 0)."),
+]
+
+
 @main.command()
 @click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=str))
 @click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder.")
-@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), help="YAML file of parameters.")
-@click.option(
-    "--estimator", type=click.Choice(["markov", "thesis"]), default=None, help="Change estimator (default markov)."
-)
-@click.option(
-    "--max-gap",
-    type=click.FloatRange(min=0.001),
-    default=None,
-    help="Markov: longest gap (s) between observations that counts as observed time (default 1).",
-)
-@click.option(
-    "--min-events",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Markov: changes a cell needs to be dynamic (default 2).",
-)
-@click.option(
-    "--markov-area-size",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Markov: side of the area rule's square (cells, default 3).",
-)
-@click.option(
-    "--events",
-    type=click.Choice(["laser", "extrema"]),
-    default=None,
-    help="Change events from laser maps or slam-map extrema.",
-)
-@click.option(
-    "--resolution",
-    type=click.FloatRange(min=0.001, max=10.0),
-    default=None,
-    help="Cell size in m (default 0.05, or the imported map's).",
-)
-@click.option(
-    "--max-urange",
-    type=click.FloatRange(min=0.01, min_open=False),
-    default=None,
-    help="Use beams up to this range (m).",
-)
-@click.option(
-    "--map-update-interval",
-    type=click.FloatRange(min=0.01),
-    default=None,
-    help="Seconds between own slam maps (default 2).",
-)
-@click.option("--fixed-frame", metavar="FRAME", default=None, help="Fixed frame (default map if present, else odom).")
-@click.option(
-    "--tf-tolerance",
-    type=click.FloatRange(min=0.0),
-    default=None,
-    help="Seconds a transform may be away from a scan (default 0.1).",
-)
-@click.option(
-    "--laser-offset",
-    callback=_floats(3),
-    metavar="X,Y,YAW",
-    help="Laser pose on the robot when poses come from odometry.",
-)
-@click.option(
-    "--clock", type=click.Choice(["log", "header"]), default=None, help="Log time (default) or header stamps."
-)
-@click.option(
-    "--extent", callback=_floats(4), metavar="X0,Y0,X1,Y1", help="Fix the map extent (m) instead of growing it."
-)
-@click.option(
-    "--max-cells", type=click.IntRange(min=1), default=None, help="Refuse grids larger than this (default 50 000 000)."
-)
-@click.option("--start", type=float, default=None, help="Seconds after the log start to begin mapping.")
-@click.option("--end", type=float, default=None, help="Seconds after the log start to stop mapping.")
+@process_options
 @click.option(
     "--import", "import_map", type=click.Path(exists=True, dir_okay=False), help="Start from this map (YAML)."
 )
@@ -212,22 +256,6 @@ def _floats(n: int) -> Callable[[click.Context, click.Parameter, str | None], tu
     "--initial-pose", callback=_floats(3), metavar="X,Y,YAW", help="Pose of this log's fixed frame in the imported map."
 )
 @click.option("--resample", is_flag=True, default=None, help="Resample an imported map of another resolution.")
-@click.option("--trend", is_flag=True, default=None, help="Write dynamic_trend into map.yaml.")
-@click.option("--time", "with_time", is_flag=True, default=None, help="Write dynamic_time into map.yaml.")
-@click.option("--area-size", type=click.IntRange(min=1), default=None, help="Thesis area_size (cells, default 10).")
-@click.option("--map-weight", type=click.FloatRange(0.0, 1.0), default=None, help="Thesis map_weight (default 0.8).")
-@click.option("--dilate-size", type=click.IntRange(min=1), default=None, help="Thesis dilate_size (cells, default 7).")
-@click.option(
-    "--dynamic-weight", type=click.FloatRange(0.0, 1.0), default=None, help="Thesis dynamic_weight (default 0.8)."
-)
-@click.option(
-    "--dynamic-time-max", type=click.IntRange(min=1), default=None, help="Colour reference (ms, default 600000)."
-)
-@click.option(
-    "--dynamic-remove-time", type=click.IntRange(min=1), default=None, help="Not dynamic above (ms, default 86400000)."
-)
-@click.option("--time-period", type=click.IntRange(min=1), default=None, help="Thesis clock period (ms, default 5000).")
-@click.option("--hysteresis", type=click.IntRange(min=0), default=None, help="Thesis trend hysteresis (default 0).")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
 def process(
@@ -259,6 +287,57 @@ def process(
             err=True,
         )
     click.echo(str(result.out / "map.png"))
+
+
+@main.command()
+@click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=str))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder (one per log).")
+@click.option("--jobs", type=click.IntRange(min=1), default=None, help="Logs processed at once (default: the cores).")
+@click.option("--scheduler", metavar="ADDRESS", default=None, help="Run on this Dask scheduler (tcp://host:8786).")
+@click.option("--merge", "merge_name", metavar="NAME", default=None, help="Also merge every result into OUTPUT/NAME.")
+@process_options
+@click.option("--overwrite", is_flag=True, help="Process logs again even when their output is complete.")
+@topic_options
+def batch(
+    inputs: tuple[str, ...],
+    output: str,
+    jobs: int | None,
+    scheduler: str | None,
+    merge_name: str | None,
+    config_file: str | None,
+    overwrite: bool,
+    **opts: Any,
+) -> None:
+    """Process many logs with the same options: OUTPUT/<name>/ for each, and OUTPUT/batch.json.
+
+    INPUTS are logs, folders (searched recursively for .bag, .mcap, ROS 2 bag folders and CARMEN logs)
+    or glob patterns. One failing log does not stop the others; exit 2 if any failed. Logs whose output
+    is complete are skipped (an interrupted batch resumes) unless --overwrite.
+    """
+    from dynmap_cli.batch import format_table, run_batch
+    from dynmap_cli.config import build_config
+
+    opts["time"] = opts.pop("with_time")
+    cfg = build_config(config_file, **opts)
+    quiet = bool((click.get_current_context().obj or {}).get("quiet"))
+
+    def progress(entry: Any) -> None:
+        if not quiet:
+            click.echo(f"{entry.status:>7}  {entry.name}" + (f": {entry.error}" if entry.error else ""), err=True)
+
+    result = run_batch(
+        list(inputs),
+        output,
+        cfg,
+        jobs=jobs,
+        scheduler=scheduler,
+        merge=merge_name,
+        overwrite=overwrite,
+        on_entry=progress,
+    )
+    click.echo(format_table(result))
+    if result.failed or result.merge_error:
+        click.get_current_context().exit(EXIT_ERROR)
 
 
 @main.command()

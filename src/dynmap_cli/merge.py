@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ from dynmap_cli.core.merge import merge_states
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, MapFileError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
+from dynmap_cli.io.outdir import check_output
 from dynmap_cli.io.report import map_summary
 from dynmap_cli.process import Events, ProcessResult, write_map_folder
 
@@ -47,84 +49,103 @@ def load_session(path: str | Path) -> LoadedMap:
     return m
 
 
-def _config(m: LoadedMap) -> ProcessConfig:
-    params = m.info.get("parameters")
-    if isinstance(params, dict):
-        return config_from_dict(params, source=str(m.path))
-    return ProcessConfig()
+@dataclass
+class Partial:
+    """Merged so far: the live state, the joined event log, and where each session came from."""
+
+    live: MapState
+    events: Events
+    sources: list[dict[str, Any]] = field(default_factory=list)  # path, parameters, report
 
 
-def _previous_report(m: LoadedMap) -> dict[str, Any] | None:
-    path = m.path.parent / "report.json"
-    if not path.exists():
-        return None
+def _previous_report(path: Path) -> dict[str, Any]:
+    rp = path.parent / "report.json"
+    if not rp.exists():
+        return {}
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(rp.read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
+        return {}
+    return data if isinstance(data, dict) else {}
 
 
-def merge_loaded(
-    maps: Sequence[LoadedMap], *, min_events: int | None = None, area_size: int | None = None
-) -> tuple[MapState, MapState, ProcessConfig, Events]:
-    """The merged live state, the merged map (finalized), the parameters used, and the joined event log.
+def partial_from_map(path: str | Path) -> Partial:
+    """One session as a :class:`Partial` (for merging).
 
     Raises:
-        DynmapError: the maps cannot be merged (resolution, lattice, ``--max-gap`` differ).
+        DynmapError: see :func:`load_session`.
     """
-    cfgs = [_config(m) for m in maps]
-    first = cfgs[0]
-    for m, c in zip(maps[1:], cfgs[1:], strict=True):
-        if not math.isclose(c.max_gap, first.max_gap):
+    m = load_session(path)
+    assert m.state is not None
+    params = m.info.get("parameters")
+    cfg = config_from_dict(params, source=str(m.path)) if isinstance(params, dict) else ProcessConfig()
+    events = m.events or (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
+    source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": _previous_report(m.path)}
+    return Partial(m.state, events, [source])
+
+
+def combine(a: Partial, b: Partial) -> Partial:
+    """``a`` and ``b`` merged (associative and commutative up to the order of ``sources``).
+
+    Raises:
+        DynmapError: the grids do not fit, or the sessions were processed with different ``--max-gap``.
+    """
+    gap_a = a.sources[0]["parameters"]["max_gap"]
+    for src in b.sources:
+        if not math.isclose(src["parameters"]["max_gap"], gap_a):
             raise DynmapError(
-                f"{m.path}: processed with --max-gap {c.max_gap}, {maps[0].path} with {first.max_gap}; "
-                "their observed times do not add up"
+                f"{src['path']}: processed with --max-gap {src['parameters']['max_gap']}, "
+                f"{a.sources[0]['path']} with {gap_a}; their observed times do not add up"
             )
+    live = merge_states([a.live, b.live], what=[a.sources[0]["path"], b.sources[0]["path"]])
+    t = np.concatenate([a.events[0], b.events[0]])
+    order = np.argsort(t, kind="stable")
+    events: Events = (
+        t[order],
+        np.concatenate([a.events[1], b.events[1]])[order],
+        np.concatenate([a.events[2], b.events[2]])[order],
+    )
+    return Partial(live, events, a.sources + b.sources)
+
+
+def finish(
+    part: Partial, *, min_events: int | None = None, area_size: int | None = None
+) -> tuple[MapState, ProcessConfig]:
+    """The merged map (finalized by the Markov estimator) and the parameters used."""
+    first = config_from_dict(part.sources[0]["parameters"], source=part.sources[0]["path"])
     cfg = replace(
         first,
         min_events=first.min_events if min_events is None else min_events,
         markov_area_size=first.markov_area_size if area_size is None else area_size,
-        resolution=maps[0].geometry.resolution,
+        resolution=part.live.geometry.resolution,
+        start=None,
+        end=None,
     )
-    states = [m.state for m in maps if m.state is not None]
-    live = merge_states(states, what=[str(m.path) for m in maps])
-    result = live.copy()
-    MarkovEstimator(
-        MarkovParams(max_gap=cfg.max_gap, min_events=cfg.min_events, area_size=cfg.markov_area_size)
-    ).finalize(result, live.last_scan_ns or 0)
-    parts = [m.events for m in maps if m.events is not None]
-    if parts:
-        order = np.argsort(np.concatenate([p[0] for p in parts]), kind="stable")
-        events: Events = (
-            np.concatenate([p[0] for p in parts])[order],
-            np.concatenate([p[1] for p in parts])[order],
-            np.concatenate([p[2] for p in parts])[order],
-        )
-    else:
-        events = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
-    return live, result, cfg, events
+    result = part.live.copy()
+    params = MarkovParams(max_gap=cfg.max_gap, min_events=cfg.min_events, area_size=cfg.markov_area_size)
+    MarkovEstimator(params).finalize(result, part.live.last_scan_ns or 0)
+    return result, cfg
 
 
-def _merge_report(maps: Sequence[LoadedMap], result: MapState, cfg: ProcessConfig, wall: float) -> dict[str, Any]:
+def _merge_report(part: Partial, result: MapState, cfg: ProcessConfig, wall: float) -> dict[str, Any]:
     geo = result.geometry
     dyn = dynamic_cells(result.layers, "markov", cfg.thesis.dynamic_remove_time)
     sessions = []
     starts, ends, used, duration = [], [], 0, 0.0
-    for m in maps:
-        prev = _previous_report(m) or {}
+    for src in part.sources:
+        prev = src["report"]
         t = prev.get("time") or {}
-        scans = (prev.get("scans") or {}).get("used", m.state.scans if m.state is not None else 0)
+        scans = int((prev.get("scans") or {}).get("used") or 0)
         sessions.append(
             {
-                "map": str(m.path),
+                "map": src["path"],
                 "inputs": prev.get("inputs", []),
                 "scans": scans,
                 "processed_from": t.get("processed_from"),
                 "processed_to": t.get("processed_to"),
             }
         )
-        used += int(scans or 0)
+        used += scans
         duration += float(t.get("duration_s") or 0.0)
         if t.get("processed_from") is not None:
             starts.append(float(t["processed_from"]))
@@ -133,7 +154,7 @@ def _merge_report(maps: Sequence[LoadedMap], result: MapState, cfg: ProcessConfi
     return {
         "dynmap_version": __version__,
         "command": "merge",
-        "inputs": [str(m.path) for m in maps],
+        "inputs": [src["path"] for src in part.sources],
         "sessions": sessions,
         "format": "map",
         "storage": "dynmap",
@@ -159,6 +180,27 @@ def _merge_report(maps: Sequence[LoadedMap], result: MapState, cfg: ProcessConfi
     }
 
 
+def write_partial(
+    part: Partial,
+    out: str | Path,
+    *,
+    min_events: int | None = None,
+    area_size: int | None = None,
+    overwrite: bool = False,
+    started: float | None = None,
+) -> ProcessResult:
+    """Finalize ``part`` and write it as a map folder (like ``dynmap process``) into ``out``.
+
+    Raises:
+        DynmapError: the output cannot be written.
+    """
+    t0 = time.perf_counter() if started is None else started
+    result, cfg = finish(part, min_events=min_events, area_size=area_size)
+    report = _merge_report(part, result, cfg, time.perf_counter() - t0)
+    write_map_folder(Path(out), part.live, result, cfg, report, part.events, part.events, overwrite=overwrite)
+    return ProcessResult(Path(out), report)
+
+
 def merge_maps(
     paths: Sequence[str | Path],
     out: str | Path,
@@ -175,11 +217,9 @@ def merge_maps(
     started = time.perf_counter()
     if not paths:
         raise DynmapError("merge needs at least one map")
-    maps = [load_session(p) for p in paths]
-    live, result, cfg, events = merge_loaded(maps, min_events=min_events, area_size=area_size)
-    report = _merge_report(maps, result, cfg, time.perf_counter() - started)
-    write_map_folder(Path(out), live, result, cfg, report, events, events, overwrite=overwrite)
-    return ProcessResult(Path(out), report)
+    check_output(Path(out), overwrite=overwrite)
+    part = functools.reduce(combine, (partial_from_map(p) for p in paths))
+    return write_partial(part, out, min_events=min_events, area_size=area_size, overwrite=overwrite, started=started)
 
 
-__all__ = ["load_session", "merge_loaded", "merge_maps"]
+__all__ = ["Partial", "combine", "finish", "load_session", "merge_maps", "partial_from_map", "write_partial"]
