@@ -46,3 +46,24 @@ def processed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
             process([SAMPLES / name], root / k, build_config(trend=True, time=True, **opts))
             out[k] = root / k
     return out
+
+
+@pytest.fixture(scope="session")
+def sessions(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Three 20 s sessions of the walking scenario, 5 s apart (``a``, ``b``, ``c``), each processed
+    (``A``, ``B``, ``C``), and ``a`` + ``b`` processed as one log (``AB``)."""
+    from dynmap_cli.config import build_config
+    from dynmap_cli.process import process
+    from dynmap_cli.sim import simulate_to
+
+    root = tmp_path_factory.mktemp("sessions")
+    out: dict[str, Path] = {}
+    for i, key in enumerate("abc"):
+        log = root / "logs" / f"{key}.bag"
+        simulate_to("walking", log, duration=20.0, seed=i, time_offset=25.0 * i)
+        out[key] = log
+        process([log], root / key.upper(), build_config())
+        out[key.upper()] = root / key.upper() / "map.yaml"
+    process([out["a"], out["b"]], root / "AB", build_config())
+    out["AB"] = root / "AB" / "map.yaml"
+    return out

@@ -233,15 +233,19 @@ def _run_local(
     return [results[j.name] for j in jobs]
 
 
-def _client(address: str) -> Any:
+#: seconds to wait for the Dask scheduler to answer
+SCHEDULER_TIMEOUT = 10.0
+
+
+def _client(address: str, timeout: float = SCHEDULER_TIMEOUT) -> Any:
     try:
         from distributed import Client  # noqa: PLC0415 (an optional extra)
     except ImportError as err:
         raise DynmapError("--scheduler needs Dask's distributed scheduler: pip install 'dynmap-cli[dask]'") from err
     try:
-        return Client(address, timeout=30)  # type: ignore[no-untyped-call]
+        return Client(address, timeout=timeout)  # type: ignore[no-untyped-call]
     except (OSError, TimeoutError) as err:
-        raise DynmapError(f"{address}: cannot reach the Dask scheduler ({err})") from err
+        raise DynmapError(f"{address}: cannot reach the Dask scheduler within {timeout:g} s ({err})") from err
 
 
 def _run_dask(
@@ -329,6 +333,7 @@ def run_batch(
     merge: str | None = None,
     overwrite: bool = False,
     on_entry: Callable[[Entry], None] | None = None,
+    scheduler_timeout: float = SCHEDULER_TIMEOUT,
 ) -> BatchResult:
     """Process every log of ``inputs`` into ``out`` (module docstring).
 
@@ -349,7 +354,7 @@ def run_batch(
     planned = plan(logs, out, reserved=[merge] if merge else [])
     cfg_dict = cfg.as_dict()
     done = on_entry or (lambda _e: None)
-    client = _client(scheduler) if scheduler else None
+    client = _client(scheduler, scheduler_timeout) if scheduler else None
     try:
         if client is not None:
             entries = _run_dask(client, planned, cfg_dict, overwrite, done)
