@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import hashlib
 import json
 import os
 import platform
@@ -29,6 +30,7 @@ from rosbags.typesys import Stores, get_typestore
 import dynmap_cli
 from dynmap_cli.bags import open_bag
 from dynmap_cli.sim import EPOCH_NS, emit, make_scenario
+from dynmap_cli.sim.scenarios import Scenario, ground_truth
 from dynmap_cli.sim.writers import write_log
 
 CACHE = Path(__file__).resolve().parent / ".cache"
@@ -37,12 +39,17 @@ RATE = 50.0
 BEAMS = 541
 
 
+def fingerprint(sc: Scenario) -> str:
+    """Eight hex digits naming a scenario's definition: a cached log is made again when it changes."""
+    return hashlib.sha256(json.dumps(ground_truth(sc), sort_keys=True).encode()).hexdigest()[:8]
+
+
 def reader_log(fmt: str) -> Path:
     """The benchmark log in ``fmt`` (ros1 or ros2-mcap), generated when missing."""
     CACHE.mkdir(exist_ok=True)
-    path = CACHE / f"reader-{SCANS}x{BEAMS}.{'bag' if fmt == 'ros1' else 'ros2'}"
+    sc = make_scenario("drive", duration=SCANS / RATE, scan_rate=RATE, beams=BEAMS)
+    path = CACHE / f"reader-{SCANS}x{BEAMS}-{fingerprint(sc)}.{'bag' if fmt == 'ros1' else 'ros2'}"
     if not path.exists():
-        sc = make_scenario("drive", duration=SCANS / RATE, scan_rate=RATE, beams=BEAMS)
         tmp = path.with_name(path.name + ".tmp")
         write_log(emit(sc), tmp, fmt, epoch_ns=EPOCH_NS)
         tmp.rename(path)
@@ -132,9 +139,9 @@ PROCESS_SECONDS = 600.0
 def process_log() -> Path:
     """The thesis configuration: 10 min, 541 beams over 270 deg at 50 Hz, odometry and TF at 50 Hz."""
     CACHE.mkdir(exist_ok=True)
-    path = CACHE / "thesis-10min-541x50Hz.bag"
+    sc = make_scenario("drive", duration=PROCESS_SECONDS, scan_rate=RATE, beams=BEAMS)
+    path = CACHE / f"thesis-10min-541x50Hz-{fingerprint(sc)}.bag"
     if not path.exists():
-        sc = make_scenario("drive", duration=PROCESS_SECONDS, scan_rate=RATE, beams=BEAMS)
         tmp = path.with_name(path.name + ".tmp")
         write_log(emit(sc), tmp, "ros1", epoch_ns=EPOCH_NS)
         tmp.rename(path)
@@ -225,11 +232,123 @@ def bench_yaml() -> list[str]:
     return rows
 
 
+BATCH_LOGS = 8
+
+
+def bench_batch() -> list[str]:
+    """``dynmap batch`` of 8 sample-size logs with --jobs 1 and --jobs 2."""
+    from dynmap_cli.sim import simulate_to
+
+    folder = CACHE / "batch-logs"
+    sc = make_scenario("walking", duration=60.0)
+    stamp = folder / f".made-{fingerprint(sc)}"
+    if not stamp.exists():
+        if folder.exists():
+            import shutil
+
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True)
+        for i in range(BATCH_LOGS):
+            simulate_to("walking", folder / f"walk-{i}.bag", duration=60.0, seed=i, time_offset=70.0 * i)
+        stamp.touch()
+    size = sum(p.stat().st_size for p in folder.glob("*.bag")) / 1e6
+    out = CACHE / "batch-out"
+    results = {}
+    for jobs in (1, 2):
+        cmd = [sys.executable, "-m", "dynmap_cli.cli", "-q", "batch", str(folder), "-o", str(out)]
+        cmd += ["--jobs", str(jobs), "--overwrite"]
+        runs = [_timed(cmd) for _ in range(2)]
+        results[jobs] = (min(r[0] for r in runs), max(r[1] for r in runs))
+        print(jobs, results[jobs], flush=True)
+    t1, t2 = results[1][0], results[2][0]
+    return [
+        "## `dynmap batch`: 8 sample-size logs",
+        "",
+        f"{BATCH_LOGS} ROS 1 bags of the `walking` scenario, 60 s each (600 scans of 181 beams), "
+        f"{size:.1f} MB in all; every log processed with default options, reports included, "
+        "`--overwrite` so that nothing is skipped. Wall time of the whole command.",
+        "",
+        "| --jobs | wall s | speed-up | peak RSS MB (parent) |",
+        "|---|---|---|---|",
+        f"| 1 | {t1:.1f} | 1.00 | {results[1][1]:.0f} |",
+        f"| 2 | {t2:.1f} | {t1 / t2:.2f} | {results[2][1]:.0f} |",
+        "",
+        "`--jobs 1` runs the logs one after the other in the batch process; `--jobs 2` starts two worker",
+        "processes from a fork server that imports dynmap once. A log of this size takes about 1.2 s, so the",
+        "start of the command and of the workers (about 2 s each) limits the speed-up; longer logs come",
+        "closer to 2.",
+        "",
+    ]
+
+
+def bench_merge() -> list[str]:
+    """Merging two 1000 x 1000 maps: the statistics in memory, and ``dynmap merge`` end to end."""
+    from dynmap_cli.config import ProcessConfig
+    from dynmap_cli.core.grid import GridGeometry
+    from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+    from dynmap_cli.core.merge import merge_states
+    from dynmap_cli.core.state import MapState
+    from dynmap_cli.merge import Partial, write_partial
+
+    rng = np.random.default_rng(1)
+    n = 1000
+    states = []
+    for k in range(2):
+        st = MapState.empty(GridGeometry(0.05, 0.0, 0.0, n, n))
+        lay = st.layers
+        lay["visits"][:] = rng.integers(0, 500, (n, n))
+        lay["hits"][:] = (lay["visits"] * rng.random((n, n)) * 0.3).astype(np.uint32)
+        lay["t_occ"][:] = rng.random((n, n)) * 50
+        lay["t_free"][:] = rng.random((n, n)) * 500
+        for _ in range(40):  # doors and paths: 40 patches of 20 x 20 cells that change
+            y, x = rng.integers(0, n - 20, 2)
+            lay["n_entry"][y : y + 20, x : x + 20] = rng.poisson(5.0, (20, 20))
+        lay["n_exit"][:] = lay["n_entry"]
+        lay["m_state"][:] = rng.integers(-1, 2, (n, n))
+        lay["m_last_obs_ns"][:] = rng.integers(0, 10**12, (n, n)) + k
+        st.last_scan_ns = 10**12
+        states.append(st)
+    cfg = ProcessConfig()
+
+    def core() -> int:
+        merged = merge_states(states)
+        MarkovEstimator(MarkovParams()).finalize(merged.copy(), 10**12)
+        return 0
+
+    t_core, _ = best_of(3, core)
+    folders = []
+    for k, st in enumerate(states):
+        src = {"path": f"synthetic-{k}", "parameters": cfg.as_dict(), "report": {}}
+        events = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
+        write_partial(Partial(st, events, [src]), CACHE / f"merge-in-{k}", overwrite=True)
+        folders.append(str(CACHE / f"merge-in-{k}" / "map.yaml"))
+    cmd = [sys.executable, "-m", "dynmap_cli.cli", "-q", "merge", *folders, "-o", str(CACHE / "merge-out")]
+    runs = [_timed([*cmd, "--overwrite"]) for _ in range(2)]
+    t_cli, rss = min(r[0] for r in runs), max(r[1] for r in runs)
+    rows = [
+        "## Merging two 1000 x 1000 maps",
+        "",
+        "Two maps of 1000 x 1000 cells (50 x 50 m at 0.05 m) with random statistics, 40 patches of",
+        "20 x 20 changing cells each.",
+        "",
+        "| what | wall s | peak RSS MB |",
+        "|---|---|---|",
+        f"| statistics in memory: `merge_states` + finalize (rates, dynamic) | {t_core:.2f} | - |",
+        f"| `dynmap merge a/map.yaml b/map.yaml -o out`: read both, merge, write map, stats, reports | "
+        f"{t_cli:.1f} | {rss:.0f} |",
+        "",
+    ]
+    print(rows[-3], rows[-2], flush=True)
+    return rows
+
+
 def main() -> None:
     """Run every benchmark and write the Markdown report."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--output", type=Path, default=Path("docs/benchmarks.md"))
-    parser.add_argument("--only", choices=["reader", "process", "yaml"], default=None, help="Run one benchmark.")
+    parser.add_argument(
+        "--only", choices=["reader", "process", "yaml", "batch", "merge"], default=None, help="Run one benchmark."
+    )
     args = parser.parse_args()
     started = time.perf_counter()
     lines = [
@@ -248,6 +367,10 @@ def main() -> None:
         lines += bench_yaml()
     if args.only in (None, "process"):
         lines += bench_process()
+    if args.only in (None, "batch"):
+        lines += bench_batch()
+    if args.only in (None, "merge"):
+        lines += bench_merge()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     lines += [f"Whole benchmark run: {time.perf_counter() - started:.0f} s, peak RSS {peak:.0f} MB.", ""]
     args.output.write_text("\n".join(lines), encoding="utf-8")

@@ -213,7 +213,12 @@ def _run_local(
             done(entry)
             out.append(entry)
         return out
-    ctx = multiprocessing.get_context("spawn")  # fresh interpreters: no inherited signal handlers or threads
+    # workers fork from a server that has imported dynmap once (fast start, no state of this process:
+    # no signal handlers, no threads); spawn where fork is not available
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    ctx = multiprocessing.get_context(method)
+    if method == "forkserver":
+        ctx.set_forkserver_preload(["dynmap_cli.process", "dynmap_cli.core.markov", "dynmap_cli.io.report"])
     results: dict[str, Entry] = {}
     with cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
         futures = {pool.submit(run_job, job, cfg, overwrite): job for job in jobs}
