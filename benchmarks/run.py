@@ -274,9 +274,8 @@ def bench_batch() -> list[str]:
         f"| 2 | {t2:.1f} | {t1 / t2:.2f} | {results[2][1]:.0f} |",
         "",
         "`--jobs 1` runs the logs one after the other in the batch process; `--jobs 2` starts two worker",
-        "processes from a fork server that imports dynmap once. A log of this size takes about 1.2 s, so the",
-        "start of the command and of the workers (about 2 s each) limits the speed-up; longer logs come",
-        "closer to 2.",
+        "processes from a fork server that imports dynmap once. A log of this size takes about 1.2 s, and",
+        "starting the command and the fork server (about 2 s each, imports) is a large share of the total.",
         "",
     ]
 
