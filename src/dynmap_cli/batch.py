@@ -184,7 +184,7 @@ def _entry(job: Job, status: str, duration: float, report: dict[str, Any]) -> En
     )
 
 
-def run_job(job: Job, cfg: dict[str, Any], overwrite: bool) -> Entry:
+def run_job(job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool = False) -> Entry:
     """Process one log (in whichever process or worker runs it); never raises for a bad log."""
     started = time.perf_counter()
     out = Path(job.out)
@@ -193,7 +193,7 @@ def run_job(job: Job, cfg: dict[str, Any], overwrite: bool) -> Entry:
         if done is not None:
             return _entry(job, STATUS_SKIPPED, 0.0, done)
     try:
-        result = process([job.path], out, config_from_dict(cfg, source="batch"), overwrite=True)
+        result = process([job.path], out, config_from_dict(cfg, source="batch"), overwrite=True, salvage=salvage)
     except DynmapError as err:
         message = " ".join(str(err).split())
         return Entry(job.name, job.path, job.out, STATUS_FAILED, round(time.perf_counter() - started, 3), error=message)
@@ -204,12 +204,17 @@ def run_job(job: Job, cfg: dict[str, Any], overwrite: bool) -> Entry:
 
 
 def _run_local(
-    jobs: Sequence[Job], cfg: dict[str, Any], overwrite: bool, workers: int, done: Callable[[Entry], None]
+    jobs: Sequence[Job],
+    cfg: dict[str, Any],
+    overwrite: bool,
+    salvage: bool,
+    workers: int,
+    done: Callable[[Entry], None],
 ) -> list[Entry]:
     if workers <= 1 or len(jobs) <= 1:
         out = []
         for job in jobs:
-            entry = run_job(job, cfg, overwrite)
+            entry = run_job(job, cfg, overwrite, salvage)
             done(entry)
             out.append(entry)
         return out
@@ -221,7 +226,7 @@ def _run_local(
         ctx.set_forkserver_preload(["dynmap_cli.process", "dynmap_cli.core.markov", "dynmap_cli.io.report"])
     results: dict[str, Entry] = {}
     with cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-        futures = {pool.submit(run_job, job, cfg, overwrite): job for job in jobs}
+        futures = {pool.submit(run_job, job, cfg, overwrite, salvage): job for job in jobs}
         try:
             for fut in cf.as_completed(futures):
                 job = futures[fut]
@@ -254,11 +259,16 @@ def _client(address: str, timeout: float = SCHEDULER_TIMEOUT) -> Any:
 
 
 def _run_dask(
-    client: Any, jobs: Sequence[Job], cfg: dict[str, Any], overwrite: bool, done: Callable[[Entry], None]
+    client: Any,
+    jobs: Sequence[Job],
+    cfg: dict[str, Any],
+    overwrite: bool,
+    salvage: bool,
+    done: Callable[[Entry], None],
 ) -> list[Entry]:
     from distributed import as_completed  # noqa: PLC0415 (an optional extra)
 
-    futures = client.map(run_job, list(jobs), cfg=cfg, overwrite=overwrite, pure=False)
+    futures = client.map(run_job, list(jobs), cfg=cfg, overwrite=overwrite, salvage=salvage, pure=False)
     owner = {f.key: job for f, job in zip(futures, jobs, strict=True)}
     results: dict[str, Entry] = {}
     for fut in as_completed(futures):  # type: ignore[no-untyped-call]
@@ -339,6 +349,7 @@ def run_batch(
     overwrite: bool = False,
     on_entry: Callable[[Entry], None] | None = None,
     scheduler_timeout: float = SCHEDULER_TIMEOUT,
+    salvage: bool = False,
 ) -> BatchResult:
     """Process every log of ``inputs`` into ``out`` (module docstring).
 
@@ -362,9 +373,9 @@ def run_batch(
     client = _client(scheduler, scheduler_timeout) if scheduler else None
     try:
         if client is not None:
-            entries = _run_dask(client, planned, cfg_dict, overwrite, done)
+            entries = _run_dask(client, planned, cfg_dict, overwrite, salvage, done)
         else:
-            entries = _run_local(planned, cfg_dict, overwrite, jobs or os.cpu_count() or 1, done)
+            entries = _run_local(planned, cfg_dict, overwrite, salvage, jobs or os.cpu_count() or 1, done)
         merged = merge_error = None
         if merge is not None:
             maps = [str(Path(e.output) / "map.yaml") for e in entries if e.status != STATUS_FAILED]

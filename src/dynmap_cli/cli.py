@@ -91,11 +91,13 @@ def main(ctx: click.Context, verbose: int, quiet: bool, debug: bool) -> None:
 @click.argument("paths", nargs=-1, required=True, type=click.Path(path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout, nothing else.")
 @click.option("--fixed-frame", metavar="FRAME", help="Fixed frame (default: map if present, else odom).")
+@click.option("--salvage", is_flag=True, help="Read a damaged log as far as it goes, and say what was lost.")
 @topic_options
 def info(
     paths: tuple[str, ...],
     as_json: bool,
     fixed_frame: str | None,
+    salvage: bool,
     scan_topic: str | None,
     odom_topic: str | None,
     map_topic: str | None,
@@ -107,7 +109,12 @@ def info(
     from dynmap_cli.info import format_info, log_info
 
     result = log_info(
-        list(paths), scan_topic=scan_topic, odom_topic=odom_topic, map_topic=map_topic, fixed_frame=fixed_frame
+        list(paths),
+        scan_topic=scan_topic,
+        odom_topic=odom_topic,
+        map_topic=map_topic,
+        fixed_frame=fixed_frame,
+        salvage=salvage,
     )
     if as_json:
         click.echo(json.dumps(result.as_dict(), indent=2))
@@ -256,10 +263,17 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
     "--initial-pose", callback=_floats(3), metavar="X,Y,YAW", help="Pose of this log's fixed frame in the imported map."
 )
 @click.option("--resample", is_flag=True, default=None, help="Resample an imported map of another resolution.")
+@click.option("--salvage", is_flag=True, help="Read a damaged log as far as it goes; the report says what was lost.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
 def process(
-    paths: tuple[str, ...], output: str, config_file: str | None, import_map: str | None, overwrite: bool, **opts: Any
+    paths: tuple[str, ...],
+    output: str,
+    config_file: str | None,
+    import_map: str | None,
+    salvage: bool,
+    overwrite: bool,
+    **opts: Any,
 ) -> None:
     """Build a dynamic map from a log (or several ROS 1 bags read as one) into OUTPUT.
 
@@ -274,7 +288,9 @@ def process(
     quiet = bool((click.get_current_context().obj or {}).get("quiet"))
     bar = Progress("scans", enabled=False if quiet else None)
     try:
-        result = run(list(paths), output, cfg, import_map=import_map, overwrite=overwrite, progress=bar)
+        result = run(
+            list(paths), output, cfg, import_map=import_map, overwrite=overwrite, progress=bar, salvage=salvage
+        )
     finally:
         bar.close()
     r = result.report
@@ -286,6 +302,10 @@ def process(
             f"{r['timing']['realtime_factor']}x real time",
             err=True,
         )
+        from dynmap_cli.info import salvage_lines
+
+        for line in salvage_lines(r.get("salvage")):
+            click.echo(line, err=True)
     click.echo(str(result.out / "map.png"))
 
 
@@ -296,6 +316,7 @@ def process(
 @click.option("--scheduler", metavar="ADDRESS", default=None, help="Run on this Dask scheduler (tcp://host:8786).")
 @click.option("--merge", "merge_name", metavar="NAME", default=None, help="Also merge every result into OUTPUT/NAME.")
 @process_options
+@click.option("--salvage", is_flag=True, help="Read damaged logs as far as they go (reported per log).")
 @click.option("--overwrite", is_flag=True, help="Process logs again even when their output is complete.")
 @topic_options
 def batch(
@@ -305,6 +326,7 @@ def batch(
     scheduler: str | None,
     merge_name: str | None,
     config_file: str | None,
+    salvage: bool,
     overwrite: bool,
     **opts: Any,
 ) -> None:

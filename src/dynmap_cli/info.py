@@ -44,6 +44,7 @@ class LogInfo:
     scans: list[dict[str, Any]]
     use: dict[str, Any]
     warnings: list[str] = field(default_factory=list)
+    salvage: list[dict[str, Any]] | None = None
 
     @property
     def duration_s(self) -> float:
@@ -67,6 +68,7 @@ class LogInfo:
             "scans": self.scans,
             "use": self.use,
             "warnings": self.warnings,
+            "salvage": self.salvage,
         }
 
 
@@ -97,6 +99,7 @@ def log_info(
     odom_topic: str | None = None,
     map_topic: str | None = None,
     fixed_frame: str | None = None,
+    salvage: bool = False,
 ) -> LogInfo:
     """Read a log once (undecoded, but TF and the first scan of each scan topic).
 
@@ -104,7 +107,7 @@ def log_info(
         BagError: the log cannot be read.
         TopicError: a topic chosen with an option is not in the log or of another type.
     """
-    with open_bag(path, scan_topic=scan_topic, odom_topic=odom_topic, map_topic=map_topic) as bag:
+    with open_bag(path, scan_topic=scan_topic, odom_topic=odom_topic, map_topic=map_topic, salvage=salvage) as bag:
         chosen = bag.selection()
         if chosen.bad_choices:
             raise TopicError(chosen.bad_choices[0])
@@ -213,7 +216,22 @@ def log_info(
             scans=scans,
             use=use,
             warnings=warnings,
+            salvage=bag.salvage,
         )
+
+
+def salvage_lines(reports: list[dict[str, Any]] | None) -> list[str]:
+    """What a salvaging read recovered and lost, for people."""
+    lines: list[str] = []
+    for r in reports or []:
+        lines.append(
+            f"salvaged {r['path']}: {r['messages']} messages from {r['bytes_read']} of {r['bytes_total']} bytes"
+            + (f", {r['chunks']} chunks" if r.get("chunks") else "")
+        )
+        lines += [f"  stopped: {r['stopped']}"] if r.get("stopped") else ["  read to the end"]
+        lines += [f"  skipped {x}" for x in r.get("chunks_skipped", []) + r.get("skipped_bytes", [])]
+        lines += [f"  note: {x}" for x in r.get("notes", [])]
+    return lines
 
 
 def format_info(info: LogInfo) -> str:
@@ -251,6 +269,7 @@ def format_info(info: LogInfo) -> str:
     lines.append(f"  map:          {u['map_topic'] or '- (own counting map)'}")
     lines.append(f"  fixed frame:  {u['fixed_frame'] or '-'}")
     lines.append(f"  scan poses:   {u['pose_source'] or '-'}")
+    lines += salvage_lines(info.salvage)
     for w in info.warnings:
         lines.append(f"warning: {w}")
     return "\n".join(lines)

@@ -137,6 +137,7 @@ def process(
     import_map: str | Path | None = None,
     overwrite: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
+    salvage: bool = False,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out``.
 
@@ -168,7 +169,9 @@ def process(
     )
     mapper = Mapper(params, estimator, state)
     grid_skips: Counter[str] = Counter()
-    with open_bag(inputs, scan_topic=cfg.scan_topic, odom_topic=cfg.odom_topic, map_topic=cfg.map_topic) as bag:
+    with open_bag(
+        inputs, scan_topic=cfg.scan_topic, odom_topic=cfg.odom_topic, map_topic=cfg.map_topic, salvage=salvage
+    ) as bag:
         sel = bag.selection()
         if sel.problems:
             raise TopicError(sel.problems[0])
@@ -228,11 +231,13 @@ def process(
         end_ns = stats.last_ns if replay.end_ns is None else min(stats.last_ns or 0, replay.end_ns)
         result = mapper.result(end_ns)
         fmt, storage, paths = bag.format, bag.storage, [str(p) for p in bag.paths]
+        salvaged = bag.salvage
         scan_total = total
     wall = time.perf_counter() - started
     report = _report(
         cfg, paths, fmt, storage, sel, replay, mapper, result, scan_total, grid_skips, loaded, log_start, end_ns, wall
     )
+    report["salvage"] = salvaged
     live = estimator.event_log.arrays()
     shown = estimator.event_log.arrays(mapper.final_events)
     if loaded is not None and loaded.events is not None:

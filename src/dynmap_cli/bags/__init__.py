@@ -14,6 +14,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from dynmap_cli.bags.base import Backend, RawMessage, TopicInfo, normalize_msgtype
 from dynmap_cli.bags.carmen import CarmenBackend, looks_like_carmen
@@ -67,8 +68,18 @@ def detect_format(path: Path) -> str:
     raise UnsupportedFormatError(f"{path}: not a log dynmap reads (ROS 1 bag, ROS 2 bag, MCAP or CARMEN log)")
 
 
-def _backend(paths: Sequence[Path]) -> Backend:
+def _backend(paths: Sequence[Path], *, salvage: bool = False) -> Backend:
     formats = [detect_format(p) for p in paths]
+    if salvage:
+        from dynmap_cli.bags.salvage import Ros1SalvageBackend, salvage_backend  # noqa: PLC0415
+
+        if len(paths) > 1:
+            if set(formats) != {"ros1"}:
+                raise BagError("only ROS 1 .bag files can be read together")
+            return Ros1SalvageBackend(list(paths))
+        if formats[0] == "carmen":
+            return CarmenBackend(paths[0])  # a text log: every readable line is read anyway
+        return salvage_backend(paths[0], formats[0])  # type: ignore[no-any-return]
     if len(paths) > 1:
         if set(formats) != {"ros1"}:
             raise BagError(
@@ -170,6 +181,12 @@ class Bag:
         return None, (f"{self.display}: no {kind} topic in the log" if required else None)
 
     @property
+    def salvage(self) -> list[dict[str, Any]] | None:
+        """What a salvaging read recovered and lost (per file), None when not salvaging."""
+        reports = getattr(self.backend, "salvage", None)
+        return None if reports is None else [r.as_dict() for r in reports]
+
+    @property
     def display(self) -> str:
         """The path(s) as a user typed them."""
         return ", ".join(str(p) for p in self.paths)
@@ -236,6 +253,7 @@ def open_bag(
     scan_topic: str | None = None,
     odom_topic: str | None = None,
     map_topic: str | None = None,
+    salvage: bool = False,
 ) -> Iterator[Bag]:
     """Open a log (or several ROS 1 bags read as one) for streaming.
 
@@ -244,6 +262,7 @@ def open_bag(
         scan_topic: the LaserScan topic, when the choice by message type is not wanted.
         odom_topic: the Odometry topic, likewise.
         map_topic: the OccupancyGrid topic to read (none is read without it).
+        salvage: read a damaged log as far as it goes (:mod:`dynmap_cli.bags.salvage`).
 
     Yields:
         The open :class:`Bag`; iterate it for records in time order.
@@ -254,7 +273,7 @@ def open_bag(
     paths = _as_paths(path)
     if not paths:
         raise BagError("no log given")
-    backend = _backend(paths)
+    backend = _backend(paths, salvage=salvage)
     try:
         yield Bag(backend, scan_topic, odom_topic, map_topic)
     finally:

@@ -83,7 +83,10 @@ class McapBackend:
                     self._schemas.setdefault(schema.id, schema)
                 counts[channel.id] = counts.get(channel.id, 0) + 1
         except Exception as err:
-            raise BagError(f"{self.path}: damaged MCAP data section: {type(err).__name__}: {err}") from err
+            raise BagError(
+                f"{self.path}: damaged MCAP data section: {type(err).__name__}: {err}; "
+                "--salvage reads a damaged log as far as it goes"
+            ) from err
         self._counts = counts
 
     def _msgtype(self, channel: Channel) -> str:
@@ -123,7 +126,10 @@ class McapBackend:
             raise
         except Exception as err:
             if yielded:
-                raise BagError(f"{self.path}: error while reading messages: {type(err).__name__}: {err}") from err
+                raise BagError(
+                    f"{self.path}: error while reading messages: {type(err).__name__}: {err}; "
+                    "--salvage reads a damaged log as far as it goes"
+                ) from err
         try:
             self._file.seek(0)
             for _schema, channel, message in NonSeekingReader(self._file).iter_messages():
@@ -132,7 +138,10 @@ class McapBackend:
         except BagError:
             raise
         except Exception as err:
-            raise BagError(f"{self.path}: error while reading messages: {type(err).__name__}: {err}") from err
+            raise BagError(
+                f"{self.path}: error while reading messages: {type(err).__name__}: {err}; "
+                "--salvage reads a damaged log as far as it goes"
+            ) from err
 
     def _decoder(self, channel: Channel) -> Callable[[bytes], Any]:
         dec = self._decoders.get(channel.id)

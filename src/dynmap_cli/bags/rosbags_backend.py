@@ -26,6 +26,7 @@ from dynmap_cli.errors import BagError
 from dynmap_cli.records import Record
 
 _DEFAULT_STORES: dict[bool, Typestore] = {}
+SALVAGE_HINT = "--salvage reads a damaged log as far as it goes"
 
 
 def _default_store(ros2: bool) -> Typestore:
@@ -111,7 +112,7 @@ class RosbagsBackend:
             raise
         except Exception as err:  # rosbags raises ReaderError, AssertionError, struct/KeyError
             self._stack.close()
-            raise BagError(f"{self.display}: cannot open the bag: {_why(err)}") from err
+            raise BagError(f"{self.display}: cannot open the bag: {_why(err)}; {SALVAGE_HINT}") from err
         for reader in self._readers:
             for raw_conn in reader.connections:
                 conn = raw_conn._replace(msgtype=normalize_msgtype(raw_conn.msgtype))
@@ -146,7 +147,7 @@ class RosbagsBackend:
         except BagError:
             raise
         except Exception as err:
-            raise BagError(f"{self.display}: error while reading messages: {_why(err)}") from err
+            raise BagError(f"{self.display}: error while reading messages: {_why(err)}; {SALVAGE_HINT}") from err
 
     @staticmethod
     def _iter(reader: Reader1 | Reader2, conns: list[Connection]) -> Iterator[RawMessage]:
