@@ -356,6 +356,7 @@ def batch(
         merge=merge_name,
         overwrite=overwrite,
         on_entry=progress,
+        salvage=salvage,
     )
     click.echo(format_table(result))
     if result.failed or result.merge_error:

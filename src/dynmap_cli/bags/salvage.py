@@ -202,6 +202,12 @@ class Ros1SalvageBackend(RosbagsBackend):
                     dlen = expect
             if dstart + dlen > end:
                 rep.stopped = f"record at byte {pos} runs past the end of the file ({end} bytes): cut off"
+                if op == OP_CHUNK:  # the records of a cut-off chunk that are still whole
+                    rep.chunks += 1
+                    part = self._partial_chunk(hdr, buf[dstart:end], pos, rep)
+                    if part:
+                        yield from self._inner(i, part, pos, rep, want_messages=want_messages, cut=True)
+                pos = end
                 break
             if op == OP_CHUNK:
                 rep.chunks += 1
@@ -230,13 +236,29 @@ class Ros1SalvageBackend(RosbagsBackend):
         rep.chunks_skipped.append(f"chunk at byte {pos}: unknown compression {comp!r}")
         return None
 
+    def _partial_chunk(self, hdr: dict[str, bytes], data: memoryview, pos: int, rep: SalvageReport) -> bytes:
+        """What can be decompressed of a chunk whose end is cut off."""
+        comp = hdr.get("compression", b"none").decode("latin-1")
+        try:
+            if comp == "none":
+                return bytes(data)
+            if comp == "bz2":
+                return bz2.BZ2Decompressor().decompress(bytes(data))
+            if comp == "lz4":
+                return bytes(lz4.frame.LZ4FrameDecompressor().decompress(bytes(data)))
+        except (OSError, ValueError, RuntimeError, EOFError) as err:
+            rep.chunks_skipped.append(f"cut-off chunk at byte {pos}: cannot decompress its start ({comp}: {err})")
+        return b""
+
     def _inner(
-        self, i: int, data: bytes, chunk_pos: int, rep: SalvageReport, *, want_messages: bool
+        self, i: int, data: bytes, chunk_pos: int, rep: SalvageReport, *, want_messages: bool, cut: bool = False
     ) -> Iterator[tuple[str, Any]]:
         pos, end = 0, len(data)
         found: list[tuple[str, Any]] = []
         while pos < end:
             rec = _record_at(data, pos, end)
+            if rec is not None and cut and rec[1] + rec[2] > end:
+                break  # the record the file was cut in
             if rec is None or rec[1] + rec[2] > end:
                 nxt = self._resync(memoryview(data), pos + 1, end)
                 if nxt is None:
@@ -345,7 +367,7 @@ class McapSalvageBackend(McapBackend):
         self._file.seek(0)
         reader = NonSeekingReader(self._file, validate_crcs=True)
         try:
-            for schema, channel, message in reader.iter_messages():
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
                 self._channels.setdefault(channel.id, channel)
                 if schema is not None:
                     self._schemas.setdefault(schema.id, schema)

@@ -127,11 +127,13 @@ def write_log(
     *,
     epoch_ns: int,
     compression: str | None = None,
+    chunk_bytes: int | None = None,
 ) -> int:
     """Write emitted messages to ``path`` in ``fmt``; returns the number of scans.
 
     ``fmt``: ``ros1`` (``compression`` none, bz2 or lz4), ``ros2-mcap``,
-    ``ros2-sqlite3`` or ``mcap`` (a bare ros2-profile MCAP file).
+    ``ros2-sqlite3`` or ``mcap`` (a bare ros2-profile MCAP file).  ``chunk_bytes``: ROS 1 chunk
+    size (rosbags' default, 1 MiB, when None).
     """
     if fmt == "mcap":
         folder = path.parent / (path.name + ".d")
@@ -148,6 +150,8 @@ def write_log(
     conns: dict[str, Any] = {}
     if ros1:
         w1 = Writer1(path)
+        if chunk_bytes is not None:
+            w1.chunk_threshold = chunk_bytes
         if compression:
             w1.set_compression(
                 {"bz2": Writer1.CompressionFormat.BZ2, "lz4": Writer1.CompressionFormat.LZ4}[compression]
