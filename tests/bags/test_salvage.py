@@ -6,6 +6,7 @@ import shutil
 import sqlite3
 import struct
 from pathlib import Path
+from typing import Any
 
 import pytest
 from click.testing import CliRunner
@@ -13,7 +14,6 @@ from rosbags.rosbag1 import Reader
 
 from dynmap_cli.bags import open_bag
 from dynmap_cli.cli import main
-from dynmap_cli.errors import BagError
 from dynmap_cli.sim import EPOCH_NS, emit, make_scenario
 from dynmap_cli.sim.writers import write_log
 from tests.conftest import SAMPLES, shared_path
@@ -47,7 +47,7 @@ def message_ends(bag: Path) -> list[int]:
     return sorted(ends)
 
 
-def salvaged(path: Path) -> tuple[int, dict]:
+def salvaged(path: Path) -> tuple[int, dict[str, Any]]:
     with open_bag(path, salvage=True) as bag:
         n = sum(1 for _ in bag.raw())
         assert bag.salvage is not None
@@ -144,6 +144,8 @@ def test_the_scan_tools_bag_with_a_corrupted_index_gives_the_scans_of_its_repair
         ref = list(bag)
     assert len(got) == len(ref) == 360
     for a, b in zip(got, ref, strict=True):  # the twin was rewritten later: its log times differ
+        assert isinstance(a, Scan)
+        assert isinstance(b, Scan)
         assert a.header_stamp == b.header_stamp
         assert a.frame.lstrip("/") == b.frame.lstrip("/")  # "/laser" then, "laser" in the twin
         assert (a.ranges == b.ranges).all()
@@ -200,7 +202,7 @@ def test_process_and_batch_take_salvage(bags: dict[str, Path], tmp_path: Path) -
     damaged = cut(bags["none"], tmp_path / "cut.bag", bags["none"].stat().st_size // 2)
     res = CliRunner().invoke(main, ["process", str(damaged), "-o", str(tmp_path / "out"), "--salvage"])
     assert res.exit_code == 0, res.output
-    import json  # noqa: PLC0415
+    import json
 
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["salvage"][0]["messages"] > 0
