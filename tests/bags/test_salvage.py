@@ -14,6 +14,7 @@ from rosbags.rosbag1 import Reader
 
 from dynmap_cli.bags import open_bag
 from dynmap_cli.cli import main
+from dynmap_cli.records import Scan
 from dynmap_cli.sim import EPOCH_NS, emit, make_scenario
 from dynmap_cli.sim.writers import write_log
 from tests.conftest import SAMPLES, shared_path
