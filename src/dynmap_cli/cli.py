@@ -139,6 +139,23 @@ def _floats(n: int) -> Callable[[click.Context, click.Parameter, str | None], tu
     return parse
 
 
+def _duration(ctx: click.Context, param: click.Parameter, value: str | None) -> float | None:
+    """``30``, ``30s``, ``5m``, ``1h`` as seconds."""
+    if value is None:
+        return None
+    units = {"s": 1.0, "m": 60.0, "h": 3600.0}
+    text = value.strip().lower()
+    scale = units.get(text[-1:])
+    number = text[:-1] if scale is not None else text
+    try:
+        seconds = float(number) * (scale or 1.0)
+    except ValueError:
+        raise click.BadParameter(f"expected a duration like 30s, 5m or 1h, got {value!r}") from None
+    if not math.isfinite(seconds) or seconds <= 0:
+        raise click.BadParameter(f"the duration must be positive, got {value!r}")
+    return seconds
+
+
 def process_options(func: F) -> F:
     """The mapping options shared by ``process`` and ``batch``."""
     for option in reversed(_PROCESS_OPTIONS):
@@ -264,6 +281,13 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
 )
 @click.option("--resample", is_flag=True, default=None, help="Resample an imported map of another resolution.")
 @click.option("--salvage", is_flag=True, help="Read a damaged log as far as it goes; the report says what was lost.")
+@click.option(
+    "--checkpoint-every",
+    callback=_duration,
+    metavar="DURATION",
+    help="Save the state to OUTPUT.checkpoint/ every DURATION of log time (30s, 5m, 1h).",
+)
+@click.option("--resume", is_flag=True, help="Continue an interrupted run from OUTPUT.checkpoint/.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
 def process(
@@ -272,6 +296,8 @@ def process(
     config_file: str | None,
     import_map: str | None,
     salvage: bool,
+    checkpoint_every: float | None,
+    resume: bool,
     overwrite: bool,
     **opts: Any,
 ) -> None:
@@ -289,7 +315,15 @@ def process(
     bar = Progress("scans", enabled=False if quiet else None)
     try:
         result = run(
-            list(paths), output, cfg, import_map=import_map, overwrite=overwrite, progress=bar, salvage=salvage
+            list(paths),
+            output,
+            cfg,
+            import_map=import_map,
+            overwrite=overwrite,
+            progress=bar,
+            salvage=salvage,
+            checkpoint_every=checkpoint_every,
+            resume=resume,
         )
     finally:
         bar.close()

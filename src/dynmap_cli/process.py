@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -23,7 +25,7 @@ from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
-from dynmap_cli.io.mapfile import LoadedMap, load_map, save_state
+from dynmap_cli.io.mapfile import LoadedMap, load_map, load_state, save_state
 from dynmap_cli.io.outdir import atomic_folder, check_output
 from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
 from dynmap_cli.io.report import map_summary, write_reports
@@ -138,8 +140,14 @@ def process(
     overwrite: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
     salvage: bool = False,
+    checkpoint_every: float | None = None,
+    resume: bool = False,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out``.
+
+    ``checkpoint_every`` (s of log time): write the live state to ``OUT.checkpoint/``
+    that often; ``resume``: continue from that checkpoint (the same final map as an
+    uninterrupted run). The checkpoint is removed when the run completes.
 
     Raises:
         DynmapError: bad input, a missing topic, an import that does not fit, an output that cannot be written.
@@ -147,8 +155,17 @@ def process(
     started = time.perf_counter()
     out = Path(out)
     check_output(out, overwrite=overwrite)
-    loaded = load_map(import_map) if import_map is not None else None
-    state = state_from_import(loaded, cfg.resolution, resample=cfg.resample) if loaded is not None else None
+    ckpt = Checkpoint(out)
+    resumed: dict[str, Any] | None = None
+    if resume:
+        if import_map is not None:
+            raise DynmapError("--resume continues a run from its checkpoint; it cannot be combined with --import")
+        resumed = ckpt.load(inputs, cfg)
+        loaded = None
+        state: MapState | None = resumed["state"]
+    else:
+        loaded = load_map(import_map) if import_map is not None else None
+        state = state_from_import(loaded, cfg.resolution, resample=cfg.resample) if loaded is not None else None
     res = state.geometry.resolution if state is not None else (cfg.resolution or DEFAULT_RESOLUTION)
     t = cfg.thesis
     params = MapperParams(
@@ -168,6 +185,15 @@ def process(
         )
     )
     mapper = Mapper(params, estimator, state)
+    skip_to: int | None = None
+    if resumed is not None:
+        skip_to = int(resumed["stamp_ns"])
+        estimator.event_log.parts = list(resumed["events"])
+        for key, value in resumed["beams"].items():
+            setattr(mapper.beam_stats, key, int(value))
+        mapper.external_maps = int(resumed["external_maps"])
+    every_ns = round(checkpoint_every * NS) if checkpoint_every else None
+    next_ckpt: int | None = None
     grid_skips: Counter[str] = Counter()
     with open_bag(
         inputs, scan_topic=cfg.scan_topic, odom_topic=cfg.odom_topic, map_topic=cfg.map_topic, salvage=salvage
@@ -210,12 +236,22 @@ def process(
             if progress is not None:
                 progress(replay.stats.records.get("Scan", 0), total)
             if isinstance(item, PosedScan):
+                if skip_to is not None and item.stamp <= skip_to:
+                    continue  # mapped before the checkpoint; the replay still saw it (TF, odometry)
                 s = item.scan
                 mapper.add_scan(
                     item.stamp, (item.pose[0], item.pose[1]), item.beam_angles(), s.ranges, s.range_min, s.range_max
                 )
+                if every_ns is not None:
+                    if next_ckpt is None:
+                        next_ckpt = item.stamp + every_ns
+                    elif item.stamp >= next_ckpt:
+                        ckpt.save(inputs, cfg, mapper, estimator.event_log.parts, item.stamp)
+                        next_ckpt = item.stamp + every_ns
             else:
                 stamp, grid = item
+                if skip_to is not None and stamp <= skip_to:
+                    continue
                 if grid.data.size != grid.width * grid.height:
                     grid_skips["data length differs from width x height"] += 1
                     continue
@@ -244,8 +280,92 @@ def process(
         live = _concat_events(loaded.events, live)
         shown = _concat_events(loaded.events, shown)
     assert mapper.state is not None
+    if resumed is not None:
+        report["resumed_from_s"] = int(resumed["stamp_ns"]) / NS
     write_map_folder(out, mapper.state, result, cfg, report, live, shown, overwrite=overwrite)
+    ckpt.remove()
     return ProcessResult(out, report)
+
+
+class Checkpoint:
+    """``OUT.checkpoint/``: the live state of a run at a scan, to resume from (docs/robustness.md)."""
+
+    def __init__(self, out: Path) -> None:
+        self.folder = out.with_name(out.name + ".checkpoint")
+
+    def save(
+        self, inputs: Sequence[str | Path], cfg: ProcessConfig, mapper: Mapper, parts: list[Any], stamp_ns: int
+    ) -> None:
+        """Write the checkpoint atomically (a new folder renamed over the old one).
+
+        Raises:
+            DynmapError: it cannot be written.
+        """
+        assert mapper.state is not None
+        mapper.sync()
+        tmp = self.folder.with_name(self.folder.name + ".new")
+        try:
+            if tmp.exists():
+                shutil.rmtree(tmp)
+            tmp.mkdir(parents=True)
+            t = np.array([p[0] for p in parts], np.int64)
+            sizes = np.array([p[1].size for p in parts], np.int64)
+            x = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.float32)
+            y = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, np.float32)
+            save_state(tmp / "state.npz", mapper.state, mapper.state, {"checkpoint": True}, events=(t, x, y))
+            np.save(tmp / "event_sizes.npy", sizes)
+            meta = {
+                "dynmap_version": __version__,
+                "inputs": [str(Path(p).resolve()) for p in inputs],
+                "parameters": cfg.as_dict(),
+                "stamp_ns": int(stamp_ns),
+                "beams": mapper.beam_stats.as_dict(),
+                "external_maps": mapper.external_maps,
+            }
+            (tmp / "checkpoint.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
+            old = self.folder.with_name(self.folder.name + ".old")
+            if self.folder.exists():
+                self.folder.rename(old)
+            tmp.rename(self.folder)
+            shutil.rmtree(old, ignore_errors=True)
+        except OSError as err:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise DynmapError(f"{self.folder}: cannot write the checkpoint ({err.strerror or err})") from err
+
+    def load(self, inputs: Sequence[str | Path], cfg: ProcessConfig) -> dict[str, Any]:
+        """The checkpoint, checked against this run's inputs and parameters.
+
+        Raises:
+            DynmapError: no checkpoint, an unreadable one, or one of another run.
+        """
+        meta_path = self.folder / "checkpoint.json"
+        if not meta_path.exists():
+            raise DynmapError(f"{self.folder}: no checkpoint to resume from (run with --checkpoint-every first)")
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            state, output = load_state(self.folder / "state.npz")
+            sizes = np.load(self.folder / "event_sizes.npy")
+        except (OSError, ValueError) as err:
+            raise DynmapError(f"{self.folder}: cannot read the checkpoint ({err})") from err
+        here = [str(Path(p).resolve()) for p in inputs]
+        if meta.get("inputs") != here:
+            raise DynmapError(
+                f"{self.folder}: the checkpoint is of {', '.join(meta.get('inputs', []))}, not of {', '.join(here)}"
+            )
+        if meta.get("parameters") != cfg.as_dict():
+            theirs, ours = meta.get("parameters", {}), cfg.as_dict()
+            diff = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+            raise DynmapError(f"{self.folder}: the checkpoint was made with other parameters ({', '.join(diff)})")
+        t, x, y = output["events_t"], output["events_x"], output["events_y"]
+        parts, k = [], 0
+        for stamp, n in zip(t.tolist(), sizes.tolist(), strict=True):
+            parts.append((int(stamp), x[k : k + n].astype(np.float32), y[k : k + n].astype(np.float32)))
+            k += n
+        return {**meta, "state": state, "events": parts}
+
+    def remove(self) -> None:
+        """Delete the checkpoint (the run it belongs to is complete)."""
+        shutil.rmtree(self.folder, ignore_errors=True)
 
 
 Events = tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]
