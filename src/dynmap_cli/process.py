@@ -465,6 +465,10 @@ def _report(
         "beams": mapper.beam_stats.as_dict(),
         "maps": {"used": mapper.external_maps, "skipped": dict(grid_skips), "merges": result.merges},
         "tf_problems": dict(replay.tf.conflicts),
+        "notes": {
+            **dict(st.notes),
+            **({"clock jumps (gaps over 10 min between scans)": mapper.clock_jumps} if mapper.clock_jumps else {}),
+        },
         "time": {
             "log_start": None if log_start is None else log_start / NS,
             "processed_from": None if first is None else first / NS,

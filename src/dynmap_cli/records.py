@@ -43,6 +43,7 @@ class Scan:
     range_max: float
     ranges: NDArray[np.float32] = field(repr=False)
     pose: Pose2D | None = None
+    angle_max_msg: float = math.nan  # the message's own angle_max (NaN where the format has none)
 
     @property
     def beams(self) -> int:
@@ -113,5 +114,12 @@ def strip_frame(frame: str) -> str:
 
 
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """Heading (rotation about z) of a quaternion; not required to be unit length."""
+    """Heading (rotation about z) of a quaternion; not required to be unit length.
+
+    NaN for a quaternion of (near) zero length or with a NaN: it is no rotation, and the
+    pose built from it is then skipped (and counted) as not finite.
+    """
+    n2 = x * x + y * y + z * z + w * w
+    if not n2 > 1e-12 or not math.isfinite(n2):
+        return math.nan
     return math.atan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)

@@ -17,6 +17,10 @@ import numpy as np
 
 from dynmap_cli.records import Grid, Odometry, Pose2D, Record, Scan, Transform
 
+#: consecutive odometry poses farther apart than this, faster than ODOM_JUMP_SPEED, are counted as jumps
+ODOM_JUMP_M = 0.5
+ODOM_JUMP_SPEED = 20.0
+
 Pose = tuple[float, float, float]
 
 
@@ -189,6 +193,7 @@ class ReplayStats:
     records: Counter[str] = field(default_factory=Counter)
     scans_used: int = 0
     skipped: Counter[str] = field(default_factory=Counter)
+    notes: Counter[str] = field(default_factory=Counter)  # used, but worth knowing
     grids: int = 0
     first_ns: int | None = None
     last_ns: int | None = None
@@ -228,6 +233,7 @@ class Replay:
         self.stats = ReplayStats()
         self.source: str | None = None
         self._last_scan_stamp: int | None = None
+        self._last_odom: tuple[int, float, float] | None = None
 
     def _time(self, rec: Record) -> int:
         return rec.header_stamp if self.clock == "header" else rec.stamp
@@ -244,6 +250,7 @@ class Replay:
             if isinstance(rec, Transform):
                 self.tf.add(rec, t)
             elif isinstance(rec, Odometry):
+                self._check_odometry(t, rec)
                 self.odom.add(t, (rec.x, rec.y, rec.yaw))
                 self.odom_frame = rec.frame
             elif isinstance(rec, Scan):
@@ -258,6 +265,31 @@ class Replay:
                     yield (t, rec)
             yield from self._resolve(t - self.tolerance - 1)
         yield from self._resolve(None)
+
+    def _check_odometry(self, t: int, rec: Odometry) -> None:
+        last = self._last_odom
+        if last is not None and t > last[0]:
+            dist = math.hypot(rec.x - last[1], rec.y - last[2])
+            if dist > ODOM_JUMP_M and dist / ((t - last[0]) / 1e9) > ODOM_JUMP_SPEED:
+                self.stats.notes[f"odometry jumps (more than {ODOM_JUMP_M:g} m at over {ODOM_JUMP_SPEED:g} m/s)"] += 1
+        self._last_odom = (t, rec.x, rec.y)
+
+    def _bad_scan(self, scan: Scan) -> str | None:
+        """Why a scan cannot be mapped, or None."""
+        n = scan.beams
+        if n == 0:
+            return "empty scan (no ranges)"
+        inc, amin = scan.angle_increment, scan.angle_min
+        if not (math.isfinite(inc) and math.isfinite(amin)) or inc == 0.0:
+            return "angle_increment is 0 or angle_min / angle_increment not finite"
+        if abs(inc) * (n - 1) > 2 * math.pi + 1e-6:
+            return "beams cover more than a full turn (angle_increment x ranges)"
+        if not (math.isfinite(scan.range_max) and scan.range_max > 0) or not math.isfinite(scan.range_min):
+            return "range_max not positive or range_min / range_max not finite"
+        amax = scan.angle_max_msg
+        if math.isfinite(amax) and abs(amin + inc * (n - 1) - amax) > abs(inc) * 1.01:
+            self.stats.notes["ranges length disagrees with angle_min..angle_max (beams at angle_min + i * inc)"] += 1
+        return None
 
     def _in_window(self, t: int) -> bool:
         return (self.start_ns is None or t >= self.start_ns) and (self.end_ns is None or t < self.end_ns)
@@ -297,6 +329,13 @@ class Replay:
             self._choose_source(scan)
         if self._last_scan_stamp is not None and t == self._last_scan_stamp:
             skipped["duplicate stamp"] += 1
+            return None
+        if self._last_scan_stamp is not None and t < self._last_scan_stamp:
+            skipped["stamp earlier than the scan before (the clock went back)"] += 1
+            return None
+        bad = self._bad_scan(scan)
+        if bad is not None:
+            skipped[bad] += 1
             return None
         pose: Pose | None = None
         if self.source == "tf":

@@ -46,6 +46,7 @@ def scan_record(msg: Any, topic: str, stamp: int) -> Scan:
         range_min=float(msg.range_min),
         range_max=float(msg.range_max),
         ranges=ranges,
+        angle_max_msg=float(msg.angle_max),
     )
 
 
@@ -136,14 +137,14 @@ def _scan_tail(
     """The seven floats and the ranges array of a LaserScan body starting at ``pos``."""
     if pos + 32 > len(data):
         return None
-    amin, _amax, inc, _tinc, _stime, rmin, rmax = _SCAN_FLOATS.unpack_from(data, pos)
+    amin, amax, inc, _tinc, _stime, rmin, rmax = _SCAN_FLOATS.unpack_from(data, pos)
     pos += 28
     (n,) = _U32.unpack_from(data, pos)
     pos += 4
     if pos + 4 * n > len(data):
         return None
     ranges = np.frombuffer(data, dtype="<f4", count=n, offset=pos)
-    return Scan(stamp, header_stamp, topic, strip_frame(frame), amin, inc, rmin, rmax, ranges)
+    return Scan(stamp, header_stamp, topic, strip_frame(frame), amin, inc, rmin, rmax, ranges, None, amax)
 
 
 def fast_scan_ros1(data: bytes | memoryview, topic: str, stamp: int) -> Scan | None:

@@ -27,6 +27,8 @@ from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import Estimator, LaserScanMaps
 
 NS_PER_MS = 1_000_000
+#: a gap between two scans longer than this (10 min) pauses the thesis clock (counted as a clock jump)
+CLOCK_JUMP_NS = 600 * 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -112,12 +114,22 @@ class Mapper:
         self._prev_hits = np.flatnonzero(prev == code + 1)
 
     # -- time ---------------------------------------------------------------------------------
+    clock_jumps = 0
+
     def _advance(self, state: MapState, t_ns: int) -> None:
         """Run the clock ticks and own slam-map merges due up to ``t_ns``, in time order."""
         if state.next_tick_ns is None:
             state.next_tick_ns = t_ns + self.params.time_period_ms * NS_PER_MS
         if state.next_map_ns is None:
             state.next_map_ns = t_ns + self.params.map_update_interval_ns
+        last = state.last_scan_ns
+        if last is not None and t_ns - last > CLOCK_JUMP_NS:
+            # a recording paused for long, or the clock jumped: the thesis clock and the slam-map merges
+            # pause too, instead of running through the gap one period at a time
+            gap = t_ns - last
+            state.next_tick_ns += gap
+            state.next_map_ns += gap
+            self.clock_jumps += 1
         while True:
             tick, merge = state.next_tick_ns, state.next_map_ns
             own = self.params.own_slam_map

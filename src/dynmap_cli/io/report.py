@@ -241,6 +241,14 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         lines += ["- TF problems (transforms ignored):"] + [f"  - {n} x {why}" for why, n in r["tf_problems"].items()]
     if r["maps"]["skipped"]:
         lines += ["- map messages skipped:"] + [f"  - {n} {why}" for why, n in r["maps"]["skipped"].items()]
+    if r.get("notes"):
+        lines += ["- used, but worth knowing:"] + [f"  - {n} {why}" for why, n in r["notes"].items()]
+    for sv in r.get("salvage") or []:
+        lines.append(
+            f"- salvaged `{sv['path']}`: {sv['messages']} messages from {sv['bytes_read']} of {sv['bytes_total']} "
+            f"bytes; {'stopped: ' + sv['stopped'] if sv['stopped'] else 'read to the end'}"
+        )
+        lines += [f"  - skipped {x}" for x in sv["chunks_skipped"] + sv["skipped_bytes"]]
     lines += [
         "",
         "## Map",
