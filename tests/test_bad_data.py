@@ -164,8 +164,8 @@ def test_config_with_an_unknown_key(tmp_path: Path) -> None:
 
 def _rewrite_maps(src: Path, dst: Path, change: Any) -> None:
     """``src`` with every /slam_map message passed through ``change(msg, i)`` (None drops nothing)."""
-    from rosbags.rosbag1 import Reader, Writer  # noqa: PLC0415
-    from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415
+    from rosbags.rosbag1 import Reader, Writer
+    from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC)
     with Reader(src) as r, Writer(dst) as w:
@@ -173,17 +173,17 @@ def _rewrite_maps(src: Path, dst: Path, change: Any) -> None:
             c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest) for c in r.connections
         }
         i = 0
-        for c, t, raw in r.messages():
+        for c, t, data in r.messages():
+            out = data
             if c.topic == "/slam_map":
-                msg = change(store.deserialize_ros1(raw, c.msgtype), i)
-                raw = store.serialize_ros1(msg, c.msgtype)
+                out = bytes(store.serialize_ros1(change(store.deserialize_ros1(data, c.msgtype), i), c.msgtype))
                 i += 1
-            w.write(conns[c.id], t, raw)
+            w.write(conns[c.id], t, out)
 
 
 def test_occupancy_grids_of_the_wrong_size_changing_size_and_very_large(tmp_path: Path) -> None:
-    import json  # noqa: PLC0415
-    from dataclasses import replace  # noqa: PLC0415
+    import json
+    from dataclasses import replace
 
     def change(msg: Any, i: int) -> Any:
         info = msg.info

@@ -55,12 +55,22 @@ def looks_like_carmen(path: Path) -> bool:
                 line = f.readline()
                 if not line:
                     break
-                word = line.split(maxsplit=1)[0] if line.strip() else ""
-                if word in _TOPICS or word == "PARAM":
+                words = line.split() if line[:1].isalpha() else []
+                if len(words) >= 3 and words[0] == "PARAM":
+                    return True
+                if len(words) >= 4 and words[0] in _TOPICS and _number(words[1]):
                     return True
     except (OSError, UnicodeDecodeError, EOFError, gzip.BadGzipFile):
         return False
     return False
+
+
+def _number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _open_text(path: Path) -> IO[str]:
