@@ -75,3 +75,35 @@ def test_the_previous_sigterm_handler_comes_back() -> None:
     result = CliRunner().invoke(main, ["info", str(SAMPLES / "doors.mcap"), "--json"])
     assert result.exit_code == 0
     assert signal.getsignal(signal.SIGTERM) == before
+
+
+def test_a_full_disk_leaves_nothing_and_keeps_the_earlier_output(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno  # noqa: PLC0415
+
+    import numpy as np  # noqa: PLC0415
+
+    out, before = _earlier(tmp_path)
+
+    def full(*_a: Any, **_k: Any) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(np, "savez_compressed", full)
+    result = CliRunner().invoke(main, ["process", str(SAMPLES / "box_placed"), "-o", str(out), "--overwrite"])
+    assert result.exit_code == 2
+    assert "No space left on device" in result.output
+    assert str(out) in result.output
+    assert (out / "map.yaml").read_bytes() == before
+    _no_partial(tmp_path)
+
+
+def test_an_output_that_cannot_be_a_folder(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for target in (blocker, blocker / "out"):
+        result = CliRunner().invoke(main, ["process", str(SAMPLES / "box_placed"), "-o", str(target)])
+        assert result.exit_code == 2
+        assert result.output.startswith("Error: ")
+        assert "file" in result.output
+    assert blocker.read_text() == "x"
