@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test check browser lint typecheck pytest bench figures accuracy sample-bags clean
+.PHONY: demo test check browser lint typecheck pytest bench figures accuracy robustness sample-bags clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -51,6 +51,10 @@ figures: $(STAMP)
 ## accuracy: both estimators against the ground truth of simulated scenarios; writes docs/accuracy.md
 accuracy: $(STAMP)
 	$(BIN)/python -m benchmarks.accuracy
+
+## robustness: every file of ../shared/data through info and process -> docs/robustness.md
+robustness: $(STAMP)
+	$(BIN)/python -m benchmarks.robustness
 
 ## sample-bags: regenerate sample_bags/ byte for byte
 sample-bags: $(STAMP)

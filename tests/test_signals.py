@@ -80,9 +80,9 @@ def test_the_previous_sigterm_handler_comes_back() -> None:
 def test_a_full_disk_leaves_nothing_and_keeps_the_earlier_output(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import errno  # noqa: PLC0415
+    import errno
 
-    import numpy as np  # noqa: PLC0415
+    import numpy as np
 
     out, before = _earlier(tmp_path)
 
