@@ -290,6 +290,36 @@ def leg_tracker(images: Path) -> list[str]:
     ]
 
 
+def summary(results: dict[str, dict[str, Any]]) -> list[str]:
+    """The targets, met or not, in words, from the numbers."""
+    out = []
+    doors = [(name, d) for name, runs in results.items() for d in runs["markov"]["doors"] if d["observed_changes"] >= 4]
+    if doors:
+        worst = max(doors, key=lambda nd: nd[1]["rel_error"])
+        low = min(doors, key=lambda nd: nd[1]["recall"])
+        ok = all(d["rel_error"] <= TARGETS["rel_error"] and d["recall"] >= TARGETS["recall"] for _n, d in doors)
+        out.append(
+            f"- Doors (Markov): {len(doors)} doors seen changing at least 4 times; the largest interval error is "
+            f"{100 * worst[1]['rel_error']:.1f}% ({worst[1]['name']} of `{worst[0]}`), the lowest recall "
+            f"{low[1]['recall']:.2f} ({low[1]['name']} of `{low[0]}`): targets {'met' if ok else 'NOT met'}."
+        )
+        thesis = [d["rel_error"] for runs in results.values() for d in runs["thesis"]["doors"]]
+        finite = [e for e in thesis if math.isfinite(e)]
+        if finite:
+            out.append(
+                f"- The thesis estimator's errors on the same doors: {100 * min(finite):.0f}% to "
+                f"{100 * max(finite):.0f}% (its 5 s clock and moving average; no target)."
+            )
+    fps = [(name, runs["markov"]["wall_fp"]) for name, runs in results.items()]
+    worst_fp = max(fps, key=lambda nf: nf[1])
+    out.append(
+        f"- Wall false positives (Markov): at most {100 * worst_fp[1]:.2f}% of the observed wall cells "
+        f"(`{worst_fp[0]}`): target {'met' if worst_fp[1] <= TARGETS['wall_fp'] else 'NOT met'}; free space "
+        f"away from moving things: {100 * max(r['markov']['free_fp'] for r in results.values()):.2f}%."
+    )
+    return out
+
+
 def main() -> None:
     """Simulate, process, measure, write docs/accuracy.md."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -394,20 +424,17 @@ def main() -> None:
     lines += [
         "## What the numbers say",
         "",
-        "- Intervals: the Markov estimate is within the 10% target for every door seen changing at least 4 "
-        "times, standing or driving (changes seen while the robot was away, or just after it came back, are "
-        "not counted, and neither is the time it was away). The thesis estimator's 5 s clock and moving "
-        "average give errors of 9% to 93%.",
-        "- Door-cell recall of the standing robot's doors is below the 0.9 target: a door cell next to the "
-        "frame has the frame's always-hit cell among its 8 neighbours, so it always has occupied evidence and "
-        "never changes (about 2 of 18 cells per row at each end). That is the price of the neighbourhood "
-        "evidence that keeps wall rows and wall edges from flickering.",
-        "- Wall false positives of the driving robot are above the 0.5% target, almost all on the wall between "
-        "the two doors: the simulator's walls have no thickness and lie on a cell boundary, and seen at a "
-        "grazing angle through a doorway the row on the far side of the wall line is free space that the "
-        "beams really cross.",
+        *summary(results),
+        "",
+        "- A door on a cell boundary seen from one side is two cell rows of which the far one is never "
+        "observed while the door is closed; no estimator can see it change. Recall counts the cells on the "
+        "sensor's side of the leaf (both sides for the driving robot, which sees both); the column beside it "
+        "counts every leaf cell.",
+        "- The driving robot sees each door only part of the time; its estimates rest on the changes it saw "
+        "(the table's observed changes) and on the time it watched.",
         "- A moved object changes once; with the default `--min-events 2` it is not dynamic, with "
-        "`--min-events 1` about a quarter to half of its outline is (the face the robot saw).",
+        "`--min-events 1` about a quarter of its outline is (the face the robot saw). A patrolling robot that "
+        "finds the crate gone on its next visit does not count a change: it did not see it happen.",
         "",
     ]
     (args.docs / "accuracy.md").write_text("\n".join(lines), encoding="utf-8")

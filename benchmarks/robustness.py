@@ -37,7 +37,11 @@ def run(args: list[str], timeout: float) -> tuple[int, str, str, float]:
     t0 = time.perf_counter()
     try:
         done = subprocess.run(
-            [sys.executable, "-m", "dynmap_cli.cli", *args], capture_output=True, text=True, timeout=timeout
+            [sys.executable, "-m", "dynmap_cli.cli", *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
         )
     except subprocess.TimeoutExpired:
         return -1, "", f"timed out after {timeout:.0f} s", time.perf_counter() - t0
@@ -69,7 +73,9 @@ def main() -> None:
             if code == 0:
                 data = json.loads(out)
                 if data["use"]["scan_topic"]:
-                    extra = [] if data["use"]["pose_source"] else ["--fixed-frame", data["scans"][0]["frame"] or "laser"]
+                    extra = (
+                        [] if data["use"]["pose_source"] else ["--fixed-frame", data["scans"][0]["frame"] or "laser"]
+                    )
                     if data["format"] == "carmen":
                         extra += ["--max-urange", "20"]
                     code2, _o, err2, t2 = run(["-q", "process", str(unit), "-o", f"{tmp}/o{i}", *extra], 900)
