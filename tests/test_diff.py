@@ -110,3 +110,16 @@ def test_errors_exit_2(tmp_path: Path) -> None:
     code, out = run(str(tmp_path / "none.yaml"), str(tmp_path / "none.yaml"))
     assert code == 2
     assert "none.yaml" in out
+
+
+def test_a_map_in_the_original_modules_encoding(box: dict[str, Path], tmp_path: Path) -> None:
+    res = CliRunner().invoke(
+        main, ["export", str(box["before"]), "-o", str(tmp_path / "t"), "--grey", "--grey-mode", "thesis"]
+    )
+    assert res.exit_code == 0, res.output
+    r = diff_maps(tmp_path / "t" / "map.yaml", box["before"]).report
+    assert r["a"]["encoding"] == "thesis"
+    assert r["occupancy"]["newly_occupied"]["cells"] == 0  # the thesis grey keeps every value
+    assert r["occupancy"]["newly_free"]["cells"] == 0
+    assert r["occupancy"]["newly_known"]["cells"] == 0
+    assert diff_maps(tmp_path / "t" / "map.yaml", box["after"]).different
