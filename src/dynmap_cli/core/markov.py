@@ -116,31 +116,33 @@ def _grazing(
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
-def _crossed(beam_t: NDArray[np.float64], beam_r: NDArray[np.float64], dx: float, dy: float) -> bool:
+def _crossed(beams: NDArray[np.float64], dx: float, dy: float) -> bool:
     """Whether a beam passes through the cell centred at (dx, dy) from the origin and on beyond it.
 
     Through: within half a cell of the centre; beyond: ending more than
-    ``CROSS_MARGIN_CELLS`` past it.  Beams are in angle order, evenly spaced, as
-    in a LaserScan.
+    ``CROSS_MARGIN_CELLS`` past it along the beam.  ``beams`` rows: direction
+    (rad, unwrapped), length (cells), unit vector x, y; in angle order, evenly
+    spaced, as in a LaserScan.
     """
-    nb = beam_t.shape[0]
-    if nb < 2:
+    nb = beams.shape[0]
+    if nb < 2 or dx * dx + dy * dy < 1.0:
         return False
-    r = math.hypot(dx, dy)
-    if r < 1.0:
-        return False
-    inc = (beam_t[nb - 1] - beam_t[0]) / (nb - 1)
+    t0 = beams[0, 0]
+    inc = (beams[nb - 1, 0] - t0) / (nb - 1)
     if inc == 0.0:
         return False
     th = math.atan2(dy, dx)
-    mid = 0.5 * (beam_t[0] + beam_t[nb - 1])  # bring the cell's angle next to the scan's middle
+    mid = 0.5 * (t0 + beams[nb - 1, 0])  # bring the cell's angle next to the scan's middle
     while th - mid > math.pi:
         th -= 2 * math.pi
     while th - mid < -math.pi:
         th += 2 * math.pi
-    k = int(math.floor((th - beam_t[0]) / inc))
+    k = int(math.floor((th - t0) / inc))
     for b in range(max(k - 1, 0), min(k + 3, nb)):
-        if beam_r[b] > r + CROSS_MARGIN_CELLS and r * abs(math.sin(th - beam_t[b])) <= 0.5:
+        ux = beams[b, 2]
+        uy = beams[b, 3]
+        along = dx * ux + dy * uy
+        if beams[b, 1] > along + CROSS_MARGIN_CELLS and abs(dx * uy - dy * ux) <= 0.5 and along > 0.0:
             return True
     return False
 
@@ -169,8 +171,7 @@ def _observe_spans(
     t_free: NDArray[np.float64],
     n_entry: NDArray[np.uint32],
     n_exit: NDArray[np.uint32],
-    beam_t: NDArray[np.float64],
-    beam_r: NDArray[np.float64],
+    beams: NDArray[np.float64],
     events: NDArray[np.int64],
     n: int,
 ) -> int:
@@ -188,7 +189,7 @@ def _observe_spans(
                 continue
             if cur[c] == code + 1:
                 step = L_HIT
-            elif (near[c] == code or far[c] == code) and not _crossed(beam_t, beam_r, ddx, ddy):
+            elif (near[c] == code or far[c] == code) and not _crossed(beams, ddx, ddy):
                 # on the surface between two neighbouring hits: occupied; next to one: no evidence
                 step = L_HIT if near[c] == code else 0.0
             # free: inside the update area away from hits, or next to them but crossed by a beam that goes on;
@@ -318,16 +319,20 @@ def markov_scan(
             for x in range(max(ix - 2, 0), min(ix + 3, width)):
                 far[y * width + x] = code
     nb = end_x.shape[0]
-    beam_t = np.empty(nb, np.float64)  # beam directions (rad, unwrapped) and lengths (cells) from the origin
-    beam_r = np.empty(nb, np.float64)
+    beams = np.empty((nb, 4), np.float64)  # direction (rad, unwrapped), length (cells), unit x, unit y
     for b in range(nb):
-        beam_t[b] = math.atan2(end_y[b] - gy, end_x[b] - gx)
-        beam_r[b] = math.hypot(end_x[b] - gx, end_y[b] - gy)
+        ddx = end_x[b] - gx
+        ddy = end_y[b] - gy
+        r = math.hypot(ddx, ddy)
+        beams[b, 0] = math.atan2(ddy, ddx)
+        beams[b, 1] = r
+        beams[b, 2] = ddx / r if r > 0 else 0.0
+        beams[b, 3] = ddy / r if r > 0 else 0.0
         if b > 0:
-            while beam_t[b] - beam_t[b - 1] > math.pi:
-                beam_t[b] -= 2 * math.pi
-            while beam_t[b] - beam_t[b - 1] < -math.pi:
-                beam_t[b] += 2 * math.pi
+            while beams[b, 0] - beams[b - 1, 0] > math.pi:
+                beams[b, 0] -= 2 * math.pi
+            while beams[b, 0] - beams[b - 1, 0] < -math.pi:
+                beams[b, 0] += 2 * math.pi
     total = cur_hits.shape[0]
     for s in range(spans.shape[0]):
         total += spans[s, 2] - spans[s, 1]
@@ -355,8 +360,7 @@ def markov_scan(
         t_free,
         n_entry,
         n_exit,
-        beam_t,
-        beam_r,
+        beams,
         events,
         0,
     )
@@ -403,8 +407,7 @@ def markov_scan(
         t_free,
         n_entry,
         n_exit,
-        beam_t,
-        beam_r,
+        beams,
         events,
         n,
     )
