@@ -331,6 +331,9 @@ class Checkpoint:
         except OSError as err:
             shutil.rmtree(tmp, ignore_errors=True)
             raise DynmapError(f"{self.folder}: cannot write the checkpoint ({err.strerror or err})") from err
+        except BaseException:  # interrupted while writing: the previous checkpoint stays as it was
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
 
     def load(self, inputs: Sequence[str | Path], cfg: ProcessConfig) -> dict[str, Any]:
         """The checkpoint, checked against this run's inputs and parameters.
