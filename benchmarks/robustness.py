@@ -69,6 +69,15 @@ def main() -> None:
             rel = unit.relative_to(DATA).as_posix()
             code, out, err, _t = run(["info", "--json", str(unit)], 120)
             info = outcome(code, err)
+            if code != 0 and "--salvage" in err:
+                code_s, out_s, err_s, _t = run(["info", "--json", "--salvage", str(unit)], 120)
+                if code_s == 0:
+                    sv = (json.loads(out_s).get("salvage") or [{}])[0]
+                    stop = f"; stopped: {sv['stopped']}" if sv.get("stopped") else "; read to the end"
+                    info += f"; **with --salvage**: {sv.get('messages')} messages{stop}"
+                    code, out = code_s, out_s
+                else:
+                    info += f"; with --salvage: {outcome(code_s, err_s)}"
             proc = "-"
             if code == 0:
                 data = json.loads(out)
