@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import gzip
+import os
 import tempfile
 from pathlib import Path
 
@@ -16,7 +17,12 @@ from dynmap_cli.io.images import read_image
 from dynmap_cli.io.mapfile import load_map, read_map_yaml
 from tests.conftest import SAMPLES
 
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+#: more examples: DYNMAP_FUZZ_EXAMPLES=3000 make pytest
+SETTINGS = settings(
+    max_examples=int(os.environ.get("DYNMAP_FUZZ_EXAMPLES", "150")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 CARMEN = (
     "PARAM robot_front_laser_max 50.0\n"
@@ -155,3 +161,18 @@ def test_a_written_map_mutated(edits: list[tuple[int, int]], cut: int | None, im
             (Path(tmp) / name).write_bytes(data)
         with contextlib.suppress(DynmapError):
             load_map(Path(tmp) / "map.yaml")
+
+
+def test_carmen_infinite_and_nan_fields_are_errors(tmp_path: Path) -> None:
+    """Found by the fuzzer: an ``inf`` where an integer or a stamp belongs."""
+    import pytest
+
+    for line in (
+        "FLASER inf 1 1 1 1 1 1 1 1 1 1 1 1 host 1.0",
+        "FLASER 1 1.0 0 0 0 0 0 0 host inf",
+        "ODOM 0 0 0 0 0 0 nan host nan",
+    ):
+        path = tmp_path / "x.log"
+        path.write_text(line + "\n")
+        with pytest.raises(DynmapError), open_bag(path) as bag:
+            list(bag.records(topics={t.name for t in bag.topics}))

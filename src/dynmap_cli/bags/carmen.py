@@ -132,7 +132,7 @@ class CarmenBackend:
                         raise BagError(f"{self.path}: line {lineno}: truncated {head} line")
                     try:
                         stamp = round(float(fields[-3]) * 1e9)
-                    except ValueError as err:
+                    except (ValueError, OverflowError) as err:  # not a number, or inf / nan
                         raise BagError(f"{self.path}: line {lineno}: bad timestamp {fields[-3]!r}") from err
                     if stamp < last:
                         stamp = last
@@ -150,7 +150,7 @@ class CarmenBackend:
         assert isinstance(fields, list)
         try:
             return [self._decode(message.topic, fields, message.stamp)]
-        except (ValueError, IndexError) as err:
+        except (ValueError, IndexError, OverflowError) as err:
             raise BagError(f"{self.path}: line {lineno}: malformed {message.topic} line ({err})") from err
 
     def _decode(self, kind: str, f: list[str], stamp: int) -> Record:
