@@ -87,6 +87,8 @@ def main() -> None:
                     )
                     if data["format"] == "carmen":
                         extra += ["--max-urange", "20"]
+                    if data.get("salvage"):
+                        extra.append("--salvage")
                     code2, _o, err2, t2 = run(["-q", "process", str(unit), "-o", f"{tmp}/o{i}", *extra], 900)
                     proc = outcome(code2, err2)
                     if code2 == 0:
