@@ -82,12 +82,6 @@ class DiffResult:
         return bool(self.report["different"])
 
 
-def _estimator(m: LoadedMap) -> str:
-    if m.output is not None and "estimator" in m.output:
-        return str(m.output["estimator"])
-    return m.estimator or "thesis"
-
-
 def resample_onto(arr: NDArray[Any], src: GridGeometry, dst: GridGeometry, fill: float) -> NDArray[Any]:
     """Nearest-neighbour values of ``arr`` (grid ``src``) at the cell centres of ``dst``; ``fill`` outside."""
     xs = dst.x0 + (np.arange(dst.width) + 0.5) * dst.resolution
@@ -142,7 +136,6 @@ def diff_maps(
     ga, gb = a.geometry, b.geometry
     la, lb = a.layers(), b.layers()
     if resample:
-        geo = GridGeometry(ga.resolution, ga.x0, ga.y0, ga.width, ga.height)
         x0 = ga.x0 + math.floor((min(gb.x0, ga.x0) - ga.x0) / ga.resolution) * ga.resolution
         y0 = ga.y0 + math.floor((min(gb.y0, ga.y0) - ga.y0) / ga.resolution) * ga.resolution
         x1, y1 = max(ga.x1, gb.x1), max(ga.y1, gb.y1)
@@ -186,8 +179,8 @@ def diff_maps(
     # dynamic areas, matched by overlap
     remove_a = int(a.meta.get("dynamic_remove_time", 86_400_000))
     remove_b = int(b.meta.get("dynamic_remove_time", 86_400_000))
-    areas_a, lab_a = find_areas(pa, geo, _estimator(a), remove_a)
-    areas_b, lab_b = find_areas(pb, geo, _estimator(b), remove_b)
+    areas_a, lab_a = find_areas(pa, geo, a.made_by, remove_a)
+    areas_b, lab_b = find_areas(pb, geo, b.made_by, remove_b)
     big_a = [x for x in areas_a if x.area_m2 >= tol.min_area]
     big_b = [x for x in areas_b if x.area_m2 >= tol.min_area]
     ids_b = {x.id for x in big_b}
@@ -224,8 +217,8 @@ def diff_maps(
     report = {
         "dynmap_version": __version__,
         "command": "diff",
-        "a": {"path": str(a.path), "encoding": a.encoding, "estimator": _estimator(a)},
-        "b": {"path": str(b.path), "encoding": b.encoding, "estimator": _estimator(b)},
+        "a": {"path": str(a.path), "encoding": a.encoding, "estimator": a.made_by},
+        "b": {"path": str(b.path), "encoding": b.encoding, "estimator": b.made_by},
         "grid": {"resolution": geo.resolution, "origin": [geo.x0, geo.y0], "width": geo.width, "height": geo.height},
         "resampled": resample,
         "tolerances": {"min_area_m2": tol.min_area, "occupancy": tol.occupancy, "rate": tol.rate},

@@ -40,10 +40,9 @@ def load_session(path: str | Path) -> LoadedMap:
             f"{m.path}: no map.stats.npz beside it; merge adds dynmap's statistics, which only maps written "
             "by dynmap process have"
         )
-    est = str(m.output.get("estimator", "thesis"))
-    if est != "markov":
+    if m.made_by != "markov":
         raise MapFileError(
-            f"{m.path}: made with --estimator {est}, whose moving average cannot be merged; "
+            f"{m.path}: made with --estimator {m.made_by}, whose moving average cannot be merged; "
             "process the logs with the Markov estimator (the default)"
         )
     return m

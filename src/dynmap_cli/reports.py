@@ -17,17 +17,11 @@ from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.report import map_summary, write_reports
 
 
-def _estimator(m: LoadedMap) -> str:
-    if m.output is not None and "estimator" in m.output:
-        return str(m.output["estimator"])
-    return m.estimator or "thesis"
-
-
 def map_areas(map_yaml: str | Path) -> tuple[LoadedMap, list[Area]]:
     """The dynamic areas of a map (with its statistics when ``map.stats.npz`` is beside it)."""
     m = load_map(map_yaml)
     remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
-    areas, _labels = find_areas(m.layers(), m.geometry, _estimator(m), remove)
+    areas, _labels = find_areas(m.layers(), m.geometry, m.made_by, remove)
     return m, areas
 
 
@@ -35,7 +29,7 @@ def _minimal_report(m: LoadedMap) -> dict[str, Any]:
     """Report fields for a map that was not written by ``dynmap process`` (no report.json)."""
     geo = m.geometry
     remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
-    dyn = dynamic_cells({"dynamic": m.dynamic}, _estimator(m), remove)
+    dyn = dynamic_cells({"dynamic": m.dynamic}, m.made_by, remove)
     params = ProcessConfig().as_dict()
     params["thesis"]["dynamic_time_max"] = m.dynamic_time_max
     params["thesis"]["dynamic_remove_time"] = remove
@@ -56,7 +50,7 @@ def _minimal_report(m: LoadedMap) -> dict[str, Any]:
         "time": {"log_start": None, "processed_from": None, "processed_to": None, "duration_s": 0.0},
         "map": map_summary(geo, m.data, dyn, 0),
         "import": None,
-        "estimator": _estimator(m),
+        "estimator": m.made_by,
         "parameters": params,
         "timing": {"wall_s": 0.0, "scans_per_s": None, "realtime_factor": None},
     }

@@ -110,6 +110,13 @@ class LoadedMap:
     info: dict[str, Any] = field(default_factory=dict)  # the run's info from map.stats.npz (parameters, version)
 
     @property
+    def made_by(self) -> str:
+        """The estimator that made the map: from the statistics, else the YAML, else the thesis module."""
+        if self.output is not None and "estimator" in self.output:
+            return str(self.output["estimator"])
+        return self.estimator or "thesis"
+
+    @property
     def events(self) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]] | None:
         """The event log of the run that wrote the statistics (stamps ns, x, y), if any."""
         if self.output is None:
