@@ -16,7 +16,6 @@ import json
 import multiprocessing
 import os
 import re
-import tempfile
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
@@ -27,6 +26,7 @@ from dynmap_cli import __version__
 from dynmap_cli.bags import detect_format
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.errors import DynmapError
+from dynmap_cli.io.outdir import atomic_file
 from dynmap_cli.merge import Partial, combine, partial_from_map, write_partial
 from dynmap_cli.process import process
 
@@ -325,17 +325,8 @@ class BatchResult:
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    fd, name = tempfile.mkstemp(prefix=".batch.", suffix=".json", dir=path.parent)
-    tmp = Path(name)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        tmp.replace(path)
-    except OSError as err:
-        raise DynmapError(f"{path}: cannot write ({err.strerror or err})") from err
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_file(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
 
 
 def run_batch(

@@ -20,8 +20,6 @@ m² are ignored, and so are dynamic areas smaller than it.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +35,7 @@ from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.merge import place, union_geometry
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
+from dynmap_cli.io.outdir import atomic_file
 
 CLASSES = ("newly_occupied", "newly_free", "newly_known", "newly_unknown")
 #: colours of the diff image (RGB)
@@ -292,16 +291,9 @@ def write_diff_image(result: DiffResult, path: str | Path) -> Path:
         draw.text((x + 18, y + 1), LABELS[name], fill="black", font=font)
     out = Path(path)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".png", dir=out.parent)
-        os.close(fd)
-        tmp = Path(name)
-        try:
+        with atomic_file(out) as tmp:
             canvas.save(tmp, format="PNG")
-            tmp.replace(out)
-        finally:
-            tmp.unlink(missing_ok=True)
-    except OSError as err:
+    except OSError as err:  # raised by Pillow while writing
         raise DynmapError(f"{out}: cannot write the diff image ({err.strerror or err})") from err
     return out
 

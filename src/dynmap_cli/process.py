@@ -303,37 +303,23 @@ class Checkpoint:
         """
         assert mapper.state is not None
         mapper.sync()
-        tmp = self.folder.with_name(self.folder.name + ".new")
-        try:
-            if tmp.exists():
-                shutil.rmtree(tmp)
-            tmp.mkdir(parents=True)
-            t = np.array([p[0] for p in parts], np.int64)
-            sizes = np.array([p[1].size for p in parts], np.int64)
-            x = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.float32)
-            y = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, np.float32)
+        t = np.array([p[0] for p in parts], np.int64)
+        sizes = np.array([p[1].size for p in parts], np.int64)
+        x = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.float32)
+        y = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, np.float32)
+        meta = {
+            "dynmap_version": __version__,
+            "inputs": [str(Path(p).resolve()) for p in inputs],
+            "parameters": cfg.as_dict(),
+            "stamp_ns": int(stamp_ns),
+            "beams": mapper.beam_stats.as_dict(),
+            "external_maps": mapper.external_maps,
+        }
+        # interrupted or failing while writing: the previous checkpoint stays as it was
+        with atomic_folder(self.folder, overwrite=True) as tmp:
             save_state(tmp / "state.npz", mapper.state, mapper.state, {"checkpoint": True}, events=(t, x, y))
             np.save(tmp / "event_sizes.npy", sizes)
-            meta = {
-                "dynmap_version": __version__,
-                "inputs": [str(Path(p).resolve()) for p in inputs],
-                "parameters": cfg.as_dict(),
-                "stamp_ns": int(stamp_ns),
-                "beams": mapper.beam_stats.as_dict(),
-                "external_maps": mapper.external_maps,
-            }
             (tmp / "checkpoint.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
-            old = self.folder.with_name(self.folder.name + ".old")
-            if self.folder.exists():
-                self.folder.rename(old)
-            tmp.rename(self.folder)
-            shutil.rmtree(old, ignore_errors=True)
-        except OSError as err:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise DynmapError(f"{self.folder}: cannot write the checkpoint ({err.strerror or err})") from err
-        except BaseException:  # interrupted while writing: the previous checkpoint stays as it was
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
 
     def load(self, inputs: Sequence[str | Path], cfg: ProcessConfig) -> dict[str, Any]:
         """The checkpoint, checked against this run's inputs and parameters.
