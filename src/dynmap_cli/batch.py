@@ -27,6 +27,7 @@ from dynmap_cli.bags import detect_format
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.outdir import atomic_file
+from dynmap_cli.io.report import read_report
 from dynmap_cli.merge import Partial, combine, partial_from_map, write_partial
 from dynmap_cli.process import process
 
@@ -161,14 +162,7 @@ def plan(logs: Sequence[Path], out: Path, *, reserved: Iterable[str] = ()) -> li
 
 def complete(folder: Path) -> dict[str, Any] | None:
     """The report of a complete earlier output in ``folder``, or None."""
-    rp = folder / "report.json"
-    if not (folder / "map.yaml").is_file() or not rp.is_file():
-        return None
-    try:
-        data = json.loads(rp.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
+    return read_report(folder) if (folder / "map.yaml").is_file() else None
 
 
 def _entry(job: Job, status: str, duration: float, report: dict[str, Any]) -> Entry:

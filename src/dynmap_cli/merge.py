@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import json
 import math
 import time
 from collections.abc import Sequence
@@ -22,7 +21,7 @@ from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, MapFileError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.outdir import check_output
-from dynmap_cli.io.report import map_summary
+from dynmap_cli.io.report import map_summary, read_report
 from dynmap_cli.process import Events, ProcessResult, write_map_folder
 
 NS = 1_000_000_000
@@ -57,17 +56,6 @@ class Partial:
     sources: list[dict[str, Any]] = field(default_factory=list)  # path, parameters, report
 
 
-def _previous_report(path: Path) -> dict[str, Any]:
-    rp = path.parent / "report.json"
-    if not rp.exists():
-        return {}
-    try:
-        data = json.loads(rp.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
 def partial_from_map(path: str | Path) -> Partial:
     """One session as a :class:`Partial` (for merging).
 
@@ -79,7 +67,7 @@ def partial_from_map(path: str | Path) -> Partial:
     params = m.info.get("parameters")
     cfg = config_from_dict(params, source=str(m.path)) if isinstance(params, dict) else ProcessConfig()
     events = m.events or (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
-    source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": _previous_report(m.path)}
+    source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": read_report(m.path.parent) or {}}
     return Partial(m.state, events, [source])
 
 

@@ -30,6 +30,16 @@ MAX_AREA_PLOTS = 12
 FIGURES = ("map_areas", "change_rate", "coverage", "time_hist", "area_events")
 
 
+def read_report(folder: Path) -> dict[str, Any] | None:
+    """The ``report.json`` in ``folder``, or None when there is none or it cannot be read."""
+    path = folder / "report.json"
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def map_summary(geo: GridGeometry, data: NDArray[np.int8], dynamic: NDArray[np.bool_], events: int) -> dict[str, Any]:
     """The ``map`` section of a report."""
     return {
