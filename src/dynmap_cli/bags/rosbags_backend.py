@@ -84,14 +84,7 @@ class RosbagsBackend:
     """
 
     def __init__(self, paths: list[Path], *, ros2: bool) -> None:
-        self.paths = paths
-        self.ros2 = ros2
-        self.display = ", ".join(str(p) for p in paths)
-        self._stack = ExitStack()
-        self._readers: list[Reader1 | Reader2] = []
-        self._typestores: dict[tuple[str, str], Typestore] = {}
-        self._decoders: dict[int, Callable[[Any, str, int], list[Record]]] = {}
-        self._conns: dict[str, list[Connection]] = {}
+        self._setup(paths, ros2=ros2)
         if ros2:
             path = paths[0]
             self.format = "ros2"
@@ -117,6 +110,17 @@ class RosbagsBackend:
             for raw_conn in reader.connections:
                 conn = raw_conn._replace(msgtype=normalize_msgtype(raw_conn.msgtype))
                 self._conns.setdefault(conn.topic, []).append(conn)
+
+    def _setup(self, paths: list[Path], *, ros2: bool) -> None:
+        """The state every reader of this family has (the salvaging readers use it too)."""
+        self.paths = paths
+        self.ros2 = ros2
+        self.display = ", ".join(str(p) for p in paths)
+        self._stack = ExitStack()
+        self._readers: list[Reader1 | Reader2] = []
+        self._typestores: dict[tuple[str, str], Typestore] = {}
+        self._decoders: dict[int, Callable[[Any, str, int], list[Record]]] = {}
+        self._conns: dict[str, list[Connection]] = {}
 
     def topics(self) -> list[TopicInfo]:
         """Every topic with its type and indexed message count."""

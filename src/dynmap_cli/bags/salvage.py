@@ -24,7 +24,6 @@ import contextlib
 import sqlite3
 import struct
 from collections.abc import Iterator
-from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -111,14 +110,7 @@ class Ros1SalvageBackend(RosbagsBackend):
     """A ROS 1 bag read record by record from the start (module docstring)."""
 
     def __init__(self, paths: list[Path]) -> None:
-        self.paths = paths
-        self.ros2 = False
-        self.display = ", ".join(str(p) for p in paths)
-        self._stack = ExitStack()
-        self._readers = []
-        self._typestores = {}
-        self._decoders = {}
-        self._conns = {}
+        self._setup(paths, ros2=False)
         self.format = "ros1"
         self.storage = "bag (salvaged)"
         self.salvage = [SalvageReport(str(p)) for p in paths]
@@ -414,14 +406,7 @@ class Sqlite3SalvageBackend(RosbagsBackend):
     """A ROS 2 sqlite3 bag read row by row until sqlite reports damage."""
 
     def __init__(self, path: Path) -> None:
-        self.paths = [path]
-        self.ros2 = True
-        self.display = str(path)
-        self._stack = ExitStack()
-        self._readers = []
-        self._typestores = {}
-        self._decoders = {}
-        self._conns = {}
+        self._setup([path], ros2=True)
         self.format = "ros2"
         self.storage = "sqlite3 (salvaged)"
         db = path
