@@ -57,6 +57,9 @@ LABELS = {
 }
 
 
+_COMPARED = {"data", "dynamic", "events", "t_occ", "t_free", "n_entry", "n_exit"}
+
+
 @dataclass
 class Tolerances:
     """What does not count as a difference."""
@@ -133,7 +136,8 @@ def diff_maps(
         if abs(m.origin_yaw) > 1e-9:
             raise DynmapError(f"{m.path}: maps with a rotated origin (yaw {m.origin_yaw}) cannot be compared")
     ga, gb = a.geometry, b.geometry
-    la, lb = a.layers(), b.layers()
+    # only what the comparison reads (find_areas): not every layer of the statistics
+    la, lb = ({k: v for k, v in m.layers().items() if k in _COMPARED} for m in (a, b))
     if resample:
         x0 = ga.x0 + math.floor((min(gb.x0, ga.x0) - ga.x0) / ga.resolution) * ga.resolution
         y0 = ga.y0 + math.floor((min(gb.y0, ga.y0) - ga.y0) / ga.resolution) * ga.resolution
