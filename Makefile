@@ -20,13 +20,23 @@ demo: $(STAMP)
 ## test: lint, type-check, then the whole test suite
 test: check browser pytest
 
-## browser: Debian's chromium for the report test (skipped with its reason when it cannot be installed)
-browser:
-	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
-	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
-	    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } >/dev/null 2>&1 && \
-	    echo "installed chromium for the report test"; } || \
-	  echo "chromium is not installed and could not be installed: the browser test will be skipped"
+## browser: Debian's chromium for the report test. As root with apt-get it is installed (apt-get
+## install chromium, about 130 packages; the log is kept in .venv/browser-install.log); elsewhere
+## the browser test is skipped with the reason. Under CI (CI=true) a browser that is missing and
+## cannot be installed fails the run.
+browser: $(STAMP)
+	@if command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; then \
+	  echo "browser: $$(command -v chromium || command -v chromium-browser)"; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  echo "browser: installing Debian's chromium (apt-get install chromium); log in $(VENV)/browser-install.log"; \
+	  if { apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y chromium; } >$(VENV)/browser-install.log 2>&1 \
+	     && command -v chromium >/dev/null 2>&1; then echo "browser: installed $$(command -v chromium)"; \
+	  else echo "browser: chromium could not be installed, see $(VENV)/browser-install.log"; \
+	       [ "$${CI:-}" != true ] || exit 1; fi; \
+	else \
+	  echo "browser: chromium is missing and cannot be installed here (needs root and apt-get): the browser test is skipped"; \
+	  [ "$${CI:-}" != true ] || exit 1; \
+	fi
 
 check: lint typecheck
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -11,20 +13,48 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = (ROOT / ".." / "shared").resolve()
 DATA = SHARED / "data"
 SAMPLES = ROOT / "sample_bags"
+# Under CI (CI=true) nothing that the suite needs may be missing: absent data or browser fail the run.
+IN_CI = os.environ.get("CI", "").strip().lower() in {"1", "true", "yes"}
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _absent(path: Path) -> str:
+    return f"{path} is absent (the ../shared data folder is not beside this clone)"
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under CI, refuse to run without ``../shared`` or without chromium instead of skipping."""
+    if not IN_CI:
+        return
+    missing = [] if DATA.is_dir() else [_absent(DATA)]
+    if CHROMIUM is None:
+        missing.append("chromium is not installed ('make browser' installs it)")
+    if missing:
+        raise pytest.UsageError("CI=true, but " + "; ".join(missing))
 
 
 def shared_path(*parts: str) -> Path:
     """A path below ``../shared/data``; the test is skipped when it is absent."""
     path = DATA.joinpath(*parts)
     if not path.exists():
-        pytest.skip(f"{path} is absent (the ../shared data folder is not beside this clone)")
+        pytest.skip(_absent(path))
     return path
 
 
 def shared_files(*parts: str, pattern: str = "*") -> list[Path]:
-    """Files below a shared folder, for parametrising (empty when absent)."""
+    """Files below a shared folder (empty when absent); parametrise with :func:`or_absent`."""
     folder = DATA.joinpath(*parts)
     return sorted(p for p in folder.rglob(pattern) if p.is_file()) if folder.exists() else []
+
+
+def or_absent(items: list[Path], *parts: str) -> list[Any]:
+    """Parameters for a test over shared files: ``items``, or, when there are none because
+    ``../shared/data/PARTS`` is absent, one parameter skipped with that reason, so the tests show
+    as skipped instead of vanishing at collection (and fail under CI, see pytest_sessionstart)."""
+    folder = DATA.joinpath(*parts)
+    if items or folder.exists():
+        return list(items)
+    return [pytest.param(folder, id="absent", marks=pytest.mark.skip(reason=_absent(folder)))]
 
 
 @pytest.fixture(scope="session")

@@ -88,13 +88,18 @@ def test_other_resolutions_need_resample(box: dict[str, Path]) -> None:
     assert r["grid"]["resolution"] == 0.05
 
 
-def test_a_map_server_map_against_a_dynmap_map(box: dict[str, Path], tmp_path: Path) -> None:
-    res = CliRunner().invoke(main, ["export", str(box["before"]), "-o", str(tmp_path / "grey"), "--grey"])
+def test_a_map_server_map_against_a_dynmap_map(processed: dict[str, Path], tmp_path: Path) -> None:
+    walking = processed["walking"] / "map.yaml"
+    res = CliRunner().invoke(main, ["export", str(walking), "-o", str(tmp_path / "grey"), "--grey"])
     assert res.exit_code == 0, res.output
-    r = diff_maps(tmp_path / "grey" / "map.yaml", box["before"]).report
+    r = diff_maps(tmp_path / "grey" / "map.yaml", walking).report
     assert r["a"]["encoding"].startswith("map_server")
     assert r["occupancy"]["newly_occupied"]["cells"] == 0  # trinary pixels keep occupied and free
-    assert len(r["areas"]["added"]) >= 0
+    # a map_server map has no dynamic layer: every dynamic area of the dynmap map is new, none removed
+    areas = json.loads(CliRunner().invoke(main, ["areas", str(walking), "--json"]).output)
+    assert areas, "the walking sample has dynamic areas"
+    assert len(r["areas"]["added"]) == len(areas)
+    assert r["areas"]["removed"] == []
 
 
 def test_dynamic_areas_added_and_removed(processed: dict[str, Path]) -> None:

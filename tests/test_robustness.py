@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from dynmap_cli.cli import main
-from tests.conftest import DATA
+from tests.conftest import DATA, or_absent
 
 
 def _units() -> list[Path]:
@@ -39,7 +39,7 @@ def _clean(res: object, what: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("unit", UNITS, ids=[str(p.relative_to(DATA)) for p in UNITS])
+@pytest.mark.parametrize("unit", or_absent(UNITS, "real"), ids=lambda p: str(p.relative_to(DATA)))
 def test_info_and_process(unit: Path, tmp_path: Path) -> None:
     res = CliRunner().invoke(main, ["info", "--json", str(unit)])
     _clean(res, "info")

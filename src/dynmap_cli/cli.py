@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import re
 import signal
 import sys
 import threading
@@ -25,8 +26,18 @@ F = TypeVar("F", bound=Callable[..., Any])
 log = logging.getLogger("dynmap")
 
 
+GLOBAL_FLAGS = re.compile(r"^(-q|--quiet|--debug|-v+|--verbose)$")
+
+
 class DynmapGroup(click.Group):
     """Turns every :class:`DynmapError` into ``Error: <one line>`` and exit code 2."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        """Accept ``-v``, ``-q`` and ``--debug`` after the subcommand too, as users type them."""
+        end = args.index("--") if "--" in args else len(args)
+        moved = [a for a in args[:end] if GLOBAL_FLAGS.match(a)]
+        rest = [a for a in args[:end] if not GLOBAL_FLAGS.match(a)]
+        return super().parse_args(ctx, [*moved, *rest, *args[end:]])
 
     def invoke(self, ctx: click.Context) -> Any:
         """Run the command; report library errors on one line; SIGINT and SIGTERM end it cleanly."""

@@ -95,6 +95,8 @@ def _check(cfg: ProcessConfig) -> ProcessConfig:
         problems.append(f"clock must be 'log' or 'header', not {cfg.clock!r}")
     if cfg.max_cells < 1:
         problems.append(f"max_cells must be positive, not {cfg.max_cells!r}")
+    if cfg.start is not None and cfg.end is not None and not cfg.start < cfg.end:
+        problems.append(f"start ({cfg.start:g} s) must be before end ({cfg.end:g} s)")
     if cfg.extent is not None and not (cfg.extent[0] < cfg.extent[2] and cfg.extent[1] < cfg.extent[3]):
         problems.append(f"extent must be x0,y0,x1,y1 with x0 < x1 and y0 < y1, not {cfg.extent!r}")
     if not 0 <= t.map_weight <= 1:

@@ -15,7 +15,7 @@ import yaml
 
 from dynmap_cli.bags import open_bag
 from dynmap_cli.errors import DynmapError
-from tests.conftest import DATA, shared_files, shared_path
+from tests.conftest import DATA, or_absent, shared_files, shared_path
 
 ROS2 = DATA / "readers" / "rosbag2-test-resources"
 
@@ -35,7 +35,9 @@ def _metadata_count(folder: Path) -> int:
 ROS2_FOLDERS = sorted({p.parent for p in shared_files("readers", pattern="metadata.yaml")})
 
 
-@pytest.mark.parametrize("folder", ROS2_FOLDERS, ids=lambda p: str(p.relative_to(DATA / "readers")))
+@pytest.mark.parametrize(
+    "folder", or_absent(ROS2_FOLDERS, "readers"), ids=lambda p: str(p.relative_to(DATA / "readers"))
+)
 def test_ros2_bag_folders_read_with_their_metadata_count(folder: Path) -> None:
     assert _count(folder) == _metadata_count(folder)
 
@@ -47,7 +49,7 @@ BARE_ROS2 = [
 ]
 
 
-@pytest.mark.parametrize("path", BARE_ROS2, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", or_absent(BARE_ROS2, "readers", "rosbag2-test-resources"), ids=lambda p: p.name)
 def test_bare_ros2_storage_files_read_with_their_own_index_count(path: Path) -> None:
     with open_bag(path) as bag:
         indexed = sum(t.count or 0 for t in bag.topics)
@@ -61,28 +63,38 @@ ROSBAGJS = {
     "example-lz4.bag": 8647,
     "example-unsorted-chunks.bag": 3,
     "no-messages.bag": 0,
-    "example.bag": 8647,
 }
 ROSBAGJS_REFUSED = {"empty-file.bag": "empty", "asci-file.txt": "not a log", "example.bag": "damaged"}
+# rosbag.js reads example.bag's 8647 messages; its index is damaged for rosbags, so dynmap refuses it
+# without --salvage (above) and recovers all but the 4 messages of the damaged stretch with it.
+ROSBAGJS_SALVAGED = {"example.bag": 8643}
 
 
-@pytest.mark.parametrize("name", sorted(set(ROSBAGJS) | set(ROSBAGJS_REFUSED)))
-def test_rosbagjs_fixtures(name: str) -> None:
+@pytest.mark.parametrize("name", sorted(ROSBAGJS))
+def test_rosbagjs_fixtures_read(name: str) -> None:
+    assert _count(shared_path("readers", "rosbagjs-fixtures", name)) == ROSBAGJS[name]
+
+
+@pytest.mark.parametrize("name", sorted(ROSBAGJS_REFUSED))
+def test_rosbagjs_fixtures_refused(name: str) -> None:
     path = shared_path("readers", "rosbagjs-fixtures", name)
-    try:
-        n = _count(path)
-    except DynmapError as err:
-        assert name in ROSBAGJS_REFUSED, f"{name} refused: {err}"
-        assert ROSBAGJS_REFUSED[name] in str(err)
-        assert name in str(err)
-        return
-    assert n == ROSBAGJS[name]
+    with pytest.raises(DynmapError) as info:
+        _count(path)
+    assert ROSBAGJS_REFUSED[name] in str(info.value)
+    assert name in str(info.value)
+
+
+@pytest.mark.parametrize("name", sorted(ROSBAGJS_SALVAGED))
+def test_rosbagjs_fixtures_salvaged(name: str) -> None:
+    path = shared_path("readers", "rosbagjs-fixtures", name)
+    with open_bag(path, salvage=True) as bag:
+        assert sum(1 for _ in bag.raw()) == ROSBAGJS_SALVAGED[name]
 
 
 MCAP_FILES = shared_files("readers", "mcap-conformance", pattern="*.mcap")
 
 
-@pytest.mark.parametrize("path", MCAP_FILES, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", or_absent(MCAP_FILES, "readers", "mcap-conformance"), ids=lambda p: p.name)
 def test_mcap_conformance(path: Path) -> None:
     expected = json.loads(path.with_suffix(".json").read_text())
     n_expected = sum(1 for r in expected["records"] if r["type"] == "Message")

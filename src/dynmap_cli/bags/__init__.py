@@ -41,7 +41,10 @@ def detect_format(path: Path) -> str:
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
             return "ros2"
-        raise UnsupportedFormatError(f"{path}: a folder without metadata.yaml is not a ROS 2 bag")
+        hint = ""
+        if any(p.is_file() and p.suffix in {".bag", ".mcap", ".db3", ".log", ".gz", ".clf"} for p in path.iterdir()):
+            hint = f"; to map every log in it, one output each, use 'dynmap batch {path} -o OUT'"
+        raise UnsupportedFormatError(f"{path}: a folder without metadata.yaml is not a ROS 2 bag{hint}")
     try:
         with path.open("rb") as f:
             head = f.read(16)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -45,14 +46,16 @@ _TOPICS = {
 
 
 def looks_like_carmen(path: Path) -> bool:
-    """True when the file name or its first lines say CARMEN."""
-    name = path.name.lower()
-    if name.endswith(CARMEN_SUFFIXES):
-        return True
+    """True when one of the first lines is a CARMEN record (``PARAM`` or a known record with a number).
+
+    A CARMEN file name (``.log``, ``.clf``, ...) only lets the search look further (1000 lines
+    instead of 50): a text file named ``.log`` without a record is not a CARMEN log.
+    """
+    lines = 1000 if path.name.lower().endswith(CARMEN_SUFFIXES) else 50
     try:
         with _open_text(path) as f:
-            for _ in range(50):
-                line = f.readline()
+            for _ in range(lines):
+                line = f.readline(4096)
                 if not line:
                     break
                 words = line.split() if line[:1].isalpha() else []
@@ -60,7 +63,7 @@ def looks_like_carmen(path: Path) -> bool:
                     return True
                 if len(words) >= 4 and words[0] in _TOPICS and _number(words[1]):
                     return True
-    except (OSError, UnicodeDecodeError, EOFError, gzip.BadGzipFile):
+    except (OSError, UnicodeDecodeError, EOFError, gzip.BadGzipFile, zlib.error):
         return False
     return False
 

@@ -54,10 +54,15 @@ def read_map_yaml(path: Path) -> tuple[dict[str, Any], dict[str, NDArray[np.int6
     Raises:
         MapFileError: not readable, not YAML, not a mapping, or an array with non-integer values.
     """
+    if path.is_dir():
+        hint = f"; give the map YAML inside it ({path / 'map.yaml'})" if (path / "map.yaml").is_file() else ""
+        raise MapFileError(f"{path}: is a folder, not a map YAML{hint}")
     try:
         text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise MapFileError(f"{path}: cannot read the map YAML ({err})") from err
+    except OSError as err:
+        raise MapFileError(f"{path}: cannot read the map YAML ({err.strerror or type(err).__name__})") from err
+    except UnicodeDecodeError as err:
+        raise MapFileError(f"{path}: cannot read the map YAML (not UTF-8 text at byte {err.start})") from err
     arrays: dict[str, NDArray[np.int64]] = {}
     rest = []
     for line in text.splitlines():
