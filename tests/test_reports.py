@@ -112,13 +112,23 @@ def test_progress_only_on_a_terminal() -> None:
     bar(5, 10)
     bar.close()
     assert buf.getvalue() == ""  # not a terminal
-    buf = io.StringIO()
-    bar = Progress("scans", buf, enabled=True)
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    buf = Terminal()
+    bar = Progress("scans", buf)
     bar(5, 10)
     bar(10, 10)
     bar.close()
-    assert "100%  10/10 scans" in buf.getvalue()
+    assert "scans  [####################################]  10/10" in buf.getvalue()
     assert buf.getvalue().endswith("\n")
+    buf = Terminal()
+    bar = Progress("scans", buf)
+    bar(7, None)  # no total known: the count alone
+    bar.close()
+    assert buf.getvalue().rstrip().endswith("7\x1b[?25h")
 
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
