@@ -540,7 +540,10 @@ def merge(
 
 
 @main.command()
-@click.argument("scenario", type=click.Choice(["box-removed", "box-placed", "walking", "doors", "drive"]))
+@click.argument(
+    "scenario",
+    type=click.Choice(["box-removed", "box-placed", "walking", "doors", "drive", "rooms", "rooms-b", "rooms-c"]),
+)
 @click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Log to write.")
 @click.option(
     "--format",
@@ -583,6 +586,82 @@ def simulate(
         time_offset=time_offset,
     )
     click.echo(f"wrote {output} ({truth['scans']} scans, {truth['duration']:.1f} s) and {truth['truth_file']}")
+
+
+def _point(ctx: click.Context, param: click.Parameter, value: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not X,Y in metres (e.g. 1.0,-2.5)") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise click.BadParameter(f"{value!r} is not finite")
+    return x, y
+
+
+def _datetime(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+    import datetime as dt
+
+    if value is None:
+        return None
+    try:
+        return dt.datetime.fromisoformat(value)
+    except ValueError:
+        raise click.BadParameter(f"{value!r} is not an ISO date and time (e.g. 2027-01-11T08:30)") from None
+
+
+@main.command()
+@click.argument("map_yaml", type=click.Path(path_type=str))
+@click.option("--start", required=True, callback=_point, metavar="X,Y", help="Start in the map frame (m).")
+@click.option("--goal", required=True, callback=_point, metavar="X,Y", help="Goal in the map frame (m).")
+@click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder.")
+@click.option(
+    "--criterion",
+    type=click.Choice(["time", "probability"]),
+    default="time",
+    show_default=True,
+    help="Least expected time, or greatest probability that every door passed is open.",
+)
+@click.option("--speed", type=click.FloatRange(min=0.0, min_open=True), default=0.5, show_default=True, help="m/s.")
+@click.option(
+    "--slowdown",
+    type=click.FloatRange(min=0.0),
+    default=1.0,
+    show_default=True,
+    help="Travel time in a dynamic area times 1 + SLOWDOWN x P(blocked).",
+)
+@click.option("--clearance", type=click.FloatRange(min=0.0), default=0.0, show_default=True, help="Robot radius (m).")
+@click.option("--allow-unknown", is_flag=True, help="Plan through unknown cells.")
+@click.option("--at", callback=_datetime, default=None, metavar="TIME", help="Departure, ISO date and time.")
+@click.option(
+    "--observe",
+    multiple=True,
+    metavar="AREA=open|closed@TIME",
+    help="A door seen open or closed; TIME: seconds from departure, HH:MM[:SS] or ISO (repeatable).",
+)
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
+def plan(
+    map_yaml: str,
+    start: tuple[float, float],
+    goal: tuple[float, float],
+    output: str,
+    criterion: str,
+    speed: float,
+    slowdown: float,
+    clearance: float,
+    allow_unknown: bool,
+    at: Any,
+    observe: tuple[str, ...],
+    overwrite: bool,
+) -> None:
+    """A path from START to GOAL through MAP_YAML weighing its doors: plan.json, plan.md, plan.png, plan.mcap."""
+    from dynmap_cli.plan import PlanRequest, plan_route
+
+    request = PlanRequest(start, goal, criterion, speed, allow_unknown, slowdown, clearance, at, observe)
+    result = plan_route(map_yaml, output, request, overwrite=overwrite)
+    click.echo(
+        f"expected {result['expected_time_s']} s, P(all open) {result['p_all_open']:.3f}, "
+        f"{len(result['crossings'])} gate(s); {output}/plan.json"
+    )
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -83,7 +83,7 @@ def make_scenario(
     beams: int | None = None,
     seed: int = 0,
 ) -> Scenario:
-    """One of ``box-removed``, ``box-placed``, ``walking``, ``doors``, ``drive``.
+    """One of ``box-removed``, ``box-placed``, ``walking``, ``doors``, ``drive``, ``rooms``, ``rooms-b``, ``rooms-c``.
 
     Raises:
         ValueError: unknown name.
@@ -204,7 +204,76 @@ def make_scenario(
             "corrected by map -> odom",
             **kw,
         )
+    if name in {"rooms", "rooms-b", "rooms-c"}:
+        return _rooms(name, duration, seed, kw)
     raise ValueError(f"unknown scenario {name!r}")
+
+
+#: the doors of thesis Figure 4.6: name, ends, P(closed), mean time until change (s)
+ROOMS_DOORS = (
+    ("door_ab", (1.0, 3.5), (2.0, 3.5), 0.4, 120.0),
+    ("door_bc", (4.0, 6.0), (4.0, 7.0), 0.3, 60.0),
+    ("door_ac", (6.0, 3.5), (7.0, 3.5), 0.7, 30.0),
+)
+
+
+def _dwell_toggles(p_closed: float, interval: float, end: float, rng: np.random.Generator) -> tuple[float, ...]:
+    """Toggles of a door that starts closed, stays closed 2·p·τ and open 2·(1-p)·τ on average (±20 %).
+
+    The mean time between changes is then τ and the fraction of time closed p.
+    """
+    times: list[float] = []
+    t, closed = 0.0, True
+    while True:
+        t += 2.0 * interval * (p_closed if closed else 1.0 - p_closed) * float(rng.uniform(0.8, 1.2))
+        if t >= end:
+            return tuple(times)
+        times.append(round(t, 3))
+        closed = not closed
+
+
+def _rooms(name: str, duration: float | None, seed: int, kw: dict[str, Any]) -> Scenario:
+    """Thesis Figure 4.6: three rooms and the doors A-B, B-C, A-C of :data:`ROOMS_DOORS`.
+
+    Room A is the south part (8 x 3.5 m), B the north-west and C the north-east (4 x 4.5 m each).
+
+    A robot standing in one room sees that room and its two doors only: ``rooms`` stands in A,
+    ``rooms-b`` in B, ``rooms-c`` in C, all with the same door schedule for one seed; ``dynmap
+    merge`` adds the sessions into one map of the three rooms and doors.
+    """
+    rng = np.random.default_rng(seed)
+    d = duration or 2400.0
+    # a quarter of a 0.1 m cell off the round coordinates, as in the drive scenario
+    o = 0.025
+
+    def sh(p: Point) -> Point:
+        return (round(p[0] + o, 9), round(p[1] + o, 9))
+
+    inner = [
+        ((0.0, 3.5), (1.0, 3.5)),
+        ((2.0, 3.5), (6.0, 3.5)),
+        ((7.0, 3.5), (8.0, 3.5)),
+        ((4.0, 3.5), (4.0, 6.0)),
+        ((4.0, 7.0), (4.0, 8.0)),
+    ]
+    walls = [face for a, b in room(0.0, 0.0, 8.0, 8.0) + inner for face in thick_wall(sh(a), sh(b), 0.12)]
+    doors = [Door(n, sh(a), sh(b), _dwell_toggles(p, tau, d, rng)) for n, a, b, p, tau in ROOMS_DOORS]
+    kw.setdefault("scan_rate", 2.0)
+    kw.setdefault("beams", 360)
+    room_name = {"rooms": "A", "rooms-b": "B", "rooms-c": "C"}[name]
+    pose = {"A": (4.0, 1.5, math.pi / 2), "B": (2.0, 5.75, 0.0), "C": (6.0, 5.75, math.pi)}[room_name]
+    return Scenario(
+        name,
+        World(walls=walls, doors=doors),
+        d,
+        fov=math.radians(359.0),
+        pose=pose,
+        odom_rate=kw["scan_rate"],
+        tf_rate=kw["scan_rate"],
+        notes="thesis Figure 4.6: three rooms, doors A-B (P closed 0.4, 120 s between changes), B-C (0.3, 60 s) "
+        "and A-C (0.7, 30 s); the robot stands in room " + room_name,
+        **kw,
+    )
 
 
 def ground_truth(sc: Scenario) -> dict[str, Any]:

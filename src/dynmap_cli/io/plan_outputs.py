@@ -1,0 +1,179 @@
+"""Writers of ``dynmap plan``: ``plan.md``, ``plan.png`` and the path as ``nav_msgs/Path`` in MCAP.
+
+They render the plan's result and compute nothing of the plan.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib
+import numpy as np
+from numpy.typing import NDArray
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from dynmap_cli.io.images import encode_colour
+
+matplotlib.use("Agg")
+from matplotlib import pyplot as plt
+
+if TYPE_CHECKING:
+    from dynmap_cli.core.plan import Plan
+    from dynmap_cli.io.mapfile import LoadedMap
+
+PATH_TOPIC = "/plan"
+PATH_TYPE = "nav_msgs/msg/Path"
+
+
+def _s(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1f}"
+
+
+def write_plan_md(path: Path, result: dict[str, Any]) -> None:
+    """A short human-readable account of the plan (``result`` is the content of ``plan.json``)."""
+    lines = [
+        "# Plan",
+        "",
+        f"Map `{result['map']}`, from ({result['start'][0]:g}, {result['start'][1]:g}) to "
+        f"({result['goal'][0]:g}, {result['goal'][1]:g}) in the `map` frame, {result['speed_m_s']:g} m/s, "
+        f"criterion **{result['criterion']}**"
+        + (f", departure {result['departure']}" if result["departure"] else "")
+        + ".",
+        "",
+        f"Expected time **{_s(result['expected_time_s'])} s** (travel {_s(result['travel_time_s'])} s), "
+        f"P(every gate open) **{result['p_all_open']:.3f}**, {result['length_m']:.2f} m.",
+        "",
+        "## Routes by criterion",
+        "",
+        "| criterion | expected time (s) | travel (s) | P(all open) | length (m) | gates |",
+        "|---|---|---|---|---|---|",
+    ]
+    for crit, r in result["routes"].items():
+        gates = ", ".join(str(g) for g in r["gates"]) or "none"
+        lines.append(
+            f"| {crit} | {_s(r['expected_time_s'])} | {_s(r['travel_time_s'])} | {r['p_all_open']:.3f} | "
+            f"{r['length_m']:.2f} | {gates} |"
+        )
+    lines += ["", "## Gates crossed", ""]
+    if result["crossings"]:
+        lines += [
+            "| gate | arrival (s) | P(blocked) | wait if blocked (s) | expected delay (s) | decision |",
+            "|---|---|---|---|---|---|",
+        ]
+        for c in result["crossings"]:
+            d = c["detour"]
+            if d is None:
+                decision = f"{c['decision']}: no other way"
+            else:
+                decision = f"{c['decision']}: the detour takes {_s(d['expected_time_s'])} s ({_s(d['extra_s'])} s more)"
+            if c["wait_before_try_s"] > 0:
+                decision += f"; wait {c['wait_before_try_s']:.1f} s before trying"
+            lines.append(
+                f"| {c['gate']} | {c['arrival_s']:.1f} | {c['p_blocked_at_arrival']:.3f} | "
+                f"{_s(c['expected_wait_if_blocked_s'])} | {_s(c['expected_delay_s'])} | {decision} |"
+            )
+    else:
+        lines.append("None: the path crosses no dynamic area.")
+    lines += [
+        "",
+        "## Gates of the map",
+        "",
+        "| gate | class | cells | P(blocked) | λe (1/s) | λx (1/s) | E[1/λx] (s) | 1/E[λx] (s) | observation |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for g in result["gates"]:
+        obs = "-" if g["observation"] is None else f"{g['observation']['state']} at {g['observation']['t_s']:g} s"
+        le = "-" if g["lambda_e"] is None else f"{g['lambda_e']:.4f}"
+        lx = "-" if g["lambda_x"] is None else f"{g['lambda_x']:.4f}"
+        lines.append(
+            f"| {g['id']} | {g['class']} | {g['cells']} | {g['p_blocked_long_run']:.3f} | {le} | {lx} | "
+            f"{_s(g['expected_wait_s'])} | {_s(g['wait_1_over_mean_rate_s'])} | {obs} |"
+        )
+    lines += ["", "Times are seconds after departure. `docs/plan.md` explains the model.", ""]
+    path.write_text("\n".join(lines), encoding="utf-8")
+
+
+def write_plan_png(
+    path: Path,
+    m: LoadedMap,
+    data: NDArray[np.int8],
+    plans: dict[str, Plan],
+    criterion: str,
+    result: dict[str, Any],
+) -> None:
+    """The map (its colours) with the chosen path (blue), the other criterion's (dashed), and the gates."""
+    geo = m.geometry
+    remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
+    rgb = encode_colour(data, m.dynamic if m.output is None else m.output["dynamic"], m.dynamic_time_max, remove)
+    extent = (geo.x0, geo.x1, geo.y0, geo.y1)
+    aspect = geo.height / max(geo.width, 1)
+    fig, ax = plt.subplots(figsize=(7.0, max(3.0, min(12.0, 7.0 * aspect))), dpi=110)
+    ax.imshow(rgb, origin="lower", extent=extent, interpolation="nearest")
+    res = geo.resolution
+
+    def xy(cells: list[tuple[int, int]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        a = np.asarray(cells, dtype=np.float64)
+        return geo.x0 + (a[:, 1] + 0.5) * res, geo.y0 + (a[:, 0] + 0.5) * res
+
+    for crit, p in plans.items():
+        if crit != criterion and p.cells != plans[criterion].cells:
+            x, y = xy(p.cells)
+            ax.plot(x, y, "--", color="orange", lw=1.5, label=f"{crit} criterion")
+    x, y = xy(plans[criterion].cells)
+    ax.plot(x, y, "-", color="tab:blue", lw=2.0, label=f"plan ({criterion})")
+    ax.plot(*result["start"], "o", color="tab:green", ms=8, label="start")
+    ax.plot(*result["goal"], "*", color="tab:green", ms=12, label="goal")
+    crossed = {c["gate"]: c for c in result["crossings"]}
+    for g in result["gates"]:
+        if g["cells"] < 3 and g["id"] not in crossed:
+            continue
+        cx, cy = g["centroid"]
+        text = f"{g['id']}: P {g['p_blocked_long_run']:.2f}"
+        if g["expected_wait_s"] is not None:
+            text += f", {g['expected_wait_s']:.0f} s"
+        ax.annotate(
+            text,
+            (cx, cy),
+            xytext=(4, 4),
+            textcoords="offset points",
+            fontsize=7,
+            color="black" if g["id"] in crossed else "dimgray",
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "alpha": 0.7, "lw": 0},
+        )
+    title = f"expected {result['expected_time_s']:.1f} s, P(all open) {result['p_all_open']:.2f}"
+    if result["expected_time_s"] is None or not math.isfinite(result["expected_time_s"]):
+        title = f"P(all open) {result['p_all_open']:.2f}"
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_path_mcap(path: Path, poses: list[dict[str, float]], stamp_ns: int) -> None:
+    """The path as one ``nav_msgs/msg/Path`` message on ``/plan`` (frame ``map``) in a ros2-profile MCAP."""
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    t = store.types
+    stamp = t["builtin_interfaces/msg/Time"](sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+    header = t["std_msgs/msg/Header"](stamp=stamp, frame_id="map")
+    msgs = []
+    for p in poses:
+        yaw = p["yaw"]
+        pose = t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](x=p["x"], y=p["y"], z=0.0),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+        )
+        msgs.append(t["geometry_msgs/msg/PoseStamped"](header=header, pose=pose))
+    msg = t[PATH_TYPE](header=header, poses=msgs)
+    folder = path.parent / (path.name + ".d")
+    with Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection(PATH_TOPIC, PATH_TYPE, typestore=store)
+        writer.write(conn, stamp_ns, store.serialize_cdr(msg, PATH_TYPE))
+    (folder / f"{folder.name}.mcap").rename(path)
+    shutil.rmtree(folder)

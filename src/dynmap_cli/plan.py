@@ -1,0 +1,297 @@
+"""``dynmap plan``: a path through a dynamic map that weighs doors by their probability and change rate.
+
+The graph and the search are in :mod:`dynmap_cli.core.plan`; this module reads the
+map, turns its dynamic areas into gates, checks start and goal, and writes
+``plan.json``, ``plan.md``, ``plan.png`` and ``plan.mcap`` (``nav_msgs/Path``).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from dynmap_cli import __version__
+from dynmap_cli.core.areas import find_areas
+from dynmap_cli.core.plan import (
+    FREE_THRESH,
+    OCCUPIED_THRESH,
+    Gate,
+    Graph,
+    Plan,
+    build_graph,
+    detours,
+    gate_from_area,
+    search,
+    with_observation,
+)
+from dynmap_cli.errors import DynmapError
+from dynmap_cli.io.mapfile import LoadedMap, load_map
+from dynmap_cli.io.outdir import atomic_folder
+from dynmap_cli.io.plan_outputs import write_path_mcap, write_plan_md, write_plan_png
+
+CRITERIA = ("time", "probability")
+_OBSERVE = re.compile(r"^\s*(\d+)\s*=\s*(open|closed)\s*@\s*(.+?)\s*$", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What ``dynmap plan`` was asked."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    criterion: str = "time"
+    speed: float = 0.5
+    allow_unknown: bool = False
+    slowdown: float = 1.0
+    clearance: float = 0.0
+    at: dt.datetime | None = None
+    observe: tuple[str, ...] = ()
+
+
+def parse_time(text: str, at: dt.datetime | None) -> float:
+    """A time of ``--observe`` as seconds on the plan's clock (0 = departure).
+
+    A number is seconds from departure (``-20``: 20 s before leaving); ``HH:MM[:SS]`` is that
+    time on the day of ``--at``; an ISO date and time is itself.  The last two need ``--at``.
+
+    Raises:
+        DynmapError: not a time, or a clock time without ``--at``.
+    """
+    try:
+        return float(text)
+    except ValueError:
+        pass
+    if at is None:
+        raise DynmapError(f"--observe time {text!r} is a clock time; give --at (the departure) or seconds from it")
+    try:
+        if re.fullmatch(r"\d{1,2}:\d{2}(:\d{2}(\.\d+)?)?", text):
+            when = dt.datetime.combine(at.date(), dt.time.fromisoformat(text), tzinfo=at.tzinfo)
+        else:
+            when = dt.datetime.fromisoformat(text)
+    except ValueError as err:
+        raise DynmapError(f"--observe time {text!r} is not a number, HH:MM[:SS] or an ISO date and time") from err
+    if (when.tzinfo is None) != (at.tzinfo is None):
+        raise DynmapError(f"--observe time {text!r} and --at must both have a time zone or both not")
+    return (when - at).total_seconds()
+
+
+def parse_observation(text: str, at: dt.datetime | None) -> tuple[int, bool, float]:
+    """``AREA=open|closed@TIME`` as (area id, closed, plan time s).
+
+    Raises:
+        DynmapError: not in that form.
+    """
+    m = _OBSERVE.match(text)
+    if not m:
+        raise DynmapError(f"--observe {text!r} is not AREA=open|closed@TIME (e.g. 3=closed@-10 or 3=open@08:29:40)")
+    return int(m.group(1)), m.group(2).lower() == "closed", parse_time(m.group(3), at)
+
+
+def map_gates(m: LoadedMap) -> tuple[list[Gate], np.ndarray[Any, np.dtype[np.int32]], list[Any]]:
+    """The gates of a map (one per dynamic area), the area label image and the areas."""
+    layers = m.layers()
+    remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
+    areas, labels = find_areas(layers, m.geometry, m.made_by, remove)
+    gates = []
+    markov = m.made_by == "markov" and "t_occ" in layers
+    if markov and areas:
+        idx = np.arange(1, len(areas) + 1)
+        sums = [
+            ndimage.sum_labels(layers[key].astype(np.float64), labels, idx)
+            for key in ("n_entry", "t_free", "n_exit", "t_occ")
+        ]
+    for k, a in enumerate(areas):
+        if markov:
+            ne, tf, nx, to = (float(v[k]) / a.cells for v in sums)
+            gates.append(gate_from_area(a, (ne, tf, nx, to)))
+        else:
+            gates.append(gate_from_area(a))
+    return gates, labels, areas
+
+
+def _cell(
+    m: LoadedMap, name: str, xy: tuple[float, float], graph: Graph, data: np.ndarray[Any, Any]
+) -> tuple[int, int]:
+    geo = m.geometry
+    ix, iy = geo.world_to_cell(xy[0], xy[1])
+    c, r = int(ix), int(iy)
+    where = f"{name} ({xy[0]:g}, {xy[1]:g})"
+    if not (0 <= c < geo.width and 0 <= r < geo.height):
+        raise DynmapError(
+            f"{m.path}: {where} is outside the map (x {geo.x0:.2f}..{geo.x1:.2f}, y {geo.y0:.2f}..{geo.y1:.2f} m)"
+        )
+    if not graph.passable[r, c]:
+        v = int(data[r, c])
+        if v < 0 or FREE_THRESH * 100 <= v <= OCCUPIED_THRESH * 100:
+            raise DynmapError(f"{m.path}: {where} is in unknown space (use --allow-unknown to plan through it)")
+        raise DynmapError(f"{m.path}: {where} is in an obstacle")
+    return r, c
+
+
+def _poses(m: LoadedMap, cells: list[tuple[int, int]]) -> list[dict[str, float]]:
+    geo = m.geometry
+    out = []
+    for i, (r, c) in enumerate(cells):
+        x, y = geo.cell_center(c, r)
+        j = min(i + 1, len(cells) - 1)
+        k = max(j - 1, 0)
+        yaw = math.atan2(cells[j][0] - cells[k][0], cells[j][1] - cells[k][1]) if len(cells) > 1 else 0.0
+        out.append({"x": round(float(x), 4), "y": round(float(y), 4), "yaw": round(yaw, 4)})
+    return out
+
+
+def _finite(v: float) -> float | None:
+    return round(v, 4) if math.isfinite(v) else None
+
+
+def _route(m: LoadedMap, plan: Plan) -> dict[str, Any]:
+    return {
+        "expected_time_s": _finite(plan.expected_time),
+        "travel_time_s": _finite(plan.travel_time),
+        "p_all_open": round(plan.p_all_open, 6),
+        "length_m": round(_length(plan) * m.geometry.resolution, 3),
+        "gates": [c.gate for c in plan.crossings],
+    }
+
+
+def _length(plan: Plan) -> float:
+    a = np.asarray(plan.cells, dtype=np.float64)
+    return float(np.hypot(*np.diff(a, axis=0).T).sum()) if len(a) > 1 else 0.0
+
+
+def plan_route(
+    map_yaml: str | Path, out: str | Path, request: PlanRequest, *, overwrite: bool = False
+) -> dict[str, Any]:
+    """Plan, write the outputs into the folder ``out``, return the content of ``plan.json``.
+
+    Raises:
+        DynmapError: unreadable map, bad option values, start or goal outside the map, in an
+            obstacle or unknown space, or no path between them.
+    """
+    if request.criterion not in CRITERIA:
+        raise DynmapError(f"unknown criterion {request.criterion!r} (time or probability)")
+    if not request.speed > 0:
+        raise DynmapError(f"--speed must be positive, not {request.speed}")
+    m = load_map(map_yaml)
+    if abs(m.origin_yaw) > 1e-9:
+        raise DynmapError(f"{m.path}: a rotated map origin (yaw {m.origin_yaw}) is not supported by plan")
+    gates, labels, areas = map_gates(m)
+    by_id = {g.id: g for g in gates}
+    for text in request.observe:
+        area, closed, t = parse_observation(text, request.at)
+        if area not in by_id:
+            raise DynmapError(f"--observe {text!r}: the map has no dynamic area {area} (dynmap areas lists them)")
+        by_id[area] = with_observation(by_id[area], closed, t)
+    gates = [by_id[g.id] for g in gates]
+    clock0 = 0.0
+    if request.at is not None:
+        midnight = request.at.replace(hour=0, minute=0, second=0, microsecond=0)
+        clock0 = (request.at - midnight).total_seconds()
+    data = m.output["data"].astype(np.int8) if m.output is not None else m.data
+    res = m.geometry.resolution
+    graph = build_graph(
+        data,
+        labels,
+        gates,
+        resolution=res,
+        speed=request.speed,
+        allow_unknown=request.allow_unknown,
+        slowdown=request.slowdown,
+        clearance_cells=math.ceil(request.clearance / res - 1e-9),
+        clock0=clock0,
+    )
+    start = _cell(m, "start", request.start, graph, data)
+    goal = _cell(m, "goal", request.goal, graph, data)
+    plans: dict[str, Plan] = {}
+    for crit in CRITERIA:
+        p = search(graph, start, goal, criterion=crit)
+        if p is None:
+            raise DynmapError(
+                f"{m.path}: no path from start {request.start} to goal {request.goal}"
+                + ("" if request.allow_unknown else " through known free space (--allow-unknown may find one)")
+            )
+        plans[crit] = p
+    plan = plans[request.criterion]
+    other = detours(graph, plan, start, goal)
+    crossings = []
+    for cr in plan.crossings:
+        d = other[cr.gate]
+        detour = None
+        if d is not None:
+            detour = {
+                "expected_time_s": _finite(d.expected_time),
+                "extra_s": _finite(d.expected_time - plan.expected_time),
+                "gates": [c.gate for c in d.crossings],
+            }
+        decision = "wait" if d is None or d.expected_time >= plan.expected_time else "detour"
+        crossings.append(
+            {
+                "gate": cr.gate,
+                "arrival_s": round(cr.arrival, 3),
+                "wait_before_try_s": round(cr.try_at - cr.arrival, 3),
+                "p_blocked_at_arrival": round(cr.p_blocked, 6),
+                "expected_wait_if_blocked_s": _finite(by_id[cr.gate].rates_at(clock0 + cr.try_at).expected_wait),
+                "expected_delay_s": _finite(cr.delay),
+                "decision": decision,
+                "detour": detour,
+            }
+        )
+    gate_rows = []
+    for g, a in zip(gates, areas, strict=True):
+        r = g.rates
+        gate_rows.append(
+            {
+                "id": g.id,
+                "class": g.kind,
+                "cells": g.cells,
+                "centroid": list(a.centroid),
+                "p_blocked_long_run": round(r.occupancy, 6),
+                "lambda_e": _finite(r.lambda_e),
+                "lambda_x": _finite(r.lambda_x),
+                "lambda_interval": [[_finite(v) for v in iv] for iv in g.rates_interval] if g.rates_interval else None,
+                "expected_wait_s": _finite(r.expected_wait),
+                "wait_1_over_mean_rate_s": _finite(r.plugin_wait),
+                "slowdown_factor": round(1.0 + request.slowdown * r.occupancy, 4),
+                "observation": None
+                if g.observation is None
+                else {"state": "closed" if g.observation.closed else "open", "t_s": g.observation.t},
+            }
+        )
+    result: dict[str, Any] = {
+        "dynmap_version": __version__,
+        "map": str(m.path),
+        "frame_id": "map",
+        "criterion": request.criterion,
+        "speed_m_s": request.speed,
+        "slowdown": request.slowdown,
+        "clearance_m": request.clearance,
+        "allow_unknown": request.allow_unknown,
+        "departure": request.at.isoformat() if request.at is not None else None,
+        "rates": "whole day",
+        "start": list(request.start),
+        "goal": list(request.goal),
+        "expected_time_s": _finite(plan.expected_time),
+        "travel_time_s": _finite(plan.travel_time),
+        "p_all_open": round(plan.p_all_open, 6),
+        "length_m": round(_length(plan) * res, 3),
+        "crossings": crossings,
+        "routes": {k: _route(m, v) for k, v in plans.items()},
+        "gates": gate_rows,
+        "path": _poses(m, plan.cells),
+    }
+    stamp_ns = int(request.at.timestamp() * 1e9) if request.at is not None else 0
+    out = Path(out)
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        (tmp / "plan.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+        write_plan_md(tmp / "plan.md", result)
+        write_plan_png(tmp / "plan.png", m, data, plans, request.criterion, result)
+        write_path_mcap(tmp / "plan.mcap", result["path"], stamp_ns)
+    return result
