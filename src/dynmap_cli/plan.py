@@ -114,7 +114,23 @@ def map_gates(m: LoadedMap) -> tuple[list[Gate], np.ndarray[Any, np.dtype[np.int
             gates.append(gate_from_area(a, (ne, tf, nx, to)))
         else:
             gates.append(gate_from_area(a))
-    return gates, labels, areas
+    return gates, fill_holes(labels), areas
+
+
+def fill_holes(labels: np.ndarray[Any, np.dtype[np.int32]]) -> np.ndarray[Any, np.dtype[np.int32]]:
+    """The area labels with the holes of each area filled (cells of no area inside it join it).
+
+    A path through an area with holes would leave and re-enter it and pay its gate
+    again; one crossing of an area is one payment.
+    """
+    out = labels.copy()
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None:
+            continue
+        inside = ndimage.binary_fill_holes(labels[sl] == k)
+        block = out[sl]
+        block[inside & (block == 0)] = k
+    return out
 
 
 def _cell(

@@ -26,6 +26,9 @@ if TYPE_CHECKING:
     from dynmap_cli.io.mapfile import LoadedMap
 
 PATH_TOPIC = "/plan"
+#: gates labelled in plan.png besides those on a route: the largest, with at least this many cells
+MAX_LABELS = 8
+MIN_LABEL_CELLS = 3
 PATH_TYPE = "nav_msgs/msg/Path"
 
 
@@ -122,14 +125,16 @@ def write_plan_png(
     for crit, p in plans.items():
         if crit != criterion and p.cells != plans[criterion].cells:
             x, y = xy(p.cells)
-            ax.plot(x, y, "--", color="orange", lw=1.5, label=f"{crit} criterion")
+            ax.plot(x, y, "--", color="orange", lw=1.5, label=f"{crit} criterion", zorder=4)
     x, y = xy(plans[criterion].cells)
-    ax.plot(x, y, "-", color="tab:blue", lw=2.0, label=f"plan ({criterion})")
-    ax.plot(*result["start"], "o", color="tab:green", ms=8, label="start")
-    ax.plot(*result["goal"], "*", color="tab:green", ms=12, label="goal")
+    ax.plot(x, y, "-", color="tab:blue", lw=2.0, label=f"plan ({criterion})", zorder=5)
+    ax.plot(*result["start"], "o", color="tab:green", ms=8, label="start", zorder=6)
+    ax.plot(*result["goal"], "*", color="tab:green", ms=12, label="goal", zorder=6)
     crossed = {c["gate"]: c for c in result["crossings"]}
+    on_routes = {gid for r in result["routes"].values() for gid in r["gates"]}
+    largest = {g["id"] for g in sorted(result["gates"], key=lambda g: -g["cells"])[:MAX_LABELS]}
     for g in result["gates"]:
-        if g["cells"] < 3 and g["id"] not in crossed:
+        if g["id"] not in on_routes and (g["id"] not in largest or g["cells"] < MIN_LABEL_CELLS):
             continue
         cx, cy = g["centroid"]
         text = f"{g['id']}: P {g['p_blocked_long_run']:.2f}"
