@@ -172,7 +172,7 @@ def test_outputs(base: dict[str, Any], rooms: Path, tmp_path: Path) -> None:
     assert schema is not None
     assert channel.topic == "/plan"
     assert schema.name == "nav_msgs/msg/Path"
-    msg = store.deserialize_cdr(message.data, "nav_msgs/msg/Path")
+    msg: Any = store.deserialize_cdr(message.data, "nav_msgs/msg/Path")
     assert msg.header.frame_id == "map"
     assert len(msg.poses) == len(plan["path"])
     first, last = msg.poses[0].pose.position, msg.poses[-1].pose.position
