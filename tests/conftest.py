@@ -67,3 +67,23 @@ def sessions(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     process([out["a"], out["b"]], root / "AB", build_config())
     out["AB"] = root / "AB" / "map.yaml"
     return out
+
+
+@pytest.fixture(scope="session")
+def rooms_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Thesis Figure 4.6 as a learned map: ``dynmap simulate rooms``, ``rooms-b`` and ``rooms-c`` (a
+    robot standing in room A, B or C for 40 min, one door schedule), each processed with the default
+    options and merged; returns the merged ``map.yaml``."""
+    from dynmap_cli.config import build_config
+    from dynmap_cli.merge import merge_maps
+    from dynmap_cli.process import process
+    from dynmap_cli.sim import simulate_to
+
+    root = tmp_path_factory.mktemp("rooms")
+    maps = []
+    for name in ("rooms", "rooms-b", "rooms-c"):
+        simulate_to(name, root / f"{name}.mcap")
+        process([root / f"{name}.mcap"], root / name, build_config())
+        maps.append(root / name / "map.yaml")
+    merge_maps(maps, root / "merged")
+    return root / "merged" / "map.yaml"

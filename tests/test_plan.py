@@ -1,8 +1,7 @@
 """``dynmap plan``: the thesis example of §4.3.1 (Figure 4.6) with learned rates, outputs and errors.
 
-The fixture: ``dynmap simulate rooms``, ``rooms-b`` and ``rooms-c`` (one robot standing in
-each of the rooms A, B, C for 40 min, the same door schedule), each processed with the
-default options, merged into one map.  The plan starts in room A at (4.0, 1.5) and goes to
+The map is the ``rooms_map`` fixture (``tests/conftest.py``): three rooms A, B, C whose doors
+were learned from simulated logs.  The plan starts in room A at (4.0, 1.5) and goes to
 (6.0, 5.5) in room C at 0.5 m/s with 0.2 m clearance: 5.24 m and 10.6 s of travel (with the
 slow-down in the door) through the door A-C, 9.22 m and 18.5 s through A-B and B-C.
 """
@@ -31,20 +30,8 @@ COMMON = ("--speed", "0.5", "--clearance", "0.2")
 
 
 @pytest.fixture(scope="module")
-def rooms(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from dynmap_cli.config import build_config
-    from dynmap_cli.merge import merge_maps
-    from dynmap_cli.process import process
-    from dynmap_cli.sim import simulate_to
-
-    root = tmp_path_factory.mktemp("rooms")
-    maps = []
-    for name in ("rooms", "rooms-b", "rooms-c"):
-        simulate_to(name, root / f"{name}.mcap")
-        process([root / f"{name}.mcap"], root / name, build_config())
-        maps.append(root / name / "map.yaml")
-    merge_maps(maps, root / "merged")
-    return root / "merged" / "map.yaml"
+def rooms(rooms_map: Path) -> Path:
+    return rooms_map
 
 
 def _plan(map_yaml: Path, out: Path, *args: str) -> dict[str, Any]:

@@ -407,6 +407,7 @@ def batch(
 @click.option("--trend", is_flag=True, help="Write dynamic_trend into map.yaml.")
 @click.option("--time", "with_time", is_flag=True, help="Write dynamic_time into map.yaml.")
 @click.option("--dynamic-time-max", type=click.IntRange(min=1), default=None, help="Colour reference in ms.")
+@click.option("--nav2-filters", is_flag=True, help="Also nav2 speed and keepout masks and their parameters.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 def export(
     map_yaml: str,
@@ -416,6 +417,7 @@ def export(
     trend: bool,
     with_time: bool,
     dynamic_time_max: int | None,
+    nav2_filters: bool,
     overwrite: bool,
 ) -> None:
     """Re-export MAP_YAML: grey for map_server / nav2, or the colour map with other settings."""
@@ -430,6 +432,7 @@ def export(
         time=with_time,
         dynamic_time_max=dynamic_time_max,
         overwrite=overwrite,
+        nav2_filters=nav2_filters,
     )
     for f in files:
         click.echo(str(f))

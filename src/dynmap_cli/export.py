@@ -7,8 +7,10 @@ from typing import Any
 
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.io.nav2_filters import write_nav2_filters
 from dynmap_cli.io.outdir import atomic_folder
 from dynmap_cli.io.outputs import GREY_MODES, dynamic_arrays, write_colour_map, write_grey_map
+from dynmap_cli.plan import map_gates
 
 
 def export_map(
@@ -22,11 +24,13 @@ def export_map(
     dynamic_time_max: int | None = None,
     remove_time: int | None = None,
     overwrite: bool = False,
+    nav2_filters: bool = False,
 ) -> list[Path]:
     """Write the map again into the folder ``out``; returns the files written.
 
     The layers come from ``map.stats.npz`` when it is beside the YAML (lossless),
-    else from the YAML and its image.
+    else from the YAML and its image.  ``nav2_filters`` adds the nav2 speed and keepout
+    masks and their parameters (:mod:`dynmap_cli.io.nav2_filters`).
 
     Raises:
         DynmapError: unreadable map, unknown mode, a layer asked for that the map does not have.
@@ -55,4 +59,7 @@ def export_map(
             names = write_colour_map(
                 tmp, loaded.geometry, data, arrays, dynamic_time_max=dtm, remove_time=remove, extra=extra
             )
+        if nav2_filters:
+            gates, labels, _areas = map_gates(loaded)
+            names += write_nav2_filters(tmp, out, loaded.geometry, labels, gates)
     return [out / n for n in names]
