@@ -61,5 +61,5 @@ def export_map(
             )
         if nav2_filters:
             gates, labels, _areas = map_gates(loaded)
-            names += write_nav2_filters(tmp, out, loaded.geometry, labels, gates)
+            names += write_nav2_filters(tmp, out, loaded.geometry, data, labels, gates)
     return [out / n for n in names]

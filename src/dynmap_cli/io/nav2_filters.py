@@ -8,7 +8,8 @@ them the way nav2's map_server (``map_io``) loads them:
 - ``keepout_mask.pgm`` + ``keepout_mask.yaml``, ``mode: trinary``: black (occupied, 100)
   in keepout areas, white (free, 0) elsewhere;
 - ``nav2_filters.yaml``: two filter mask servers, two ``costmap_filter_info_server``
-  nodes and the ``KeepoutFilter`` / ``SpeedFilter`` plugins of the costmaps.
+  nodes and the ``KeepoutFilter`` / ``SpeedFilter`` plugins of the costmaps;
+- ``nav2_filters.png``: a preview of both masks over the map.
 """
 
 from __future__ import annotations
@@ -24,10 +25,19 @@ from dynmap_cli import __version__
 from dynmap_cli.core.costmap_filters import KEEPOUT_OCCUPANCY, SPEED_MARGIN_M, filter_masks
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.plan import Gate
-from dynmap_cli.io.images import write_pnm
+from dynmap_cli.io.images import grey_of, write_png, write_pnm
 from dynmap_cli.io.outputs import FREE_THRESH, OCCUPIED_THRESH
 
-FILES = ("speed_mask.yaml", "speed_mask.pgm", "keepout_mask.yaml", "keepout_mask.pgm", "nav2_filters.yaml")
+FILES = (
+    "speed_mask.yaml",
+    "speed_mask.pgm",
+    "keepout_mask.yaml",
+    "keepout_mask.pgm",
+    "nav2_filters.yaml",
+    "nav2_filters.png",
+)
+SPEED_RGB = (255, 140, 0)
+KEEPOUT_RGB = (150, 0, 200)
 
 
 def _mask_yaml(path: Path, geo: GridGeometry, image: str, mode: str) -> None:
@@ -102,11 +112,31 @@ def nav2_params(folder: Path) -> dict[str, Any]:
     }
 
 
+def preview(data: NDArray[np.int8], speed: NDArray[np.uint8], keepout: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """The map in grey with the speed limit in orange (stronger = slower) and keepout cells in purple."""
+    grey = np.clip(grey_of(data), 0, 255).astype(np.float64)
+    grey[data < 0] = 200.0
+    rgb = np.repeat(grey[..., None], 3, axis=2)
+    a = (speed.astype(np.float64) / 50.0)[..., None] * 0.5 + (speed > 0)[..., None] * 0.3
+    rgb = rgb * (1 - a) + np.asarray(SPEED_RGB, np.float64) * a
+    rgb[keepout] = KEEPOUT_RGB
+    return np.asarray(np.clip(np.rint(rgb), 0, 255), dtype=np.uint8)
+
+
 def write_nav2_filters(
-    folder: Path, final: Path, geo: GridGeometry, labels: NDArray[np.int32], gates: list[Gate]
+    folder: Path,
+    final: Path,
+    geo: GridGeometry,
+    data: NDArray[np.int8],
+    labels: NDArray[np.int32],
+    gates: list[Gate],
 ) -> list[str]:
-    """Write the masks and ``nav2_filters.yaml`` into ``folder`` (to be renamed ``final``); returns the names."""
+    """Write the masks, ``nav2_filters.yaml`` and a preview into ``folder`` (renamed ``final``); returns the names.
+
+    ``data``: occupancy 0..100, -1 unknown (for the preview), shape (H, W), row 0 = lowest y.
+    """
     speed, keepout = filter_masks(labels, gates, geo.resolution)
+    write_png(folder / "nav2_filters.png", preview(data, speed, keepout))
     write_pnm(folder / "speed_mask.pgm", speed)
     _mask_yaml(folder / "speed_mask.yaml", geo, "speed_mask.pgm", "raw")
     write_pnm(folder / "keepout_mask.pgm", np.where(keepout, 0, 254).astype(np.uint8))
