@@ -280,3 +280,12 @@ def _plan_at(y: Path, out: Path, start: str, goal: str) -> dict[str, Any]:
     assert result.exit_code == 0, result.output
     data: dict[str, Any] = json.loads((out / "plan.json").read_text())
     return data
+
+
+def test_clearance_keeps_start_off_the_wall(tmp_path: Path) -> None:
+    y = _tiny_map(tmp_path / "m")
+    args = ["plan", str(y), "--start", "1.3,0.5", "--goal", "0.5,0.5", "-o", str(tmp_path / "o")]
+    assert CliRunner().invoke(main, args).exit_code == 0
+    result = CliRunner().invoke(main, [*args, "--clearance", "0.2", "--overwrite"])
+    assert result.exit_code == 2
+    assert "start (1.3, 0.5) is in an obstacle (within --clearance 0.2 m of one)" in result.output

@@ -134,8 +134,16 @@ def fill_holes(labels: np.ndarray[Any, np.dtype[np.int32]]) -> np.ndarray[Any, n
 
 
 def _cell(
-    m: LoadedMap, name: str, xy: tuple[float, float], graph: Graph, data: np.ndarray[Any, Any]
+    m: LoadedMap,
+    name: str,
+    xy: tuple[float, float],
+    graph: Graph,
+    data: np.ndarray[Any, Any],
+    *,
+    allow_unknown: bool,
+    clearance: float,
 ) -> tuple[int, int]:
+    """The cell (row, col) of ``xy``; the error names ``name`` and why it cannot be used."""
     geo = m.geometry
     ix, iy = geo.world_to_cell(xy[0], xy[1])
     c, r = int(ix), int(iy)
@@ -146,9 +154,11 @@ def _cell(
         )
     if not graph.passable[r, c]:
         v = int(data[r, c])
-        if v < 0 or FREE_THRESH * 100 <= v <= OCCUPIED_THRESH * 100:
-            raise DynmapError(f"{m.path}: {where} is in unknown space (use --allow-unknown to plan through it)")
-        raise DynmapError(f"{m.path}: {where} is in an obstacle")
+        if v > OCCUPIED_THRESH * 100:
+            raise DynmapError(f"{m.path}: {where} is in an obstacle")
+        if v >= 0 and (v < FREE_THRESH * 100 or allow_unknown):
+            raise DynmapError(f"{m.path}: {where} is in an obstacle (within --clearance {clearance:g} m of one)")
+        raise DynmapError(f"{m.path}: {where} is in unknown space (use --allow-unknown to plan through it)")
     return r, c
 
 
@@ -224,17 +234,19 @@ def plan_route(
         clearance_cells=math.ceil(request.clearance / res - 1e-9),
         clock0=clock0,
     )
-    start = _cell(m, "start", request.start, graph, data)
-    goal = _cell(m, "goal", request.goal, graph, data)
+    unknown, clearance = request.allow_unknown, request.clearance
+    start = _cell(m, "start", request.start, graph, data, allow_unknown=unknown, clearance=clearance)
+    goal = _cell(m, "goal", request.goal, graph, data, allow_unknown=unknown, clearance=clearance)
     plans: dict[str, Plan] = {}
-    for crit in CRITERIA:
+    for crit in (request.criterion, *(c for c in CRITERIA if c != request.criterion)):
         p = search(graph, start, goal, criterion=crit)
-        if p is None:
+        if p is None and crit == request.criterion:
             raise DynmapError(
                 f"{m.path}: no path from start {request.start} to goal {request.goal}"
                 + ("" if request.allow_unknown else " through known free space (--allow-unknown may find one)")
             )
-        plans[crit] = p
+        if p is not None:
+            plans[crit] = p
     plan = plans[request.criterion]
     other = detours(graph, plan, start, goal)
     crossings = []
@@ -299,7 +311,7 @@ def plan_route(
         "p_all_open": round(plan.p_all_open, 6),
         "length_m": round(_length(plan) * res, 3),
         "crossings": crossings,
-        "routes": {k: _route(m, v) for k, v in plans.items()},
+        "routes": {k: _route(m, plans[k]) if k in plans else None for k in CRITERIA},
         "gates": gate_rows,
         "path": _poses(m, plan.cells),
     }

@@ -24,7 +24,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -403,6 +403,3 @@ def detours(graph: Graph, plan: Plan, start: tuple[int, int], goal: tuple[int, i
         if cr.gate not in out:
             out[cr.gate] = search(graph, start, goal, criterion="time", closed_gates=frozenset({cr.gate}))
     return out
-
-
-CostFn = Callable[[Graph, Sequence[tuple[int, int]]], Plan]

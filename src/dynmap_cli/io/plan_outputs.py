@@ -56,6 +56,9 @@ def write_plan_md(path: Path, result: dict[str, Any]) -> None:
         "|---|---|---|---|---|---|",
     ]
     for crit, r in result["routes"].items():
+        if r is None:
+            lines.append(f"| {crit} | no path | - | - | - | - |")
+            continue
         gates = ", ".join(str(g) for g in r["gates"]) or "none"
         lines.append(
             f"| {crit} | {_s(r['expected_time_s'])} | {_s(r['travel_time_s'])} | {r['p_all_open']:.3f} | "
@@ -131,7 +134,7 @@ def write_plan_png(
     ax.plot(*result["start"], "o", color="tab:green", ms=8, label="start", zorder=6)
     ax.plot(*result["goal"], "*", color="tab:green", ms=12, label="goal", zorder=6)
     crossed = {c["gate"]: c for c in result["crossings"]}
-    on_routes = {gid for r in result["routes"].values() for gid in r["gates"]}
+    on_routes = {gid for r in result["routes"].values() if r is not None for gid in r["gates"]}
     largest = {g["id"] for g in sorted(result["gates"], key=lambda g: -g["cells"])[:MAX_LABELS]}
     for g in result["gates"]:
         if g["id"] not in on_routes and (g["id"] not in largest or g["cells"] < MIN_LABEL_CELLS):
