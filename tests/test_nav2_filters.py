@@ -12,8 +12,8 @@ from click.testing import CliRunner
 
 from dynmap_cli.cli import main
 from dynmap_cli.core.costmap_filters import KEEPOUT_OCCUPANCY, SPEED_MARGIN_M, filter_masks, speed_percent
+from dynmap_cli.gates import map_gates
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.plan import map_gates
 from dynmap_cli.sim.scenarios import ROOMS_DOORS
 from tests.test_export import nav2_load, ros1_load
 

@@ -6,11 +6,11 @@ from pathlib import Path
 from typing import Any
 
 from dynmap_cli.errors import DynmapError
+from dynmap_cli.gates import map_gates
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.io.nav2_filters import write_nav2_filters
 from dynmap_cli.io.outdir import atomic_folder
 from dynmap_cli.io.outputs import GREY_MODES, dynamic_arrays, write_colour_map, write_grey_map
-from dynmap_cli.plan import map_gates
 
 
 def export_map(

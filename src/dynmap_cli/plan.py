@@ -16,23 +16,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from dynmap_cli import __version__
-from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.plan import (
     FREE_THRESH,
     OCCUPIED_THRESH,
-    Gate,
     Graph,
     Plan,
     build_graph,
     detours,
-    gate_from_area,
     search,
     with_observation,
 )
 from dynmap_cli.errors import DynmapError
+from dynmap_cli.gates import map_gates
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.outdir import atomic_folder
 from dynmap_cli.io.plan_outputs import write_path_mcap, write_plan_md, write_plan_png
@@ -93,44 +90,6 @@ def parse_observation(text: str, at: dt.datetime | None) -> tuple[int, bool, flo
     if not m:
         raise DynmapError(f"--observe {text!r} is not AREA=open|closed@TIME (e.g. 3=closed@-10 or 3=open@08:29:40)")
     return int(m.group(1)), m.group(2).lower() == "closed", parse_time(m.group(3), at)
-
-
-def map_gates(m: LoadedMap) -> tuple[list[Gate], np.ndarray[Any, np.dtype[np.int32]], list[Any]]:
-    """The gates of a map (one per dynamic area), the area label image and the areas."""
-    layers = m.layers()
-    remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
-    areas, labels = find_areas(layers, m.geometry, m.made_by, remove)
-    gates = []
-    markov = m.made_by == "markov" and "t_occ" in layers
-    if markov and areas:
-        idx = np.arange(1, len(areas) + 1)
-        sums = [
-            ndimage.sum_labels(layers[key].astype(np.float64), labels, idx)
-            for key in ("n_entry", "t_free", "n_exit", "t_occ")
-        ]
-    for k, a in enumerate(areas):
-        if markov:
-            ne, tf, nx, to = (float(v[k]) / a.cells for v in sums)
-            gates.append(gate_from_area(a, (ne, tf, nx, to)))
-        else:
-            gates.append(gate_from_area(a))
-    return gates, fill_holes(labels), areas
-
-
-def fill_holes(labels: np.ndarray[Any, np.dtype[np.int32]]) -> np.ndarray[Any, np.dtype[np.int32]]:
-    """The area labels with the holes of each area filled (cells of no area inside it join it).
-
-    A path through an area with holes would leave and re-enter it and pay its gate
-    again; one crossing of an area is one payment.
-    """
-    out = labels.copy()
-    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
-        if sl is None:
-            continue
-        inside = ndimage.binary_fill_holes(labels[sl] == k)
-        block = out[sl]
-        block[inside & (block == 0)] = k
-    return out
 
 
 def _cell(
