@@ -13,6 +13,7 @@ from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.images import encode_colour, write_png, write_pnm
 from dynmap_cli.io.mapfile import write_map_yaml
+from dynmap_cli.io.picture import write_map_png
 
 GREY_MODES = ("trinary", "raw", "scale", "thesis")
 OCCUPIED_THRESH = 0.65
@@ -62,10 +63,12 @@ def write_colour_map(
     remove_time: int,
     extra: dict[str, Any],
 ) -> list[str]:
-    """``map.yaml``, ``map.ppm`` (thesis colours, corrected) and ``map.png``; returns the file names."""
+    """``map.yaml``, ``map.ppm`` (thesis colours, corrected) and ``map.png`` (io/picture.py); returns the names."""
     rgb = encode_colour(data, arrays["dynamic"], dynamic_time_max, remove_time)
     write_pnm(folder / "map.ppm", rgb)
-    write_png(folder / "map.png", rgb)
+    write_map_png(
+        folder / "map.png", geo, data, arrays["dynamic"], dynamic_time_max=dynamic_time_max, remove_time=remove_time
+    )
     meta = base_meta(geo, "map.ppm")
     meta.update({"dynamic_time_max": int(dynamic_time_max), "dynamic_map": True, "dynmap_encoding": "colour"})
     meta.update(extra)

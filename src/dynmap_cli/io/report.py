@@ -19,14 +19,27 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import yaml
+from matplotlib.cm import ScalarMappable
 from matplotlib.colors import LogNorm
+from matplotlib.font_manager import FontProperties
 from numpy.typing import NDArray
 
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.io.images import encode_colour
+from dynmap_cli.io.labels import LABEL_MAX, anchors, covered_cells, place_labels
+from dynmap_cli.io.picture import (
+    change_cmap,
+    dynamic_mask,
+    legend_handles,
+    picture_rgb,
+    tick_label,
+    time_norm,
+    time_ticks,
+)
 
 MAX_AREA_PLOTS = 12
+LABEL_FONT = 8
+LABELS_FILE = "map_areas.json"
 FIGURES = ("map_areas", "change_rate", "coverage", "time_hist", "area_events")
 
 
@@ -65,6 +78,88 @@ def _save(fig: Any, path: Path) -> None:
     plt.close(fig)
 
 
+def draw_map_areas(
+    path: Path,
+    geo: GridGeometry,
+    data: NDArray[np.int8],
+    dyn: NDArray[np.uint32],
+    areas: list[Area],
+    labels: NDArray[np.int32],
+    size: tuple[float, float],
+    dynamic_time_max: int,
+    remove_time: int,
+) -> dict[str, Any]:
+    """``map_areas.png``: map.png's colours, the ``LABEL_MAX`` largest areas numbered (io/labels.py).
+
+    Writes the placed label boxes beside it (``map_areas.json``) and returns them.
+    """
+    mask = dynamic_mask(data, dyn, remove_time)
+    norm = time_norm(dyn[mask].astype(np.float64) / 1000.0, dynamic_time_max)
+    fig, ax = plt.subplots(figsize=size)
+    ax.imshow(picture_rgb(data, dyn, norm, remove_time), origin="lower", extent=_extent(geo), interpolation="nearest")
+    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), ax=ax, shrink=0.7, pad=0.02)
+    ticks = time_ticks(norm)
+    bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
+    bar.minorticks_off()
+    bar.set_label("time until change (s)\nlight: often, dark: seldom")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    numbered = areas[:LABEL_MAX]
+    if len(areas) > len(numbered):
+        title = f"{len(areas)} dynamic areas: the {len(numbered)} largest numbered, the others listed in the table"
+    else:
+        title = f"{len(areas)} dynamic area{'s' if len(areas) != 1 else ''}, numbered as in the table"
+    ax.set_title(title, fontsize=10)
+    fig.canvas.draw()
+    below = 42.0 * fig.dpi / 100.0 / ax.get_window_extent().height  # under the x label
+    ax.legend(
+        handles=legend_handles(), loc="upper left", bbox_to_anchor=(0.0, -below), ncol=4, fontsize=8, frameon=False
+    )
+    to_px = ax.transData
+    px_per_m = abs(to_px.transform((1.0, 0.0))[0] - to_px.transform((0.0, 0.0))[0])
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    font = FontProperties(size=LABEL_FONT)
+    pad_px = 0.3 * LABEL_FONT * fig.dpi / 72.0
+    sizes: dict[int, tuple[float, float]] = {}
+    for a in numbered:
+        w, h, _d = renderer.get_text_width_height_descent(str(a.id), font, ismath=False)
+        sizes[a.id] = ((w + 2 * pad_px + 2) / px_per_m, (h + 2 * pad_px + 2) / px_per_m)
+    points = anchors(labels, geo, [a.id for a in numbered])
+    radius = {a.id: 0.5 * math.hypot(a.bbox[2] - a.bbox[0], a.bbox[3] - a.bbox[1]) for a in numbered}
+    xl, yl = ax.get_xlim(), ax.get_ylim()
+    placed = place_labels(geo, mask, points, sizes, radius, (xl[0], yl[0], xl[1], yl[1]))
+    for lab in placed:
+        cx, cy = (lab.box[0] + lab.box[2]) / 2, (lab.box[1] + lab.box[3]) / 2
+        ax.annotate(
+            str(lab.id),
+            lab.anchor,
+            xytext=(cx, cy),
+            textcoords="data",
+            color="black",
+            fontsize=LABEL_FONT,
+            ha="center",
+            va="center",
+            bbox={"boxstyle": "square,pad=0.3", "fc": "white", "ec": "black", "lw": 0.6},
+            arrowprops={"arrowstyle": "-", "color": "black", "lw": 0.7, "shrinkA": 0, "shrinkB": 1}
+            if lab.leader
+            else None,
+        )
+    ax.set_xlim(xl)
+    ax.set_ylim(yl)
+    _save(fig, path)
+    sidecar = {
+        "figure": path.name,
+        "label_max": LABEL_MAX,
+        "areas": len(areas),
+        "labels": [lab.as_dict() for lab in placed],
+        "unlabelled": [a.id for a in areas if a.id not in {lab.id for lab in placed}],
+        "dynamic_cells": int(mask.sum()),
+        "dynamic_cells_under_labels": covered_cells(mask, geo, [lab.box for lab in placed]),
+    }
+    (path.parent / LABELS_FILE).write_text(json.dumps(sidecar, indent=1) + "\n", encoding="utf-8")
+    return sidecar
+
+
 def make_figures(
     folder: Path,
     geo: GridGeometry,
@@ -87,25 +182,9 @@ def make_figures(
     size = (size[0], min(max(size[1], 3.0), 12.0))
     stats = estimator == "markov" and "t_occ" in layers
 
-    # 1. the colour map with the areas numbered
-    fig, ax = plt.subplots(figsize=size)
-    rgb = encode_colour(data, dyn, dynamic_time_max, remove_time)
-    ax.imshow(rgb, origin="lower", extent=_extent(geo), interpolation="nearest")
-    for a in areas[:50]:
-        ax.annotate(
-            str(a.id),
-            a.centroid,
-            color="black",
-            fontsize=8,
-            ha="center",
-            va="center",
-            bbox={"boxstyle": "round,pad=0.15", "fc": "yellow", "alpha": 0.8, "lw": 0},
-        )
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title("Dynamic map: red = dynamic (light red changes often), numbers = areas")
+    # 1. the map with the largest areas numbered
     out["map_areas"] = folder / "map_areas.png"
-    _save(fig, out["map_areas"])
+    draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time)
 
     # 2. change rate, log scale
     fig, ax = plt.subplots(figsize=size)
@@ -385,4 +464,4 @@ def write_reports(
     (folder / "report.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     (folder / "report.md").write_text(report_markdown(report, rel), encoding="utf-8")
     (folder / "report.html").write_text(report_html(report, figs), encoding="utf-8")
-    return ["report.json", "report.md", "report.html", *rel.values()]
+    return ["report.json", "report.md", "report.html", *rel.values(), f"figures/{LABELS_FILE}"]

@@ -1,0 +1,212 @@
+"""``map.png``: the map as a person reads it, with metre axes, a legend and a colour bar.
+
+``map.ppm`` keeps the thesis' colour encoding bit for bit (formats.md); ``map.png``
+is drawn from the same layers for people:
+
+- occupancy in grey (black = occupied, white = free) and unknown in light blue,
+  the colours of ``map.ppm``;
+- dynamic cells coloured by their time until change on a logarithmic scale,
+  on ``YlOrRd`` from matplotlib (a ColorBrewer sequential map whose lightness
+  falls monotonically, so it stays ordered in greyscale): light orange changes
+  often, dark red seldom, as the thesis' light and dark red;
+- each cell an integer number of pixels (at least 2 on maps under 1000 cells
+  wide), never resampled, so walls stay as the grid has them.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Colormap, ListedColormap, LogNorm
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+from numpy.typing import NDArray
+from PIL import Image
+
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.io.images import UNKNOWN_RGB, grey_of
+
+CMAP_NAME = "YlOrRd"
+CMAP_RANGE = (0.3, 1.0)  # the palest yellows would vanish on free (white) cells
+TARGET_PX = 900
+MAX_SCALE = 8
+MIN_TIME_S = 0.1
+DPI = 100
+MAX_PNG_BYTES = 2_000_000
+MARGINS = (70, 200, 50, 34)  # left, right, bottom, top, in pixels around the cells
+
+
+def change_cmap() -> Colormap:
+    """The colour map of time until change: light orange (often) to dark red (seldom)."""
+    base = matplotlib.colormaps[CMAP_NAME]
+    return ListedColormap(base(np.linspace(*CMAP_RANGE, 256)), name="dynmap_change")
+
+
+def luminance(rgb: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Relative luminance (Rec. 709 / sRGB) of colours with components in 0..1; shape (..., 3) -> (...)."""
+    c = np.asarray(rgb, dtype=np.float64)[..., :3]
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return np.asarray(lin @ np.array([0.2126, 0.7152, 0.0722]), dtype=np.float64)
+
+
+def dynamic_mask(data: NDArray[np.int8], dynamic: NDArray[np.uint32], remove_time: int) -> NDArray[np.bool_]:
+    """The cells that ``map.ppm`` draws red: dynamic, not removed, known."""
+    return np.asarray((dynamic > 0) & (dynamic <= remove_time) & (data >= 0))
+
+
+def _nice_below(v: float) -> float:
+    e = math.floor(math.log10(v))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10.0**e <= v * (1 + 1e-9):
+            return m * 10.0**e
+    return 10.0**e
+
+
+def _nice_above(v: float) -> float:
+    e = math.floor(math.log10(v))
+    for m in (1.0, 2.0, 5.0, 10.0):
+        if m * 10.0**e >= v * (1 - 1e-9):
+            return m * 10.0**e
+    return 10.0 ** (e + 1)
+
+
+def time_norm(seconds: NDArray[np.float64], dynamic_time_max: int) -> LogNorm:
+    """A log scale from the shortest to the longest time until change, widened to 1-2-5 steps.
+
+    Times beyond ``dynamic_time_max`` are drawn as the longest (as ``map.ppm`` clips them).
+    """
+    top = max(dynamic_time_max / 1000.0, MIN_TIME_S * 10)
+    vals = np.clip(seconds[np.isfinite(seconds)], MIN_TIME_S, top)
+    if vals.size == 0:
+        return LogNorm(vmin=1.0, vmax=top)
+    lo = _nice_below(float(vals.min()))
+    hi = min(_nice_above(float(vals.max())), top)
+    if hi <= lo * 2:
+        lo, hi = (lo / 2.0, hi * 2.0) if lo / 2.0 >= MIN_TIME_S else (lo, lo * 4.0)
+    return LogNorm(vmin=lo, vmax=hi)
+
+
+def time_ticks(norm: LogNorm) -> list[float]:
+    """1-2-5 ticks within the scale; 1-5 or decades only when that gives more than seven."""
+    assert norm.vmin is not None
+    assert norm.vmax is not None
+    lo, hi = float(norm.vmin), float(norm.vmax)
+    decades = range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
+    for steps in ((1, 2, 5), (1, 5), (1,)):
+        ticks = [m * 10.0**e for e in decades for m in steps]
+        inside = [t for t in ticks if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9)]
+        if len(inside) <= 7:
+            break
+    return inside
+
+
+def tick_label(v: float) -> str:
+    """Seconds as a short label: 0.5, 2, 60, 600."""
+    return f"{v:g}"
+
+
+def picture_rgb(
+    data: NDArray[np.int8], dynamic: NDArray[np.uint32], norm: LogNorm, remove_time: int
+) -> NDArray[np.uint8]:
+    """Colours of ``map.png`` per cell; (H, W, 3) uint8, row 0 = lowest y."""
+    rgb = np.empty((*data.shape, 3), dtype=np.uint8)
+    rgb[...] = np.clip(grey_of(data), 0, 255)[..., None].astype(np.uint8)
+    rgb[data < 0] = UNKNOWN_RGB
+    dyn = dynamic_mask(data, dynamic, remove_time)
+    if dyn.any():
+        secs = np.clip(dynamic[dyn].astype(np.float64) / 1000.0, norm.vmin, norm.vmax)
+        colours = change_cmap()(np.asarray(norm(secs), dtype=np.float64))[:, :3]
+        rgb[dyn] = np.floor(colours * 255.0 + 0.5).astype(np.uint8)
+    return rgb
+
+
+def cell_scale(geo: GridGeometry) -> int:
+    """Pixels per cell: at least 2 below 1000 cells wide, about ``TARGET_PX`` for the longer side."""
+    if geo.width >= 1000:
+        return 1
+    return int(max(2, min(MAX_SCALE, TARGET_PX // max(geo.width, geo.height, 1))))
+
+
+def legend_handles() -> list[Patch]:
+    """Legend entries of the map colours."""
+    return [
+        Patch(facecolor="black", edgecolor="black", label="occupied"),
+        Patch(facecolor="white", edgecolor="0.4", label="free"),
+        Patch(facecolor="#{:02x}{:02x}{:02x}".format(*UNKNOWN_RGB), edgecolor="0.4", label="unknown"),
+        Patch(facecolor=change_cmap()(0.5), edgecolor="0.4", label="changes (colour bar)"),
+    ]
+
+
+def render_map_png(
+    geo: GridGeometry, data: NDArray[np.int8], dynamic: NDArray[np.uint32], *, dynamic_time_max: int, remove_time: int
+) -> bytes:
+    """``map.png`` as bytes (see the module docstring)."""
+    dyn = dynamic_mask(data, dynamic, remove_time)
+    norm = time_norm(dynamic[dyn].astype(np.float64) / 1000.0, dynamic_time_max)
+    rgb = picture_rgb(data, dynamic, norm, remove_time)
+    s = cell_scale(geo)
+    cells = np.repeat(np.repeat(rgb, s, axis=0), s, axis=1)
+    h_px, w_px = cells.shape[:2]
+    left, right, bottom, top = MARGINS
+    fig_w = w_px + left + right
+    fig_h = max(h_px + bottom + top, 400)
+    fig = Figure(figsize=(fig_w / DPI, fig_h / DPI), dpi=DPI, facecolor="white")
+    map_bottom = fig_h - top - h_px
+    fig.figimage(cells, xo=left, yo=map_bottom, origin="lower", zorder=0)
+    ax = fig.add_axes((left / fig_w, map_bottom / fig_h, w_px / fig_w, h_px / fig_h))
+    ax.patch.set_alpha(0.0)
+    ax.set_xlim(geo.x0, geo.x1)
+    ax.set_ylim(geo.y0, geo.y1)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(
+        f"{geo.width} x {geo.height} cells of {geo.resolution:g} m; {int(dyn.sum())} dynamic cells", fontsize=10
+    )
+    side = (left + w_px + 14) / fig_w
+    fig.legend(
+        handles=legend_handles(),
+        loc="upper left",
+        bbox_to_anchor=(side, (fig_h - top) / fig_h),
+        frameon=False,
+        fontsize=9,
+        handlelength=1.2,
+    )
+    bar_top = fig_h - top - 120
+    bar_h = min(360, bar_top - bottom)
+    cax = fig.add_axes((side + 4 / fig_w, (bar_top - bar_h) / fig_h, 18 / fig_w, bar_h / fig_h))
+    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), cax=cax)
+    ticks = time_ticks(norm)
+    bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
+    bar.minorticks_off()
+    bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
+    buf.seek(0)
+    with Image.open(buf) as img:
+        flat = img.convert("RGB")
+    out = io.BytesIO()
+    flat.save(out, format="PNG", compress_level=9)
+    if out.tell() > MAX_PNG_BYTES:  # a large noisy map: 256 colours keep it small
+        out = io.BytesIO()
+        flat.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(out, format="PNG", compress_level=9)
+    return out.getvalue()
+
+
+def write_map_png(
+    path: Path,
+    geo: GridGeometry,
+    data: NDArray[np.int8],
+    dynamic: NDArray[np.uint32],
+    *,
+    dynamic_time_max: int,
+    remove_time: int,
+) -> None:
+    """Write ``map.png`` (see :func:`render_map_png`)."""
+    path.write_bytes(render_map_png(geo, data, dynamic, dynamic_time_max=dynamic_time_max, remove_time=remove_time))
