@@ -12,12 +12,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from numpy.typing import NDArray
 from PIL import Image
 
 from dynmap_cli.cli import main
+from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import classify
+from dynmap_cli.io.labels import LABEL_MAX
+from dynmap_cli.process import process
 from dynmap_cli.progress import Progress
 from dynmap_cli.reports import map_areas
+from tests.conftest import shared_path
+from tests.io.pictures import bar_luminance, check_labels, colour_bar_runs
 
 
 def run(*args: str) -> tuple[int, str, str]:
@@ -171,3 +177,46 @@ def test_report_html_in_a_real_browser(processed: dict[str, Path], tmp_path: Pat
     assert pixels.shape[0] >= 2000
     reds = np.count_nonzero((pixels[..., 0] > 200) & (pixels[..., 1] < 80) & (pixels[..., 2] < 80))
     assert reds > 50  # the dynamic doors and the event marks were drawn
+
+
+def _screenshot(page: Path, tmp_path: Path) -> NDArray[np.uint8]:
+    assert CHROMIUM is not None
+    shot = tmp_path / "shot.png"
+    subprocess.run(
+        [
+            CHROMIUM,
+            *FLAGS,
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--virtual-time-budget=10000",
+            "--window-size=1280,3000",
+            f"--screenshot={shot}",
+            page.as_uri(),
+        ],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
+    with Image.open(shot) as img:
+        return np.asarray(img.convert("RGB"))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    CHROMIUM is None, reason="chromium is not installed ('make test' installs Debian's chromium where apt reaches it)"
+)
+@pytest.mark.parametrize("log", ["walking", "leg_tracker"])
+def test_report_html_labels_and_colour_bar_in_a_browser(log: str, processed: dict[str, Path], tmp_path: Path) -> None:
+    if log == "walking":
+        folder = processed["walking"]
+    else:
+        bag = shared_path("real", "bags", "leg_tracker", "demos__demo_stationary_simple_environment.bag")
+        folder = tmp_path / "leg"
+        process([bag], folder, build_config(fixed_frame="laser"))
+    side = check_labels(folder)  # no label box overlaps another; labels cover < 10% of the dynamic cells
+    assert side["areas"] > LABEL_MAX  # both have more areas than get a number
+    pixels = _screenshot(folder / "report.html", tmp_path)
+    runs = colour_bar_runs(pixels)
+    assert runs, "no colour bar of time until change on the page"
+    lum = bar_luminance(pixels, runs[0])
+    assert lum[-1] - lum[0] > 0.3  # dark (seldom) at the top, light (often) at the bottom
+    assert np.all(np.diff(lum) >= -0.02)

@@ -193,9 +193,11 @@ def render_map_png(
         flat = img.convert("RGB")
     out = io.BytesIO()
     flat.save(out, format="PNG", compress_level=9)
-    if out.tell() > MAX_PNG_BYTES:  # a large noisy map: 256 colours keep it small
+    for colours in (256, 64, 16):  # a large noisy map: fewer colours until it is small
+        if out.tell() <= MAX_PNG_BYTES:
+            break
         out = io.BytesIO()
-        flat.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(out, format="PNG", compress_level=9)
+        flat.quantize(colors=colours, method=Image.Quantize.MEDIANCUT).save(out, format="PNG", compress_level=9)
     return out.getvalue()
 
 

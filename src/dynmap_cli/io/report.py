@@ -388,7 +388,7 @@ def report_html(r: dict[str, Any], figures: dict[str, Path]) -> str:
     """A self-contained ``report.html`` (figures embedded as PNG data URIs)."""
     m, s = r["map"], r["scans"]
     titles = {
-        "map_areas": "Map with numbered dynamic areas",
+        "map_areas": f"Map with the {min(len(r.get('areas', [])), LABEL_MAX)} largest dynamic areas numbered",
         "change_rate": "Change rate",
         "coverage": "Observation coverage",
         "time_hist": "Time until change",
@@ -404,6 +404,11 @@ def report_html(r: dict[str, Any], figures: dict[str, Path]) -> str:
     skipped = "".join(f"<li>{n} {html.escape(why)}</li>" for why, n in s["skipped"].items())
     areas = r.get("areas", [])
     table = _md_to_html_table(areas_table(areas[:50])) if areas else "<p>No dynamic area.</p>"
+    if len(areas) > 50:
+        table += (
+            f"<details><summary>{len(areas) - 50} smaller areas</summary>"
+            f"{_md_to_html_table(areas_table(areas[50:]))}</details>"
+        )
     esc = html.escape
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>dynmap report: {esc(", ".join(r["inputs"]))}</title>

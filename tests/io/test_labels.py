@@ -1,0 +1,56 @@
+"""Area labels of ``figures/map_areas.png`` (io/labels.py) and their sidecar ``map_areas.json``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.io.labels import LABEL_MAX, box_cells, covered_cells, overlaps, place_labels
+from tests.io.pictures import check_labels
+
+
+def test_labels_of_the_walking_sample(processed: dict[str, Path]) -> None:
+    side = check_labels(processed["walking"])
+    assert side["areas"] > LABEL_MAX  # 64 small areas along the walked line
+    assert len(side["unlabelled"]) >= side["areas"] - LABEL_MAX
+
+
+def test_labels_of_the_doors(processed: dict[str, Path]) -> None:
+    side = check_labels(processed["doors"])
+    assert len(side["labels"]) == 2
+    assert side["dynamic_cells_under_labels"] == 0
+
+
+def test_place_labels_keeps_boxes_apart_and_off_the_cells() -> None:
+    geo = GridGeometry(0.1, 0.0, 0.0, 100, 100)
+    mask = np.zeros(geo.shape, bool)
+    mask[40:60, 10:90] = True  # a wide band: every label has to go beside it
+    points = {i: (1.5 + i * 0.35, 5.0) for i in range(1, 21)}
+    sizes = dict.fromkeys(points, (0.3, 0.25))
+    placed = place_labels(geo, mask, points, sizes, dict.fromkeys(points, 0.2), (0.0, 0.0, 10.0, 10.0))
+    assert len(placed) == 20
+    for i, a in enumerate(placed):
+        assert a.leader
+        assert a.box[0] >= 0.0
+        assert a.box[2] <= 10.0
+        assert a.box[1] >= 0.0
+        assert a.box[3] <= 10.0
+        for b in placed[i + 1 :]:
+            assert not overlaps(a.box, b.box)
+    assert covered_cells(mask, geo, [lab.box for lab in placed]) == 0
+
+
+def test_a_label_with_no_room_is_left_out() -> None:
+    geo = GridGeometry(0.1, 0.0, 0.0, 10, 10)
+    mask = np.ones(geo.shape, bool)
+    points = {1: (0.5, 0.5), 2: (0.5, 0.5)}
+    placed = place_labels(geo, mask, points, {1: (0.9, 0.9), 2: (0.9, 0.9)}, {1: 0.1, 2: 0.1}, (0.0, 0.0, 1.0, 1.0))
+    assert [lab.id for lab in placed] == [1]
+
+
+def test_box_cells_clip_to_the_grid() -> None:
+    geo = GridGeometry(0.5, -1.0, -1.0, 4, 4)
+    assert box_cells(geo, (-5.0, -5.0, 5.0, 5.0)) == (0, 4, 0, 4)
+    assert box_cells(geo, (-0.9, -0.1, -0.6, 0.4)) == (1, 3, 0, 1)

@@ -1,0 +1,121 @@
+"""``map.png`` (io/picture.py): cells upscaled, legend, colour bar, size; ``map.ppm`` untouched."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.io.images import encode_colour
+from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.io.picture import (
+    MARGINS,
+    MAX_PNG_BYTES,
+    cell_scale,
+    change_cmap,
+    dynamic_mask,
+    luminance,
+    picture_rgb,
+    render_map_png,
+    time_norm,
+    time_ticks,
+)
+from tests.io.pictures import bar_luminance, colour_bar_runs
+
+REMOVE = 86_400_000
+
+
+def test_change_colours_are_ordered_in_greyscale() -> None:
+    colours = change_cmap()(np.linspace(0.0, 1.0, 256))[:, :3]
+    lum = luminance(colours)
+    assert np.all(np.diff(lum) <= 0)  # often (light) -> seldom (dark)
+    assert lum[0] - lum[-1] > 0.5
+    grey = np.asarray(Image.fromarray((colours[None] * 255).round().astype(np.uint8)).convert("L"))[0]
+    assert np.all(np.diff(grey.astype(int)) <= 0)  # what a greyscale print shows
+    assert int(grey[0]) - int(grey[-1]) > 100
+    assert luminance(np.array([1.0, 1.0, 1.0])) - lum[0] > 0.2  # the lightest still shows on free (white) cells
+
+
+@pytest.mark.parametrize(("width", "height"), [(8, 8), (256, 192), (999, 200), (999, 999), (120, 3000)])
+def test_a_cell_is_at_least_two_pixels_below_1000_cells(width: int, height: int) -> None:
+    assert cell_scale(GridGeometry(0.05, 0.0, 0.0, width, height)) >= 2
+
+
+def test_time_scale_spans_the_dynamic_cells() -> None:
+    norm = time_norm(np.array([6.2, 19.9, 3.1]), 600_000)
+    assert norm.vmin is not None
+    assert norm.vmax is not None
+    assert norm.vmin <= 3.1
+    assert norm.vmax >= 19.9
+    assert norm.vmax <= 600.0
+    ticks = time_ticks(norm)
+    assert 2 <= len(ticks) <= 7
+    assert ticks == sorted(ticks)
+    wide = time_norm(np.array([0.01, 1e6]), 600_000)
+    assert wide.vmin == pytest.approx(0.1)
+    assert wide.vmax == pytest.approx(600.0)
+    assert len(time_ticks(wide)) <= 7
+
+
+def test_map_png_shows_every_cell_at_its_scale(processed: dict[str, Path]) -> None:
+    out = processed["doors"]
+    m = load_map(out / "map.yaml")
+    assert m.output is not None
+    data, dyn, geo = m.output["data"], m.output["dynamic"], m.geometry
+    with Image.open(out / "map.png") as img:
+        px = np.asarray(img.convert("RGB"))
+    s = cell_scale(geo)
+    assert s >= 2
+    left, right, _bottom, top = MARGINS
+    assert px.shape[1] == geo.width * s + left + right
+    cells = px[top : top + geo.height * s, left : left + geo.width * s][::-1]  # row 0 = lowest y
+    norm = time_norm(dyn[dynamic_mask(data, dyn, REMOVE)].astype(np.float64) / 1000.0, 600_000)
+    want = np.repeat(np.repeat(picture_rgb(data, dyn, norm, REMOVE), s, axis=0), s, axis=1)
+    inner = (slice(3, -3), slice(3, -3))  # the axes' frame is drawn over the outermost pixels
+    np.testing.assert_array_equal(cells[inner], want[inner])
+    # the two doors in two distinguishable shades (the fast one lighter)
+    door = dynamic_mask(data, dyn, REMOVE)
+    ys, xs = np.nonzero(door)
+    west, east = xs < geo.width // 2, xs >= geo.width // 2
+    lum = luminance(picture_rgb(data, dyn, norm, REMOVE)[ys, xs].astype(np.float64) / 255.0)
+    assert np.median(lum[west]) - np.median(lum[east]) > 0.1
+    # legend and colour bar beside the map
+    side = px[:, left + geo.width * s :]
+    runs = colour_bar_runs(side)
+    assert runs, "no colour bar beside the map"
+    assert np.all(np.diff(bar_luminance(side, runs[0])) >= -0.01)  # dark (seldom) on top, light below
+    legend = side[top : top + 100]
+    assert (legend.sum(axis=2) == 0).sum() > 30  # the black "occupied" swatch
+
+
+def test_map_ppm_keeps_the_thesis_colours(processed: dict[str, Path]) -> None:
+    out = processed["doors"]
+    m = load_map(out / "map.yaml")
+    assert m.output is not None
+    with Image.open(out / "map.ppm") as img:
+        ppm = np.asarray(img)[::-1]
+    np.testing.assert_array_equal(ppm, encode_colour(m.output["data"], m.output["dynamic"], 600_000, REMOVE))
+
+
+def test_png_of_a_2000_cell_map_stays_under_2_mb() -> None:
+    rng = np.random.default_rng(7)
+    n = 2000
+    data = np.full((n, n), -1, np.int8)
+    data[100:1900, 100:1900] = rng.integers(0, 30, (1800, 1800))  # noisy free space: the worst case for PNG
+    for k in range(100, 1900, 90):
+        data[k : k + 2, 100:1900] = 100
+        data[100:1900, k : k + 2] = 100
+    dyn = np.zeros((n, n), np.uint32)
+    changing = rng.random((n, n)) < 0.05
+    dyn[changing] = rng.integers(100, 900_000, int(changing.sum()))
+    png = render_map_png(
+        GridGeometry(0.05, -50.0, -50.0, n, n), data, dyn, dynamic_time_max=600_000, remove_time=REMOVE
+    )
+    assert len(png) < MAX_PNG_BYTES
+    with Image.open(io.BytesIO(png)) as img:
+        assert img.size[0] >= n
+        assert img.size[1] >= n
