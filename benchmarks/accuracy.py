@@ -277,8 +277,7 @@ def leg_tracker(images: Path) -> list[str]:
     for p in pictures:
         canvas.paste(p, (x, 0))
         x += p.width + gap
-    canvas = canvas.resize((canvas.width * 3, canvas.height * 3), Image.Resampling.NEAREST)
-    canvas.save(images / "leg_tracker_estimators.png")
+    canvas.save(images / "leg_tracker_estimators.png")  # map.png is already drawn at several pixels a cell
     return [
         *rows,
         "",

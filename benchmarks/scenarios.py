@@ -18,6 +18,7 @@ from PIL import Image
 
 from dynmap_cli.config import build_config
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.export import export_map
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.process import process
 
@@ -44,14 +45,16 @@ def dynamic_values(dyn: np.ndarray, cells: set[tuple[int, int]]) -> np.ndarray:
     return vals[(vals > 0) & (vals <= REMOVE)]
 
 
-def picture(src: Path, dst: Path, scale: int) -> None:
-    """The map PNG cropped to its known part and enlarged."""
-    with Image.open(src) as img:
-        rgb = np.asarray(img.convert("RGB"))
-    known = np.any(rgb != [200, 200, 255], axis=2)
-    ys, xs = np.nonzero(known)
-    crop = rgb[max(ys.min() - 4, 0) : ys.max() + 5, max(xs.min() - 4, 0) : xs.max() + 5]
-    Image.fromarray(crop).resize((crop.shape[1] * scale, crop.shape[0] * scale), Image.Resampling.NEAREST).save(dst)
+def picture(src: Path, dst: Path) -> None:
+    """A picture of a run for the docs, copied as dynmap wrote it (``map.png``, ``figures/map_areas.png``)."""
+    shutil.copyfile(src, dst)
+
+
+def nav2_picture(out: Path, dst: Path) -> None:
+    """The nav2 / map_server export of a run (``dynmap export --grey``, trinary PGM) as a PNG for the docs."""
+    export_map(out / "map.yaml", out / "nav2", grey=True)
+    with Image.open(out / "nav2" / "map.pgm") as img:
+        img.save(dst, format="PNG", optimize=True)
 
 
 def sample_rows(work: Path, images: Path) -> list[str]:
@@ -68,7 +71,7 @@ def sample_rows(work: Path, images: Path) -> list[str]:
         m = load_map(out / "map.yaml")
         assert m.output is not None
         dyn, geo = m.output["dynamic"], m.geometry
-        picture(out / "map.png", images / f"{name.split('.')[0]}.png", 3)
+        picture(out / "map.png", images / f"{name.split('.')[0]}.png")
         total = int(((dyn > 0) & (dyn <= REMOVE)).sum())
         if truth["doors"]:
             parts = []
@@ -111,7 +114,10 @@ def sample_rows(work: Path, images: Path) -> list[str]:
 
 def real_rows(work: Path, images: Path) -> list[str]:
     """The real logs used in the tests, with their pictures."""
-    rows = ["| log | options | scans used | map | dynamic cells | real-time factor |", "|---|---|---|---|---|---|"]
+    rows = [
+        "| log | options | scans used | map | dynamic cells | dynamic areas | real-time factor |",
+        "|---|---|---|---|---|---|---|",
+    ]
     runs: list[tuple[str, Path, dict[str, Any]]] = [
         ("intel", DATA / "real" / "carmen" / "intel-corrected.log.gz", {"max_urange": 20.0}),
         (
@@ -122,17 +128,21 @@ def real_rows(work: Path, images: Path) -> list[str]:
     ]
     for name, path, opts in runs:
         if not path.exists():
-            rows.append(f"| {name} | - | skipped: {path} is absent | | | |")
+            rows.append(f"| {name} | - | skipped: {path} is absent | | | | |")
             continue
         out = work / name
         r = process([path], out, build_config(**opts)).report
-        picture(out / "map.png", images / f"{name}.png", 1 if name == "intel" else 3)
+        areas = json.loads((out / "report.json").read_text())["areas"]
+        picture(out / "map.png", images / f"{name}.png")
+        picture(out / "figures" / "map_areas.png", images / f"{name}_areas.png")
+        nav2_picture(out, images / f"{name}_nav2.png")
         m = r["map"]
         flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in opts.items())
         rows.append(
             f"| `{path.name}` | `{flags}` | {r['scans']['used']} of {r['scans']['in_log']} | "
             f"{m['width']} x {m['height']} at {m['resolution']} m, {m['known_cells']} known, "
-            f"{m['occupied_cells']} occupied | {m['dynamic_cells']} | {r['timing']['realtime_factor']}x |"
+            f"{m['occupied_cells']} occupied | {m['dynamic_cells']} | {len(areas)} | "
+            f"{r['timing']['realtime_factor']}x |"
         )
     return rows
 
@@ -169,9 +179,17 @@ def main() -> None:
             "",
             *real_rows(work, images),
             "",
-            "![Intel Research Lab](images/intel.png)",
+            "Each log as dynmap draws it: `map.png` (occupancy, unknown, and the time until change of the "
+            "dynamic cells on the colour bar), `figures/map_areas.png` (the 20 largest dynamic areas numbered "
+            "as in the report's table, the others drawn without a number) and the nav2 / map_server export "
+            "(`dynmap export --grey`: trinary PGM, black occupied, white free, grey unknown).",
             "",
-            "![leg_tracker stationary demo](images/leg_tracker.png)",
+            "| log | map.png | figures/map_areas.png | nav2 export (map.pgm) |",
+            "|---|---|---|---|",
+            "| Intel Research Lab (CARMEN) | ![](images/intel.png) | ![](images/intel_areas.png) "
+            "| ![](images/intel_nav2.png) |",
+            "| leg_tracker stationary demo (ROS 1 bag) | ![](images/leg_tracker.png) "
+            "| ![](images/leg_tracker_areas.png) | ![](images/leg_tracker_nav2.png) |",
             "",
         ]
     finally:
