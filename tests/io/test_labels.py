@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.io.labels import LABEL_MAX, box_cells, covered_cells, overlaps, place_labels
+from dynmap_cli.io.labels import LABEL_MAX, box_cells, covered_cells, crosses, overlaps, place_labels
 from tests.io.pictures import check_labels
 
 
@@ -54,3 +54,12 @@ def test_box_cells_clip_to_the_grid() -> None:
     geo = GridGeometry(0.5, -1.0, -1.0, 4, 4)
     assert box_cells(geo, (-5.0, -5.0, 5.0, 5.0)) == (0, 4, 0, 4)
     assert box_cells(geo, (-0.9, -0.1, -0.6, 0.4)) == (1, 3, 0, 1)
+
+
+def test_crosses_finds_segments_through_a_box() -> None:
+    box = (1.0, 1.0, 2.0, 2.0)
+    assert crosses((0.0, 1.5), (3.0, 1.5), box)
+    assert crosses((1.5, 1.5), (5.0, 5.0), box)  # starts inside
+    assert not crosses((0.0, 0.0), (3.0, 0.5), box)
+    assert not crosses((0.0, 3.0), (3.0, 3.0), box)
+    assert not crosses((0.0, 0.0), (0.9, 0.9), box)  # stops short

@@ -2,8 +2,9 @@
 
 Only the largest areas are numbered (``LABEL_MAX``); the others are drawn
 without a number and listed in the report's table. A label sits on its area
-when its box covers no dynamic cell, else beside it, on the first free place
-of rings around the area, with a leader line to the area. A label box never
+when its box covers no dynamic cell, else beside it, on the nearest free place
+on rings around the area's point (out to ``RINGS`` rings past the area's
+extent), with a leader line to the area. A label box never
 overlaps another one, and one that finds no free place is left out (the area
 stays in the table). The boxes are written to ``figures/map_areas.json`` so
 that a test or a reader can check them.
@@ -73,6 +74,25 @@ def overlaps(a: tuple[float, float, float, float], b: tuple[float, float, float,
     return a[0] < b[2] + pad and b[0] < a[2] + pad and a[1] < b[3] + pad and b[1] < a[3] + pad
 
 
+def crosses(p: tuple[float, float], q: tuple[float, float], box: tuple[float, float, float, float]) -> bool:
+    """Whether the segment p-q passes through the box (Liang-Barsky clipping)."""
+    t0, t1 = 0.0, 1.0
+    dx, dy = q[0] - p[0], q[1] - p[1]
+    for den, num in ((-dx, p[0] - box[0]), (dx, box[2] - p[0]), (-dy, p[1] - box[1]), (dy, box[3] - p[1])):
+        if den == 0:
+            if num < 0:
+                return False
+            continue
+        t = num / den
+        if den < 0:
+            t0 = max(t0, t)
+        else:
+            t1 = min(t1, t)
+        if t0 > t1:
+            return False
+    return True
+
+
 def anchors(labels: NDArray[np.int32], geo: GridGeometry, ids: list[int]) -> dict[int, tuple[float, float]]:
     """For each area id, the centre of its cell nearest to its centroid (a point on the area)."""
     out: dict[int, tuple[float, float]] = {}
@@ -104,7 +124,8 @@ def place_labels(
         mask: the dynamic cells, (H, W) bool, row 0 = lowest y.
         points: area id -> the point of the area its label names (metres).
         sizes: area id -> the label box (width, height) in metres.
-        radius: area id -> half the diagonal of the area's bounding box (metres).
+        radius: area id -> half the diagonal of the area's bounding box (metres): how far the rings reach
+            beyond ``RINGS``.
         bounds: (x0, y0, x1, y1) the boxes must stay inside (the plot's limits).
     """
     integral = np.zeros((mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.int64)
@@ -118,25 +139,30 @@ def place_labels(
     for i, (px, py) in points.items():
         w, h = sizes[i]
         pad = 0.15 * h
-        step = max(w, h) * 1.1
+        step = max(w, h) * 0.8
         candidates = [(px, py)]
-        for ring in range(1, RINGS + 1):
-            d = radius[i] * (ring > 1) + ring * step
+        for ring in range(1, math.ceil(radius[i] / step) + RINGS + 1):
+            d = ring * step
             candidates += [
                 (px + d * math.cos(2 * math.pi * k / ANGLES), py + d * math.sin(2 * math.pi * k / ANGLES))
                 for k in range(ANGLES)
             ]
-        best: tuple[int, tuple[float, float, float, float]] | None = None
+        best: tuple[tuple[int, int], tuple[float, float, float, float]] | None = None
         for cx, cy in candidates:
             box = (cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
             if box[0] < bounds[0] or box[1] < bounds[1] or box[2] > bounds[2] or box[3] > bounds[3]:
                 continue
             if any(overlaps(box, other.box, pad) for other in placed):
                 continue
-            c = cost(box)
+            # leader lines that cross another label, second to covering dynamic cells
+            tangled = sum(crosses((px, py), (cx, cy), o.box) for o in placed) + sum(
+                o.leader and crosses(o.anchor, ((o.box[0] + o.box[2]) / 2, (o.box[1] + o.box[3]) / 2), box)
+                for o in placed
+            )
+            c = (cost(box), tangled)
             if best is None or c < best[0]:
                 best = (c, box)
-            if c == 0:
+            if c == (0, 0):
                 break
         if best is None:
             continue

@@ -107,8 +107,10 @@ def draw_map_areas(
     numbered = areas[:LABEL_MAX]
     if len(areas) > len(numbered):
         title = f"{len(areas)} dynamic areas: the {len(numbered)} largest numbered, the others listed in the table"
-    else:
+    elif areas:
         title = f"{len(areas)} dynamic area{'s' if len(areas) != 1 else ''}, numbered as in the table"
+    else:
+        title = "No dynamic area"
     ax.set_title(title, fontsize=10)
     fig.canvas.draw()
     below = 42.0 * fig.dpi / 100.0 / ax.get_window_extent().height  # under the x label
