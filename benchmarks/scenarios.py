@@ -20,6 +20,7 @@ from dynmap_cli.config import build_config
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.export import export_map
 from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.io.picture import cell_scale
 from dynmap_cli.process import process
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,8 +54,9 @@ def picture(src: Path, dst: Path) -> None:
 def nav2_picture(out: Path, dst: Path) -> None:
     """The nav2 / map_server export of a run (``dynmap export --grey``, trinary PGM) as a PNG for the docs."""
     export_map(out / "map.yaml", out / "nav2", grey=True)
+    s = cell_scale(load_map(out / "nav2" / "map.yaml").geometry)  # as many pixels a cell as map.png
     with Image.open(out / "nav2" / "map.pgm") as img:
-        img.save(dst, format="PNG", optimize=True)
+        img.resize((img.width * s, img.height * s), Image.Resampling.NEAREST).save(dst, format="PNG", optimize=True)
 
 
 def sample_rows(work: Path, images: Path) -> list[str]:
