@@ -10,7 +10,9 @@ is drawn from the same layers for people:
   falls monotonically, so it stays ordered in greyscale): light orange changes
   often, dark red seldom, as the thesis' light and dark red;
 - each cell an integer number of pixels (at least 2 on maps under 1000 cells
-  wide), never resampled, so walls stay as the grid has them.
+  wide), never resampled, so walls stay as the grid has them;
+- at most ``MAX_PNG_BYTES``: a picture over it (a large map with noisy
+  occupancy) is written with an adaptive palette of 256, then 64, then 16 colours.
 """
 
 from __future__ import annotations
