@@ -75,8 +75,9 @@ def test_map_png_shows_every_cell_at_its_scale(processed: dict[str, Path]) -> No
     cells = px[top : top + geo.height * s, left : left + geo.width * s][::-1]  # row 0 = lowest y
     norm = time_norm(dyn[dynamic_mask(data, dyn, REMOVE)].astype(np.float64) / 1000.0, 600_000)
     want = np.repeat(np.repeat(picture_rgb(data, dyn, norm, REMOVE), s, axis=0), s, axis=1)
-    inner = (slice(3, -3), slice(3, -3))  # the axes' frame is drawn over the outermost pixels
-    np.testing.assert_array_equal(cells[inner], want[inner])
+    np.testing.assert_array_equal(cells, want)  # every pixel of every cell, the frame outside them
+    frame = px[top - 1, left - 1 : left + geo.width * s + 1]
+    assert (frame.astype(int).sum(axis=1) < 150).all()
     # the two doors in two distinguishable shades (the fast one lighter)
     door = dynamic_mask(data, dyn, REMOVE)
     ys, xs = np.nonzero(door)

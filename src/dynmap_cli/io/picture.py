@@ -25,6 +25,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Colormap, ListedColormap, LogNorm
 from matplotlib.figure import Figure
@@ -160,10 +161,12 @@ def render_map_png(
     fig_w = w_px + left + right
     fig_h = max(h_px + bottom + top, 400)
     fig = Figure(figsize=(fig_w / DPI, fig_h / DPI), dpi=DPI, facecolor="white")
+    canvas = FigureCanvasAgg(fig)
     map_bottom = fig_h - top - h_px
-    fig.figimage(cells, xo=left, yo=map_bottom, origin="lower", zorder=0)
     ax = fig.add_axes((left / fig_w, map_bottom / fig_h, w_px / fig_w, h_px / fig_h))
     ax.patch.set_alpha(0.0)
+    for spine in ax.spines.values():
+        spine.set_visible(False)  # a one-pixel frame is drawn around the cells below
     ax.set_xlim(geo.x0, geo.x1)
     ax.set_ylim(geo.y0, geo.y1)
     ax.set_xlabel("x (m)")
@@ -188,18 +191,37 @@ def render_map_png(
     bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
     bar.minorticks_off()
     bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
-    buf.seek(0)
-    with Image.open(buf) as img:
-        flat = img.convert("RGB")
+    canvas.draw()  # type: ignore[no-untyped-call]
+    page = np.asarray(canvas.buffer_rgba())[..., :3].copy()  # type: ignore[no-untyped-call]  # top row first
+    # the cells go in as they are (no resampling), top row = highest y, in a dark frame
+    page[top - 1 : top + h_px + 1, left - 1 : left + w_px + 1] = 40
+    page[top : top + h_px, left : left + w_px] = cells[::-1]
+    return encode_png(page)
+
+
+def encode_png(page: NDArray[np.uint8]) -> bytes:
+    """PNG bytes of an (H, W, 3) picture, top row first.
+
+    A lossless palette when the picture has at most 256 colours, else RGB, else
+    (over ``MAX_PNG_BYTES``) an adaptive palette of 256, 64, then 16 colours.
+    """
+    h, w = page.shape[:2]
+    packed = (page[..., 0].astype(np.uint32) << 16) | (page[..., 1].astype(np.uint32) << 8) | page[..., 2]
+    colours, index = np.unique(packed.reshape(-1), return_inverse=True)
     out = io.BytesIO()
-    flat.save(out, format="PNG", compress_level=9)
-    for colours in (256, 64, 16):  # a large noisy map: fewer colours until it is small
+    if colours.size <= 256:
+        img = Image.fromarray(index.reshape(h, w).astype(np.uint8), mode="P")
+        rgb = np.stack([(colours >> 16) & 255, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8)
+        img.putpalette(rgb.reshape(-1).tolist())
+        img.save(out, format="PNG", compress_level=9)
+        return out.getvalue()
+    flat = Image.fromarray(page, mode="RGB")
+    flat.save(out, format="PNG", compress_level=6)
+    for n in (256, 64, 16):  # a large noisy map: fewer colours until it is small
         if out.tell() <= MAX_PNG_BYTES:
             break
         out = io.BytesIO()
-        flat.quantize(colors=colours, method=Image.Quantize.MEDIANCUT).save(out, format="PNG", compress_level=9)
+        flat.quantize(colors=n, method=Image.Quantize.MEDIANCUT).save(out, format="PNG", compress_level=6)
     return out.getvalue()
 
 
