@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -61,8 +62,15 @@ def test_names_are_safe_and_unique(tmp_path: Path) -> None:
     jobs = plan(
         [Path("a/run.bag"), Path("b/run.bag"), Path("c/RUN.mcap"), Path("fleet.bag")], tmp_path, reserved=["fleet"]
     )
-    assert [j.name for j in jobs] == ["run", "run-2", "RUN-3", "fleet-2"]
+    names = [j.name for j in jobs]
+    assert names[0] == "run"
+    assert re.fullmatch(r"run-[0-9a-f]{8}", names[1])
+    assert re.fullmatch(r"RUN-[0-9a-f]{8}", names[2])
+    assert re.fullmatch(r"fleet-[0-9a-f]{8}", names[3])
+    assert len({n.lower() for n in names}) == 4
     assert all(Path(j.out).parent == tmp_path for j in jobs)
+    # a name taken by another log gets the hash of the log's own path: the same whatever else is there
+    assert plan([Path("z/run.bag"), Path("b/run.bag")], tmp_path)[1].name == names[1]
 
 
 def test_batch_processes_reports_failures_and_resumes(logs: Path, tmp_path: Path) -> None:

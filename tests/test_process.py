@@ -36,6 +36,7 @@ def test_outputs_of_a_run(processed: dict[str, Path]) -> None:
         "report.html",
         "figures",
         "config.yaml",
+        "dynmap-manifest.json",
     }
     meta = yaml.safe_load((out / "map.yaml").read_text())
     n = meta["width"] * meta["height"]
@@ -73,9 +74,16 @@ def test_non_empty_output_is_refused_and_overwrite_replaces(tmp_path: Path) -> N
     assert code == 2
     assert "not empty (use --overwrite" in err
     assert (out / "keep.txt").exists()
+    # --overwrite replaces only a folder dynmap wrote (docs/robustness.md)
     code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(out), "--end", "5", "--overwrite")
+    assert code == 2
+    assert "keep.txt" in err
+    (out / "keep.txt").unlink()
+    out.rmdir()
+    code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(out), "--end", "5")
     assert code == 0, err
-    assert not (out / "keep.txt").exists()
+    code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(out), "--end", "6", "--overwrite")
+    assert code == 0, err
     assert (out / "map.yaml").exists()
     assert not list(tmp_path.glob(".o.*"))
 

@@ -10,23 +10,26 @@ into one fleet map (a tree of pairwise merges on Dask).  docs/batch.md.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import glob
+import hashlib
 import json
 import multiprocessing
 import os
 import re
+import signal
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+from multiprocessing import connection as mp_connection
 from pathlib import Path
 from typing import Any
 
 from dynmap_cli import __version__
 from dynmap_cli.bags import detect_format
 from dynmap_cli.config import ProcessConfig, config_from_dict
-from dynmap_cli.errors import DynmapError
-from dynmap_cli.io.outdir import atomic_file
+from dynmap_cli.errors import DynmapError, Terminated
+from dynmap_cli.io.fingerprint import changed, input_fingerprints, input_paths
+from dynmap_cli.io.outdir import atomic_file, check_not_input, check_output_name, output_lock, resolved
 from dynmap_cli.io.report import read_report
 from dynmap_cli.merge import Partial, combine, partial_from_map, write_partial
 from dynmap_cli.process import process
@@ -64,7 +67,7 @@ def _has_glob(text: str) -> bool:
     return any(ch in text for ch in "*?[")
 
 
-def _is_log_file(path: Path) -> bool:
+def _is_log_file(path: Path, notes: list[str] | None = None) -> bool:
     name = path.name.lower()
     if name.endswith(".truth.json") or name.startswith("."):
         return False
@@ -72,18 +75,22 @@ def _is_log_file(path: Path) -> bool:
         return True
     if name.endswith(CARMEN_SUFFIXES):
         try:
-            return detect_format(path) == "carmen"
+            if detect_format(path) == "carmen":
+                return True
         except DynmapError:
-            return False
+            pass
+        if notes is not None and name.endswith((".log", ".clf", ".carmen", ".log.gz", ".clf.gz")):
+            notes.append(f"{path}: skipped, not a CARMEN log (no CARMEN message in its first lines)")
     return False
 
 
-def _walk(folder: Path, exclude: Path | None) -> list[Path]:
+def _walk(folder: Path, exclude: Path | None, notes: list[str] | None = None) -> list[Path]:
     """Logs in ``folder`` and below: ROS 2 bag folders (not looked into), .bag, .mcap, CARMEN logs."""
     found: list[Path] = []
     for root, dirs, files in os.walk(folder):
         here = Path(root)
-        if exclude is not None and (here == exclude or exclude in here.parents):
+        real = resolved(here)
+        if exclude is not None and (real == exclude or exclude in real.parents):
             dirs[:] = []
             continue
         if (here / "metadata.yaml").is_file():
@@ -91,11 +98,11 @@ def _walk(folder: Path, exclude: Path | None) -> list[Path]:
             dirs[:] = []
             continue
         dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        found += [here / f for f in sorted(files) if _is_log_file(here / f)]
+        found += [here / f for f in sorted(files) if _is_log_file(here / f, notes)]
     return found
 
 
-def discover(inputs: Sequence[str], *, exclude: Path | None = None) -> list[Path]:
+def discover(inputs: Sequence[str], *, exclude: Path | None = None, notes: list[str] | None = None) -> list[Path]:
     """The logs named by ``inputs`` (files, folders searched recursively, glob patterns), each once, in order.
 
     Raises:
@@ -103,7 +110,7 @@ def discover(inputs: Sequence[str], *, exclude: Path | None = None) -> list[Path
     """
     out: list[Path] = []
     seen: set[Path] = set()
-    ex = exclude.resolve() if exclude is not None else None
+    ex = resolved(exclude) if exclude is not None else None
 
     def add(p: Path) -> None:
         key = p.resolve()
@@ -124,7 +131,7 @@ def discover(inputs: Sequence[str], *, exclude: Path | None = None) -> list[Path
             candidates = [path]
         for c in candidates:
             if c.is_dir():
-                for p in _walk(c, ex):
+                for p in _walk(c, ex, notes):
                     add(p)
             else:
                 add(c)
@@ -143,26 +150,76 @@ def safe_name(path: Path) -> str:
     return name or "log"
 
 
+def _owner(folder: Path) -> list[str] | None:
+    """The resolved paths of the files whose output ``folder`` holds (None: no dynmap output there)."""
+    report = read_report(folder)
+    files = (report or {}).get("input_files")
+    return [str(f.get("path")) for f in files if isinstance(f, dict)] if isinstance(files, list) else None
+
+
 def plan(logs: Sequence[Path], out: Path, *, reserved: Iterable[str] = ()) -> list[Job]:
-    """One job per log; names unique (case-insensitively), never one of ``reserved``."""
+    """One job per log; names unique (case-insensitively), never one of ``reserved``, and stable.
+
+    A log keeps the folder that already holds its output; otherwise it gets its own name, or,
+    when that is taken (by another log of the batch or another log's output in ``out``), the
+    name followed by a hash of its resolved path. So adding logs never moves an earlier one.
+    """
     taken = {r.lower() for r in reserved} | {"batch.json"}
-    jobs = []
-    for log in logs:
+    owners: dict[str, list[str] | None] = {}
+    if out.is_dir():
+        for entry in out.iterdir():
+            if entry.is_dir() and not entry.name.startswith("."):
+                owners[entry.name.lower()] = _owner(entry)
+                taken.add(entry.name.lower())
+    names: dict[int, str] = {}
+    files = [input_paths([log]) for log in logs]
+    for i, log in enumerate(logs):  # first, every log whose output is already there keeps its folder
+        base = safe_name(log)
+        for cand in (base, f"{base}-{_path_hash(log)}"):
+            if owners.get(cand.lower()) == files[i] and cand.lower() not in {n.lower() for n in names.values()}:
+                names[i] = cand
+                break
+    used = {n.lower() for n in names.values()}
+    for i, log in enumerate(logs):
+        if i in names:
+            continue
         base = safe_name(log)
         name, k = base, 1
-        while name.lower() in taken:
+        while name.lower() in taken or name.lower() in used:
             k += 1
-            name = f"{base}-{k}"
-        taken.add(name.lower())
-        target = out / name
+            name = f"{base}-{_path_hash(log)}" if k == 2 else f"{base}-{_path_hash(log)}-{k}"
+        names[i] = name
+        used.add(name.lower())
+    jobs = []
+    for i, log in enumerate(logs):
+        target = out / names[i]
         assert target.resolve().parent == out.resolve()  # a name cannot leave OUT
-        jobs.append(Job(name, str(log), str(target)))
+        jobs.append(Job(names[i], str(log), str(target)))
     return jobs
 
 
-def complete(folder: Path) -> dict[str, Any] | None:
-    """The report of a complete earlier output in ``folder``, or None."""
-    return read_report(folder) if (folder / "map.yaml").is_file() else None
+def _path_hash(log: Path) -> str:
+    return hashlib.sha256(str(resolved(log)).encode()).hexdigest()[:8]
+
+
+def complete(folder: Path, log: str | Path | None = None, cfg: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """The report of a complete earlier output in ``folder`` of the same ``log`` and options, or None.
+
+    With ``log``, the report must name the same files (resolved path, size, mtime, fingerprint of
+    head and tail); with ``cfg``, the same parameters.
+    """
+    report = read_report(folder) if (folder / "map.yaml").is_file() else None
+    if report is None:
+        return None
+    if log is not None:
+        try:
+            if changed(report.get("input_files"), input_fingerprints([log])) is not None:
+                return None
+        except DynmapError:
+            return None
+    if cfg is not None and report.get("parameters") != cfg:
+        return None
+    return report
 
 
 def _entry(job: Job, status: str, duration: float, report: dict[str, Any]) -> Entry:
@@ -183,7 +240,7 @@ def run_job(job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool = Fals
     started = time.perf_counter()
     out = Path(job.out)
     if not overwrite:
-        done = complete(out)
+        done = complete(out, job.path, cfg)
         if done is not None:
             return _entry(job, STATUS_SKIPPED, 0.0, done)
     try:
@@ -219,37 +276,143 @@ def _run_local(
     if method == "forkserver":
         ctx.set_forkserver_preload(["dynmap_cli.process", "dynmap_cli.core.markov", "dynmap_cli.io.report"])
     results: dict[str, Entry] = {}
-    with cf.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-        futures = {pool.submit(run_job, job, cfg, overwrite, salvage): job for job in jobs}
-        try:
-            for fut in cf.as_completed(futures):
-                job = futures[fut]
-                try:
-                    entry = fut.result()
-                except Exception as err:  # noqa: BLE001 (the worker process died)
-                    entry = Entry(job.name, job.path, job.out, STATUS_FAILED, 0.0, error=f"worker failed: {err}")
+    queue = list(jobs)
+    running: list[_Worker] = []
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                running.append(_Worker.start(ctx, queue.pop(0), cfg, overwrite, salvage))
+            ready = set(mp_connection.wait([w.conn for w in running] + [w.proc.sentinel for w in running]))
+            for w in [w for w in running if w.conn in ready or w.proc.sentinel in ready]:
+                running.remove(w)
+                entry = w.finish()
                 done(entry)
-                results[job.name] = entry
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+                results[w.job.name] = entry
+    except BaseException:
+        # SIGTERM or Ctrl-C: queued logs are not started; running ones are stopped (they clean up)
+        for w in running:
+            w.stop()
+        raise
     return [results[j.name] for j in jobs]
+
+
+def _child(conn: Any, job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> None:
+    """A worker process: one log, its entry sent back; SIGTERM unwinds (removing temporary output)."""
+
+    def terminate(_signum: int, _frame: object) -> None:
+        raise Terminated
+
+    signal.signal(signal.SIGTERM, terminate)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the main process, which stops the workers
+    conn.send(run_job(job, cfg, overwrite, salvage))
+    conn.close()
+
+
+@dataclass
+class _Worker:
+    """A process running one job; its death fails only that job."""
+
+    job: Job
+    proc: Any
+    conn: Any
+
+    @classmethod
+    def start(cls, ctx: Any, job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> _Worker:
+        recv, send = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_child, args=(send, job, cfg, overwrite, salvage), daemon=True)
+        proc.start()
+        send.close()
+        return cls(job, proc, recv)
+
+    def finish(self) -> Entry:
+        entry: Entry | None = None
+        try:
+            if self.conn.poll():
+                entry = self.conn.recv()
+        except (EOFError, OSError):
+            entry = None
+        self.conn.close()
+        self.proc.join()
+        if isinstance(entry, Entry):
+            return entry
+        code = self.proc.exitcode
+        if code is not None and code < 0:
+            try:
+                why = f"killed by {signal.Signals(-code).name}"
+            except ValueError:
+                why = f"killed by signal {-code}"
+            if -code == signal.SIGKILL:
+                why += " (out of memory?)"
+        else:
+            why = f"exited with code {code}"
+        return Entry(self.job.name, self.job.path, self.job.out, STATUS_FAILED, 0.0, error=f"worker {why}")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.join(10)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join()
+        self.conn.close()
 
 
 #: seconds to wait for the Dask scheduler to answer
 SCHEDULER_TIMEOUT = 10.0
 
 
+#: address schemes of Dask's comms
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "inproc", "ucx")
+
+
+def check_scheduler(address: str) -> None:
+    """Refuse an address Dask cannot use: an unknown scheme, no host.
+
+    Raises:
+        DynmapError: naming the address and what is expected.
+    """
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme not in SCHEDULER_SCHEMES or not rest.strip("/"):
+        raise DynmapError(
+            f"--scheduler {address!r}: not a Dask scheduler address "
+            f"({', '.join(s + '://' for s in SCHEDULER_SCHEMES)} followed by host:port, e.g. tcp://10.0.0.5:8786)"
+        )
+
+
+async def _probe(address: str, timeout: float) -> None:
+    """Connect and ask the scheduler who it is, all within ``timeout`` seconds."""
+    import asyncio  # noqa: PLC0415
+
+    from distributed.comm.core import connect  # noqa: PLC0415 (an optional extra)
+
+    async def ask() -> Any:
+        comm = await connect(address, timeout=timeout)  # type: ignore[no-untyped-call]
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    reply = await asyncio.wait_for(ask(), timeout)
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise OSError(f"it answered, but not as a Dask scheduler ({str(reply)[:80]})")
+
+
 def _client(address: str, timeout: float = SCHEDULER_TIMEOUT) -> Any:
+    check_scheduler(address)
     try:
         from distributed import Client  # noqa: PLC0415 (an optional extra)
     except ImportError as err:
         raise DynmapError("--scheduler needs Dask's distributed scheduler: pip install 'dynmap-cli[dask]'") from err
+    import asyncio  # noqa: PLC0415
+
     try:
+        asyncio.run(_probe(address, timeout))
         return Client(address, timeout=timeout)  # type: ignore[no-untyped-call]
-    except (OSError, TimeoutError) as err:
-        raise DynmapError(f"{address}: cannot reach the Dask scheduler within {timeout:g} s ({err})") from err
+    except (OSError, TimeoutError, ValueError) as err:
+        why = str(err) or type(err).__name__
+        raise DynmapError(f"{address}: cannot reach the Dask scheduler within {timeout:g} s ({why})") from err
 
 
 def _run_dask(
@@ -297,6 +460,7 @@ class BatchResult:
     merged: str | None
     merge_error: str | None
     wall_s: float
+    notes: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> int:
@@ -315,6 +479,7 @@ class BatchResult:
             "merged": self.merged,
             "merge_error": self.merge_error,
             "wall_s": round(self.wall_s, 3),
+            "notes": self.notes,
         }
 
 
@@ -343,16 +508,71 @@ def run_batch(
     """
     started = time.perf_counter()
     out = Path(out)
+    check_output_name(out)
     if out.exists() and not out.is_dir():
         raise DynmapError(f"{out}: exists and is not a folder")
     if merge is not None and (safe_name(Path(merge)) != merge or merge in {".", ".."}):
         raise DynmapError(f"--merge {merge!r}: use a plain folder name (letters, digits, '.', '_', '-')")
-    logs = discover(inputs, exclude=out)
+    if merge is not None and merge.lower() == "batch.json":
+        raise DynmapError(f"--merge {merge!r}: that is the name of the batch's own summary; choose another name")
+    if scheduler is not None:
+        check_scheduler(scheduler)
+    _check_batch_json(out)
+    r_out = resolved(out)
+    for text in inputs:  # OUT may lie in a folder searched (it is left out), but may not be or hold an input
+        if Path(text).exists() and (resolved(text) == r_out or r_out in resolved(text).parents):
+            raise DynmapError(f"{out}: the output folder is or holds the input {text}; choose another output folder")
+    notes: list[str] = []
+    logs = discover(inputs, exclude=out, notes=notes)
+    check_not_input(out, logs)
+    with output_lock(out):
+        return _run_batch(
+            logs, out, cfg, jobs, scheduler, merge, overwrite, on_entry, scheduler_timeout, salvage, notes, started
+        )
+
+
+def _check_batch_json(out: Path) -> None:
+    """Refuse an ``OUT/batch.json`` that dynmap did not write (it would be replaced).
+
+    Raises:
+        DynmapError: naming the file.
+    """
+    path = out / "batch.json"
+    if not (path.exists() or path.is_symlink()):
+        return
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        data = None
+    if not (isinstance(data, dict) and data.get("command") == "batch") or path.is_symlink():
+        raise DynmapError(f"{path}: exists and dynmap did not write it; move it away or choose another output folder")
+
+
+def _run_batch(
+    logs: list[Path],
+    out: Path,
+    cfg: ProcessConfig,
+    jobs: int | None,
+    scheduler: str | None,
+    merge: str | None,
+    overwrite: bool,
+    on_entry: Callable[[Entry], None] | None,
+    scheduler_timeout: float,
+    salvage: bool,
+    notes: list[str],
+    started: float,
+) -> BatchResult:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise DynmapError(f"{out}: cannot create the output folder ({err.strerror})") from err
-    planned = plan(logs, out, reserved=[merge] if merge else [])
+    planned = plan(logs, out)
+    if merge is not None:
+        clash = next((j for j in planned if j.name.lower() == merge.lower()), None)
+        if clash is not None:
+            raise DynmapError(
+                f"--merge {merge!r}: that is the output folder of the log {clash.path}; choose another name"
+            )
     cfg_dict = cfg.as_dict()
     done = on_entry or (lambda _e: None)
     client = _client(scheduler, scheduler_timeout) if scheduler else None
@@ -381,7 +601,7 @@ def run_batch(
     finally:
         if client is not None:
             client.close()
-    result = BatchResult(out, entries, merged, merge_error, time.perf_counter() - started)
+    result = BatchResult(out, entries, merged, merge_error, time.perf_counter() - started, notes)
     _write_json(out / "batch.json", result.as_dict())
     return result
 

@@ -348,6 +348,13 @@ def process(
 @click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder (one per log).")
 @click.option("--jobs", type=click.IntRange(min=1), default=None, help="Logs processed at once (default: the cores).")
 @click.option("--scheduler", metavar="ADDRESS", default=None, help="Run on this Dask scheduler (tcp://host:8786).")
+@click.option(
+    "--scheduler-timeout",
+    type=click.FloatRange(min=0.1, max=3600.0),
+    default=10.0,
+    show_default=True,
+    help="Seconds to wait for the Dask scheduler to answer.",
+)
 @click.option("--merge", "merge_name", metavar="NAME", default=None, help="Also merge every result into OUTPUT/NAME.")
 @process_options
 @click.option("--salvage", is_flag=True, help="Read damaged logs as far as they go (reported per log).")
@@ -358,6 +365,7 @@ def batch(
     output: str,
     jobs: int | None,
     scheduler: str | None,
+    scheduler_timeout: float,
     merge_name: str | None,
     config_file: str | None,
     salvage: bool,
@@ -391,7 +399,11 @@ def batch(
         overwrite=overwrite,
         on_entry=progress,
         salvage=salvage,
+        scheduler_timeout=scheduler_timeout,
     )
+    if not quiet:
+        for note in result.notes:
+            click.echo(f"   note  {note}", err=True)
     click.echo(format_table(result))
     if result.failed or result.merge_error:
         click.get_current_context().exit(EXIT_ERROR)
@@ -521,8 +533,14 @@ def diff(
 @click.option("--min-events", type=click.IntRange(min=1), default=None, help="Changes a cell needs to be dynamic.")
 @click.option("--markov-area-size", type=click.IntRange(min=1), default=None, help="Side of the area rule's square.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
+@click.option("--allow-duplicates", is_flag=True, help="Merge a session given twice (its counts then add twice).")
 def merge(
-    maps: tuple[str, ...], output: str, min_events: int | None, markov_area_size: int | None, overwrite: bool
+    maps: tuple[str, ...],
+    output: str,
+    min_events: int | None,
+    markov_area_size: int | None,
+    overwrite: bool,
+    allow_duplicates: bool,
 ) -> None:
     """Fuse MAPS (map.yaml written by dynmap process, same fixed frame) by adding their statistics.
 
@@ -530,7 +548,14 @@ def merge(
     """
     from dynmap_cli.merge import merge_maps
 
-    result = merge_maps(list(maps), output, min_events=min_events, area_size=markov_area_size, overwrite=overwrite)
+    result = merge_maps(
+        list(maps),
+        output,
+        min_events=min_events,
+        area_size=markov_area_size,
+        overwrite=overwrite,
+        allow_duplicates=allow_duplicates,
+    )
     m = result.report["map"]
     if not (click.get_current_context().obj or {}).get("quiet"):
         click.echo(

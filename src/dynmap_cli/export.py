@@ -7,7 +7,7 @@ from typing import Any
 
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.io.outdir import atomic_folder
+from dynmap_cli.io.outdir import atomic_folder, check_output, map_files
 from dynmap_cli.io.outputs import GREY_MODES, dynamic_arrays, write_colour_map, write_grey_map
 
 
@@ -31,6 +31,8 @@ def export_map(
     Raises:
         DynmapError: unreadable map, unknown mode, a layer asked for that the map does not have.
     """
+    out = Path(out)
+    check_output(out, overwrite=overwrite, inputs=[map_yaml])
     if grey_mode not in GREY_MODES:
         raise DynmapError(f"unknown grey mode {grey_mode!r} (one of {', '.join(GREY_MODES)})")
     loaded = load_map(map_yaml)
@@ -47,8 +49,7 @@ def export_map(
     arrays = dynamic_arrays(dynamic, trend_l, time_l, with_trend=trend, with_time=time)
     extra: dict[str, Any] = {k: loaded.meta[k] for k in ("dynamic_estimator",) if k in loaded.meta}
     extra["dynamic_time_max"] = dtm
-    out = Path(out)
-    with atomic_folder(out, overwrite=overwrite) as tmp:
+    with atomic_folder(out, overwrite=overwrite, inputs=map_files(loaded.path, loaded.meta)) as tmp:
         if grey:
             names = write_grey_map(tmp, loaded.geometry, data, arrays, mode=grey_mode, extra=extra)
         else:

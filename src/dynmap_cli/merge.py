@@ -19,8 +19,9 @@ from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.merge import merge_states
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, MapFileError
+from dynmap_cli.io.fingerprint import content_key, file_fingerprint
 from dynmap_cli.io.mapfile import LoadedMap, load_map
-from dynmap_cli.io.outdir import check_output
+from dynmap_cli.io.outdir import check_output, output_lock
 from dynmap_cli.io.report import map_summary, read_report
 from dynmap_cli.process import Events, ProcessResult, write_map_folder
 
@@ -38,6 +39,16 @@ def load_session(path: str | Path) -> LoadedMap:
         raise MapFileError(
             f"{m.path}: no map.stats.npz beside it; merge adds dynmap's statistics, which only maps written "
             "by dynmap process have"
+        )
+    g, sg = m.geometry, m.state.geometry
+    if not (
+        math.isclose(g.resolution, sg.resolution, rel_tol=1e-9)
+        and math.isclose(g.x0, sg.x0, rel_tol=0.0, abs_tol=1e-6 * g.resolution)
+        and math.isclose(g.y0, sg.y0, rel_tol=0.0, abs_tol=1e-6 * g.resolution)
+    ):
+        raise MapFileError(
+            f"{m.path}: its resolution and origin ({g.resolution}, {g.x0}, {g.y0}) disagree with its "
+            f"map.stats.npz ({sg.resolution}, {sg.x0}, {sg.y0}); refused"
         )
     if m.made_by != "markov":
         raise MapFileError(
@@ -67,15 +78,29 @@ def partial_from_map(path: str | Path) -> Partial:
     params = m.info.get("parameters")
     cfg = config_from_dict(params, source=str(m.path)) if isinstance(params, dict) else ProcessConfig()
     events = m.events or (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
-    source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": read_report(m.path.parent) or {}}
+    report = read_report(m.path.parent) or {}
+    source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": report, "keys": session_keys(m, report)}
     return Partial(m.state, events, [source])
 
 
-def combine(a: Partial, b: Partial) -> Partial:
+def session_keys(m: LoadedMap, report: dict[str, Any]) -> list[str]:
+    """What identifies the sessions in a map: a hash of each log's content (of the statistics when unknown)."""
+    if report.get("command") == "merge":
+        keys = [str(k) for s in report.get("sessions") or [] for k in s.get("keys") or []]
+        if keys and len(keys) >= len(report.get("sessions") or []):
+            return keys
+    elif report.get("input_files"):
+        return [content_key(report["input_files"])]
+    stats = m.path.parent / str(m.meta.get("stats", "map.stats.npz"))
+    return [content_key([file_fingerprint(stats)])]
+
+
+def combine(a: Partial, b: Partial, *, allow_duplicates: bool = False) -> Partial:
     """``a`` and ``b`` merged (associative and commutative up to the order of ``sources``).
 
     Raises:
-        DynmapError: the grids do not fit, or the sessions were processed with different ``--max-gap``.
+        DynmapError: the grids do not fit, the sessions were processed with different ``--max-gap``,
+            or a session is in both (unless ``allow_duplicates``).
     """
     gap_a = a.sources[0]["parameters"]["max_gap"]
     for src in b.sources:
@@ -85,6 +110,15 @@ def combine(a: Partial, b: Partial) -> Partial:
                 f"{a.sources[0]['path']} with {gap_a}; their observed times do not add up"
             )
     live = merge_states([a.live, b.live], what=[a.sources[0]["path"], b.sources[0]["path"]])
+    if not allow_duplicates:
+        seen = {k: src["path"] for src in a.sources for k in src.get("keys", [])}
+        for src in b.sources:
+            both = [seen[k] for k in src.get("keys", []) if k in seen]
+            if both:
+                raise DynmapError(
+                    f"{src['path']}: holds a session that {both[0]} holds too (the same log content); "
+                    "merging would count it twice (--allow-duplicates merges it anyway)"
+                )
     t = np.concatenate([a.events[0], b.events[0]])
     order = np.argsort(t, kind="stable")
     events: Events = (
@@ -127,6 +161,7 @@ def _merge_report(part: Partial, result: MapState, cfg: ProcessConfig, wall: flo
             {
                 "map": src["path"],
                 "inputs": prev.get("inputs", []),
+                "keys": src.get("keys", []),
                 "scans": scans,
                 "processed_from": t.get("processed_from"),
                 "processed_to": t.get("processed_to"),
@@ -195,18 +230,34 @@ def merge_maps(
     min_events: int | None = None,
     area_size: int | None = None,
     overwrite: bool = False,
+    allow_duplicates: bool = False,
 ) -> ProcessResult:
     """Merge the maps at ``paths`` (map.yaml of dynmap outputs) into the folder ``out``.
 
     Raises:
-        DynmapError: a map cannot be read or merged, or the output cannot be written.
+        DynmapError: a map cannot be read or merged, a session given twice (unless ``allow_duplicates``),
+            an output over an input, or the output cannot be written.
     """
     started = time.perf_counter()
     if not paths:
         raise DynmapError("merge needs at least one map")
-    check_output(Path(out), overwrite=overwrite)
-    part = functools.reduce(combine, (partial_from_map(p) for p in paths))
-    return write_partial(part, out, min_events=min_events, area_size=area_size, overwrite=overwrite, started=started)
+    check_output(Path(out), overwrite=overwrite, inputs=paths)
+    with output_lock(Path(out)):
+        part = functools.reduce(
+            functools.partial(combine, allow_duplicates=allow_duplicates), (partial_from_map(p) for p in paths)
+        )
+        return write_partial(
+            part, out, min_events=min_events, area_size=area_size, overwrite=overwrite, started=started
+        )
 
 
-__all__ = ["Partial", "combine", "finish", "load_session", "merge_maps", "partial_from_map", "write_partial"]
+__all__ = [
+    "Partial",
+    "combine",
+    "finish",
+    "load_session",
+    "merge_maps",
+    "partial_from_map",
+    "session_keys",
+    "write_partial",
+]

@@ -25,8 +25,9 @@ from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
+from dynmap_cli.io.fingerprint import changed, input_fingerprints
 from dynmap_cli.io.mapfile import LoadedMap, load_map, load_state, save_state
-from dynmap_cli.io.outdir import atomic_folder, check_output
+from dynmap_cli.io.outdir import MANIFEST, atomic_folder, check_not_input, check_output, output_lock
 from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
 from dynmap_cli.io.report import map_summary, write_reports
 from dynmap_cli.records import Grid
@@ -132,6 +133,43 @@ def _grid_bounds(grid: Grid) -> tuple[float, float, float, float]:
 
 
 def process(
+    inputs: Sequence[str | Path],
+    out: str | Path,
+    cfg: ProcessConfig,
+    *,
+    import_map: str | Path | None = None,
+    overwrite: bool = False,
+    progress: Callable[[int, int | None], None] | None = None,
+    salvage: bool = False,
+    checkpoint_every: float | None = None,
+    resume: bool = False,
+) -> ProcessResult:
+    """Process one log (or several ROS 1 bags read as one) into ``out``, holding the output's lock.
+
+    The output (and its checkpoint) may not be, hold or lie inside an input; see :func:`_process`.
+
+    Raises:
+        DynmapError: see :func:`_process`; also an output over an input, or one another run is writing.
+    """
+    out = Path(out)
+    sources = [*inputs, *([import_map] if import_map is not None else [])]
+    check_output(out, overwrite=overwrite, inputs=sources)
+    check_not_input(Checkpoint(out).folder, sources)
+    with output_lock(out):
+        return _process(
+            inputs,
+            out,
+            cfg,
+            import_map=import_map,
+            overwrite=overwrite,
+            progress=progress,
+            salvage=salvage,
+            checkpoint_every=checkpoint_every,
+            resume=resume,
+        )
+
+
+def _process(
     inputs: Sequence[str | Path],
     out: str | Path,
     cfg: ProcessConfig,
@@ -274,6 +312,7 @@ def process(
         cfg, paths, fmt, storage, sel, replay, mapper, result, scan_total, grid_skips, loaded, log_start, end_ns, wall
     )
     report["salvage"] = salvaged
+    report["input_files"] = input_fingerprints(inputs)
     live = estimator.event_log.arrays()
     shown = estimator.event_log.arrays(mapper.final_events)
     if loaded is not None and loaded.events is not None:
@@ -310,6 +349,7 @@ class Checkpoint:
         meta = {
             "dynmap_version": __version__,
             "inputs": [str(Path(p).resolve()) for p in inputs],
+            "input_files": input_fingerprints(inputs),
             "parameters": cfg.as_dict(),
             "stamp_ns": int(stamp_ns),
             "beams": mapper.beam_stats.as_dict(),
@@ -340,6 +380,11 @@ class Checkpoint:
         if meta.get("inputs") != here:
             raise DynmapError(
                 f"{self.folder}: the checkpoint is of {', '.join(meta.get('inputs', []))}, not of {', '.join(here)}"
+            )
+        what = changed(meta.get("input_files"), input_fingerprints(inputs))
+        if what is not None:
+            raise DynmapError(
+                f"{self.folder}: the log is not the one the checkpoint was made of ({what}); run again without --resume"
             )
         if meta.get("parameters") != cfg.as_dict():
             theirs, ours = meta.get("parameters", {}), cfg.as_dict()
@@ -408,7 +453,7 @@ def write_map_folder(
         )
         write_config(cfg, tmp / "config.yaml")
         files += ["map.stats.npz", "config.yaml"]
-        report["outputs"] = [*files, "report.json", "report.md", "report.html", "figures/"]
+        report["outputs"] = [*files, "report.json", "report.md", "report.html", "figures/", MANIFEST]
         write_reports(tmp, report, result.geometry, result.layers, shown_events)
 
 

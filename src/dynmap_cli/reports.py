@@ -14,6 +14,7 @@ from dynmap_cli.config import ProcessConfig
 from dynmap_cli.core.areas import Area, dynamic_cells, find_areas
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
+from dynmap_cli.io.outdir import add_to_manifest, apply_umask, map_files, output_lock, read_manifest, resolved
 from dynmap_cli.io.report import map_summary, write_reports
 
 
@@ -77,16 +78,38 @@ def regenerate_report(map_yaml: str | Path, out: str | Path | None = None) -> li
     else:
         report = _minimal_report(m)
     events = m.events
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=folder, prefix=".report-") as tmp:
-            names = write_reports(Path(tmp), report, m.geometry, m.layers(), events or _no_events())
-            (folder / "figures").mkdir(exist_ok=True)
-            for name in names:
-                (Path(tmp) / name).replace(folder / name)
-    except OSError as err:
-        raise DynmapError(f"{folder}: cannot write the report ({err.strerror or err})") from err
+    inputs = {resolved(p) for p in map_files(m.path, m.meta)}
+    if folder.exists() and not folder.is_dir():
+        raise DynmapError(f"{folder}: exists and is not a folder")
+    with output_lock(folder, inside=True):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=folder, prefix=".report-") as tmp:
+                names = write_reports(Path(tmp), report, m.geometry, m.layers(), events or _no_events())
+                _check_targets(folder, names, inputs)
+                (folder / "figures").mkdir(exist_ok=True)
+                for name in names:
+                    apply_umask(Path(tmp) / name, folder=False)
+                    (Path(tmp) / name).replace(folder / name)
+                add_to_manifest(folder, names)
+        except OSError as err:
+            raise DynmapError(f"{folder}: cannot write the report ({err.strerror or err})") from err
     return [folder / n for n in names]
+
+
+def _check_targets(folder: Path, names: list[str], inputs: set[Path]) -> None:
+    """Refuse to replace an input, or a file in ``folder`` that dynmap did not write.
+
+    Raises:
+        DynmapError: naming the file.
+    """
+    listed = read_manifest(folder) or set()
+    for name in names:
+        target = folder / name
+        if resolved(target) in inputs:
+            raise DynmapError(f"{target}: is an input of this report; write the report elsewhere (-o)")
+        if (target.exists() or target.is_symlink()) and name not in listed:
+            raise DynmapError(f"{target}: exists and dynmap did not write it; move it away or write elsewhere (-o)")
 
 
 def _no_events() -> Any:
