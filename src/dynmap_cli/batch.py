@@ -11,6 +11,7 @@ into one fleet map (a tree of pairwise merges on Dask).  docs/batch.md.
 from __future__ import annotations
 
 import glob
+import gzip
 import hashlib
 import json
 import multiprocessing
@@ -75,12 +76,36 @@ def _is_log_file(path: Path, notes: list[str] | None = None) -> bool:
         return True
     if name.endswith(CARMEN_SUFFIXES):
         try:
-            if detect_format(path) == "carmen":
+            if detect_format(path) == "carmen" and _carmen_content(path):
                 return True
         except DynmapError:
             pass
         if notes is not None and name.endswith((".log", ".clf", ".carmen", ".log.gz", ".clf.gz")):
             notes.append(f"{path}: skipped, not a CARMEN log (no CARMEN message in its first lines)")
+    return False
+
+
+#: line types that make a text file a CARMEN log (its name alone does not)
+CARMEN_WORDS = frozenset({"PARAM", "FLASER", "RLASER", "LASER1", "LASER2", "ROBOTLASER1", "ROBOTLASER2", "ODOM"})
+CARMEN_WORDS |= {"RAWLASER1", "RAWLASER2", "RAWLASER3", "RAWLASER4", "TRUEPOS", "SYNC", "NMEAGGA"}
+
+
+def _carmen_content(path: Path, lines: int = 200, limit: int = 1 << 16) -> bool:
+    """True when one of the first ``lines`` lines (each read up to ``limit`` bytes) is a CARMEN line."""
+    try:
+        with path.open("rb") as raw:
+            gz = raw.read(2) == b"\x1f\x8b"
+        opener = gzip.open if gz else open
+        with opener(path, "rb") as f:
+            for _ in range(lines):
+                line = f.readline(limit)
+                if not line:
+                    return False
+                words = line.split(maxsplit=1)
+                if words and words[0].decode("ascii", "replace") in CARMEN_WORDS:
+                    return True
+    except (OSError, EOFError, ValueError):
+        return False
     return False
 
 
@@ -90,11 +115,11 @@ def _walk(folder: Path, exclude: Path | None, notes: list[str] | None = None) ->
     for root, dirs, files in os.walk(folder):
         here = Path(root)
         real = resolved(here)
-        if exclude is not None and (real == exclude or exclude in real.parents):
+        if (here / "metadata.yaml").is_file():  # a log even when it is OUT (refused then, never written into)
+            found.append(here)
             dirs[:] = []
             continue
-        if (here / "metadata.yaml").is_file():
-            found.append(here)
+        if exclude is not None and (real == exclude or exclude in real.parents):
             dirs[:] = []
             continue
         dirs[:] = sorted(d for d in dirs if not d.startswith("."))
@@ -562,10 +587,6 @@ def _run_batch(
     notes: list[str],
     started: float,
 ) -> BatchResult:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise DynmapError(f"{out}: cannot create the output folder ({err.strerror})") from err
     planned = plan(logs, out)
     if merge is not None:
         clash = next((j for j in planned if j.name.lower() == merge.lower()), None)
@@ -577,6 +598,10 @@ def _run_batch(
     done = on_entry or (lambda _e: None)
     client = _client(scheduler, scheduler_timeout) if scheduler else None
     try:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise DynmapError(f"{out}: cannot create the output folder ({err.strerror})") from err
         if client is not None:
             entries = _run_dask(client, planned, cfg_dict, overwrite, salvage, done)
         else:
