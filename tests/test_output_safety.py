@@ -512,3 +512,16 @@ s = http.server.HTTPServer(("127.0.0.1", 0), H)
 print(s.server_address[1], flush=True)
 s.serve_forever()
 """
+
+
+def test_a_checkpoint_folder_dynmap_did_not_write_is_kept(tmp_path: Path) -> None:
+    log = carmen(tmp_path / "t.log.gz")
+    theirs = tmp_path / "o.checkpoint"
+    theirs.mkdir()
+    (theirs / "notes.txt").write_text("mine")
+    code, text = run("process", str(log), "-o", str(tmp_path / "o"), "--checkpoint-every", "1s")
+    assert code == 2
+    assert "notes.txt" in text
+    assert not (tmp_path / "o").exists()
+    assert run("process", str(log), "-o", str(tmp_path / "o"))[0] == 0  # a complete run removes only its own
+    assert (theirs / "notes.txt").read_text() == "mine"

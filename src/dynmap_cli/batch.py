@@ -18,6 +18,7 @@ import multiprocessing
 import os
 import re
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -329,7 +330,10 @@ def _child(conn: Any, job: Job, cfg: dict[str, Any], overwrite: bool, salvage: b
 
     signal.signal(signal.SIGTERM, terminate)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the main process, which stops the workers
-    conn.send(run_job(job, cfg, overwrite, salvage))
+    try:
+        conn.send(run_job(job, cfg, overwrite, salvage))
+    except Terminated:
+        sys.exit(128 + signal.SIGTERM)  # stopped by the batch: its partial folder is already removed
     conn.close()
 
 

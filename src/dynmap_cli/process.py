@@ -27,7 +27,15 @@ from dynmap_cli.core.thesis import ThesisEstimator
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
 from dynmap_cli.io.fingerprint import changed, input_fingerprints
 from dynmap_cli.io.mapfile import LoadedMap, load_map, load_state, save_state
-from dynmap_cli.io.outdir import MANIFEST, atomic_folder, check_not_input, check_output, output_lock
+from dynmap_cli.io.outdir import (
+    MANIFEST,
+    atomic_folder,
+    check_not_input,
+    check_output,
+    foreign_file,
+    output_lock,
+    read_manifest,
+)
 from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
 from dynmap_cli.io.report import map_summary, write_reports
 from dynmap_cli.records import Grid
@@ -155,6 +163,8 @@ def process(
     sources = [*inputs, *([import_map] if import_map is not None else [])]
     check_output(out, overwrite=overwrite, inputs=sources)
     check_not_input(Checkpoint(out).folder, sources)
+    if checkpoint_every is not None:
+        check_output(Checkpoint(out).folder, overwrite=True, inputs=sources)
     with output_lock(out):
         return _process(
             inputs,
@@ -398,8 +408,9 @@ class Checkpoint:
         return {**meta, "state": state, "events": parts}
 
     def remove(self) -> None:
-        """Delete the checkpoint (the run it belongs to is complete)."""
-        shutil.rmtree(self.folder, ignore_errors=True)
+        """Delete the checkpoint (the run it belongs to is complete); never a folder dynmap did not write."""
+        if self.folder.is_dir() and read_manifest(self.folder) is not None and foreign_file(self.folder) is None:
+            shutil.rmtree(self.folder, ignore_errors=True)
 
 
 Events = tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]
