@@ -19,6 +19,7 @@ from pathlib import Path
 from benchmarks.scenarios import DATA, ROOT
 
 MARKER = "<!-- outcomes -->"
+END_MARKER = "<!-- /outcomes -->"  # what follows it is kept
 
 
 def units() -> list[Path]:
@@ -104,6 +105,7 @@ def main() -> None:
     doc = args.docs / "robustness.md"
     text = doc.read_text(encoding="utf-8") if doc.exists() else MARKER
     head = text.split(MARKER)[0]
+    tail = text.split(END_MARKER, 1)[1] if END_MARKER in text else ""
     table = [
         MARKER,
         "",
@@ -115,6 +117,8 @@ def main() -> None:
         *rows,
         "",
     ]
+    if tail:
+        table += [END_MARKER + tail.rstrip("\n"), ""]
     doc.write_text(head + "\n".join(table), encoding="utf-8")
     print(f"wrote {doc}: {len(rows)} rows, {crashes} crashes")
 
