@@ -10,6 +10,7 @@ into one fleet map (a tree of pairwise merges on Dask).  docs/batch.md.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import gzip
 import hashlib
@@ -300,30 +301,45 @@ def _run_local(
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     ctx = multiprocessing.get_context(method)
     if method == "forkserver":
-        ctx.set_forkserver_preload(["dynmap_cli.process", "dynmap_cli.core.markov", "dynmap_cli.io.report"])
+        ctx.set_forkserver_preload(
+            ["dynmap_cli.batch", "dynmap_cli.process", "dynmap_cli.core.markov", "dynmap_cli.io.report"]
+        )
     results: dict[str, Entry] = {}
     queue = list(jobs)
-    running: list[_Worker] = []
+    pool: list[_Worker] = []
     try:
-        while queue or running:
-            while queue and len(running) < workers:
-                running.append(_Worker.start(ctx, queue.pop(0), cfg, overwrite, salvage))
-            ready = set(mp_connection.wait([w.conn for w in running] + [w.proc.sentinel for w in running]))
-            for w in [w for w in running if w.conn in ready or w.proc.sentinel in ready]:
-                running.remove(w)
-                entry = w.finish()
-                done(entry)
-                results[w.job.name] = entry
+        while queue or any(w.job is not None for w in pool):
+            for w in [w for w in pool if w.job is None]:
+                if queue:
+                    w.give(queue.pop(0))
+            while queue and len(pool) < workers:
+                pool.append(_Worker.start(ctx, cfg, overwrite, salvage))
+                pool[-1].give(queue.pop(0))
+            busy = [w for w in pool if w.job is not None]
+            ready = set(mp_connection.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy]))
+            for w in busy:
+                if w.conn in ready or w.proc.sentinel in ready:
+                    got = w.collect()
+                    if got is None:  # the worker died: its log fails, a new worker takes the next one
+                        got = w.dead_entry()
+                        pool.remove(w)
+                    done(got)
+                    results[got.name] = got
+        for w in pool:
+            w.close()
     except BaseException:
         # SIGTERM or Ctrl-C: queued logs are not started; running ones are stopped (they clean up)
-        for w in running:
+        for w in pool:
             w.stop()
         raise
     return [results[j.name] for j in jobs]
 
 
-def _child(conn: Any, job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> None:
-    """A worker process: one log, its entry sent back; SIGTERM unwinds (removing temporary output)."""
+def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> None:
+    """A worker process: logs from ``conn`` one after the other, each entry sent back, until None.
+
+    SIGTERM unwinds the log being processed (removing its temporary output) and ends the worker.
+    """
 
     def terminate(_signum: int, _frame: object) -> None:
         raise Terminated
@@ -331,39 +347,49 @@ def _child(conn: Any, job: Job, cfg: dict[str, Any], overwrite: bool, salvage: b
     signal.signal(signal.SIGTERM, terminate)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the main process, which stops the workers
     try:
-        conn.send(run_job(job, cfg, overwrite, salvage))
+        while (job := conn.recv()) is not None:
+            conn.send(run_job(job, cfg, overwrite, salvage))
     except Terminated:
         sys.exit(128 + signal.SIGTERM)  # stopped by the batch: its partial folder is already removed
+    except EOFError:
+        pass  # the batch process is gone
     conn.close()
 
 
 @dataclass
 class _Worker:
-    """A process running one job; its death fails only that job."""
+    """A worker process and the job it runs (None: idle); its death fails only that job."""
 
-    job: Job
     proc: Any
     conn: Any
+    job: Job | None = None
 
     @classmethod
-    def start(cls, ctx: Any, job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> _Worker:
-        recv, send = ctx.Pipe(duplex=False)
-        proc = ctx.Process(target=_child, args=(send, job, cfg, overwrite, salvage), daemon=True)
+    def start(cls, ctx: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> _Worker:
+        ours, theirs = ctx.Pipe(duplex=True)
+        proc = ctx.Process(target=_child, args=(theirs, cfg, overwrite, salvage), daemon=True)
         proc.start()
-        send.close()
-        return cls(job, proc, recv)
+        theirs.close()
+        return cls(proc, ours)
 
-    def finish(self) -> Entry:
-        entry: Entry | None = None
+    def give(self, job: Job) -> None:
+        self.job = job
+        self.conn.send(job)
+
+    def collect(self) -> Entry | None:
+        """The entry of the finished job (the worker is idle again), or None when the worker died."""
         try:
-            if self.conn.poll():
-                entry = self.conn.recv()
+            entry = self.conn.recv() if self.conn.poll() else None
         except (EOFError, OSError):
             entry = None
+        if isinstance(entry, Entry):
+            self.job = None
+            return entry
+        return None
+
+    def dead_entry(self) -> Entry:
         self.conn.close()
         self.proc.join()
-        if isinstance(entry, Entry):
-            return entry
         code = self.proc.exitcode
         if code is not None and code < 0:
             try:
@@ -374,7 +400,15 @@ class _Worker:
                 why += " (out of memory?)"
         else:
             why = f"exited with code {code}"
-        return Entry(self.job.name, self.job.path, self.job.out, STATUS_FAILED, 0.0, error=f"worker {why}")
+        job = self.job
+        assert job is not None
+        return Entry(job.name, job.path, job.out, STATUS_FAILED, 0.0, error=f"worker {why}")
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.send(None)
+        self.proc.join()
+        self.conn.close()
 
     def stop(self) -> None:
         self.proc.terminate()
