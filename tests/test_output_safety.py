@@ -201,11 +201,16 @@ def test_two_concurrent_runs_on_one_output(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "dynmap_cli.cli", "-q", "process", str(SAMPLES / "walking"), "-o", str(out)]
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     first = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True)
-    for _ in range(600):
-        if (tmp_path / ".o.lock").exists():
+    lock = tmp_path / ".o.lock"
+    for _ in range(1200):
+        if lock.exists() and lock.read_text().strip():  # the pid is written once the lock is held
             break
         time.sleep(0.05)
-    second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
+    first.send_signal(signal.SIGSTOP)  # holds the lock, paused, while the second run starts
+    try:
+        second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
+    finally:
+        first.send_signal(signal.SIGCONT)
     _, err = first.communicate(timeout=300)
     assert first.returncode == 0, err
     assert second.returncode == 2
