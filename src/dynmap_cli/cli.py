@@ -407,6 +407,8 @@ def batch(
 @click.option("--trend", is_flag=True, help="Write dynamic_trend into map.yaml.")
 @click.option("--time", "with_time", is_flag=True, help="Write dynamic_time into map.yaml.")
 @click.option("--dynamic-time-max", type=click.IntRange(min=1), default=None, help="Colour reference in ms.")
+@click.option("--mcap", "as_mcap", is_flag=True, help="One MCAP file OUTPUT for Foxglove: map, layers, areas.")
+@click.option("--ros2-bag", "as_ros2_bag", is_flag=True, help="A ROS 2 bag folder OUTPUT (mcap storage), same topics.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 def export(
     map_yaml: str,
@@ -416,11 +418,24 @@ def export(
     trend: bool,
     with_time: bool,
     dynamic_time_max: int | None,
+    as_mcap: bool,
+    as_ros2_bag: bool,
     overwrite: bool,
 ) -> None:
-    """Re-export MAP_YAML: grey for map_server / nav2, or the colour map with other settings."""
+    """Re-export MAP_YAML: grey for map_server / nav2, the colour map with other settings, MCAP or a ROS 2 bag."""
     from dynmap_cli.export import export_map
 
+    if as_mcap or as_ros2_bag:
+        from dynmap_cli.export_mcap import export_mcap, export_ros2_bag
+
+        if as_mcap and as_ros2_bag:
+            raise click.UsageError("--mcap and --ros2-bag write different outputs; give one of them")
+        if grey or trend or with_time or dynamic_time_max is not None:
+            raise click.UsageError("--grey, --trend, --time and --dynamic-time-max are for image exports")
+        write = export_mcap if as_mcap else export_ros2_bag
+        for f in write(map_yaml, output, overwrite=overwrite):
+            click.echo(str(f))
+        return
     files = export_map(
         map_yaml,
         output,
