@@ -288,6 +288,12 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
     help="Save the state to OUTPUT.checkpoint/ every DURATION of log time (30s, 5m, 1h).",
 )
 @click.option("--resume", is_flag=True, help="Continue an interrupted run from OUTPUT.checkpoint/.")
+@click.option(
+    "--timeline",
+    callback=_duration,
+    metavar="DURATION",
+    help="Also write OUTPUT/timeline.mcap: the map every DURATION of log time (10s, 1m) and the scan poses.",
+)
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
 def process(
@@ -298,6 +304,7 @@ def process(
     salvage: bool,
     checkpoint_every: float | None,
     resume: bool,
+    timeline: float | None,
     overwrite: bool,
     **opts: Any,
 ) -> None:
@@ -324,6 +331,7 @@ def process(
             salvage=salvage,
             checkpoint_every=checkpoint_every,
             resume=resume,
+            timeline=timeline,
         )
     finally:
         bar.close()

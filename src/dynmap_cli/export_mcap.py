@@ -142,6 +142,7 @@ def export_mcap(map_yaml: str | Path, out: str | Path, *, overwrite: bool = Fals
             sink.attach("report.json", "application/json", mm.report_bytes, mm.stamp_ns)
         sink.metadata("dynmap", {"map": map_yaml.name, "frame_id": "map"})
         sink.finish()
+        tmp.chmod(0o644)  # like the other outputs (the temporary file is private)
     return [out]
 
 

@@ -29,6 +29,7 @@ from dynmap_cli.io.mapfile import LoadedMap, load_map, load_state, save_state
 from dynmap_cli.io.outdir import atomic_folder, check_output
 from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
 from dynmap_cli.io.report import map_summary, write_reports
+from dynmap_cli.io.timeline import TIMELINE_NAME, Timeline, timeline_file
 from dynmap_cli.records import Grid
 from dynmap_cli.replay import PosedScan, Replay
 
@@ -142,6 +143,41 @@ def process(
     salvage: bool = False,
     checkpoint_every: float | None = None,
     resume: bool = False,
+    timeline: float | None = None,
+) -> ProcessResult:
+    """Process one log into ``out`` (see :func:`_process`); ``timeline`` (s of log time) adds ``timeline.mcap``.
+
+    Raises:
+        DynmapError: bad input, a missing topic, an import that does not fit, an output that cannot be written.
+    """
+    check_output(Path(out), overwrite=overwrite)
+    with timeline_file(Path(out), timeline, cfg.estimator, cfg.thesis.dynamic_remove_time) as tl:
+        return _process(
+            inputs,
+            out,
+            cfg,
+            import_map=import_map,
+            overwrite=overwrite,
+            progress=progress,
+            salvage=salvage,
+            checkpoint_every=checkpoint_every,
+            resume=resume,
+            timeline=tl,
+        )
+
+
+def _process(
+    inputs: Sequence[str | Path],
+    out: str | Path,
+    cfg: ProcessConfig,
+    *,
+    import_map: str | Path | None = None,
+    overwrite: bool = False,
+    progress: Callable[[int, int | None], None] | None = None,
+    salvage: bool = False,
+    checkpoint_every: float | None = None,
+    resume: bool = False,
+    timeline: Timeline | None = None,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out``.
 
@@ -242,6 +278,8 @@ def process(
                 mapper.add_scan(
                     item.stamp, (item.pose[0], item.pose[1]), item.beam_angles(), s.ranges, s.range_min, s.range_max
                 )
+                if timeline is not None:
+                    timeline.scan(item.stamp, item.pose, mapper.state)
                 if every_ns is not None:
                     if next_ckpt is None:
                         next_ckpt = item.stamp + every_ns
@@ -266,6 +304,8 @@ def process(
             raise DynmapError(f"{bag.display}: no scan could be used ({reasons})")
         end_ns = stats.last_ns if replay.end_ns is None else min(stats.last_ns or 0, replay.end_ns)
         result = mapper.result(end_ns)
+        if timeline is not None:
+            timeline.finish(result, end_ns or 0)
         fmt, storage, paths = bag.format, bag.storage, [str(p) for p in bag.paths]
         salvaged = bag.salvage
         scan_total = total
@@ -282,7 +322,8 @@ def process(
     assert mapper.state is not None
     if resumed is not None:
         report["resumed_from_s"] = int(resumed["stamp_ns"]) / NS
-    write_map_folder(out, mapper.state, result, cfg, report, live, shown, overwrite=overwrite)
+    files = {TIMELINE_NAME: timeline.path} if timeline is not None else None
+    write_map_folder(out, mapper.state, result, cfg, report, live, shown, overwrite=overwrite, moved=files)
     ckpt.remove()
     return ProcessResult(out, report)
 
@@ -374,10 +415,12 @@ def write_map_folder(
     shown_events: Events,
     *,
     overwrite: bool,
+    moved: dict[str, Path] | None = None,
 ) -> None:
     """Every output of a map into ``out``, atomically: map.yaml + images, map.stats.npz, config.yaml, reports.
 
-    ``live`` is the state to resume or merge from, ``result`` the map as written (final merge, finalized).
+    ``live`` is the state to resume or merge from, ``result`` the map as written (final merge, finalized);
+    ``moved`` are finished files moved into the folder under their names (the timeline).
     """
     t = cfg.thesis
     extra = {
@@ -408,6 +451,9 @@ def write_map_folder(
         )
         write_config(cfg, tmp / "config.yaml")
         files += ["map.stats.npz", "config.yaml"]
+        for name, src in (moved or {}).items():
+            shutil.move(str(src), str(tmp / name))
+            files.append(name)
         report["outputs"] = [*files, "report.json", "report.md", "report.html", "figures/"]
         write_reports(tmp, report, result.geometry, result.layers, shown_events)
 

@@ -57,6 +57,7 @@ GRID_FIELDS = (
     "mean_time_until_change",
     "occupancy_long_run",
 )
+RATE_FIELDS = GRID_FIELDS[2:]
 FLOAT32 = 7  # foxglove_msgs/PackedElementField FLOAT32
 
 _FOXGLOVE_MSGS = {
@@ -145,21 +146,28 @@ def markov_fields(layers: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[np.fl
     """λe, λx (1/s), mean time until change (s), long-run occupancy of every cell; NaN where unknown.
 
     The same values as :func:`dynmap_cli.core.markov.rate_layers` (float32-exact), without
-    the intervals, so that timeline frames stay cheap.
+    the intervals, computed on the cells that have statistics only, so that timeline
+    frames stay cheap.
     """
-    t_occ, t_free = layers["t_occ"], layers["t_free"]
-    ne, nx = layers["n_entry"].astype(np.float64), layers["n_exit"].astype(np.float64)
-    out: dict[str, NDArray[np.float32]] = {}
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for key, n, t in (("lambda_e", ne, t_free), ("lambda_x", nx, t_occ)):
-            ok = t > 0
-            out[key] = np.where(ok, n / np.where(ok, t, 1), np.nan).astype(np.float32)
-        total = t_occ + t_free
-        n = ne + nx
-        out["mean_time_until_change"] = np.where(n > 0, total / np.where(n > 0, n, 1), np.nan).astype(np.float32)
-        le, lx = out["lambda_e"].astype(np.float64), out["lambda_x"].astype(np.float64)
-        out["occupancy_long_run"] = np.where((le + lx) > 0, le / (le + lx), np.nan).astype(np.float32)
-    return out
+    t_occ, t_free = layers["t_occ"].reshape(-1), layers["t_free"].reshape(-1)
+    ne, nx = layers["n_entry"].reshape(-1), layers["n_exit"].reshape(-1)
+    shape = layers["t_occ"].shape
+    out = {k: np.full(t_occ.size, np.nan, np.float32) for k in RATE_FIELDS}
+    for key, n, t in (("lambda_e", ne, t_free), ("lambda_x", nx, t_occ)):
+        ok = np.flatnonzero(t > 0)
+        out[key][ok] = (n[ok].astype(np.float64) / t[ok]).astype(np.float32)
+    n_all = ne.astype(np.float64) + nx
+    ok = np.flatnonzero(n_all > 0)
+    out["mean_time_until_change"][ok] = ((t_occ[ok] + t_free[ok]) / n_all[ok]).astype(np.float32)
+    le, lx = out["lambda_e"].astype(np.float64), out["lambda_x"].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        ok = np.flatnonzero((le + lx) > 0)
+    out["occupancy_long_run"][ok] = (le[ok] / (le[ok] + lx[ok])).astype(np.float32)
+    return {k: v.reshape(shape) for k, v in out.items()}
+
+
+#: occupancy 0..100 (index value + 1; index 0 is -1, unknown) as a fraction, NaN for unknown
+_OCC_LUT = np.concatenate([[np.nan], np.arange(101, dtype=np.float32) / np.float32(100.0)]).astype(np.float32)
 
 
 def grid_fields(
@@ -179,10 +187,12 @@ def grid_fields(
         extra: further per-cell layers of the map (for example ``traffic``), each written as its own field.
     """
     shape = data.shape
-    occ = np.where(data >= 0, data.astype(np.float32) / np.float32(100.0), np.float32(np.nan)).astype(np.float32)
+    idx = data.astype(np.int16) + 1
+    idx[(idx < 0) | (idx > 101)] = 0
+    occ = _OCC_LUT[idx]
     dyn = np.where(dynamic > 0, dynamic.astype(np.float64) / 1000.0, np.nan).astype(np.float32)
     out = {"occupancy": occ, "time_until_change": dyn}
-    for key in GRID_FIELDS[2:]:
+    for key in RATE_FIELDS:
         out[key] = np.asarray(rates[key], np.float32) if rates is not None else np.full(shape, np.nan, np.float32)
     for key, arr in (extra or {}).items():
         if key in out:
@@ -249,9 +259,12 @@ def grid_cdr(geo: GridGeometry, yaw: float, fields: Mapping[str, NDArray[np.floa
             t["foxglove_msgs/msg/PackedElementField"](name=name, offset=4 * k, type=FLOAT32)
             for k, name in enumerate(names)
         ],
-        data=packed.reshape(-1).view(np.uint8),
+        data=np.zeros(0, np.uint8),
     )
-    return bytes(typestore().serialize_cdr(msg, GRID))
+    # the cell data is the message's last field (uint32 length, then the bytes): serialise the rest once
+    # and append the cells, instead of copying them through the generic serialiser
+    head = typestore().serialize_cdr(msg, GRID)
+    return b"".join((head[:-4], struct.pack("<I", packed.nbytes), packed.tobytes()))
 
 
 def area_outline(labels: NDArray[np.int32], area_id: int) -> NDArray[np.float64]:
