@@ -14,13 +14,20 @@ import subprocess
 import sys
 from pathlib import Path
 
-from benchmarks.run import CACHE, _timed, process_log
+from benchmarks.run import CACHE, process_log
 
 TITLE = "## `dynmap process --timeline`: the thesis configuration"
 EVERY = "10s"
 
 
-def bench_timeline(estimators: tuple[str, ...] = ("thesis", "markov"), runs: int = 2) -> list[str]:
+def _timed(cmd: list[str]) -> tuple[float, float, float]:
+    """Wall seconds, CPU seconds (user + system) and peak RSS (MB) of one child process (GNU time)."""
+    done = subprocess.run(["/usr/bin/time", "-f", "%e %U %S %M", *cmd], check=True, capture_output=True, text=True)
+    wall, user, system, rss = done.stderr.strip().splitlines()[-1].split()
+    return float(wall), float(user) + float(system), int(rss) / 1024
+
+
+def bench_timeline(estimators: tuple[str, ...] = ("thesis", "markov"), runs: int = 3) -> list[str]:
     """Wall time and peak RSS of ``process`` with and without ``--timeline 10s``, and the timeline's size."""
     path = process_log()
     out = CACHE / "timeline-out"
@@ -30,13 +37,16 @@ def bench_timeline(estimators: tuple[str, ...] = ("thesis", "markov"), runs: int
         TITLE,
         "",
         f"The log and options of the `process` benchmark above, once plain and once with `--timeline {EVERY}`",
-        f"(runs alternate, {runs} each, the best counts; reports and figures included in both).",
+        f"(runs alternate, {runs} each, the best counts; reports and figures included in both). The CPU time",
+        "(user + system of the process) is the fairer measure on a machine shared with other work; the",
+        "overhead is given for both.",
         "Every frame is the whole grid: `/map` (int8 a cell) and `/dynmap/grid` (six float32 fields a",
         "cell, 24 bytes), zstd-compressed in 4 MB chunks; `/dynmap/pose` holds one 76-byte pose a scan.",
         "",
-        "| estimator | wall s plain | wall s --timeline | slower by | peak RSS MB plain | peak RSS MB --timeline "
-        "| frames | timeline MB | MB a frame (uncompressed) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| estimator | wall s plain | wall s --timeline | wall: slower by | CPU s plain | CPU s --timeline "
+        "| CPU: slower by | peak RSS MB plain | peak RSS MB --timeline | frames | timeline MB "
+        "| MB a frame (uncompressed) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for est in estimators:
         cmd = [*base, "--estimator", est]
@@ -51,9 +61,11 @@ def bench_timeline(estimators: tuple[str, ...] = ("thesis", "markov"), runs: int
         size = (out / "timeline.mcap").stat().st_size / 1e6
         frames = _frames(out / "timeline.mcap")
         best_p, best_t = min(r[0] for r in plain), min(r[0] for r in timed)
+        cpu_p, cpu_t = min(r[1] for r in plain), min(r[1] for r in timed)
         rows.append(
-            f"| {est} | {best_p:.1f} | {best_t:.1f} | {100 * (best_t / best_p - 1):.0f}% | "
-            f"{max(r[1] for r in plain):.0f} | {max(r[1] for r in timed):.0f} | {frames} | {size:.1f} | "
+            f"| {est} | {best_p:.1f} | {best_t:.1f} | {100 * (best_t / best_p - 1):+.0f}% | "
+            f"{cpu_p:.1f} | {cpu_t:.1f} | {100 * (cpu_t / cpu_p - 1):+.0f}% | "
+            f"{max(r[2] for r in plain):.0f} | {max(r[2] for r in timed):.0f} | {frames} | {size:.1f} | "
             f"{cells * 25 / 1e6:.1f} |"
         )
         print(rows[-1], flush=True)

@@ -291,3 +291,25 @@ def test_cli_export_refusals(runs: dict[str, Path], tmp_path: Path) -> None:
     res = r.invoke(main, ["export", map_yaml, "-o", str(tmp_path / "bag"), "--ros2-bag"])
     assert res.exit_code == 0
     assert sorted(p.name for p in (tmp_path / "bag").iterdir()) == ["bag.mcap", "metadata.yaml"]
+
+
+def test_foxglove_layout_shows_our_topics_and_fields() -> None:
+    layout = json.loads((SAMPLES.parent / "docs" / "foxglove-layout.json").read_text())
+    panels = layout["configById"]
+    three_d = [cfg for key, cfg in panels.items() if key.startswith("3D!")]
+    assert three_d
+    shown: set[str] = set()
+    for cfg in three_d:
+        assert cfg["followTf"] == "map"
+        for topic, settings in cfg["topics"].items():
+            assert topic in TOPIC_TYPES
+            if settings.get("visible"):
+                shown.add(topic)
+            if "colorField" in settings:
+                assert settings["colorField"] in GRID_FIELDS
+    assert shown == {"/dynmap/grid", "/dynmap/areas", "/dynmap/pose"}
+
+    def leaves(node: Any) -> list[str]:
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)
