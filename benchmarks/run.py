@@ -346,7 +346,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--output", type=Path, default=Path("docs/benchmarks.md"))
     parser.add_argument(
-        "--only", choices=["reader", "process", "yaml", "batch", "merge"], default=None, help="Run one benchmark."
+        "--only",
+        choices=["reader", "process", "yaml", "batch", "merge", "timeline"],
+        default=None,
+        help="Run one benchmark.",
     )
     args = parser.parse_args()
     started = time.perf_counter()
@@ -370,6 +373,10 @@ def main() -> None:
         lines += bench_batch()
     if args.only in (None, "merge"):
         lines += bench_merge()
+    if args.only in (None, "timeline"):
+        from benchmarks.timeline import bench_timeline
+
+        lines += bench_timeline()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     lines += [f"Whole benchmark run: {time.perf_counter() - started:.0f} s, peak RSS {peak:.0f} MB.", ""]
     args.output.write_text("\n".join(lines), encoding="utf-8")
