@@ -37,7 +37,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     process([SAMPLES / "doors.mcap"], root / "timed", build_config(), timeline=10.0)
     export_mcap(root / "plain" / "map.yaml", root / "map.mcap")
     export_ros2_bag(root / "plain" / "map.yaml", root / "ros2")
-    return {"root": root, "plain": root / "plain", "timed": root / "timed"}
+    process([SAMPLES / "doors.mcap"], root / "thesis", build_config(estimator="thesis"), timeline=30.0)
+    return {"root": root, "plain": root / "plain", "timed": root / "timed", "thesis": root / "thesis"}
 
 
 def _mcap_messages(path: Path) -> list[tuple[str, str, int, Any]]:
@@ -313,3 +314,21 @@ def test_foxglove_layout_shows_our_topics_and_fields() -> None:
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
 
     assert sorted(leaves(layout["layout"])) == sorted(panels)
+
+
+def test_thesis_map_and_timeline(runs: dict[str, Path], tmp_path: Path) -> None:
+    """The thesis estimator keeps no rates: those fields are NaN, its EMA time until change is there."""
+    map_yaml = runs["thesis"] / "map.yaml"
+    export_mcap(map_yaml, tmp_path / "t.mcap")
+    grid = next(m for t, _, _, m in _mcap_messages(tmp_path / "t.mcap") if t == "/dynmap/grid")
+    _check_grid(grid, map_yaml)
+    layers = grid.data.view("<f4").reshape(grid.data.size // grid.row_stride, grid.column_count, -1)
+    assert np.isnan(layers[:, :, 2:]).all()
+    assert np.isfinite(layers[:, :, 1]).sum() > 0
+    msgs = _mcap_messages(runs["thesis"] / "timeline.mcap")
+    grids = [m for topic, _, _, m in msgs if topic == "/dynmap/grid"]
+    report = json.loads((runs["thesis"] / "report.json").read_text())
+    assert len(grids) == int(report["time"]["duration_s"] // 30) + 1
+    _check_grid(grids[-1], map_yaml)
+    # the thesis estimator's live dynamic layer grows during the run: frames in between show it
+    assert np.isfinite(grids[1].data.view("<f4")[1 :: len(grid.fields)]).sum() > 0
