@@ -131,7 +131,9 @@ def export_mcap(map_yaml: str | Path, out: str | Path, *, overwrite: bool = Fals
     """
     map_yaml, out = Path(map_yaml), Path(out)
     _refuse_input(map_yaml, out)
-    if out.exists() and (out.is_dir() or not overwrite):
+    if out.is_dir():
+        raise DynmapError(f"{out}: is a folder; --mcap writes one file")
+    if out.exists() and not overwrite:
         raise DynmapError(f"{out}: exists (use --overwrite to replace the file)")
     mm = map_messages(map_yaml)
     with atomic_file(out) as tmp, tmp.open("wb") as f:

@@ -166,8 +166,9 @@ def markov_fields(layers: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[np.fl
     return {k: v.reshape(shape) for k, v in out.items()}
 
 
-#: occupancy 0..100 (index value + 1; index 0 is -1, unknown) as a fraction, NaN for unknown
-_OCC_LUT = np.concatenate([[np.nan], np.arange(101, dtype=np.float32) / np.float32(100.0)]).astype(np.float32)
+#: occupancy by the byte of an int8 cell: 0..100 -> 0..1 (float32 of v / 100), anything else (-1) -> NaN
+_OCC_LUT = np.full(256, np.nan, np.float32)
+_OCC_LUT[:101] = np.arange(101, dtype=np.float32) / np.float32(100.0)
 
 
 def grid_fields(
@@ -187,10 +188,10 @@ def grid_fields(
         extra: further per-cell layers of the map (for example ``traffic``), each written as its own field.
     """
     shape = data.shape
-    idx = data.astype(np.int16) + 1
-    idx[(idx < 0) | (idx > 101)] = 0
-    occ = _OCC_LUT[idx]
-    dyn = np.where(dynamic > 0, dynamic.astype(np.float64) / 1000.0, np.nan).astype(np.float32)
+    occ = _OCC_LUT[np.ascontiguousarray(data, np.int8).view(np.uint8)]
+    dyn = np.full(shape, np.nan, np.float32)
+    at = np.flatnonzero(dynamic)  # few cells are dynamic
+    dyn.reshape(-1)[at] = (dynamic.reshape(-1)[at].astype(np.float64) / 1000.0).astype(np.float32)
     out = {"occupancy": occ, "time_until_change": dyn}
     for key in RATE_FIELDS:
         out[key] = np.asarray(rates[key], np.float32) if rates is not None else np.full(shape, np.nan, np.float32)
@@ -241,30 +242,64 @@ def occupancy_grid_cdr(geo: GridGeometry, yaw: float, data: NDArray[np.int8], st
 
 def grid_cdr(geo: GridGeometry, yaw: float, fields: Mapping[str, NDArray[np.float32]], stamp_ns: int) -> bytes:
     """``foxglove_msgs/msg/Grid``: one little-endian float32 per field per cell, cells row-major (y rows)."""
-    t = typestore().types
-    names = list(fields)
-    packed = np.empty((geo.height, geo.width, len(names)), "<f4")
-    for k, name in enumerate(names):
-        packed[:, :, k] = fields[name]
-    cell_stride = 4 * len(names)
-    msg = t[GRID](
-        timestamp=_time(stamp_ns),
-        frame_id=FRAME_ID,
-        pose=_pose(geo.x0, geo.y0, yaw),
-        column_count=geo.width,
-        cell_size=t["foxglove_msgs/msg/Vector2"](x=float(geo.resolution), y=float(geo.resolution)),
-        row_stride=cell_stride * geo.width,
-        cell_stride=cell_stride,
-        fields=[
-            t["foxglove_msgs/msg/PackedElementField"](name=name, offset=4 * k, type=FLOAT32)
-            for k, name in enumerate(names)
-        ],
-        data=np.zeros(0, np.uint8),
-    )
-    # the cell data is the message's last field (uint32 length, then the bytes): serialise the rest once
-    # and append the cells, instead of copying them through the generic serialiser
-    head = typestore().serialize_cdr(msg, GRID)
-    return b"".join((head[:-4], struct.pack("<I", packed.nbytes), packed.tobytes()))
+    return bytes(GridPacker().pack(geo, yaw, fields, stamp_ns))
+
+
+class GridPacker:
+    """Serialises ``foxglove_msgs/msg/Grid`` messages into one buffer reused from frame to frame.
+
+    The cell data is the message's last field (uint32 length, then the bytes): the
+    rest is serialised by rosbags, the cells are written straight into the buffer.
+    A field given as the same array object as in the previous message of the same
+    grid is not written again (the timeline passes one read-only all-NaN array for
+    layers a map does not have).
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple[Any, ...] | None = None
+        self._buf = bytearray()
+        self._cells: NDArray[np.float32] = np.zeros((0, 0, 0), "<f4")
+        self._last: dict[str, NDArray[np.float32]] = {}
+
+    def pack(
+        self, geo: GridGeometry, yaw: float, fields: Mapping[str, NDArray[np.float32]], stamp_ns: int
+    ) -> memoryview:
+        """The message's CDR bytes (a view of the buffer, valid until the next call)."""
+        t = typestore().types
+        names = list(fields)
+        cell_stride = 4 * len(names)
+        msg = t[GRID](
+            timestamp=_time(stamp_ns),
+            frame_id=FRAME_ID,
+            pose=_pose(geo.x0, geo.y0, yaw),
+            column_count=geo.width,
+            cell_size=t["foxglove_msgs/msg/Vector2"](x=float(geo.resolution), y=float(geo.resolution)),
+            row_stride=cell_stride * geo.width,
+            cell_stride=cell_stride,
+            fields=[
+                t["foxglove_msgs/msg/PackedElementField"](name=name, offset=4 * k, type=FLOAT32)
+                for k, name in enumerate(names)
+            ],
+            data=np.zeros(0, np.uint8),
+        )
+        head = bytes(typestore().serialize_cdr(msg, GRID))[:-4]
+        nbytes = geo.cells * cell_stride
+        key = (len(head), geo.height, geo.width, tuple(names))
+        if key != self._key:
+            self._key = key
+            self._buf = bytearray(len(head) + 4 + nbytes)
+            self._cells = np.frombuffer(self._buf, "<f4", offset=len(head) + 4).reshape(
+                geo.height, geo.width, len(names)
+            )
+            self._last = {}
+        self._buf[: len(head)] = head
+        struct.pack_into("<I", self._buf, len(head), nbytes)
+        for k, name in enumerate(names):
+            arr = fields[name]
+            if self._last.get(name) is not arr:
+                self._cells[:, :, k] = arr
+                self._last[name] = arr
+        return memoryview(self._buf)
 
 
 def area_outline(labels: NDArray[np.int32], area_id: int) -> NDArray[np.float64]:
@@ -391,7 +426,7 @@ class McapSink:
         self._channels: dict[str, int] = {}
         self._seq: dict[str, int] = {}
 
-    def write(self, topic: str, stamp_ns: int, data: bytes) -> None:
+    def write(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
         """One message on ``topic`` at log and publish time ``stamp_ns``."""
         cid = self._channels.get(topic)
         if cid is None:
@@ -446,6 +481,7 @@ __all__ = [
     "TOPIC_MAP",
     "TOPIC_POSE",
     "TOPIC_TYPES",
+    "GridPacker",
     "McapSink",
     "area_outline",
     "grid_cdr",

@@ -1,7 +1,8 @@
 """``process --timeline DURATION``: ``OUT/timeline.mcap``, the map every DURATION of bag time.
 
-Frames are written while the log is replayed and never kept: the MCAP writer
-holds at most one chunk in memory, so memory stays flat however long the log.
+Frames are written while the log is replayed and never kept: at most one frame
+waits for the writer thread, and the MCAP writer holds at most one chunk in
+memory, so memory stays flat however long the log.
 Each frame is the live state of the run at the scan that crossed the frame time
 (occupancy as of the latest map merge, the dynamic layers as of that scan); the
 last frame, at the end of the run, is the map as written to ``map.yaml``.
@@ -10,23 +11,31 @@ last frame, at the end of the run, is the map as written to ``map.yaml``.
 from __future__ import annotations
 
 import os
+import queue
 import tempfile
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
-from dynmap_cli.core.areas import find_areas
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.core.areas import Area, find_areas
+from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mcap_out import (
     NS,
+    RATE_FIELDS,
     TOPIC_AREAS,
     TOPIC_GRID,
     TOPIC_MAP,
     TOPIC_POSE,
+    GridPacker,
     McapSink,
-    grid_cdr,
     grid_fields,
     markov_fields,
     occupancy_grid_cdr,
@@ -37,8 +46,27 @@ from dynmap_cli.io.mcap_out import (
 TIMELINE_NAME = "timeline.mcap"
 
 
+#: the layers a frame reads, copied from the live state when the frame is taken
+SNAPSHOT = ("data", "dynamic", "t_occ", "t_free", "n_entry", "n_exit")
+#: poses are handed to the writer with each frame, or in batches of this many
+POSE_BATCH = 1000
+
+
+@dataclass
+class _Job:
+    poses: list[tuple[int, float, float, float]]
+    frame: tuple[int, GridGeometry, dict[str, NDArray[Any]]] | None = None
+    areas: tuple[list[Area], NDArray[np.int32]] | None = None
+
+
 class Timeline:
-    """The timeline file being written (in a temporary file beside the output folder)."""
+    """The timeline file being written (in a temporary file beside the output folder).
+
+    The replay hands over poses and frames; a writer thread serialises them and
+    writes the MCAP file (zstd, CRCs), so that this work runs beside the mapping
+    instead of in its loop. At most one frame waits for the writer, so memory stays
+    flat; a frame is a copy of the few layers it shows, taken at its scan.
+    """
 
     def __init__(self, path: Path, stream: IO[bytes], every_s: float, estimator: str, remove_time: int) -> None:
         self.path = path
@@ -50,20 +78,23 @@ class Timeline:
         self._remove_time = remove_time
         self.frames = 0
         self.poses = 0
+        self._packer = GridPacker()
+        self._nan: NDArray[np.float32] | None = None
+        self._pending: list[tuple[int, float, float, float]] = []
+        self._queue: queue.Queue[_Job | None] = queue.Queue(maxsize=1)
+        self._error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, name="dynmap-timeline", daemon=True)
+        self._thread.start()
 
+    # -- the replay's side -------------------------------------------------------------------------
     def scan(self, stamp_ns: int, pose: tuple[float, float, float], state: MapState | None) -> None:
         """A scan was mapped at ``pose``: its pose, and a frame when the frame time has come.
 
         Raises:
             DynmapError: the file cannot be written (no space...).
         """
-        try:
-            self._scan(stamp_ns, pose, state)
-        except OSError as err:
-            raise DynmapError(f"{self.path}: cannot write the timeline ({err.strerror or err})") from err
-
-    def _scan(self, stamp_ns: int, pose: tuple[float, float, float], state: MapState | None) -> None:
-        self._sink.write(TOPIC_POSE, stamp_ns, pose_cdr(stamp_ns, *pose))
+        self._pending.append((stamp_ns, pose[0], pose[1], pose[2]))
         self.poses += 1
         if self._next is None:
             self._next = stamp_ns + self.every_ns
@@ -71,17 +102,22 @@ class Timeline:
             self.frame(stamp_ns, state)
             skipped = (stamp_ns - self._next) // self.every_ns + 1
             self._next += skipped * self.every_ns
+        elif len(self._pending) >= POSE_BATCH:
+            self._submit(_Job(self._pending))
+            self._pending = []
 
-    def frame(self, stamp_ns: int, state: MapState, *, areas: bool = False) -> None:
-        """``/map`` and ``/dynmap/grid`` of ``state`` (and ``/dynmap/areas`` if asked) at ``stamp_ns``."""
-        lay = state.layers
-        geo = state.geometry
-        self._sink.write(TOPIC_MAP, stamp_ns, occupancy_grid_cdr(geo, 0.0, lay["data"], stamp_ns))
-        fields = grid_fields(lay["data"], lay["dynamic"], markov_fields(lay))
-        self._sink.write(TOPIC_GRID, stamp_ns, grid_cdr(geo, 0.0, fields, stamp_ns))
-        if areas:
-            found, labels = find_areas(lay, geo, self._estimator, self._remove_time)
-            self._sink.write(TOPIC_AREAS, stamp_ns, scene_update_cdr(found, labels, geo, 0.0, stamp_ns))
+    def frame(self, stamp_ns: int, state: MapState, *, areas: bool = False, copy: bool = True) -> None:
+        """``/map`` and ``/dynmap/grid`` of ``state`` (and ``/dynmap/areas`` if asked) at ``stamp_ns``.
+
+        ``copy``: take a copy of the layers (the live state goes on changing); not needed for a final state.
+
+        Raises:
+            DynmapError: the file cannot be written (no space...).
+        """
+        lay = {k: state.layers[k].copy() if copy else state.layers[k] for k in SNAPSHOT}
+        found = find_areas(state.layers, state.geometry, self._estimator, self._remove_time) if areas else None
+        self._submit(_Job(self._pending, (stamp_ns, state.geometry, lay), found))
+        self._pending = []
         self.frames += 1
 
     def finish(self, result: MapState, end_ns: int) -> None:
@@ -91,12 +127,72 @@ class Timeline:
             DynmapError: the file cannot be written (no space...).
         """
         stamp = max(end_ns, result.last_scan_ns or end_ns)
+        self.frame(stamp, result, areas=True, copy=False)
+        self._submit(None)
+        self._thread.join()
+        self._raise()
         try:
-            self.frame(stamp, result, areas=True)
             self._sink.finish()
             self._stream.close()
         except OSError as err:
             raise DynmapError(f"{self.path}: cannot write the timeline ({err.strerror or err})") from err
+
+    def stop(self) -> None:
+        """End the writer without finishing the file (the run failed or was interrupted)."""
+        self._stop.set()
+        self._thread.join(timeout=60)
+
+    def _submit(self, job: _Job | None) -> None:
+        while True:
+            self._raise()
+            try:
+                self._queue.put(job, timeout=0.2)
+                return
+            except queue.Full:
+                continue
+
+    def _raise(self) -> None:
+        err = self._error
+        if err is not None:
+            if isinstance(err, OSError):
+                raise DynmapError(f"{self.path}: cannot write the timeline ({err.strerror or err})") from err
+            raise DynmapError(f"{self.path}: the timeline writer failed ({type(err).__name__}: {err})") from err
+        if not self._thread.is_alive() and not self._stop.is_set() and self._queue.full():
+            raise DynmapError(f"{self.path}: the timeline writer stopped")
+
+    # -- the writer's side -------------------------------------------------------------------------
+    def _work(self) -> None:
+        try:
+            while not self._stop.is_set():
+                try:
+                    job = self._queue.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                if job is None:
+                    return
+                self._write(job)
+        except BaseException as err:  # noqa: BLE001  (handed to the replay's thread, which raises it)
+            self._error = err
+
+    def _write(self, job: _Job) -> None:
+        for stamp, x, y, yaw in job.poses:
+            self._sink.write(TOPIC_POSE, stamp, pose_cdr(stamp, x, y, yaw))
+        if job.frame is None:
+            return
+        stamp_ns, geo, lay = job.frame
+        self._sink.write(TOPIC_MAP, stamp_ns, occupancy_grid_cdr(geo, 0.0, lay["data"], stamp_ns))
+        if lay["t_occ"].any() or lay["t_free"].any():
+            rates = markov_fields(lay)
+        else:  # no time in any state (the thesis estimator): every rate is NaN, one read-only layer
+            if self._nan is None or self._nan.shape != geo.shape:
+                self._nan = np.full(geo.shape, np.nan, np.float32)
+                self._nan.flags.writeable = False
+            rates = dict.fromkeys(RATE_FIELDS, self._nan)
+        fields = grid_fields(lay["data"], lay["dynamic"], rates)
+        self._sink.write(TOPIC_GRID, stamp_ns, self._packer.pack(geo, 0.0, fields, stamp_ns))
+        if job.areas is not None:
+            found, labels = job.areas
+            self._sink.write(TOPIC_AREAS, stamp_ns, scene_update_cdr(found, labels, geo, 0.0, stamp_ns))
 
 
 @contextmanager
@@ -121,9 +217,13 @@ def timeline_file(out: Path, every_s: float | None, estimator: str, remove_time:
     path = Path(name)
     os.fchmod(fd, 0o644)  # like the other outputs (mkstemp makes it private)
     stream = os.fdopen(fd, "wb")
+    timeline = None
     try:
-        yield Timeline(path, stream, every_s, estimator, remove_time)
+        timeline = Timeline(path, stream, every_s, estimator, remove_time)
+        yield timeline
     finally:
+        if timeline is not None:
+            timeline.stop()
         stream.close()
         path.unlink(missing_ok=True)
 
