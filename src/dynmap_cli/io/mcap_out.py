@@ -146,24 +146,23 @@ def markov_fields(layers: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[np.fl
     """λe, λx (1/s), mean time until change (s), long-run occupancy of every cell; NaN where unknown.
 
     The same values as :func:`dynmap_cli.core.markov.rate_layers` (float32-exact), without
-    the intervals, computed on the cells that have statistics only, so that timeline
-    frames stay cheap.
+    the intervals, so that timeline frames stay cheap.
     """
-    t_occ, t_free = layers["t_occ"].reshape(-1), layers["t_free"].reshape(-1)
-    ne, nx = layers["n_entry"].reshape(-1), layers["n_exit"].reshape(-1)
-    shape = layers["t_occ"].shape
-    out = {k: np.full(t_occ.size, np.nan, np.float32) for k in RATE_FIELDS}
-    for key, n, t in (("lambda_e", ne, t_free), ("lambda_x", nx, t_occ)):
-        ok = np.flatnonzero(t > 0)
-        out[key][ok] = (n[ok].astype(np.float64) / t[ok]).astype(np.float32)
-    n_all = ne.astype(np.float64) + nx
-    ok = np.flatnonzero(n_all > 0)
-    out["mean_time_until_change"][ok] = ((t_occ[ok] + t_free[ok]) / n_all[ok]).astype(np.float32)
+    t_occ, t_free = layers["t_occ"], layers["t_free"]
+    ne, nx = layers["n_entry"], layers["n_exit"]
+    shape = t_occ.shape
+
+    def ratio(a: NDArray[Any], b: NDArray[Any]) -> NDArray[np.float32]:
+        """The quotient in float64 where the divisor is positive, NaN elsewhere, as float32."""
+        q = np.divide(a, b, out=np.full(shape, np.nan), where=b > 0, dtype=np.float64)
+        return q.astype(np.float32)
+
+    out = {"lambda_e": ratio(ne, t_free), "lambda_x": ratio(nx, t_occ)}
+    out["mean_time_until_change"] = ratio(t_occ + t_free, ne.astype(np.float64) + nx)
     le, lx = out["lambda_e"].astype(np.float64), out["lambda_x"].astype(np.float64)
     with np.errstate(invalid="ignore"):
-        ok = np.flatnonzero((le + lx) > 0)
-    out["occupancy_long_run"][ok] = (le[ok] / (le[ok] + lx[ok])).astype(np.float32)
-    return {k: v.reshape(shape) for k, v in out.items()}
+        out["occupancy_long_run"] = ratio(le, le + lx)
+    return out
 
 
 #: occupancy by the byte of an int8 cell: 0..100 -> 0..1 (float32 of v / 100), anything else (-1) -> NaN
