@@ -22,7 +22,7 @@ import struct
 from collections.abc import Mapping
 from functools import cache
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
 import numpy as np
 from mcap.writer import CompressionType, IndexType, Writer
@@ -154,7 +154,7 @@ def markov_fields(layers: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[np.fl
 
     def ratio(a: NDArray[Any], b: NDArray[Any]) -> NDArray[np.float32]:
         """The quotient in float64 where the divisor is positive, NaN elsewhere, as float32."""
-        q = np.divide(a, b, out=np.full(shape, np.nan), where=b > 0, dtype=np.float64)
+        q: NDArray[np.float64] = np.divide(a, b, out=np.full(shape, np.nan), where=b > 0, dtype=np.float64)
         return q.astype(np.float32)
 
     out = {"lambda_e": ratio(ne, t_free), "lambda_x": ratio(nx, t_occ)}
@@ -435,7 +435,8 @@ class McapSink:
             self._channels[topic] = cid
             self._seq[topic] = 0
         self._seq[topic] += 1
-        self._writer.add_message(cid, int(stamp_ns), data, int(stamp_ns), self._seq[topic])
+        # the writer copies ``data`` into its chunk at once, so a view of a reused buffer is fine
+        self._writer.add_message(cid, int(stamp_ns), cast("bytes", data), int(stamp_ns), self._seq[topic])
 
     def attach(self, name: str, media_type: str, data: bytes, stamp_ns: int) -> None:
         """An attachment (for example ``report.json``)."""
