@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,7 @@ from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.state import MapState
+from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mcap_out import (
     GRID,
     GRID_FIELDS,
@@ -30,6 +32,7 @@ from dynmap_cli.io.mcap_out import (
     schema_text,
     typestore,
 )
+from dynmap_cli.io.timeline import Timeline
 from tests.io.mcap_check import check_mcap
 
 
@@ -200,3 +203,46 @@ def test_checker_finds_a_broken_chunk() -> None:
     good = buf.getvalue()
     with pytest.raises(AssertionError, match="trailing magic"):
         check_mcap(good[:-1] + b"\x00")
+
+
+class _FullDisk(io.BytesIO):
+    """A stream that fails like a full disk after ``room`` bytes."""
+
+    def __init__(self, room: int) -> None:
+        super().__init__()
+        self.room = room
+
+    def write(self, b: Any) -> int:
+        self.room -= len(memoryview(b))
+        if self.room < 0:
+            raise OSError(28, "No space left on device")
+        return super().write(b)
+
+
+def test_timeline_writer_errors_reach_the_replay(tmp_path: Path) -> None:
+    s = _random_state(2, 200, 200)
+    tl = Timeline(tmp_path / "t.mcap", _FullDisk(20_000), 1.0, "markov", 86_400_000)
+
+    def run() -> None:
+        for k in range(200):
+            tl.scan(k * 10**8, (0.0, 0.0, 0.0), s)
+        tl.finish(s, 200 * 10**8)
+
+    try:
+        with pytest.raises(DynmapError, match=r"cannot write the timeline \(No space left"):
+            run()
+    finally:
+        tl.stop()
+    assert not tl._thread.is_alive()
+
+
+def test_timeline_frames_in_bag_time(tmp_path: Path) -> None:
+    s = _random_state(6)
+    path = tmp_path / "t.mcap"
+    tl = Timeline(path, path.open("wb"), 2.5, "markov", 86_400_000)
+    for k in range(101):  # 10 s at 10 Hz
+        tl.scan(10**9 + k * 10**8, (0.01 * k, 0.0, 0.0), s)
+    tl.finish(s, 11 * 10**9)
+    res = check_mcap(path.read_bytes())
+    assert res.messages_in_chunks == 101 + 2 * 5 + 1  # poses, /map + /dynmap/grid at 2.5, 5, 7.5, 10 s and the end
+    assert tl.frames == 5
