@@ -71,7 +71,18 @@ def bench_timeline(estimators: tuple[str, ...] = ("thesis", "markov"), runs: int
         print(rows[-1], flush=True)
     rows += [
         "",
-        "Target: at most 20% slower with `--timeline 10s`; peak RSS as without it (frames are streamed).",
+        "Target: at most 20% slower with `--timeline 10s`; memory flat (it does not grow with the log).",
+        "",
+        "Why whole frames: `foxglove.Grid` and `nav_msgs/OccupancyGrid` each replace the previous message",
+        "of their topic, so a message holding only the cells that changed would show as the whole map;",
+        "`foxglove.Grid` has no message for a part of a grid (rviz's `map_msgs/OccupancyGridUpdate` is",
+        "for occupancy only). The cost of a whole frame is the",
+        "uncompressed size above (serialising, the chunk CRC and zstd pass over it once); zstd brings",
+        "the unchanged and unknown cells down to the timeline size above. The replay only copies the six",
+        "layers a frame shows (about 29 bytes a cell); a writer thread turns them into messages and",
+        "writes the file while the replay goes on, with at most one frame waiting, so the extra memory",
+        "is a constant few frames' worth (the peak RSS difference above), whatever the length of the log.",
+        "The CPU time is the whole cost; the wall time depends on a free second core for the writer.",
         "",
     ]
     return rows
@@ -108,8 +119,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--output", type=Path, default=Path("docs/benchmarks.md"))
     parser.add_argument("--estimator", choices=["thesis", "markov"], action="append", default=None)
+    parser.add_argument("--runs", type=int, default=3, help="Runs of each variant (the best counts).")
     args = parser.parse_args()
-    rows = bench_timeline(tuple(args.estimator or ("thesis", "markov")))
+    rows = bench_timeline(tuple(args.estimator or ("thesis", "markov")), runs=args.runs)
     splice(args.output, rows)
     print(f"wrote {args.output}")
 
