@@ -299,6 +299,12 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
     help="Save the state to OUTPUT.checkpoint/ every DURATION of log time (30s, 5m, 1h).",
 )
 @click.option("--resume", is_flag=True, help="Continue an interrupted run from OUTPUT.checkpoint/.")
+@click.option(
+    "--timeline",
+    callback=_duration,
+    metavar="DURATION",
+    help="Also write OUTPUT/timeline.mcap: the map every DURATION of log time (10s, 1m) and the scan poses.",
+)
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
 def process(
@@ -309,6 +315,7 @@ def process(
     salvage: bool,
     checkpoint_every: float | None,
     resume: bool,
+    timeline: float | None,
     overwrite: bool,
     **opts: Any,
 ) -> None:
@@ -335,6 +342,7 @@ def process(
             salvage=salvage,
             checkpoint_every=checkpoint_every,
             resume=resume,
+            timeline=timeline,
         )
     finally:
         bar.close()
@@ -431,6 +439,8 @@ def batch(
 @click.option("--time", "with_time", is_flag=True, help="Write dynamic_time into map.yaml.")
 @click.option("--dynamic-time-max", type=click.IntRange(min=1), default=None, help="Colour reference in ms.")
 @click.option("--nav2-filters", is_flag=True, help="Also nav2 speed and keepout masks and their parameters.")
+@click.option("--mcap", "as_mcap", is_flag=True, help="One MCAP file OUTPUT for Foxglove: map, layers, areas.")
+@click.option("--ros2-bag", "as_ros2_bag", is_flag=True, help="A ROS 2 bag folder OUTPUT (mcap storage), same topics.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 def export(
     map_yaml: str,
@@ -441,11 +451,26 @@ def export(
     with_time: bool,
     dynamic_time_max: int | None,
     nav2_filters: bool,
+    as_mcap: bool,
+    as_ros2_bag: bool,
     overwrite: bool,
 ) -> None:
-    """Re-export MAP_YAML: grey for map_server / nav2, or the colour map with other settings."""
+    """Re-export MAP_YAML: grey for map_server / nav2, the colour map with other settings, MCAP or a ROS 2 bag."""
     from dynmap_cli.export import export_map
 
+    if as_mcap or as_ros2_bag:
+        from dynmap_cli.export_mcap import export_mcap, export_ros2_bag
+
+        if as_mcap and as_ros2_bag:
+            raise click.UsageError("--mcap and --ros2-bag write different outputs; give one of them")
+        if grey or trend or with_time or dynamic_time_max is not None or nav2_filters:
+            raise click.UsageError(
+                "--grey, --trend, --time, --dynamic-time-max and --nav2-filters are for image exports"
+            )
+        write = export_mcap if as_mcap else export_ros2_bag
+        for f in write(map_yaml, output, overwrite=overwrite):
+            click.echo(str(f))
+        return
     files = export_map(
         map_yaml,
         output,
