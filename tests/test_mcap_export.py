@@ -291,7 +291,7 @@ def test_cli_export_refusals(runs: dict[str, Path], tmp_path: Path) -> None:
     assert (runs["root"] / "map.mcap").read_bytes() == before  # deterministic
     res = r.invoke(main, ["export", map_yaml, "-o", str(tmp_path / "bag"), "--ros2-bag"])
     assert res.exit_code == 0
-    assert sorted(p.name for p in (tmp_path / "bag").iterdir()) == ["bag.mcap", "metadata.yaml"]
+    assert sorted(p.name for p in (tmp_path / "bag").iterdir()) == ["bag.mcap", "dynmap-manifest.json", "metadata.yaml"]
 
 
 def test_foxglove_layout_shows_our_topics_and_fields() -> None:
