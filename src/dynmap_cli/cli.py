@@ -239,6 +239,13 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
         default=None,
         help="Refuse grids larger than this (default 50 000 000).",
     ),
+    click.option(
+        "--max-memory",
+        type=click.IntRange(min=1),
+        default=None,
+        metavar="MB",
+        help="Refuse grids whose cells would cost more than this at peak (MB, default 8192; 330 bytes per cell).",
+    ),
     click.option("--start", type=float, default=None, help="Seconds after the log start to begin mapping."),
     click.option("--end", type=float, default=None, help="Seconds after the log start to stop mapping."),
     click.option("--trend", is_flag=True, default=None, help="Write dynamic_trend into map.yaml."),
@@ -449,12 +456,18 @@ def report(map_yaml: str, output: str | None) -> None:
 @main.command()
 @click.argument("map_yaml", type=click.Path(path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list on stdout, nothing else.")
-def areas(map_yaml: str, as_json: bool) -> None:
+@click.option(
+    "--max-cells",
+    type=click.IntRange(min=1),
+    default=50_000_000,
+    help="Refuse maps larger than this (default 50 000 000).",
+)
+def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
     """The dynamic areas of MAP_YAML: id, size, centroid, bounding box, time until change, class."""
     from dynmap_cli.io.report import areas_table
     from dynmap_cli.reports import map_areas
 
-    _m, found = map_areas(map_yaml)
+    _m, found = map_areas(map_yaml, max_cells=max_cells)
     rows = [a.as_dict() for a in found]
     if as_json:
         click.echo(json.dumps(rows, indent=2))
@@ -487,6 +500,12 @@ def areas(map_yaml: str, as_json: bool) -> None:
     help="A matched area changed when its time until change moved by more than this (relative).",
 )
 @click.option("--resample", is_flag=True, help="Resample NEW onto OLD's grid when resolutions or cells differ.")
+@click.option(
+    "--max-cells",
+    type=click.IntRange(min=1),
+    default=50_000_000,
+    help="Refuse maps larger than this (default 50 000 000).",
+)
 def diff(
     map_a: str,
     map_b: str,
@@ -496,6 +515,7 @@ def diff(
     occupancy_tolerance: float,
     rate_tolerance: float,
     resample: bool,
+    max_cells: int,
 ) -> None:
     """What changed from map OLD to map NEW.
 
@@ -508,6 +528,7 @@ def diff(
         map_b,
         Tolerances(min_area=min_area, occupancy=occupancy_tolerance, rate=rate_tolerance),
         resample=resample,
+        max_cells=max_cells,
     )
     if image is not None:
         result.report["image"] = str(write_diff_image(result, image))

@@ -6,12 +6,24 @@ The effective configuration is written next to the results (``config.yaml``).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from dynmap_cli.bounds import (
+    DEFAULT_MAX_CELLS,
+    DEFAULT_MAX_MEMORY_MB,
+    MAX_CELLS_LIMIT,
+    MAX_MEMORY_LIMIT,
+    cut,
+    load_yaml,
+    require_regular_file,
+    short,
+    yaml_problem,
+)
 from dynmap_cli.errors import ConfigError
 
 
@@ -46,7 +58,8 @@ class ProcessConfig:
     laser_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     clock: str = "log"
     extent: tuple[float, float, float, float] | None = None
-    max_cells: int = 50_000_000
+    max_cells: int = DEFAULT_MAX_CELLS
+    max_memory: int = DEFAULT_MAX_MEMORY_MB
     scan_topic: str | None = None
     odom_topic: str | None = None
     map_topic: str | None = None
@@ -72,43 +85,65 @@ _TOP_KEYS = {f.name for f in fields(ProcessConfig)} - {"thesis"}
 _TUPLES = {"laser_offset": 3, "extent": 4, "initial_pose": 3}
 
 
+_STRINGS = ("estimator", "clock", "fixed_frame", "scan_topic", "odom_topic", "map_topic")
+
+
 def _check(cfg: ProcessConfig) -> ProcessConfig:
     t = cfg.thesis
     problems = []
+    for key in _STRINGS:
+        value = getattr(cfg, key)
+        if value is not None and not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string, not {short(value)}")
+    if not isinstance(t.events, str):
+        raise ConfigError(f"events must be a string, not {short(t.events)}")
+    for key in ("max_gap", "resolution", "max_urange", "map_update_interval", "tf_tolerance", "start", "end"):
+        value = getattr(cfg, key)
+        if value is not None and not math.isfinite(value):
+            problems.append(f"{key} must be a finite number, not {value}")
+    for key in ("laser_offset", "extent", "initial_pose"):
+        value = getattr(cfg, key)
+        if value is not None and not all(math.isfinite(v) for v in value):
+            problems.append(f"{key} must hold finite numbers, not {short(value)}")
+    for key in ("map_weight", "dynamic_weight"):
+        if not math.isfinite(getattr(t, key)):
+            problems.append(f"{key} must be a finite number, not {getattr(t, key)}")
     if cfg.estimator not in {"markov", "thesis"}:
-        problems.append(f"estimator must be 'markov' or 'thesis', not {cfg.estimator!r}")
+        problems.append(f"estimator must be 'markov' or 'thesis', not {short(cfg.estimator)}")
     if not cfg.max_gap > 0:
-        problems.append(f"max_gap must be positive, not {cfg.max_gap!r}")
+        problems.append(f"max_gap must be positive, not {short(cfg.max_gap)}")
     if cfg.markov_area_size < 1:
-        problems.append(f"markov_area_size must be at least 1, not {cfg.markov_area_size!r}")
+        problems.append(f"markov_area_size must be at least 1, not {short(cfg.markov_area_size)}")
     if cfg.min_events < 1:
-        problems.append(f"min_events must be at least 1, not {cfg.min_events!r}")
+        problems.append(f"min_events must be at least 1, not {short(cfg.min_events)}")
     if cfg.resolution is not None and not cfg.resolution > 0:
-        problems.append(f"resolution must be positive, not {cfg.resolution!r}")
+        problems.append(f"resolution must be positive, not {short(cfg.resolution)}")
     if cfg.max_urange is not None and not cfg.max_urange > 0:
-        problems.append(f"max_urange must be positive, not {cfg.max_urange!r}")
+        problems.append(f"max_urange must be positive, not {short(cfg.max_urange)}")
     if not cfg.map_update_interval > 0:
-        problems.append(f"map_update_interval must be positive, not {cfg.map_update_interval!r}")
+        problems.append(f"map_update_interval must be positive, not {short(cfg.map_update_interval)}")
     if cfg.tf_tolerance < 0:
-        problems.append(f"tf_tolerance must not be negative, not {cfg.tf_tolerance!r}")
+        problems.append(f"tf_tolerance must not be negative, not {short(cfg.tf_tolerance)}")
     if cfg.clock not in {"log", "header"}:
-        problems.append(f"clock must be 'log' or 'header', not {cfg.clock!r}")
-    if cfg.max_cells < 1:
-        problems.append(f"max_cells must be positive, not {cfg.max_cells!r}")
+        problems.append(f"clock must be 'log' or 'header', not {short(cfg.clock)}")
+    if not 1 <= cfg.max_cells <= MAX_CELLS_LIMIT:
+        problems.append(f"max_cells must be between 1 and {MAX_CELLS_LIMIT:,}, not {short(cfg.max_cells)}")
+    if not 1 <= cfg.max_memory <= MAX_MEMORY_LIMIT:
+        problems.append(f"max_memory must be between 1 and {MAX_MEMORY_LIMIT:,} (MB), not {short(cfg.max_memory)}")
     if cfg.extent is not None and not (cfg.extent[0] < cfg.extent[2] and cfg.extent[1] < cfg.extent[3]):
-        problems.append(f"extent must be x0,y0,x1,y1 with x0 < x1 and y0 < y1, not {cfg.extent!r}")
+        problems.append(f"extent must be x0,y0,x1,y1 with x0 < x1 and y0 < y1, not {short(cfg.extent)}")
     if not 0 <= t.map_weight <= 1:
-        problems.append(f"map_weight must be between 0 and 1, not {t.map_weight!r}")
+        problems.append(f"map_weight must be between 0 and 1, not {short(t.map_weight)}")
     if not 0 <= t.dynamic_weight <= 1:
-        problems.append(f"dynamic_weight must be between 0 and 1, not {t.dynamic_weight!r}")
+        problems.append(f"dynamic_weight must be between 0 and 1, not {short(t.dynamic_weight)}")
     if t.area_size < 1 or t.dilate_size < 1:
         problems.append("area_size and dilate_size must be at least 1")
     if t.time_period < 1 or t.dynamic_time_max < 1 or t.dynamic_remove_time < 1:
         problems.append("time_period, dynamic_time_max and dynamic_remove_time must be positive (ms)")
     if t.hysteresis < 0:
-        problems.append(f"hysteresis must not be negative, not {t.hysteresis!r}")
+        problems.append(f"hysteresis must not be negative, not {short(t.hysteresis)}")
     if t.events not in {"laser", "extrema"}:
-        problems.append(f"events must be 'laser' or 'extrema', not {t.events!r}")
+        problems.append(f"events must be 'laser' or 'extrema', not {short(t.events)}")
     if problems:
         raise ConfigError("; ".join(problems))
     return cfg
@@ -126,9 +161,12 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
     if file is not None:
         path = Path(file)
         try:
-            loaded = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as err:
+            require_regular_file(path, "configuration", ConfigError)
+            loaded = load_yaml(path.read_text(encoding="utf-8")) or {}
+        except (OSError, UnicodeDecodeError) as err:
             raise ConfigError(f"{path}: cannot read the configuration ({err})") from err
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path}: cannot read the configuration ({yaml_problem(err)})") from err
         if not isinstance(loaded, dict):
             raise ConfigError(f"{path}: a configuration file must be a mapping of keys to values")
         nested = loaded.pop("thesis", {}) or {}
@@ -137,13 +175,13 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
         for key, value in {**loaded, **nested}.items():
             if key not in _THESIS_KEYS and key not in _TOP_KEYS:
                 known = ", ".join(sorted(_THESIS_KEYS | _TOP_KEYS))
-                raise ConfigError(f"{path}: unknown key {key!r} (known keys: {known})")
+                raise ConfigError(f"{path}: unknown key {short(key)} (known keys: {known})")
             values[key] = value
     values.update({k: v for k, v in flags.items() if v is not None})
     thesis_values = {k: values.pop(k) for k in list(values) if k in _THESIS_KEYS}
     unknown = set(values) - _TOP_KEYS
     if unknown:
-        raise ConfigError(f"unknown parameter {sorted(unknown)[0]!r}")
+        raise ConfigError(f"unknown parameter {short(sorted(map(str, unknown))[0])}")
     try:
         for key, n in _TUPLES.items():
             if key in values and values[key] is not None:
@@ -151,7 +189,7 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
                 if isinstance(seq, str):
                     seq = [float(x) for x in seq.split(",")]
                 if len(seq) != n:
-                    raise ConfigError(f"{key} needs {n} numbers, got {seq!r}")
+                    raise ConfigError(f"{key} needs {n} numbers, got {short(seq)}")
                 values[key] = tuple(float(x) for x in seq)
         thesis = ThesisParams(**{**dataclasses.asdict(ThesisParams()), **thesis_values})
         thesis = ThesisParams(
@@ -168,11 +206,11 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
         for key in ("resolution", "map_update_interval", "tf_tolerance", "max_urange", "start", "end", "max_gap"):
             if values.get(key) is not None:
                 values[key] = float(values[key])
-        for key in ("max_cells", "min_events", "markov_area_size"):
+        for key in ("max_cells", "max_memory", "min_events", "markov_area_size"):
             if key in values:
                 values[key] = int(values[key])
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"invalid parameter value: {err}") from err
+    except (TypeError, ValueError, OverflowError) as err:
+        raise ConfigError(f"invalid parameter value: {cut(str(err))}") from err
     return _check(ProcessConfig(**values, thesis=thesis))
 
 

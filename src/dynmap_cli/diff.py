@@ -30,6 +30,7 @@ from PIL import Image, ImageDraw, ImageFont
 from scipy import ndimage
 
 from dynmap_cli import __version__
+from dynmap_cli.bounds import DEFAULT_MAX_CELLS
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.merge import place, union_geometry
@@ -123,7 +124,12 @@ def _area_dict(a: Area) -> dict[str, Any]:
 
 
 def diff_maps(
-    path_a: str | Path, path_b: str | Path, tol: Tolerances | None = None, *, resample: bool = False
+    path_a: str | Path,
+    path_b: str | Path,
+    tol: Tolerances | None = None,
+    *,
+    resample: bool = False,
+    max_cells: int = DEFAULT_MAX_CELLS,
 ) -> DiffResult:
     """Compare two maps (module docstring).
 
@@ -131,7 +137,7 @@ def diff_maps(
         DynmapError: a map cannot be read, or the grids do not fit (without ``resample``).
     """
     tol = tol or Tolerances()
-    a, b = load_map(path_a), load_map(path_b)
+    a, b = load_map(path_a, max_cells=max_cells), load_map(path_b, max_cells=max_cells)
     for m in (a, b):
         if abs(m.origin_yaw) > 1e-9:
             raise DynmapError(f"{m.path}: maps with a rotated origin (yaw {m.origin_yaw}) cannot be compared")

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from dynmap_cli import __version__
 from dynmap_cli.bags import open_bag
+from dynmap_cli.bounds import BYTES_PER_CELL, memory_budget_mb
 from dynmap_cli.config import ProcessConfig, write_config
 from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.grid import GridGeometry
@@ -164,8 +165,13 @@ def process(
         loaded = None
         state: MapState | None = resumed["state"]
     else:
-        loaded = load_map(import_map) if import_map is not None else None
+        loaded = load_map(import_map, max_cells=cfg.max_cells) if import_map is not None else None
         state = state_from_import(loaded, cfg.resolution, resample=cfg.resample) if loaded is not None else None
+    if state is not None and import_map is not None:
+        try:
+            state.geometry.check(cfg.max_cells, (memory_budget_mb(cfg.max_memory), BYTES_PER_CELL[cfg.estimator]))
+        except DynmapError as err:
+            raise MapFileError(f"{import_map}: {err}") from err
     res = state.geometry.resolution if state is not None else (cfg.resolution or DEFAULT_RESOLUTION)
     t = cfg.thesis
     params = MapperParams(
@@ -176,6 +182,8 @@ def process(
         extent=cfg.extent if state is None else None,
         max_cells=cfg.max_cells,
         own_slam_map=cfg.map_topic is None,
+        memory=(memory_budget_mb(cfg.max_memory), BYTES_PER_CELL[cfg.estimator]),
+        source=", ".join(str(p) for p in inputs),
     )
     estimator: ThesisEstimator | MarkovEstimator = (
         ThesisEstimator(t)
@@ -257,6 +265,9 @@ def process(
                     continue
                 if not grid.resolution > 0:
                     grid_skips["resolution not positive"] += 1
+                    continue
+                if not all(map(math.isfinite, (grid.resolution, grid.origin.x, grid.origin.y, grid.origin.yaw))):
+                    grid_skips["origin or resolution not finite"] += 1
                     continue
                 geo = mapper.ensure_bounds(_grid_bounds(grid))
                 mapper.add_slam_map(stamp, regrid(grid, geo))

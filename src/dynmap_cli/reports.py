@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from dynmap_cli import __version__
+from dynmap_cli.bounds import DEFAULT_MAX_CELLS
 from dynmap_cli.config import ProcessConfig
 from dynmap_cli.core.areas import Area, dynamic_cells, find_areas
 from dynmap_cli.errors import DynmapError
@@ -17,9 +18,9 @@ from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.report import map_summary, write_reports
 
 
-def map_areas(map_yaml: str | Path) -> tuple[LoadedMap, list[Area]]:
+def map_areas(map_yaml: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[LoadedMap, list[Area]]:
     """The dynamic areas of a map (with its statistics when ``map.stats.npz`` is beside it)."""
-    m = load_map(map_yaml)
+    m = load_map(map_yaml, max_cells=max_cells)
     remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
     areas, _labels = find_areas(m.layers(), m.geometry, m.made_by, remove)
     return m, areas

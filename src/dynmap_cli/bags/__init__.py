@@ -20,6 +20,7 @@ from dynmap_cli.bags.base import Backend, RawMessage, TopicInfo, normalize_msgty
 from dynmap_cli.bags.carmen import CarmenBackend, looks_like_carmen
 from dynmap_cli.bags.mcap_backend import McapBackend, mcap_profile
 from dynmap_cli.bags.rosbags_backend import RosbagsBackend
+from dynmap_cli.bounds import require_regular_file
 from dynmap_cli.errors import BagError, TopicError, UnsupportedFormatError
 from dynmap_cli.records import Record
 
@@ -42,6 +43,7 @@ def detect_format(path: Path) -> str:
         if (path / "metadata.yaml").is_file():
             return "ros2"
         raise UnsupportedFormatError(f"{path}: a folder without metadata.yaml is not a ROS 2 bag")
+    require_regular_file(path, "log", BagError)
     try:
         with path.open("rb") as f:
             head = f.read(16)

@@ -30,6 +30,7 @@ from typing import IO
 import numpy as np
 
 from dynmap_cli.bags.base import RawMessage, TopicInfo
+from dynmap_cli.bounds import MAX_LINE_CHARS, read_line, short
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Odometry, Pose2D, Record, Scan
 
@@ -52,7 +53,7 @@ def looks_like_carmen(path: Path) -> bool:
     try:
         with _open_text(path) as f:
             for _ in range(50):
-                line = f.readline()
+                line = f.readline(MAX_LINE_CHARS)
                 if not line:
                     break
                 words = line.split() if line[:1].isalpha() else []
@@ -118,7 +119,8 @@ class CarmenBackend:
         lineno = 0
         try:
             with _open_text(self.path) as f:
-                for lineno, line in enumerate(f, start=1):
+                while line := read_line(f, self.path, lineno + 1, BagError):
+                    lineno += 1
                     head, _, rest = line.partition(" ")
                     if head == "PARAM":
                         fields = rest.split()
@@ -133,7 +135,9 @@ class CarmenBackend:
                     try:
                         stamp = round(float(fields[-3]) * 1e9)
                     except (ValueError, OverflowError) as err:  # not a number, or inf / nan
-                        raise BagError(f"{self.path}: line {lineno}: bad timestamp {fields[-3]!r}") from err
+                        raise BagError(f"{self.path}: line {lineno}: bad timestamp {short(fields[-3])}") from err
+                    if abs(stamp) >= 2**63:
+                        raise BagError(f"{self.path}: line {lineno}: timestamp {short(fields[-3])} is out of range")
                     if stamp < last:
                         stamp = last
                         raised += 1

@@ -41,6 +41,7 @@ from rosbags.interfaces import (
 from dynmap_cli.bags.base import RawMessage, TopicInfo, normalize_msgtype
 from dynmap_cli.bags.mcap_backend import McapBackend
 from dynmap_cli.bags.rosbags_backend import RosbagsBackend
+from dynmap_cli.bounds import MAX_CHUNK_BYTES, decompress_bounded, short
 from dynmap_cli.errors import BagError
 
 OP_MSG, OP_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONN = 2, 3, 4, 5, 6, 7
@@ -218,14 +219,12 @@ class Ros1SalvageBackend(RosbagsBackend):
         try:
             if comp == "none":
                 return bytes(data)
-            if comp == "bz2":
-                return bz2.decompress(data)
-            if comp == "lz4":
-                return bytes(lz4.frame.decompress(bytes(data)))
+            if comp in {"bz2", "lz4"}:
+                return self._decompress(comp, hdr, bytes(data), pos, rep, cut=False)
         except (OSError, ValueError, RuntimeError, EOFError) as err:
             rep.chunks_skipped.append(f"chunk at byte {pos}: cannot decompress ({comp}: {err})")
             return None
-        rep.chunks_skipped.append(f"chunk at byte {pos}: unknown compression {comp!r}")
+        rep.chunks_skipped.append(f"chunk at byte {pos}: unknown compression {short(comp)}")
         return None
 
     def _partial_chunk(self, hdr: dict[str, bytes], data: memoryview, pos: int, rep: SalvageReport) -> bytes:
@@ -234,13 +233,34 @@ class Ros1SalvageBackend(RosbagsBackend):
         try:
             if comp == "none":
                 return bytes(data)
-            if comp == "bz2":
-                return bz2.BZ2Decompressor().decompress(bytes(data))
-            if comp == "lz4":
-                return bytes(lz4.frame.LZ4FrameDecompressor().decompress(bytes(data)))
+            if comp in {"bz2", "lz4"}:
+                return self._decompress(comp, hdr, bytes(data), pos, rep, cut=True) or b""
         except (OSError, ValueError, RuntimeError, EOFError) as err:
             rep.chunks_skipped.append(f"cut-off chunk at byte {pos}: cannot decompress its start ({comp}: {err})")
         return b""
+
+    @staticmethod
+    def _decompress(
+        comp: str, hdr: dict[str, bytes], data: bytes, pos: int, rep: SalvageReport, *, cut: bool
+    ) -> bytes | None:
+        """A chunk decompressed as a stream, never past its declared size (nor :data:`MAX_CHUNK_BYTES`)."""
+        declared = _u32(hdr["size"]) if len(hdr.get("size", b"")) == 4 else MAX_CHUNK_BYTES
+        what = "cut-off chunk" if cut else "chunk"
+        if declared > MAX_CHUNK_BYTES:
+            rep.chunks_skipped.append(
+                f"{what} at byte {pos}: declares {declared:,} bytes, more than the {MAX_CHUNK_BYTES:,} a chunk may have"
+            )
+            return None
+        factory: Any = bz2.BZ2Decompressor if comp == "bz2" else lz4.frame.LZ4FrameDecompressor
+        out, ended = decompress_bounded(factory, data, declared)
+        if out is None:
+            rep.chunks_skipped.append(
+                f"{what} at byte {pos}: decompresses to more than its declared {declared:,} bytes"
+            )
+            return None
+        if not cut and not ended:
+            raise EOFError("compressed data ended before the end-of-stream marker was reached")
+        return out
 
     def _inner(
         self, i: int, data: bytes, chunk_pos: int, rep: SalvageReport, *, want_messages: bool, cut: bool = False

@@ -74,7 +74,16 @@ class GridGeometry:
         return x0 >= self.x0 - eps and y0 >= self.y0 - eps and x1 <= self.x1 + eps and y1 <= self.y1 + eps
 
     @staticmethod
-    def around(resolution: float, x0: float, y0: float, x1: float, y1: float, *, max_cells: int) -> GridGeometry:
+    def around(
+        resolution: float,
+        x0: float,
+        y0: float,
+        x1: float,
+        y1: float,
+        *,
+        max_cells: int,
+        memory: tuple[int, int] | None = None,
+    ) -> GridGeometry:
         """The smallest block-aligned grid (origin on a multiple of the resolution) covering the box."""
         block = GROW_BLOCK * resolution
         gx0 = math.floor(x0 / block) * block
@@ -82,10 +91,12 @@ class GridGeometry:
         w = max(1, math.ceil((x1 - gx0) / block)) * GROW_BLOCK
         h = max(1, math.ceil((y1 - gy0) / block)) * GROW_BLOCK
         geo = GridGeometry(resolution, round(gx0, 9), round(gy0, 9), w, h)
-        geo.check(max_cells)
+        geo.check(max_cells, memory)
         return geo
 
-    def union(self, x0: float, y0: float, x1: float, y1: float, *, max_cells: int) -> tuple[GridGeometry, int, int]:
+    def union(
+        self, x0: float, y0: float, x1: float, y1: float, *, max_cells: int, memory: tuple[int, int] | None = None
+    ) -> tuple[GridGeometry, int, int]:
         """A grid covering this one and the box, and the (ix, iy) offset of this grid's cell (0, 0) in it.
 
         Growth is in whole blocks of cells, so existing cells keep their positions exactly.
@@ -102,22 +113,34 @@ class GridGeometry:
             self.width + add_left + add_right,
             self.height + add_down + add_up,
         )
-        geo.check(max_cells)
+        geo.check(max_cells, memory)
         return geo, add_left, add_down
 
-    def check(self, max_cells: int) -> None:
-        """Refuse a grid larger than ``max_cells``.
+    def check(self, max_cells: int, memory: tuple[int, int] | None = None) -> None:
+        """Refuse a grid larger than ``max_cells``, or costing more than ``memory`` = (MB, bytes per cell) at peak.
 
         Raises:
             DynmapError: the grid would be too large (a bad pose, or a map much larger than expected).
         """
+        where = (
+            f"the map would need {_count(self.width)} x {_count(self.height)} = {_count(self.cells)} cells at "
+            f"{self.resolution:g} m (x {self.x0:.1f}..{self.x1:.1f} m, y {self.y0:.1f}..{self.y1:.1f} m)"
+        )
+        hint = "check the poses, or set --extent, --max-urange"
         if self.cells > max_cells:
-            msg = (
-                f"the map would need {self.width} x {self.height} = {self.cells:,} cells at "
-                f"{self.resolution} m (x {self.x0:.1f}..{self.x1:.1f} m, y {self.y0:.1f}..{self.y1:.1f} m), "
-                f"more than --max-cells {max_cells:,}; check the poses, or set --extent, --max-urange or --max-cells"
+            raise DynmapError(f"{where}, more than --max-cells {_count(max_cells)}; {hint} or --max-cells")
+        if memory is not None and self.cells * memory[1] > memory[0] << 20:
+            need = self.cells * memory[1] / (1 << 20)
+            raise DynmapError(
+                f"{where}, about {_count(math.ceil(need))} MB at peak ({memory[1]} bytes per cell), "
+                f"more than the memory budget of {memory[0]:,} MB (--max-memory, at most ulimit -v); "
+                f"{hint} or --max-memory"
             )
-            raise DynmapError(msg)
+
+
+def _count(n: int) -> str:
+    """A cell count for a message: with thousands separators, or rounded when absurdly large."""
+    return f"{n:,}" if n < 10**15 else f"about {float(n):.3g}"
 
 
 def embed(array: NDArray[Any], geo: GridGeometry, dx: int, dy: int, fill: float) -> NDArray[Any]:

@@ -25,6 +25,7 @@ from dynmap_cli.core.raycast import (
 )
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import Estimator, LaserScanMaps
+from dynmap_cli.errors import DynmapError
 
 NS_PER_MS = 1_000_000
 #: a gap between two scans longer than this (10 min) pauses the thesis clock (counted as a clock jump)
@@ -42,6 +43,8 @@ class MapperParams:
     extent: tuple[float, float, float, float] | None = None
     max_cells: int = 50_000_000
     own_slam_map: bool = True
+    memory: tuple[int, int] | None = None  # (MB, peak bytes per cell) a grid may cost
+    source: str = ""  # the log(s), named in the message of a grid that is too large
 
 
 @dataclass
@@ -76,7 +79,19 @@ class Mapper:
 
     # -- grid ---------------------------------------------------------------------------------
     def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:
-        """The state, grown (unless ``extent`` is fixed) to cover the box."""
+        """The state, grown (unless ``extent`` is fixed) to cover the box.
+
+        Raises:
+            DynmapError: the grid would exceed ``max_cells`` or ``memory`` (naming ``source``).
+        """
+        try:
+            return self._grow(x0, y0, x1, y1)
+        except DynmapError as err:
+            if self.params.source:
+                raise DynmapError(f"{self.params.source}: {err}") from err
+            raise
+
+    def _grow(self, x0: float, y0: float, x1: float, y1: float) -> MapState:
         p = self.params
         if self.state is None:
             if p.extent is not None:
@@ -88,12 +103,12 @@ class Mapper:
                     max(1, math.ceil((ex1 - ex0) / p.resolution)),
                     max(1, math.ceil((ey1 - ey0) / p.resolution)),
                 )
-                geo.check(p.max_cells)
+                geo.check(p.max_cells, p.memory)
             else:
-                geo = GridGeometry.around(p.resolution, x0, y0, x1, y1, max_cells=p.max_cells)
+                geo = GridGeometry.around(p.resolution, x0, y0, x1, y1, max_cells=p.max_cells, memory=p.memory)
             self.state = MapState.empty(geo)
         elif p.extent is None and not self.state.geometry.contains(x0, y0, x1, y1):
-            geo, dx, dy = self.state.geometry.union(x0, y0, x1, y1, max_cells=p.max_cells)
+            geo, dx, dy = self.state.geometry.union(x0, y0, x1, y1, max_cells=p.max_cells, memory=p.memory)
             self.sync()
             self.state.grow(geo, dx, dy)
             self._maps = None

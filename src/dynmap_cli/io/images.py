@@ -7,12 +7,14 @@ this module are (H, W) with row 0 = lowest y, and are flipped on the way.
 from __future__ import annotations
 
 import io
+import warnings
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
+from dynmap_cli.bounds import DEFAULT_MAX_CELLS, cut, require_regular_file
 from dynmap_cli.errors import MapFileError
 
 UNKNOWN_RGB = (200, 200, 255)
@@ -81,18 +83,42 @@ def png_bytes(pixels: NDArray[np.uint8]) -> bytes:
     return buf.getvalue()
 
 
-def read_image(path: Path) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None, bool]:
+def read_image(
+    path: Path, *, max_cells: int = DEFAULT_MAX_CELLS
+) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None, bool]:
     """Pixels of a PGM/PPM/PNG map image as (H, W) grey or (H, W, 3) colour, row 0 = lowest y.
+
+    The pixel count is read from the header and checked against ``max_cells``
+    before the image is decoded.
 
     Returns:
         (pixels, alpha or None, whether the image is colour).
 
     Raises:
-        MapFileError: unreadable, truncated or of an unsupported kind.
+        MapFileError: not a regular file, more pixels than ``max_cells``, unreadable, truncated
+            or of an unsupported kind.
     """
+    require_regular_file(path, "map image", MapFileError)
     try:
-        with Image.open(path) as img:
-            img.load()
+        pil_limit = Image.MAX_IMAGE_PIXELS
+        Image.MAX_IMAGE_PIXELS = None  # the check against max_cells below replaces Pillow's own
+        try:
+            img = Image.open(path)
+        finally:
+            Image.MAX_IMAGE_PIXELS = pil_limit
+        with img:
+            w, h = img.size
+            if w * h > max_cells:
+                raise MapFileError(
+                    f"{path}: the image is {w} x {h} = {w * h:,} pixels, more than --max-cells {max_cells:,}"
+                )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+                Image.MAX_IMAGE_PIXELS = None
+                try:
+                    img.load()
+                finally:
+                    Image.MAX_IMAGE_PIXELS = pil_limit
             mode = img.mode
             if mode in {"L", "P"} and "transparency" not in img.info:
                 arr = np.asarray(img.convert("L"), dtype=np.uint8)
@@ -109,5 +135,5 @@ def read_image(path: Path) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None,
             return rgb[::-1].copy(), None, True
     except MapFileError:
         raise
-    except (OSError, ValueError, SyntaxError) as err:
-        raise MapFileError(f"{path}: cannot read the map image ({err})") from err
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as err:
+        raise MapFileError(f"{path}: cannot read the map image ({cut(str(err))})") from err

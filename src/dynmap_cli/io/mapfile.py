@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 import re
 import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,6 +19,16 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from dynmap_cli.bounds import (
+    DEFAULT_MAX_CELLS,
+    cut,
+    load_yaml,
+    npz_bytes,
+    npz_members,
+    require_regular_file,
+    short,
+    yaml_problem,
+)
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.state import LAYERS, MapState
@@ -26,6 +38,50 @@ from dynmap_cli.io.images import decode_colour, read_image
 ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time")
 _ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time):\s*\[(.*)\]\s*$")
 STATE_VERSION = 2
+#: A map's resolution must lie in this range (m); outside it the grid arithmetic is meaningless.
+MIN_RESOLUTION, MAX_RESOLUTION = 1e-4, 1e4
+#: Largest origin coordinate accepted (m).
+MAX_ORIGIN = 1e9
+#: The members of ``timing`` in map.stats.npz.
+_TIMING = ("next_tick_ns", "next_map_ns", "last_scan_ns", "scans", "merges")
+#: Bytes the members of an npz other than the grid layers may take once loaded (event log, info, polygon).
+MAX_NPZ_EXTRA_BYTES = 1 << 30
+
+
+def _problem(err: BaseException) -> str:
+    return cut(f"{type(err).__name__}: {err}")
+
+
+def check_npz(path: Path, max_cells: int = DEFAULT_MAX_CELLS) -> None:
+    """Refuse an npz whose arrays would be too large, from its ``.npy`` headers (before decompressing).
+
+    The grid layers (``state_*``, ``out_*``, ``rate_*``) must all have one shape of at most
+    ``max_cells`` cells; the other members together at most :data:`MAX_NPZ_EXTRA_BYTES`.
+
+    Raises:
+        MapFileError: not an npz, a layer of another shape, or too large.
+    """
+    require_regular_file(path, "map statistics", MapFileError)
+    try:
+        members = npz_members(path)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        raise MapFileError(f"{path}: cannot read the map statistics ({_problem(err)})") from err
+    grid = {k: v for k, v in members.items() if k.startswith(("state_", "out_", "rate_"))}
+    shapes = {shape for shape, _dtype in grid.values()}
+    if any(len(shape) != 2 for shape in shapes):
+        raise MapFileError(f"{path}: a grid layer is not two-dimensional")
+    if len(shapes) > 1:
+        raise MapFileError(f"{path}: its layers have different shapes ({', '.join(map(str, sorted(shapes)[:4]))})")
+    for shape in shapes:
+        cells = shape[0] * shape[1]
+        if cells > max_cells:
+            raise MapFileError(
+                f"{path}: its layers have {shape[0]} x {shape[1]} = {cells:,} cells, "
+                f"more than --max-cells {max_cells:,}"
+            )
+    extra = npz_bytes({k: v for k, v in members.items() if k not in grid})
+    if extra > MAX_NPZ_EXTRA_BYTES:
+        raise MapFileError(f"{path}: its arrays other than the grid layers would take {extra:,} bytes; refused")
 
 
 def _fmt(v: float) -> str:
@@ -54,6 +110,7 @@ def read_map_yaml(path: Path) -> tuple[dict[str, Any], dict[str, NDArray[np.int6
     Raises:
         MapFileError: not readable, not YAML, not a mapping, or an array with non-integer values.
     """
+    require_regular_file(path, "map YAML", MapFileError)
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
@@ -76,9 +133,9 @@ def read_map_yaml(path: Path) -> tuple[dict[str, Any], dict[str, NDArray[np.int6
         else:
             rest.append(line)
     try:
-        meta = yaml.safe_load("\n".join(rest)) or {}
+        meta = load_yaml("\n".join(rest)) or {}
     except yaml.YAMLError as err:
-        raise MapFileError(f"{path}: not valid YAML ({err})") from err
+        raise MapFileError(f"{path}: not valid YAML ({yaml_problem(err)})") from err
     if not isinstance(meta, dict):
         raise MapFileError(f"{path}: a map YAML must be a mapping")
     for key in ARRAY_KEYS:  # written in another style (block sequence, several lines)
@@ -143,7 +200,7 @@ def _number(meta: dict[str, Any], key: str, path: Path, default: float | None = 
     try:
         value = float(meta[key])
     except (TypeError, ValueError) as err:
-        raise MapFileError(f"{path}: {key!r} is not a number ({meta[key]!r})") from err
+        raise MapFileError(f"{path}: {key!r} is not a number ({short(meta[key])})") from err
     if not math.isfinite(value):
         raise MapFileError(f"{path}: {key!r} is not finite")
     return value
@@ -163,7 +220,7 @@ def _mapserver(
         v = grey.astype(np.int64)
         return np.where(v <= 100, v, -1).astype(np.int8)
     if mode not in {"trinary", "scale"}:
-        raise MapFileError(f"{path}: unknown map mode {mode!r} (trinary, scale or raw)")
+        raise MapFileError(f"{path}: unknown map mode {short(mode)} (trinary, scale or raw)")
     out = np.full(grey.shape, -1, dtype=np.int16)
     out[occ > occ_t] = 100
     out[occ < free_t] = 0
@@ -196,12 +253,13 @@ def decode_grey(
     return _mapserver(grey, alpha, meta, path), f"map_server {str(mode or 'trinary').lower()}"
 
 
-def load_map(path: str | Path, *, use_stats: bool = True) -> LoadedMap:
+def load_map(path: str | Path, *, use_stats: bool = True, max_cells: int = DEFAULT_MAX_CELLS) -> LoadedMap:
     """Read a map YAML written by dynmap, by the original ROS module, or by map_server.
 
     Raises:
         MapFileError: missing keys, wrong array lengths, an unreadable or mismatched image,
-            or an ``image`` that points outside the map's folder.
+            an ``image`` that points outside the map's folder, or more than ``max_cells`` cells
+            (checked from the image header and the npz headers, before anything is decoded).
     """
     path = Path(path)
     meta, arrays = read_map_yaml(path)
@@ -210,10 +268,12 @@ def load_map(path: str | Path, *, use_stats: bool = True) -> LoadedMap:
     folder = path.parent.resolve()
     image = (folder / str(meta["image"])).resolve()
     if folder not in image.parents:
-        raise MapFileError(f"{path}: image {meta['image']!r} points outside the map's folder; refused")
+        raise MapFileError(f"{path}: image {short(meta['image'])} points outside the map's folder; refused")
     resolution = _number(meta, "resolution", path)
-    if resolution <= 0:
-        raise MapFileError(f"{path}: 'resolution' must be positive")
+    if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
+        raise MapFileError(
+            f"{path}: 'resolution' {resolution:g} is not between {MIN_RESOLUTION:g} and {MAX_RESOLUTION:g} m"
+        )
     origin = meta.get("origin")
     if not isinstance(origin, list) or len(origin) < 2:
         raise MapFileError(f"{path}: 'origin' must be a list [x, y, yaw]")
@@ -222,11 +282,13 @@ def load_map(path: str | Path, *, use_stats: bool = True) -> LoadedMap:
         oyaw = float(origin[2]) if len(origin) > 2 else 0.0
     except (TypeError, ValueError) as err:
         raise MapFileError(f"{path}: 'origin' holds values that are not numbers") from err
-    pixels, alpha, colour = read_image(image)
+    if not all(math.isfinite(v) and abs(v) <= MAX_ORIGIN for v in (ox, oy, oyaw)):
+        raise MapFileError(f"{path}: 'origin' must hold finite numbers of at most {MAX_ORIGIN:g} m")
+    pixels, alpha, colour = read_image(image, max_cells=max_cells)
     h, w = pixels.shape[:2]
     for key, expect in (("width", w), ("height", h), ("map_array_size", w * h)):
         if key in meta and int(_number(meta, key, path)) != expect:
-            raise MapFileError(f"{path}: {key} {meta[key]} disagrees with the image {image.name} ({w} x {h})")
+            raise MapFileError(f"{path}: {key} {short(meta[key])} disagrees with the image {image.name} ({w} x {h})")
     for key, arr in arrays.items():
         if arr.size != w * h:
             raise MapFileError(f"{path}: {key!r} has {arr.size} entries, the map has {w} x {h} = {w * h} cells")
@@ -264,9 +326,9 @@ def load_map(path: str | Path, *, use_stats: bool = True) -> LoadedMap:
     if use_stats and isinstance(stats, str):
         npz = (folder / stats).resolve()
         if folder not in npz.parents:
-            raise MapFileError(f"{path}: stats {stats!r} points outside the map's folder; refused")
+            raise MapFileError(f"{path}: stats {short(stats)} points outside the map's folder; refused")
         if npz.exists():
-            loaded.state, loaded.output = load_state(npz)
+            loaded.state, loaded.output = load_state(npz, max_cells=max_cells)
             loaded.info = load_info(npz)
             if loaded.state.geometry.shape != shape:
                 raise MapFileError(f"{npz}: its grid disagrees with {path.name}")
@@ -322,20 +384,25 @@ def load_info(path: Path) -> dict[str, Any]:
     Raises:
         MapFileError: unreadable.
     """
+    check_npz(path)
     try:
         with np.load(path, allow_pickle=False) as z:
-            info = yaml.safe_load(str(z["info"])) if "info" in z else {}
-    except (OSError, KeyError, ValueError, EOFError, yaml.YAMLError) as err:
-        raise MapFileError(f"{path}: cannot read the map statistics ({type(err).__name__}: {err})") from err
+            info = load_yaml(str(z["info"])) if "info" in z else {}
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+        raise MapFileError(f"{path}: cannot read the map statistics ({_problem(err)})") from err
+    except yaml.YAMLError as err:
+        raise MapFileError(f"{path}: its info is not valid YAML ({yaml_problem(err)})") from err
     return info if isinstance(info, dict) else {}
 
 
-def load_state(path: Path) -> tuple[MapState, dict[str, NDArray[Any]]]:
+def load_state(path: Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[MapState, dict[str, NDArray[Any]]]:
     """The live state saved by :func:`save_state`, and the output layers (with ``events_t/x/y``, ``estimator``).
 
     Raises:
-        MapFileError: unreadable, of another version, or with missing or mismatched layers.
+        MapFileError: unreadable, of another version, with missing or mismatched layers (checked
+            from the npz headers before decompressing), more than ``max_cells`` cells, or non-finite values.
     """
+    check_npz(path, max_cells)
     try:
         with np.load(path, allow_pickle=False) as z:
             if int(z["version"]) != STATE_VERSION:
@@ -349,20 +416,26 @@ def load_state(path: Path) -> tuple[MapState, dict[str, NDArray[Any]]]:
                     raise MapFileError(
                         f"{path}: layer {name!r} has shape {arr.shape} {arr.dtype}, expected {geo.shape}"
                     )
+                if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+                    raise MapFileError(f"{path}: layer {name!r} holds NaN or infinite values")
                 layers[name] = arr.copy()
             output = {k: z[f"out_{k}"].copy() for k in OUTPUT_LAYERS}
             if any(v.shape != geo.shape for v in output.values()):
                 raise MapFileError(f"{path}: an output layer does not match the grid {geo.shape}")
             for key in ("events_t", "events_x", "events_y"):
                 output[key] = z[key].copy() if key in z else np.zeros(0)
-            info = yaml.safe_load(str(z["info"])) if "info" in z else {}
+            info = load_yaml(str(z["info"])) if "info" in z else {}
             output["estimator"] = np.array(str((info or {}).get("estimator", "thesis")))
             t = [int(v) for v in z["timing"]]
+            if len(t) != len(_TIMING):
+                raise MapFileError(f"{path}: 'timing' has {len(t)} values, not {len(_TIMING)}")
             polygon = z["polygon"].astype(np.float64)
     except MapFileError:
         raise
-    except (OSError, KeyError, ValueError, EOFError) as err:
-        raise MapFileError(f"{path}: cannot read the map statistics ({type(err).__name__}: {err})") from err
+    except (OSError, KeyError, ValueError, EOFError, TypeError, IndexError, zipfile.BadZipFile, zlib.error) as err:
+        raise MapFileError(f"{path}: cannot read the map statistics ({_problem(err)})") from err
+    except yaml.YAMLError as err:
+        raise MapFileError(f"{path}: its info is not valid YAML ({yaml_problem(err)})") from err
     state = MapState(
         geo,
         layers,

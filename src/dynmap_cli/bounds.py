@@ -1,0 +1,196 @@
+"""Limits that keep the cost of reading an input bounded before it is paid.
+
+Every reader of untrusted input goes through these helpers: a YAML loader that
+refuses aliases and duplicate keys, a capped ``repr`` for messages, the size of
+an npz member from its ``.npy`` header (before anything is decompressed), the
+pixel count of an image from its header, a line reader with a length cap, a
+decompressor with an output limit, and the memory a grid costs at peak.
+"""
+
+from __future__ import annotations
+
+import resource
+import stat
+import zipfile
+from collections.abc import Callable, Hashable
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import yaml
+
+from dynmap_cli.errors import DynmapError
+
+#: Default of ``--max-cells`` (cells of one grid).
+DEFAULT_MAX_CELLS = 50_000_000
+#: Default of ``--max-memory`` (MB, 2**20 bytes): what the grid of one run may cost at peak.
+DEFAULT_MAX_MEMORY_MB = 8192
+#: Largest ``--max-cells`` and ``--max-memory`` (MB) accepted.
+MAX_CELLS_LIMIT = 10**12
+MAX_MEMORY_LIMIT = 1 << 30
+#: Peak bytes per grid cell of ``dynmap process`` (measured, docs/robustness.md "Small files and bounded cost":
+#: peak RSS of 4 M and 16 M cell runs, the difference over 12 M cells, rounded up).
+BYTES_PER_CELL = {"markov": 330, "thesis": 330}
+#: A text log line longer than this is refused (a CARMEN line of 1081 beams is about 10 KB).
+MAX_LINE_CHARS = 1 << 20
+#: A ROS 1 chunk that decompresses to more than this is skipped (rosbag writes 768 KiB chunks).
+MAX_CHUNK_BYTES = 256 << 20
+#: Characters of an untrusted value shown in a message.
+REPR_CHARS = 60
+
+
+def short(value: Any, limit: int = REPR_CHARS) -> str:
+    """``repr(value)`` cut to ``limit`` characters (with ``...``), safe for a one-line message.
+
+    Containers are not expanded past the limit: their repr is built from a cut copy.
+    """
+    if isinstance(value, (list, tuple, dict, set)) and len(value) > 8:
+        text = f"<{type(value).__name__} of {len(value)} items>"
+    elif isinstance(value, str) and len(value) > limit:
+        text = repr(value[:limit])
+    else:
+        text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def cut(text: str, limit: int = 200) -> str:
+    """``text`` on one line, cut to ``limit`` characters (with ``...``)."""
+    line = " ".join(text.split()) if len(text) < 100 * limit else " ".join(text[: 2 * limit].split())
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def memory_cells(estimator: str, max_memory_mb: int) -> int:
+    """Cells a grid of ``estimator`` may have within ``max_memory_mb`` at peak."""
+    return max(1, (max_memory_mb << 20) // BYTES_PER_CELL.get(estimator, max(BYTES_PER_CELL.values())))
+
+
+def memory_budget_mb(max_memory_mb: int) -> int:
+    """``max_memory_mb``, or less when the process may not have that much address space (``ulimit -v``)."""
+    try:
+        soft, _hard = resource.getrlimit(resource.RLIMIT_AS)
+    except (OSError, ValueError):  # pragma: no cover - every POSIX system has it
+        return max_memory_mb
+    if soft == resource.RLIM_INFINITY or soft <= 0:
+        return max_memory_mb
+    return max(1, min(max_memory_mb, soft >> 20))
+
+
+def require_regular_file(path: Path, what: str, error: type[DynmapError]) -> None:
+    """Refuse a path that is not a regular file (a FIFO, a device such as /dev/zero, a socket).
+
+    Raises:
+        DynmapError (``error``): missing or not a regular file.
+    """
+    try:
+        mode = path.stat().st_mode
+    except OSError as err:
+        raise error(f"{path}: cannot read the {what} ({err.strerror})") from err
+    if not stat.S_ISREG(mode):
+        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a folder" if stat.S_ISDIR(mode) else "not a regular file"
+        raise error(f"{path}: the {what} is {kind}; dynmap reads regular files only")
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """The safe loader without aliases (no billion laughs) and without duplicate keys."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()  # type: ignore[no-untyped-call]
+            raise yaml.constructor.ConstructorError(
+                None, None, "YAML aliases (*name) are not accepted here", event.start_mark
+            )
+        return super().compose_node(parent, index)
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict[Hashable, Any]:
+        seen: set[Any] = set()
+        for key_node, _value in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+            except TypeError:
+                continue  # an unhashable key: the base class reports it
+            if duplicate:
+                raise yaml.constructor.ConstructorError(None, None, f"duplicate key {short(key)}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` that refuses aliases and duplicate keys.
+
+    Raises:
+        yaml.YAMLError: not valid YAML, an alias, or a key given twice (the message is short).
+    """
+    return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+
+
+def yaml_problem(err: yaml.YAMLError) -> str:
+    """A one-line, capped description of a YAML error."""
+    return cut(str(err), 300)
+
+
+def npz_members(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype[Any]]]:
+    """Shape and dtype of each array of an npz, read from the ``.npy`` headers (nothing is decompressed past them).
+
+    Raises:
+        OSError, ValueError, zipfile.BadZipFile: not a readable npz.
+    """
+    out: dict[str, tuple[tuple[int, ...], np.dtype[Any]]] = {}
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            with z.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, _order, dtype = np.lib.format.read_array_header_1_0(f)
+                elif version == (2, 0):
+                    shape, _order, dtype = np.lib.format.read_array_header_2_0(f)
+                else:
+                    raise ValueError(f"member {short(info.filename)} has npy version {version}")
+            out[name] = (tuple(int(n) for n in shape), dtype)
+    return out
+
+
+def npz_bytes(members: dict[str, tuple[tuple[int, ...], np.dtype[Any]]]) -> int:
+    """Bytes the arrays take once loaded."""
+    return sum(int(np.prod(shape, dtype=object)) * dtype.itemsize for shape, dtype in members.values())
+
+
+def read_line(f: IO[str], path: Path, lineno: int, error: type[DynmapError]) -> str:
+    """One line of a text log, at most :data:`MAX_LINE_CHARS` long.
+
+    Raises:
+        DynmapError (``error``): a longer line (the file is not a text log, or is damaged).
+    """
+    line = f.readline(MAX_LINE_CHARS + 1)
+    if len(line) > MAX_LINE_CHARS:
+        raise error(f"{path}: line {lineno} is longer than {MAX_LINE_CHARS:,} characters; not a text log")
+    return line
+
+
+def decompress_bounded(factory: Callable[[], Any], data: bytes, limit: int) -> tuple[bytes | None, bool]:
+    """``data`` decompressed as a stream of one or more concatenated streams, never past ``limit`` bytes.
+
+    ``factory`` makes a ``bz2.BZ2Decompressor`` or ``lz4.frame.LZ4FrameDecompressor``
+    (both take ``max_length`` and keep what they did not return yet); memory
+    stays within ``limit`` plus one block, whatever the ratio of the data.
+
+    Returns:
+        (the output, or None when it would exceed ``limit``; whether the last stream ended).
+    """
+    out = bytearray()
+    dec = factory()
+    pending = data
+    while True:
+        chunk = dec.decompress(pending, max_length=min(limit + 1 - len(out), 1 << 24))
+        pending = b""
+        out += chunk
+        if len(out) > limit:
+            return None, False
+        if dec.eof:
+            rest = bytes(dec.unused_data or b"")
+            if not rest:
+                return bytes(out), True
+            dec, pending = factory(), rest
+        elif dec.needs_input:
+            return bytes(out), False
