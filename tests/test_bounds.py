@@ -6,55 +6,31 @@ The hostile files are built here, in ``tmp_path``; each would cost gigabytes if 
 
 from __future__ import annotations
 
-import bz2
-import gzip
 import json
 import os
 import shutil
-import struct
-import subprocess
-import sys
 import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
+from benchmarks.hostile import (
+    LAUGHS,
+    big_png,
+    bz2_bomb_bag,
+    huge_line_gz,
+    laughs_map,
+    map_yaml,
+    robotlaser_log,
+    run_limited,
+    zip_bomb_npz,
+)
 from click.testing import CliRunner
 
 from dynmap_cli.cli import main
-from tests.conftest import ROOT, SAMPLES
+from tests.conftest import SAMPLES
 
-AS_LIMIT = 3 << 30  # address space of the child: a safety net; the assertion is on the peak RSS
 RSS_LIMIT = 1 << 30
-
-CHILD = """
-import resource, sys
-limit = int(sys.argv[1])
-resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-from dynmap_cli.cli import main
-try:
-    main(sys.argv[2:], prog_name="dynmap")
-finally:
-    print(f"PEAK_RSS_KB {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}", file=sys.stderr)
-"""
-
-
-def run_limited(*args: object) -> tuple[int, str, str, int]:
-    """``dynmap ARGS`` in a child process with RLIMIT_AS: exit code, stdout, stderr (less the RSS line), peak RSS."""
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
-    done = subprocess.run(
-        [sys.executable, "-c", CHILD, str(AS_LIMIT), *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=env,
-        check=False,
-    )
-    lines = done.stderr.rstrip("\n").splitlines()
-    assert lines, done.stderr
-    assert lines[-1].startswith("PEAK_RSS_KB"), done.stderr[-2000:]
-    return done.returncode, done.stdout, "\n".join(lines[:-1]), int(lines[-1].split()[1]) * 1024
 
 
 def assert_refused(path: Path, *args: object, problem: str) -> str:
@@ -70,37 +46,6 @@ def assert_refused(path: Path, *args: object, problem: str) -> str:
 
 
 # -- building blocks ---------------------------------------------------------------------------------
-
-
-def pgm(path: Path, w: int = 8, h: int = 8) -> Path:
-    path.write_bytes(b"P5\n%d %d\n255\n" % (w, h) + bytes([254]) * (w * h))
-    return path
-
-
-def map_yaml(folder: Path, body: str, image: str = "map.pgm") -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    if not (folder / image).exists():
-        pgm(folder / image)
-    path = folder / "map.yaml"
-    path.write_text(f"image: {image}\n{body}", encoding="utf-8")
-    return path
-
-
-LAUGHS = "".join(f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * 10)}]\n" for i in range(1, 10))
-
-
-def png_header_only(path: Path, w: int, h: int) -> Path:
-    """A real PNG of w x h grey pixels (all zero) whose IDAT is compressed zeros: tiny on disk."""
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    comp = zlib.compressobj(9)
-    row = bytes(w + 1)  # filter byte 0, then the row
-    idat = b"".join(comp.compress(row) for _ in range(h)) + comp.flush()
-    ihdr = struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b""))
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -122,8 +67,7 @@ def copy_map(src: Path, dst: Path) -> Path:
 
 @pytest.mark.parametrize("key", ["mode", "resolution", "width", "dynamic_estimator"])
 def test_billion_laughs_in_a_map_yaml_is_refused(tmp_path: Path, key: str) -> None:
-    body = LAUGHS + "resolution: 0.05\norigin: [0, 0, 0]\n".replace(f"{key}:", f"{key}_old:") + f"{key}: *l9\n"
-    path = map_yaml(tmp_path, body)
+    path = laughs_map(tmp_path, key)
     assert_refused(path, "areas", path, problem="aliases")
 
 
@@ -139,15 +83,7 @@ def test_a_zip_bomb_npz_is_refused_from_its_headers(small_map: Path, tmp_path: P
     path = copy_map(small_map, tmp_path / "m")
     npz = path.parent / "map.stats.npz"
     npz.unlink()
-    with zipfile.ZipFile(npz, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, arr in (("version", np.int64(2)), ("geometry", np.array([0.05, 0, 0, 8000, 8000.0]))):
-            with z.open(f"{name}.npy", "w") as f:
-                np.lib.format.write_array(f, np.asarray(arr))
-        with z.open("state_data.npy", "w", force_zip64=True) as f:
-            np.lib.format.write_array_header_1_0(f, {"descr": "|i1", "fortran_order": False, "shape": (8000, 8000)})
-            block = bytes(1 << 22)
-            for _ in range(64_000_000 // len(block) + 1):
-                f.write(block)
+    zip_bomb_npz(npz)
     assert npz.stat().st_size < 1_000_000
     assert_refused(npz, "areas", path, problem="more than --max-cells")
 
@@ -170,7 +106,7 @@ def test_an_npz_whose_info_header_declares_gigabytes_is_refused(small_map: Path,
 def test_a_png_of_150_million_pixels_is_refused_before_decoding(small_map: Path, tmp_path: Path) -> None:
     folder = tmp_path / "big"
     folder.mkdir()
-    png_header_only(folder / "map.png", 12_500, 12_000)
+    big_png(folder / "map.png", 12_500, 12_000)
     assert (folder / "map.png").stat().st_size < 400_000
     path = map_yaml(folder, "resolution: 0.05\norigin: [0, 0, 0]\nmode: trinary\n", image="map.png")
     problem = "150,000,000 pixels, more than --max-cells 50,000,000"
@@ -207,9 +143,7 @@ def test_a_pgm_header_claiming_100000_squared_is_refused(tmp_path: Path) -> None
 
 
 def test_a_gz_log_holding_a_huge_line_is_refused(tmp_path: Path) -> None:
-    member = gzip.compress(b"1" * (1 << 24), 9)
-    log = tmp_path / "huge.log.gz"
-    log.write_bytes(gzip.compress(b"PARAM laser_front_laser_fov 180\nFLASER 3 ", 9) + member * 72)  # 1.1 GiB line
+    log = huge_line_gz(tmp_path / "huge.log.gz")  # a 1.1 GiB line
     assert log.stat().st_size < 2_000_000
     assert_refused(log, "info", log, problem="line 2 is longer than 1,048,576 characters")
 
@@ -239,23 +173,6 @@ def test_devices_and_fifos_are_refused(tmp_path: Path) -> None:
     )  # fmt: skip
 
 
-def _record(fields: dict[str, bytes], data: bytes) -> bytes:
-    header = b"".join(struct.pack("<I", len(k) + 1 + len(v)) + k.encode() + b"=" + v for k, v in fields.items())
-    return struct.pack("<I", len(header)) + header + struct.pack("<I", len(data)) + data
-
-
-def bz2_bomb_bag(path: Path, declared: int) -> Path:
-    """A ROS 1 bag without an index: its bag header, then one bz2 chunk of 1 GiB of zeros in about 3 KB."""
-    bomb = bz2.compress(bytes(1 << 24), 9) * 64
-    head = _record(
-        {"op": b"\x03", "index_pos": struct.pack("<Q", 0), "conn_count": b"\0" * 4, "chunk_count": b"\0" * 4}, b""
-    )
-    head = head[:-4] + struct.pack("<I", 4096 - len(head)) + b" " * (4096 - len(head))
-    chunk = _record({"op": b"\x05", "compression": b"bz2", "size": struct.pack("<I", declared)}, bomb)
-    path.write_bytes(b"#ROSBAG V2.0\n" + head + chunk)
-    return path
-
-
 @pytest.mark.parametrize("declared", [1_000_000, 4_000_000_000])
 def test_a_ros1_bz2_chunk_bomb_under_salvage_stays_bounded(tmp_path: Path, declared: int) -> None:
     bag = bz2_bomb_bag(tmp_path / "bomb.bag", declared)
@@ -268,20 +185,6 @@ def test_a_ros1_bz2_chunk_bomb_under_salvage_stays_bounded(tmp_path: Path, decla
     assert len(skipped) == 1
     assert skipped[0].startswith("chunk at byte 4109: ")
     assert expect in skipped[0]
-
-
-def robotlaser_log(path: Path, reach: float, lines: int) -> Path:
-    """ROBOTLASER1 lines whose 181 beams all reach ``reach`` m (the laser's own max range 200 m)."""
-    rows = []
-    for i in range(lines):
-        ranges = " ".join([f"{reach:.1f}"] * 181)
-        pose = f"{i * 0.1:.2f} 0 0"
-        rows.append(
-            f"ROBOTLASER1 0 -1.5708 3.14159 0.01745 200 0.01 0 181 {ranges} 0 {pose} {pose} 0 0 0 0 0 "
-            f"{100 + i * 0.1:.3f} host {100 + i * 0.1:.3f}"
-        )
-    path.write_text("\n".join(rows) + "\n", encoding="ascii")
-    return path
 
 
 def test_a_small_log_with_165_m_scans_is_refused_by_the_memory_budget(tmp_path: Path) -> None:

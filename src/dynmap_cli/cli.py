@@ -84,6 +84,9 @@ def main(ctx: click.Context, verbose: int, quiet: bool, debug: bool) -> None:
     """
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
+    # library warnings (Pillow, numpy, matplotlib) go to the log, shown with -vv only, not raw onto stderr
+    logging.captureWarnings(True)
+    logging.getLogger("py.warnings").setLevel(logging.DEBUG if verbose >= 2 else logging.CRITICAL)
     ctx.obj = {"debug": debug, "quiet": quiet, "verbose": verbose}
 
 

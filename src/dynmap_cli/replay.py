@@ -80,6 +80,10 @@ class _Track:
             del self.poses[:i]
 
 
+#: TF chains are followed up to this many frames; a deeper chain is reported as such
+TF_DEPTH = 64
+
+
 class TfBuffer:
     """Static and dynamic transforms of a TF tree (each child has one parent)."""
 
@@ -120,9 +124,14 @@ class TfBuffer:
 
     def _chain(self, frame: str) -> list[str]:
         out = [frame]
-        while out[-1] in self.parent and len(out) < 64:
+        while out[-1] in self.parent and len(out) < TF_DEPTH:
             out.append(self.parent[out[-1]])
         return out
+
+    def too_deep(self, frame: str) -> bool:
+        """Whether the chain of parents above ``frame`` is longer than :data:`TF_DEPTH` frames."""
+        chain = self._chain(frame)
+        return len(chain) >= TF_DEPTH and chain[-1] in self.parent
 
     def _edge(self, child: str, t: int) -> Pose | None:
         if child in self.static:
@@ -342,6 +351,9 @@ class Replay:
             assert self.fixed_frame is not None
             pose = self.tf.lookup(self.fixed_frame, scan.frame, t)
             if pose is None:
+                if self.tf.too_deep(scan.frame) or self.tf.too_deep(self.fixed_frame):
+                    skipped[f"TF chain deeper than {TF_DEPTH} frames"] += 1
+                    return None
                 skipped[f"no transform {self.fixed_frame} -> {scan.frame} within --tf-tolerance"] += 1
                 return None
         elif self.source == "odometry":
@@ -356,6 +368,9 @@ class Replay:
                 return None
             p: Pose2D = scan.pose
             pose = (p.x, p.y, p.yaw)
+        elif self.tf.too_deep(scan.frame):
+            skipped[f"TF chain deeper than {TF_DEPTH} frames"] += 1
+            return None
         else:
             skipped["no pose source (no TF to the scan frame, no odometry, no pose in the log)"] += 1
             return None

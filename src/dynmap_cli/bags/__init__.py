@@ -20,7 +20,7 @@ from dynmap_cli.bags.base import Backend, RawMessage, TopicInfo, normalize_msgty
 from dynmap_cli.bags.carmen import CarmenBackend, looks_like_carmen
 from dynmap_cli.bags.mcap_backend import McapBackend, mcap_profile
 from dynmap_cli.bags.rosbags_backend import RosbagsBackend
-from dynmap_cli.bounds import require_regular_file
+from dynmap_cli.bounds import require_regular_file, short
 from dynmap_cli.errors import BagError, TopicError, UnsupportedFormatError
 from dynmap_cli.records import Record
 
@@ -218,8 +218,17 @@ class Bag:
         return Selection(scan, odom, tf, grid, tuple(warnings), tuple(problems), tuple(bad))
 
     def raw(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
-        """Undecoded messages (all topics when ``None``) in log-time order."""
-        return self.backend.raw(topics)
+        """Undecoded messages (all topics when ``None``) in log-time order.
+
+        Raises:
+            BagError: a message cannot be read, or its stamp does not fit in 64 bits.
+        """
+        for message in self.backend.raw(topics):
+            if not -(2**63) < message.stamp < 2**63:
+                raise BagError(
+                    f"{self.display}: topic {short(message.topic)}: a stamp of {message.stamp} ns is beyond 64 bits"
+                )
+            yield message
 
     def records(self, topics: set[str] | None = None) -> Iterator[Record]:
         """Typed records of the selected topics (or of ``topics``) in log-time order.
@@ -234,7 +243,7 @@ class Bag:
                 raise TopicError(sel.problems[0])
             topics = sel.topics
         decode = self.backend.decode
-        for message in self.backend.raw(topics):
+        for message in self.raw(topics):
             yield from decode(message)
 
     def __iter__(self) -> Iterator[Record]:

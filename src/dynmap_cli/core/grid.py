@@ -124,7 +124,8 @@ class GridGeometry:
         """
         where = (
             f"the map would need {_count(self.width)} x {_count(self.height)} = {_count(self.cells)} cells at "
-            f"{self.resolution:g} m (x {self.x0:.1f}..{self.x1:.1f} m, y {self.y0:.1f}..{self.y1:.1f} m)"
+            f"{self.resolution:g} m (x {_metres(self.x0)}..{_metres(self.x1)} m, "
+            f"y {_metres(self.y0)}..{_metres(self.y1)} m)"
         )
         hint = "check the poses, or set --extent, --max-urange"
         if self.cells > max_cells:
@@ -140,7 +141,12 @@ class GridGeometry:
 
 def _count(n: int) -> str:
     """A cell count for a message: with thousands separators, or rounded when absurdly large."""
-    return f"{n:,}" if n < 10**15 else f"about {float(n):.3g}"
+    return f"{n:,}" if n < 10**15 else f"about 10^{len(str(n)) - 1}"
+
+
+def _metres(v: float) -> str:
+    """A coordinate for a message: one decimal, or three digits when absurdly large."""
+    return f"{v:.1f}" if abs(v) < 1e9 else f"{v:.3g}"
 
 
 def embed(array: NDArray[Any], geo: GridGeometry, dx: int, dy: int, fill: float) -> NDArray[Any]:
