@@ -228,7 +228,7 @@ def rows(tmp: Path) -> list[str]:
         elif "internal error" in err or "Traceback" in err or not line:
             result = f"**FAILED** (exit {code}) {(err.strip().splitlines() or ['?'])[-1][:160]}"
         else:
-            result = f"exit {code}: `{line.replace(str(tmp) + '/', '')[:220]}`"
+            result = f"exit {code}: `{line.replace(str(tmp) + '/', '')[:320]}`"
         cmd = " ".join(str(a).replace(str(tmp) + "/", "").replace(str(ROOT) + "/", "") for a in args)
         mb = f"{peak / 2**20:.0f} MB" if peak >= 0 else "?"
         out.append(f"| {what} | `dynmap {cmd}` | {result} | {mb} | {wall:.1f} s |")

@@ -3,6 +3,10 @@ and, where it has scans, ``dynmap process``; the outcomes as a table in docs/rob
 
 Each is run as its own process (the command a user types), so a crash shows as what it is; an outcome
 is ``ok``, or the one-line error, or ``CRASH`` with the last line of a traceback.
+
+Then the small hostile files of ``benchmarks/hostile.py`` (a few seconds each), each under a memory
+limit, with their outcome and peak RSS, into the section "Small files and bounded cost"
+(``--hostile-only`` runs just those).
 """
 
 from __future__ import annotations
@@ -16,9 +20,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks import hostile
 from benchmarks.scenarios import DATA, ROOT
 
 MARKER = "<!-- outcomes -->"
+SMALL_SECTION = "## Small files and bounded cost"
+SMALL_MARKER = "<!-- small-files -->"
 
 
 def units() -> list[Path]:
@@ -61,11 +68,14 @@ def main() -> None:
     """Run everything, write the table into docs/robustness.md below its marker."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    parser.add_argument(
+        "--hostile-only", action="store_true", help="Only the small hostile files (benchmarks/hostile.py)."
+    )
     args = parser.parse_args()
     rows = []
     crashes = 0
     with tempfile.TemporaryDirectory() as tmp:
-        for i, unit in enumerate(units()):
+        for i, unit in enumerate([] if args.hostile_only else units()):
             rel = unit.relative_to(DATA).as_posix()
             code, out, err, _t = run(["info", "--json", str(unit)], 120)
             info = outcome(code, err)
@@ -101,9 +111,28 @@ def main() -> None:
             crashes += info.startswith("CRASH") or proc.startswith("CRASH")
             rows.append(f"| `{rel}` | {info} | {proc} |")
             print(rows[-1], flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        small = hostile.rows(Path(tmp))
     doc = args.docs / "robustness.md"
     text = doc.read_text(encoding="utf-8") if doc.exists() else MARKER
-    head = text.split(MARKER)[0]
+    head, _, rest = text.partition(MARKER)
+    old_table, _, section = rest.partition(SMALL_SECTION)
+    section_text = SMALL_SECTION + section.split(SMALL_MARKER)[0] if section else SMALL_SECTION + "\n\n"
+    small_table = [
+        SMALL_MARKER,
+        "",
+        f"Written by `make robustness` (`benchmarks/hostile.py`) on {datetime.date.today().isoformat()}: "
+        f"each file built on the spot, run under `RLIMIT_AS` {hostile.AS_LIMIT >> 30} GiB.",
+        "",
+        "| small file | command | outcome | peak RSS | time |",
+        "|---|---|---|---|---|",
+        *small,
+        "",
+    ]
+    if args.hostile_only:
+        doc.write_text(head + MARKER + old_table + section_text + "\n".join(small_table), encoding="utf-8")
+        print(f"wrote {doc}: {len(small)} small-file rows")
+        return
     table = [
         MARKER,
         "",
@@ -115,7 +144,7 @@ def main() -> None:
         *rows,
         "",
     ]
-    doc.write_text(head + "\n".join(table), encoding="utf-8")
+    doc.write_text(head + "\n".join(table) + "\n" + section_text + "\n".join(small_table), encoding="utf-8")
     print(f"wrote {doc}: {len(rows)} rows, {crashes} crashes")
 
 
