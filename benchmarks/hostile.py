@@ -196,6 +196,9 @@ def cases(tmp: Path) -> list[tuple[str, Callable[[], list[object]]]]:
     def bag() -> list[object]:
         return ["info", "--salvage", bz2_bomb_bag(tmp / "bomb.bag", 1_000_000)]
 
+    def indexed_bag() -> list[object]:
+        return ["info", indexed_bz2_bomb_bag(tmp / "ibomb.bag")]
+
     def far() -> list[object]:
         return ["process", robotlaser_log(tmp / "far.log", 165.0, 30), "-o", tmp / "o3"]
 
@@ -209,6 +212,7 @@ def cases(tmp: Path) -> list[tuple[str, Callable[[], list[object]]]]:
         ("1 MB .log.gz holding a 1.1 GiB line", gz),
         ("/dev/zero as a log", lambda: ["info", "/dev/zero"]),
         ("7 KB ROS 1 bag, bz2 chunk of 1 GiB declaring 1 MB, `--salvage`", bag),
+        ("7 KB indexed ROS 1 bag, bz2 chunk of 1 GiB", indexed_bag),
         ("33 KB CARMEN log whose scans reach 165 m", far),
     ]
 
@@ -234,3 +238,30 @@ def rows(tmp: Path) -> list[str]:
         out.append(f"| {what} | `dynmap {cmd}` | {result} | {mb} | {wall:.1f} s |")
         print(out[-1], flush=True)
     return out
+
+
+def indexed_bz2_bomb_bag(path: Path) -> Path:
+    """A whole, indexed ROS 1 bag (one std_msgs/String) whose bz2 chunk holds 1 GiB of zeros."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    src = path.with_suffix(".src.bag")
+    w = Writer(src)
+    w.set_compression(Writer.CompressionFormat.BZ2)
+    with w:
+        conn = w.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
+        msg = store.types["std_msgs/msg/String"](data="hello")
+        w.write(conn, 1_000_000_000, store.serialize_ros1(msg, "std_msgs/msg/String"))
+    raw = bytearray(src.read_bytes())
+    src.unlink()
+    pos = 13 + 4096  # the first chunk record, after the magic line and the padded bag header
+    hlen = struct.unpack_from("<I", raw, pos)[0]
+    dpos = pos + 4 + hlen
+    dlen = struct.unpack_from("<I", raw, dpos)[0]
+    bomb = bz2.compress(bytes(1 << 24), 9) * 64
+    at = raw.index(b"index_pos=") + len(b"index_pos=")
+    struct.pack_into("<Q", raw, at, struct.unpack_from("<Q", raw, at)[0] + len(bomb) - dlen)
+    raw[dpos : dpos + 4 + dlen] = struct.pack("<I", len(bomb)) + bomb
+    path.write_bytes(bytes(raw))
+    return path

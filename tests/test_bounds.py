@@ -19,6 +19,7 @@ from benchmarks.hostile import (
     big_png,
     bz2_bomb_bag,
     huge_line_gz,
+    indexed_bz2_bomb_bag,
     laughs_map,
     map_yaml,
     robotlaser_log,
@@ -185,6 +186,12 @@ def test_a_ros1_bz2_chunk_bomb_under_salvage_stays_bounded(tmp_path: Path, decla
     assert len(skipped) == 1
     assert skipped[0].startswith("chunk at byte 4109: ")
     assert expect in skipped[0]
+
+
+def test_an_indexed_ros1_bag_with_a_bz2_chunk_bomb_is_refused(tmp_path: Path) -> None:
+    bag = indexed_bz2_bomb_bag(tmp_path / "bomb.bag")
+    assert bag.stat().st_size < 10_000
+    assert_refused(bag, "info", bag, problem="a chunk decompresses to more than 268,435,456 bytes")
 
 
 def test_a_small_log_with_165_m_scans_is_refused_by_the_memory_budget(tmp_path: Path) -> None:

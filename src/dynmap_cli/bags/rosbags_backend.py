@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import bz2
 import heapq
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
+import lz4.frame
 import yaml
 from rosbags.interfaces import (
     Connection,
@@ -22,6 +24,7 @@ from rosbags.typesys.store import Typestore
 
 from dynmap_cli.bags.base import KIND_OF_TYPE, RawMessage, TopicInfo, normalize_msgtype
 from dynmap_cli.bags.convert import fast_scan_cdr, fast_scan_ros1, fast_tf_cdr, fast_tf_ros1, records_of
+from dynmap_cli.bounds import MAX_CHUNK_BYTES, decompress_bounded
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Record
 
@@ -74,6 +77,28 @@ def ros2_storage_files(folder: Path) -> tuple[list[Path], str]:
     return files, mode
 
 
+def _bounded(decompress: Callable[[bytes], bytes]) -> Callable[[bytes], bytes]:
+    """A chunk decompressor that streams and stops at :data:`MAX_CHUNK_BYTES` (a bz2 or lz4 bomb)."""
+    factory: Any = {bz2.decompress: bz2.BZ2Decompressor, lz4.frame.decompress: lz4.frame.LZ4FrameDecompressor}.get(
+        decompress
+    )
+    if factory is None:
+        return decompress
+
+    def bounded(data: bytes) -> bytes:
+        out, _ended = decompress_bounded(factory, data, MAX_CHUNK_BYTES)
+        if out is None:
+            raise ValueError(f"a chunk decompresses to more than {MAX_CHUNK_BYTES:,} bytes")
+        return out
+
+    return bounded
+
+
+def _bound_chunks(reader: Reader1) -> None:
+    """Have ``reader`` decompress its chunks within :data:`MAX_CHUNK_BYTES` each."""
+    reader.chunks = {pos: c._replace(decompressor=_bounded(c.decompressor)) for pos, c in reader.chunks.items()}
+
+
 class RosbagsBackend:
     """Reads ROS 1 ``.bag`` files (one or several) or one ROS 2 bag (folder, ``.db3``, ``.mcap``).
 
@@ -100,6 +125,8 @@ class RosbagsBackend:
                 reader: Reader1 | Reader2 = Reader2(target) if ros2 else Reader1(target)
                 self._stack.enter_context(reader)
                 self._readers.append(reader)
+                if isinstance(reader, Reader1):
+                    _bound_chunks(reader)
         except BagError:
             self._stack.close()
             raise
