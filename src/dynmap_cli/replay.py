@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dynmap_cli.bounds import short
 from dynmap_cli.records import Grid, Odometry, Pose2D, Record, Scan, Transform
 
 #: consecutive odometry poses farther apart than this, faster than ODOM_JUMP_SPEED, are counted as jumps
@@ -101,10 +102,10 @@ class TfBuffer:
             return
         known = self.parent.get(tr.child)
         if known is not None and known != tr.parent:
-            self.conflicts[f"frame {tr.child!r} has two parents ({known!r}, {tr.parent!r})"] += 1
+            self.conflicts[f"frame {short(tr.child)} has two parents ({short(known)}, {short(tr.parent)})"] += 1
             return
         if known is None and self._ancestor(tr.parent, tr.child):
-            self.conflicts[f"transform {tr.parent!r} -> {tr.child!r} would make a cycle"] += 1
+            self.conflicts[f"transform {short(tr.parent)} -> {short(tr.child)} would make a cycle"] += 1
             return
         self.parent[tr.child] = tr.parent
         pose = (tr.x, tr.y, tr.yaw)

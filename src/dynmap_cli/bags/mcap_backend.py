@@ -19,6 +19,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dynmap_cli.bags.base import KIND_OF_TYPE, RawMessage, TopicInfo, normalize_msgtype
 from dynmap_cli.bags.convert import records_of
+from dynmap_cli.bounds import short
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Record
 
@@ -165,8 +166,8 @@ class McapBackend:
 
         if found is None:
             msg = (
-                f"{self.path}: topic {channel.topic!r}: cannot decode message encoding "
-                f"{enc!r} with schema encoding {schema.encoding if schema else None!r}"
+                f"{self.path}: topic {short(channel.topic)}: cannot decode message encoding "
+                f"{short(enc)} with schema encoding {short(schema.encoding if schema else None)}"
             )
             raise BagError(msg)
         self._decoders[channel.id] = found
@@ -184,7 +185,7 @@ class McapBackend:
             raise
         except Exception as err:
             raise BagError(
-                f"{self.path}: topic {channel.topic!r}: cannot decode a {msgtype} message "
+                f"{self.path}: topic {short(channel.topic)}: cannot decode a {msgtype} message "
                 f"at t={message.stamp / 1e9:.3f} s: {type(err).__name__}: {err}"
             ) from err
 

@@ -24,7 +24,7 @@ from rosbags.typesys.store import Typestore
 
 from dynmap_cli.bags.base import KIND_OF_TYPE, RawMessage, TopicInfo, normalize_msgtype
 from dynmap_cli.bags.convert import fast_scan_cdr, fast_scan_ros1, fast_tf_cdr, fast_tf_ros1, records_of
-from dynmap_cli.bounds import MAX_CHUNK_BYTES, decompress_bounded
+from dynmap_cli.bounds import MAX_CHUNK_BYTES, cut, decompress_bounded, short
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Record
 
@@ -203,7 +203,8 @@ class RosbagsBackend:
                     typs.update(get_types_from_idl(chunk))
         except Exception as err:
             raise BagError(
-                f"{self.display}: topic {conn.topic!r}: cannot parse the definition of {conn.msgtype!r}: {_why(err)}"
+                f"{self.display}: topic {short(conn.topic)}: "
+                f"cannot parse the definition of {short(conn.msgtype)}: {_why(err)}"
             ) from err
         if typs:
             store = get_typestore(Stores.EMPTY)
@@ -218,7 +219,7 @@ class RosbagsBackend:
         msgtype = normalize_msgtype(conn.msgtype)
         kind = KIND_OF_TYPE[msgtype]
         if self.ros2 and _serialization(conn) != "cdr":
-            msg = f"{self.display}: topic {conn.topic!r} uses serialization {_serialization(conn)!r}, not cdr"
+            msg = f"{self.display}: topic {short(conn.topic)} uses serialization {short(_serialization(conn))}, not cdr"
             raise BagError(msg)
         store = self._typestore(conn._replace(msgtype=msgtype))
         deserialize = store.deserialize_cdr if self.ros2 else store.deserialize_ros1
@@ -250,7 +251,7 @@ class RosbagsBackend:
             return decoder(data, message.topic, message.stamp)
         except Exception as err:  # SerdeError, bare KeyError, struct.error, IndexError
             raise BagError(
-                f"{self.display}: topic {conn.topic!r}: cannot decode a {conn.msgtype} message "
+                f"{self.display}: topic {short(conn.topic)}: cannot decode a {conn.msgtype} message "
                 f"at t={message.stamp / 1e9:.3f} s: {_why(err)}"
             ) from err
 
@@ -263,5 +264,5 @@ def _why(err: BaseException) -> str:
     if isinstance(err, AssertionError) and not str(err):
         return "its index is damaged or inconsistent (a consistency check of the reader failed)"
     text = str(err).strip().splitlines()
-    first = text[0] if text else ""
+    first = cut(text[0]) if text else ""
     return f"{type(err).__name__}: {first}" if first else type(err).__name__
