@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from dynmap_cli.bags import open_bag
+from dynmap_cli.bounds import short
 from dynmap_cli.errors import TopicError
 from dynmap_cli.records import Scan, Transform
 
@@ -183,12 +184,14 @@ def log_info(
                 pose_source = "odometry"
                 if fixed is not None and scan0 is not None:
                     warnings.append(
-                        f"no transform from the fixed frame {fixed!r} to the scan frame {scan0.frame!r}; "
+                        f"no transform from the fixed frame {short(fixed)} to the scan frame {short(scan0.frame)}; "
                         f"poses would come from {selection.odom} plus --laser-offset"
                     )
             else:
                 if fixed is not None and scan0 is not None:
-                    warnings.append(f"no transform from the fixed frame {fixed!r} to the scan frame {scan0.frame!r}")
+                    warnings.append(
+                        f"no transform from the fixed frame {short(fixed)} to the scan frame {short(scan0.frame)}"
+                    )
                 warnings.append(
                     "no pose source at all: no TF to the scan frame, no odometry and no pose in the log; "
                     "only a sensor-frame map (--fixed-frame set to the scan frame) can be made"
@@ -257,7 +260,7 @@ def format_info(info: LogInfo) -> str:
             lines.append(f"  {e['parent']} -> {e['child']}  ({kind}, {e['count']})")
     for s in info.scans:
         lines.append(
-            f"scan {s['topic']}: frame {s['frame']!r}, {s['beams']} beams, "
+            f"scan {s['topic']}: frame {short(s['frame'])}, {s['beams']} beams, "
             f"angle {s['angle_min']:.4f}..{s['angle_max']:.4f} rad (inc {s['angle_increment']:.6f}), "
             f"range {s['range_min']:.3f}..{s['range_max']:.3f} m"
         )
