@@ -26,15 +26,25 @@ SAMPLES = ROOT / "sample_bags"
 #: address space of the child (``RLIMIT_AS``): a safety net; the bound asserted is the peak RSS
 AS_LIMIT = 3 << 30
 
+# The peak is the VmHWM of the child's own memory map: ru_maxrss would keep the peak of the process
+# it was forked from (Linux carries it across exec), which is the size of the test runner.
 CHILD = """
 import resource, sys
 limit = int(sys.argv[1])
 resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 from dynmap_cli.cli import main
+
+def peak_kb():
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(x.split()[1]) for x in f if x.startswith("VmHWM:"))
+    except (OSError, StopIteration):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
 try:
     main(sys.argv[2:], prog_name="dynmap")
 finally:
-    print(f"PEAK_RSS_KB {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}", file=sys.stderr)
+    print(f"PEAK_RSS_KB {peak_kb()}", file=sys.stderr)
 """
 
 
