@@ -80,6 +80,14 @@ def test_billion_laughs_in_a_config_file_is_refused(tmp_path: Path) -> None:
     )
 
 
+def test_billion_laughs_in_a_ros2_bag_metadata_is_refused(tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    meta = bag / "metadata.yaml"
+    meta.write_text(LAUGHS + "rosbag2_bagfile_information: *l9\n", encoding="utf-8")
+    assert_refused(meta, "info", bag, problem="aliases")
+
+
 def test_a_zip_bomb_npz_is_refused_from_its_headers(small_map: Path, tmp_path: Path) -> None:
     path = copy_map(small_map, tmp_path / "m")
     npz = path.parent / "map.stats.npz"

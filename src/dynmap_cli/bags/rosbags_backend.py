@@ -24,7 +24,7 @@ from rosbags.typesys.store import Typestore
 
 from dynmap_cli.bags.base import KIND_OF_TYPE, RawMessage, TopicInfo, normalize_msgtype
 from dynmap_cli.bags.convert import fast_scan_cdr, fast_scan_ros1, fast_tf_cdr, fast_tf_ros1, records_of
-from dynmap_cli.bounds import MAX_CHUNK_BYTES, cut, decompress_bounded, short
+from dynmap_cli.bounds import MAX_CHUNK_BYTES, cut, decompress_bounded, load_yaml, require_regular_file, short
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Record
 
@@ -63,12 +63,13 @@ def ros2_storage_files(folder: Path) -> tuple[list[Path], str]:
     """
     meta_path = folder / "metadata.yaml"
     try:
-        meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+        require_regular_file(meta_path, "ROS 2 bag metadata", BagError)
+        meta = load_yaml(meta_path.read_text(encoding="utf-8"))  # no aliases: a billion laughs is refused
         info = meta["rosbag2_bagfile_information"]
         files = [folder / str(p) for p in info.get("relative_file_paths") or []]
         mode = str(info.get("compression_mode") or "")
-    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-        msg = f"{meta_path}: cannot read the ROS 2 bag metadata ({err})"
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as err:
+        msg = f"{meta_path}: cannot read the ROS 2 bag metadata ({cut(str(err))})"
         raise BagError(msg) from err
     missing = [p.name for p in files if not p.exists()]
     if missing:
