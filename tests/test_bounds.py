@@ -207,7 +207,7 @@ def test_a_small_log_with_165_m_scans_is_refused_by_the_memory_budget(tmp_path: 
     assert log.stat().st_size < 40_000
     out = tmp_path / "o"
     err = assert_refused(log, "process", log, "-o", out, problem="more than the memory budget of 3,072 MB")
-    assert "330 bytes per cell" in err
+    assert "340 bytes per cell" in err
     assert not out.exists()
 
 

@@ -28,9 +28,9 @@ DEFAULT_MAX_MEMORY_MB = 8192
 #: Largest ``--max-cells`` and ``--max-memory`` (MB) accepted.
 MAX_CELLS_LIMIT = 10**12
 MAX_MEMORY_LIMIT = 1 << 30
-#: Peak bytes per grid cell of ``dynmap process`` (measured, docs/robustness.md "Small files and bounded cost":
-#: peak RSS of 4 M and 16 M cell runs, the difference over 12 M cells, rounded up).
-BYTES_PER_CELL = {"markov": 330, "thesis": 330}
+#: Peak bytes per grid cell of ``dynmap process`` (``python -m benchmarks.cellcost``: the peak RSS of 4 M and
+#: 16 M cell runs, the difference over 12 M cells, measured 330 and 320, with a margin of 3 %).
+BYTES_PER_CELL = {"markov": 340, "thesis": 330}
 #: A text log line longer than this is refused (a CARMEN line of 1081 beams is about 10 KB).
 MAX_LINE_CHARS = 1 << 20
 #: A ROS 1 chunk that decompresses to more than this is skipped (rosbag writes 768 KiB chunks).
