@@ -3,6 +3,10 @@ and, where it has scans, ``dynmap process``; the outcomes as a table in docs/rob
 
 Each is run as its own process (the command a user types), so a crash shows as what it is; an outcome
 is ``ok``, or the one-line error, or ``CRASH`` with the last line of a traceback.
+
+Then the small hostile files of ``benchmarks/hostile.py`` (a few seconds each), each under a memory
+limit, with their outcome and peak RSS, into the section "Small files and bounded cost"
+(``--hostile-only`` runs just those).
 """
 
 from __future__ import annotations
@@ -16,10 +20,24 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks import hostile
 from benchmarks.scenarios import DATA, ROOT
 
 MARKER = "<!-- outcomes -->"
-END_MARKER = "<!-- /outcomes -->"  # what follows it is kept
+END_MARKER = "<!-- /outcomes -->"
+SMALL_MARKER = "<!-- small-files -->"
+SMALL_END = "<!-- /small-files -->"
+
+
+def replace_block(text: str, start: str, end: str, body: list[str]) -> str:
+    """``text`` with what stands between the markers ``start`` and ``end`` replaced by ``body``
+    (the block is appended when the markers are absent); everything else is kept."""
+    block = "\n".join([start, "", *body, end])
+    if start in text:
+        head, _, rest = text.partition(start)
+        tail = rest.partition(end)[2] if end in rest else ""
+        return head + block + tail
+    return text.rstrip("\n") + "\n\n" + block + "\n"
 
 
 def units() -> list[Path]:
@@ -62,11 +80,14 @@ def main() -> None:
     """Run everything, write the table into docs/robustness.md below its marker."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    parser.add_argument(
+        "--hostile-only", action="store_true", help="Only the small hostile files (benchmarks/hostile.py)."
+    )
     args = parser.parse_args()
     rows = []
     crashes = 0
     with tempfile.TemporaryDirectory() as tmp:
-        for i, unit in enumerate(units()):
+        for i, unit in enumerate([] if args.hostile_only else units()):
             rel = unit.relative_to(DATA).as_posix()
             code, out, err, _t = run(["info", "--json", str(unit)], 120)
             info = outcome(code, err)
@@ -102,13 +123,25 @@ def main() -> None:
             crashes += info.startswith("CRASH") or proc.startswith("CRASH")
             rows.append(f"| `{rel}` | {info} | {proc} |")
             print(rows[-1], flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        small = hostile.rows(Path(tmp))
     doc = args.docs / "robustness.md"
-    text = doc.read_text(encoding="utf-8") if doc.exists() else MARKER
-    head = text.split(MARKER)[0]
-    tail = text.split(END_MARKER, 1)[1] if END_MARKER in text else ""
-    table = [
-        MARKER,
+    text = doc.read_text(encoding="utf-8") if doc.exists() else ""
+    small_table = [
+        f"Written by `make robustness` (`benchmarks/hostile.py`) on {datetime.date.today().isoformat()}: "
+        f"each file built on the spot, run under `RLIMIT_AS` {hostile.AS_LIMIT >> 30} GiB.",
         "",
+        "| small file | command | outcome | peak RSS | time |",
+        "|---|---|---|---|---|",
+        *small,
+        "",
+    ]
+    text = replace_block(text, SMALL_MARKER, SMALL_END, small_table)
+    if args.hostile_only:
+        doc.write_text(text, encoding="utf-8")
+        print(f"wrote {doc}: {len(small)} small-file rows")
+        return
+    table = [
         f"Written by `make robustness` (`benchmarks/robustness.py`) on {datetime.date.today().isoformat()}: "
         f"{len(rows)} files and ROS 2 bag folders, {crashes} crashes.",
         "",
@@ -117,9 +150,7 @@ def main() -> None:
         *rows,
         "",
     ]
-    if tail:
-        table += [END_MARKER + tail.rstrip("\n"), ""]
-    doc.write_text(head + "\n".join(table), encoding="utf-8")
+    doc.write_text(replace_block(text, MARKER, END_MARKER, table), encoding="utf-8")
     print(f"wrote {doc}: {len(rows)} rows, {crashes} crashes")
 
 

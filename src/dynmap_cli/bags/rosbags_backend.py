@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import bz2
 import heapq
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
+import lz4.frame
 import yaml
 from rosbags.interfaces import (
     Connection,
@@ -22,6 +24,7 @@ from rosbags.typesys.store import Typestore
 
 from dynmap_cli.bags.base import KIND_OF_TYPE, RawMessage, TopicInfo, normalize_msgtype
 from dynmap_cli.bags.convert import fast_scan_cdr, fast_scan_ros1, fast_tf_cdr, fast_tf_ros1, records_of
+from dynmap_cli.bounds import MAX_CHUNK_BYTES, cut, decompress_bounded, load_yaml, require_regular_file, short
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Record
 
@@ -60,18 +63,41 @@ def ros2_storage_files(folder: Path) -> tuple[list[Path], str]:
     """
     meta_path = folder / "metadata.yaml"
     try:
-        meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+        require_regular_file(meta_path, "ROS 2 bag metadata", BagError)
+        meta = load_yaml(meta_path.read_text(encoding="utf-8"))  # no aliases: a billion laughs is refused
         info = meta["rosbag2_bagfile_information"]
         files = [folder / str(p) for p in info.get("relative_file_paths") or []]
         mode = str(info.get("compression_mode") or "")
-    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-        msg = f"{meta_path}: cannot read the ROS 2 bag metadata ({err})"
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, UnicodeDecodeError) as err:
+        msg = f"{meta_path}: cannot read the ROS 2 bag metadata ({cut(str(err))})"
         raise BagError(msg) from err
     missing = [p.name for p in files if not p.exists()]
     if missing:
         msg = f"{folder}: metadata.yaml lists storage files that are missing: {', '.join(missing)}"
         raise BagError(msg)
     return files, mode
+
+
+def _bounded(decompress: Callable[[bytes], bytes]) -> Callable[[bytes], bytes]:
+    """A chunk decompressor that streams and stops at :data:`MAX_CHUNK_BYTES` (a bz2 or lz4 bomb)."""
+    factory: Any = {bz2.decompress: bz2.BZ2Decompressor, lz4.frame.decompress: lz4.frame.LZ4FrameDecompressor}.get(
+        decompress
+    )
+    if factory is None:
+        return decompress
+
+    def bounded(data: bytes) -> bytes:
+        out, _ended = decompress_bounded(factory, data, MAX_CHUNK_BYTES)
+        if out is None:
+            raise ValueError(f"a chunk decompresses to more than {MAX_CHUNK_BYTES:,} bytes")
+        return out
+
+    return bounded
+
+
+def _bound_chunks(reader: Reader1) -> None:
+    """Have ``reader`` decompress its chunks within :data:`MAX_CHUNK_BYTES` each."""
+    reader.chunks = {pos: c._replace(decompressor=_bounded(c.decompressor)) for pos, c in reader.chunks.items()}
 
 
 class RosbagsBackend:
@@ -100,6 +126,8 @@ class RosbagsBackend:
                 reader: Reader1 | Reader2 = Reader2(target) if ros2 else Reader1(target)
                 self._stack.enter_context(reader)
                 self._readers.append(reader)
+                if isinstance(reader, Reader1):
+                    _bound_chunks(reader)
         except BagError:
             self._stack.close()
             raise
@@ -176,7 +204,8 @@ class RosbagsBackend:
                     typs.update(get_types_from_idl(chunk))
         except Exception as err:
             raise BagError(
-                f"{self.display}: topic {conn.topic!r}: cannot parse the definition of {conn.msgtype!r}: {_why(err)}"
+                f"{self.display}: topic {short(conn.topic)}: "
+                f"cannot parse the definition of {short(conn.msgtype)}: {_why(err)}"
             ) from err
         if typs:
             store = get_typestore(Stores.EMPTY)
@@ -191,7 +220,7 @@ class RosbagsBackend:
         msgtype = normalize_msgtype(conn.msgtype)
         kind = KIND_OF_TYPE[msgtype]
         if self.ros2 and _serialization(conn) != "cdr":
-            msg = f"{self.display}: topic {conn.topic!r} uses serialization {_serialization(conn)!r}, not cdr"
+            msg = f"{self.display}: topic {short(conn.topic)} uses serialization {short(_serialization(conn))}, not cdr"
             raise BagError(msg)
         store = self._typestore(conn._replace(msgtype=msgtype))
         deserialize = store.deserialize_cdr if self.ros2 else store.deserialize_ros1
@@ -223,7 +252,7 @@ class RosbagsBackend:
             return decoder(data, message.topic, message.stamp)
         except Exception as err:  # SerdeError, bare KeyError, struct.error, IndexError
             raise BagError(
-                f"{self.display}: topic {conn.topic!r}: cannot decode a {conn.msgtype} message "
+                f"{self.display}: topic {short(conn.topic)}: cannot decode a {conn.msgtype} message "
                 f"at t={message.stamp / 1e9:.3f} s: {_why(err)}"
             ) from err
 
@@ -236,5 +265,5 @@ def _why(err: BaseException) -> str:
     if isinstance(err, AssertionError) and not str(err):
         return "its index is damaged or inconsistent (a consistency check of the reader failed)"
     text = str(err).strip().splitlines()
-    first = text[0] if text else ""
+    first = cut(text[0]) if text else ""
     return f"{type(err).__name__}: {first}" if first else type(err).__name__
