@@ -160,9 +160,9 @@ def test_a_gz_log_holding_a_huge_line_is_refused(tmp_path: Path) -> None:
 def test_a_plain_text_log_with_a_huge_line_is_refused(tmp_path: Path) -> None:
     log = tmp_path / "huge.log"
     with log.open("wb") as f:
-        f.write(b"FLASER 3 ")
-        f.truncate(1 << 31)  # a sparse 2 GiB line of NUL bytes
-    assert_refused(log, "info", log, problem="line 1 is longer than")
+        f.write(b"ODOM 0 0 0 0 0 0 1.0 host 1.0\nFLASER 3 ")
+        f.truncate(1 << 31)  # a real record, then a sparse 2 GiB line of NUL bytes
+    assert_refused(log, "info", log, problem="line 2 is longer than")
 
 
 def test_devices_and_fifos_are_refused(tmp_path: Path) -> None:
