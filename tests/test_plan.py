@@ -22,6 +22,7 @@ from PIL import Image
 from rosbags.typesys import Stores, get_typestore
 
 from dynmap_cli.cli import main
+from dynmap_cli.io.outdir import MANIFEST
 from dynmap_cli.sim.scenarios import ROOMS_DOORS
 from tests.conftest import shared_path
 
@@ -144,7 +145,7 @@ def test_found_closed_it_detours_when_the_other_doors_are_seen_open(rooms: Path,
 def test_outputs(base: dict[str, Any], rooms: Path, tmp_path: Path) -> None:
     out = tmp_path / "o"
     plan = _plan(rooms, out)
-    assert {p.name for p in out.iterdir()} == {"plan.json", "plan.md", "plan.png", "plan.mcap"}
+    assert {p.name for p in out.iterdir()} == {"plan.json", "plan.md", "plan.png", "plan.mcap", MANIFEST}
     with Image.open(out / "plan.png") as img:
         assert img.format == "PNG"
     md = (out / "plan.md").read_text()

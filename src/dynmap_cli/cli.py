@@ -669,6 +669,13 @@ def _datetime(ctx: click.Context, param: click.Parameter, value: str | None) -> 
     help="Travel time in a dynamic area times 1 + SLOWDOWN x P(blocked).",
 )
 @click.option("--clearance", type=click.FloatRange(min=0.0), default=0.0, show_default=True, help="Robot radius (m).")
+@click.option(
+    "--gate-margin",
+    type=float,
+    default=None,
+    metavar="M",
+    help="Each gate covers the free cells within M metres of its area [default: max(clearance, 0.25)].",
+)
 @click.option("--allow-unknown", is_flag=True, help="Plan through unknown cells.")
 @click.option("--at", callback=_datetime, default=None, metavar="TIME", help="Departure, ISO date and time.")
 @click.option(
@@ -687,6 +694,7 @@ def plan(
     speed: float,
     slowdown: float,
     clearance: float,
+    gate_margin: float | None,
     allow_unknown: bool,
     at: Any,
     observe: tuple[str, ...],
@@ -695,7 +703,7 @@ def plan(
     """A path from START to GOAL through MAP_YAML weighing its doors: plan.json, plan.md, plan.png, plan.mcap."""
     from dynmap_cli.plan import PlanRequest, plan_route
 
-    request = PlanRequest(start, goal, criterion, speed, allow_unknown, slowdown, clearance, at, observe)
+    request = PlanRequest(start, goal, criterion, speed, allow_unknown, slowdown, clearance, at, observe, gate_margin)
     result = plan_route(map_yaml, output, request, overwrite=overwrite)
     click.echo(
         f"expected {result['expected_time_s']} s, P(all open) {result['p_all_open']:.3f}, "

@@ -40,6 +40,10 @@ def export_map(
     if grey_mode not in GREY_MODES:
         raise DynmapError(f"unknown grey mode {grey_mode!r} (one of {', '.join(GREY_MODES)})")
     loaded = load_map(map_yaml)
+    if nav2_filters and abs(loaded.origin_yaw) > 1e-9:
+        raise DynmapError(
+            f"{loaded.path}: a rotated map origin (yaw {loaded.origin_yaw}) is not supported by --nav2-filters"
+        )
     data, dynamic, trend_l, time_l = loaded.data, loaded.dynamic, loaded.dynamic_trend, loaded.dynamic_time
     if loaded.output is not None:
         data = loaded.output["data"]

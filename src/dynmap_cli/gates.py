@@ -1,19 +1,38 @@
-"""The gates of a map for planning and the nav2 filters: its dynamic areas with their per-cell statistics."""
+"""The gates of a map for planning and the nav2 filters: its dynamic areas with their per-cell statistics.
+
+An area's cells are where the map saw change; the cells of a doorway next to its frames
+often saw none (the door leaf or the people passing did not reach them).  A gate therefore
+covers its area grown over the free (not occupied) cells within a margin
+(:data:`GATE_MARGIN_M` by default), so that a path through the doorway cannot slip past the
+gate at its edge.  The growth follows free cells only (it does not pass through walls) and
+a cell within the margin of two areas joins the nearer one.
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from scipy import ndimage
 
 from dynmap_cli.core.areas import Area, find_areas
-from dynmap_cli.core.plan import Gate, gate_from_area
+from dynmap_cli.core.plan import OCCUPIED_THRESH, Gate, gate_from_area
 from dynmap_cli.io.mapfile import LoadedMap
 
+#: how far (m) a gate grows over free cells beyond its area's cells by default
+GATE_MARGIN_M = 0.25
 
-def map_gates(m: LoadedMap) -> tuple[list[Gate], np.ndarray[Any, np.dtype[np.int32]], list[Area]]:
-    """The gates of a map (one per dynamic area), the area label image and the areas."""
+
+def map_gates(
+    m: LoadedMap, *, margin: float = GATE_MARGIN_M, data: np.ndarray[Any, Any] | None = None
+) -> tuple[list[Gate], np.ndarray[Any, np.dtype[np.int32]], list[Area]]:
+    """The gates of a map (one per dynamic area), the gate label image and the areas.
+
+    ``margin``: metres each gate grows over the cells that are not occupied in ``data``
+    (occupancy 0..100, -1 unknown; by default the map's), see :func:`grow`.  The gates'
+    rates are those of the area's own cells.
+    """
     layers = m.layers()
     remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
     areas, labels = find_areas(layers, m.geometry, m.made_by, remove)
@@ -31,7 +50,46 @@ def map_gates(m: LoadedMap) -> tuple[list[Gate], np.ndarray[Any, np.dtype[np.int
             gates.append(gate_from_area(a, (ne, tf, nx, to)))
         else:
             gates.append(gate_from_area(a))
-    return gates, fill_holes(labels), areas
+    if data is None:
+        data = m.output["data"] if m.output is not None else m.data
+    return gates, grow_gates(labels, data, margin, m.geometry.resolution), areas
+
+
+def grow_gates(
+    labels: np.ndarray[Any, np.dtype[np.int32]], data: np.ndarray[Any, Any], margin: float, resolution: float
+) -> np.ndarray[Any, np.dtype[np.int32]]:
+    """``labels`` grown by ``margin`` metres over the cells not occupied in ``data``, holes filled."""
+    cells = math.ceil(margin / resolution - 1e-9) if margin > 0 else 0
+    blocked = (data >= 0) & (data.astype(np.float64) > OCCUPIED_THRESH * 100)
+    return fill_holes(grow(labels, ~blocked, cells))
+
+
+def grow(
+    labels: np.ndarray[Any, np.dtype[np.int32]], free: np.ndarray[Any, np.dtype[np.bool_]], cells: int
+) -> np.ndarray[Any, np.dtype[np.int32]]:
+    """``labels`` grown by up to ``cells`` cells (Euclidean) over ``free`` cells, reached through free cells only.
+
+    Areas grow in the order of their ids (the largest first, :func:`dynmap_cli.core.areas.find_areas`),
+    each into the cells no area holds yet: a door's own area takes its doorway before a
+    one-cell speck beside it does.
+    """
+    out = labels.copy()
+    if cells <= 0 or not labels.any():
+        return out
+    h, w = labels.shape
+    r = np.hypot(*np.mgrid[-cells : cells + 1, -cells : cells + 1]) <= cells + 1e-9
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None:
+            continue
+        rows = slice(max(sl[0].start - cells, 0), min(sl[0].stop + cells, h))
+        cols = slice(max(sl[1].start - cells, 0), min(sl[1].stop + cells, w))
+        block = out[rows, cols]
+        own = block == k
+        near = ndimage.binary_dilation(own, structure=r)
+        room = free[rows, cols] & (block == 0) & near
+        reach = ndimage.binary_dilation(own, structure=np.ones((3, 3), bool), iterations=cells, mask=room | own)
+        block[reach & (block == 0)] = k
+    return out
 
 
 def fill_holes(labels: np.ndarray[Any, np.dtype[np.int32]]) -> np.ndarray[Any, np.dtype[np.int32]]:

@@ -29,9 +29,9 @@ from dynmap_cli.core.plan import (
     with_observation,
 )
 from dynmap_cli.errors import DynmapError
-from dynmap_cli.gates import map_gates
+from dynmap_cli.gates import GATE_MARGIN_M, grow_gates, map_gates
 from dynmap_cli.io.mapfile import LoadedMap, load_map
-from dynmap_cli.io.outdir import atomic_folder
+from dynmap_cli.io.outdir import atomic_folder, check_output, map_files
 from dynmap_cli.io.plan_outputs import write_path_mcap, write_plan_md, write_plan_png
 
 CRITERIA = ("time", "probability")
@@ -51,6 +51,12 @@ class PlanRequest:
     clearance: float = 0.0
     at: dt.datetime | None = None
     observe: tuple[str, ...] = ()
+    gate_margin: float | None = None
+
+    @property
+    def margin(self) -> float:
+        """How far (m) each gate grows over free cells: ``gate_margin``, by default max(clearance, 0.25 m)."""
+        return self.gate_margin if self.gate_margin is not None else max(self.clearance, GATE_MARGIN_M)
 
 
 def parse_time(text: str, at: dt.datetime | None) -> float:
@@ -63,9 +69,13 @@ def parse_time(text: str, at: dt.datetime | None) -> float:
         DynmapError: not a time, or a clock time without ``--at``.
     """
     try:
-        return float(text)
+        t = float(text)
     except ValueError:
         pass
+    else:
+        if not math.isfinite(t):
+            raise DynmapError(f"--observe time {text!r} is not a finite number of seconds")
+        return t
     if at is None:
         raise DynmapError(f"--observe time {text!r} is a clock time; give --at (the departure) or seconds from it")
     try:
@@ -90,6 +100,47 @@ def parse_observation(text: str, at: dt.datetime | None) -> tuple[int, bool, flo
     if not m:
         raise DynmapError(f"--observe {text!r} is not AREA=open|closed@TIME (e.g. 3=closed@-10 or 3=open@08:29:40)")
     return int(m.group(1)), m.group(2).lower() == "closed", parse_time(m.group(3), at)
+
+
+def _check_numbers(request: PlanRequest) -> None:
+    """Refuse non-finite or out-of-range numbers of ``request``.
+
+    Raises:
+        DynmapError: naming the option.
+    """
+    for name, value, positive in (
+        ("--speed", request.speed, True),
+        ("--slowdown", request.slowdown, False),
+        ("--clearance", request.clearance, False),
+        ("--gate-margin", request.gate_margin, False),
+    ):
+        if value is None:
+            continue
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
+            want = "a positive" if positive else "a non-negative"
+            raise DynmapError(f"{name} must be {want} finite number, not {value}")
+
+
+def observations(texts: tuple[str, ...], at: dt.datetime | None, areas: set[int]) -> dict[int, tuple[bool, float]]:
+    """The ``--observe`` options as {area: (closed, plan time s)}: the latest observation of each area.
+
+    A gate uses one observation, the latest given (its state at that time is the best knowledge
+    of the state at any later arrival).  Two different states of one area at the same time are refused.
+
+    Raises:
+        DynmapError: a malformed option, an unknown area, or a contradiction.
+    """
+    seen: dict[int, tuple[bool, float]] = {}
+    for text in texts:
+        area, closed, t = parse_observation(text, at)
+        if area not in areas:
+            raise DynmapError(f"--observe {text!r}: the map has no dynamic area {area} (dynmap areas lists them)")
+        prev = seen.get(area)
+        if prev is not None and prev[1] == t and prev[0] != closed:
+            raise DynmapError(f"--observe {text!r}: area {area} is also observed the other way at the same time")
+        if prev is None or t >= prev[1]:
+            seen[area] = (closed, t)
+    return seen
 
 
 def _cell(
@@ -163,24 +214,23 @@ def plan_route(
     """
     if request.criterion not in CRITERIA:
         raise DynmapError(f"unknown criterion {request.criterion!r} (time or probability)")
-    if not request.speed > 0:
-        raise DynmapError(f"--speed must be positive, not {request.speed}")
+    _check_numbers(request)
+    out = Path(out)
+    check_output(out, overwrite=overwrite, inputs=[map_yaml])
     m = load_map(map_yaml)
     if abs(m.origin_yaw) > 1e-9:
         raise DynmapError(f"{m.path}: a rotated map origin (yaw {m.origin_yaw}) is not supported by plan")
-    gates, labels, areas = map_gates(m)
+    data = m.output["data"].astype(np.int8) if m.output is not None else m.data
+    gates, core, areas = map_gates(m, margin=0.0, data=data)
+    labels = grow_gates(core, data, request.margin, m.geometry.resolution)
     by_id = {g.id: g for g in gates}
-    for text in request.observe:
-        area, closed, t = parse_observation(text, request.at)
-        if area not in by_id:
-            raise DynmapError(f"--observe {text!r}: the map has no dynamic area {area} (dynmap areas lists them)")
+    for area, (closed, t) in observations(request.observe, request.at, set(by_id)).items():
         by_id[area] = with_observation(by_id[area], closed, t)
     gates = [by_id[g.id] for g in gates]
     clock0 = 0.0
     if request.at is not None:
         midnight = request.at.replace(hour=0, minute=0, second=0, microsecond=0)
         clock0 = (request.at - midnight).total_seconds()
-    data = m.output["data"].astype(np.int8) if m.output is not None else m.data
     res = m.geometry.resolution
     graph = build_graph(
         data,
@@ -192,6 +242,7 @@ def plan_route(
         slowdown=request.slowdown,
         clearance_cells=math.ceil(request.clearance / res - 1e-9),
         clock0=clock0,
+        core=core > 0,
     )
     unknown, clearance = request.allow_unknown, request.clearance
     start = _cell(m, "start", request.start, graph, data, allow_unknown=unknown, clearance=clearance)
@@ -275,8 +326,7 @@ def plan_route(
         "path": _poses(m, plan.cells),
     }
     stamp_ns = int(request.at.timestamp() * 1e9) if request.at is not None else 0
-    out = Path(out)
-    with atomic_folder(out, overwrite=overwrite) as tmp:
+    with atomic_folder(out, overwrite=overwrite, inputs=map_files(m.path, m.meta)) as tmp:
         (tmp / "plan.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
         write_plan_md(tmp / "plan.md", result)
         write_plan_png(tmp / "plan.png", m, data, plans, request.criterion, result)

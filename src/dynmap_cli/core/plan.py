@@ -212,6 +212,7 @@ def build_graph(
     allow_unknown: bool = False,
     slowdown: float = 1.0,
     clearance_cells: int = 0,
+    core: NDArray[np.bool_] | None = None,
     clock0: float = 0.0,
 ) -> Graph:
     """The grid graph of a map.
@@ -227,6 +228,9 @@ def build_graph(
         slowdown: travel time in a dynamic area is multiplied by 1 + slowdown·π.
         clearance_cells: static obstacles grow by this many cells (the robot's radius).
         clock0: the departure's time of day (s), for gates with time-of-day slots.
+        core: the cells of the dynamic areas themselves (default: every gate cell).  The grown
+            obstacles do not cover them and travel through them is slowed down; the cells a
+            gate grew over (``dynmap_cli.gates.grow_gates``) keep the clearance and full speed.
     """
     occ = data.astype(np.float64) / 100.0
     known = data >= 0
@@ -235,10 +239,16 @@ def build_graph(
     occupied = known & (occ > OCCUPIED_THRESH) & ~in_gate
     if clearance_cells > 0:
         disk = np.hypot(*np.mgrid[-clearance_cells : clearance_cells + 1, -clearance_cells : clearance_cells + 1])
-        occupied = ndimage.binary_dilation(occupied, structure=disk <= clearance_cells + 1e-9) & ~in_gate
+        keep = in_gate if core is None else in_gate & core
+        occupied = ndimage.binary_dilation(occupied, structure=disk <= clearance_cells + 1e-9) & ~keep
     free = known & (occ < FREE_THRESH)
     passable = ~occupied & (in_gate | free | (allow_unknown & ~(known & (occ > OCCUPIED_THRESH))))
     lab = np.where(in_gate, labels, 0).astype(np.int32)
+    mult: list[float] = []
+    if core is not None:
+        pi = {g.id: g.rates.occupancy for g in gates}
+        slow = np.where(core, lab, 0).reshape(-1).tolist()
+        mult = [1.0 + slowdown * pi.get(k, 0.0) if k else 1.0 for k in slow]
     return Graph(
         passable=np.asarray(passable),
         labels=lab,
@@ -246,6 +256,7 @@ def build_graph(
         cell_s=resolution / speed,
         slowdown=slowdown,
         clock0=clock0,
+        mult=mult,
     )
 
 

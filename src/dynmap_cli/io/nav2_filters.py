@@ -40,6 +40,16 @@ SPEED_RGB = (255, 140, 0)
 KEEPOUT_RGB = (150, 0, 200)
 
 
+class _NoAliases(yaml.SafeDumper):
+    """A YAML dumper that writes a repeated value again instead of an anchor and alias.
+
+    ROS 2's parameter file parser (``rcl_yaml_param_parser``) refuses anchors and aliases.
+    """
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def _mask_yaml(path: Path, geo: GridGeometry, image: str, mode: str) -> None:
     meta = {
         "image": image,
@@ -146,6 +156,6 @@ def write_nav2_filters(
         f"within {SPEED_MARGIN_M} m of each dynamic area,\n# keepout where P(blocked) >= {KEEPOUT_OCCUPANCY}. "
         "Start the mask servers and info servers as lifecycle nodes (nav2_map_server).\n"
     )
-    body = yaml.safe_dump(nav2_params(final.resolve()), sort_keys=False, default_flow_style=False)
+    body = yaml.dump(nav2_params(final.resolve()), Dumper=_NoAliases, sort_keys=False, default_flow_style=False)
     (folder / "nav2_filters.yaml").write_text(header + body, encoding="utf-8")
     return list(FILES)
