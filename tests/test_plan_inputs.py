@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import re
 from pathlib import Path
 from typing import Any
@@ -137,3 +138,39 @@ def test_the_latest_observation_of_an_area_holds(rooms_map: Path, tmp_path: Path
         assert both["crossings"] == only["crossings"]
         assert both["gates"][ac - 1]["observation"] == {"state": "closed", "t_s": pytest.approx(arrival, abs=0.01)}
     assert np.isfinite(only["expected_time_s"])
+
+
+def test_a_map_without_its_statistics_says_so(
+    rooms_map: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.WARNING, logger="dynmap")
+    folder = tmp_path / "m"
+    folder.mkdir()
+    meta = yaml.safe_load(rooms_map.read_text())
+    for name in ("map.yaml", meta["image"]):
+        (folder / name).write_bytes((rooms_map.parent / name).read_bytes())
+    out = tmp_path / "p"
+    args = ["plan", str(folder / "map.yaml"), "--start", START, "--goal", GOAL, "-o", str(out)]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    assert any(r.levelno == logging.WARNING and "no map.stats.npz" in r.getMessage() for r in caplog.records)
+    plan = json.loads((out / "plan.json").read_text())
+    assert len(plan["notes"]) == 1
+    assert "no map.stats.npz" in plan["notes"][0]
+    assert "Note: the map has no map.stats.npz" in (out / "plan.md").read_text()
+    full = _plan(rooms_map, tmp_path / "f")
+    assert full["notes"] == []
+
+
+def test_decision_text_under_the_probability_criterion(rooms_map: Path, tmp_path: Path) -> None:
+    plan = _plan(rooms_map, tmp_path / "p", "--criterion", "probability")
+    assert plan["crossings"]
+    md = (tmp_path / "p" / "plan.md").read_text()
+    assert any(c["detour"]["extra_s"] < 0 for c in plan["crossings"])  # the faster way is less sure
+    for c in plan["crossings"]:
+        assert c["decision"] == "wait"
+        d = c["detour"]
+        if d["extra_s"] < 0:
+            assert f"({-d['extra_s']:.1f} s less) but is less sure" in md
+            assert d["p_all_open"] < plan["p_all_open"]
+    assert not re.search(r"\(-\d", md), "no negative 'more'"

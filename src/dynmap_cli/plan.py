@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 import math
 import re
 from dataclasses import dataclass
@@ -35,6 +36,11 @@ from dynmap_cli.io.outdir import atomic_folder, check_output, map_files
 from dynmap_cli.io.plan_outputs import write_path_mcap, write_plan_md, write_plan_png
 
 CRITERIA = ("time", "probability")
+NO_STATS_NOTE = (
+    "the map has no map.stats.npz beside it: the gates' rates come from its dynamic layers (mean "
+    "occupancy and time until change), not from its Markov statistics, and differ from those of the full map"
+)
+log = logging.getLogger("dynmap")
 _OBSERVE = re.compile(r"^\s*(\d+)\s*=\s*(open|closed)\s*@\s*(.+?)\s*$", re.IGNORECASE)
 
 
@@ -267,9 +273,12 @@ def plan_route(
             detour = {
                 "expected_time_s": _finite(d.expected_time),
                 "extra_s": _finite(d.expected_time - plan.expected_time),
+                "p_all_open": round(d.p_all_open, 6),
                 "gates": [c.gate for c in d.crossings],
             }
-        decision = "wait" if d is None or d.expected_time >= plan.expected_time else "detour"
+        # the plan goes through every gate it crosses (waiting if it is blocked): under the time
+        # criterion no detour is faster; under the probability criterion a faster one is less sure
+        decision = "wait"
         crossings.append(
             {
                 "gate": cr.gate,
@@ -303,6 +312,10 @@ def plan_route(
                 else {"state": "closed" if g.observation.closed else "open", "t_s": g.observation.t},
             }
         )
+    notes = []
+    if m.state is None and gates:
+        notes.append(NO_STATS_NOTE)
+        log.warning("%s: %s", m.path, NO_STATS_NOTE)
     result: dict[str, Any] = {
         "dynmap_version": __version__,
         "map": str(m.path),
@@ -324,6 +337,7 @@ def plan_route(
         "routes": {k: _route(m, plans[k]) if k in plans else None for k in CRITERIA},
         "gates": gate_rows,
         "path": _poses(m, plan.cells),
+        "notes": notes,
     }
     stamp_ns = int(request.at.timestamp() * 1e9) if request.at is not None else 0
     with atomic_folder(out, overwrite=overwrite, inputs=map_files(m.path, m.meta)) as tmp:

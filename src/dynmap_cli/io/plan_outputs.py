@@ -74,6 +74,11 @@ def write_plan_md(path: Path, result: dict[str, Any]) -> None:
             d = c["detour"]
             if d is None:
                 decision = f"{c['decision']}: no other way"
+            elif d["extra_s"] is not None and d["extra_s"] < 0:
+                decision = (
+                    f"{c['decision']}: the detour would take {_s(d['expected_time_s'])} s ({_s(-d['extra_s'])} s less) "
+                    f"but is less sure (P(all open) {d['p_all_open']:.3f} against {result['p_all_open']:.3f})"
+                )
             else:
                 decision = f"{c['decision']}: the detour takes {_s(d['expected_time_s'])} s ({_s(d['extra_s'])} s more)"
             if c["wait_before_try_s"] > 0:
@@ -99,6 +104,8 @@ def write_plan_md(path: Path, result: dict[str, Any]) -> None:
             f"| {g['id']} | {g['class']} | {g['cells']} | {g['p_blocked_long_run']:.3f} | {le} | {lx} | "
             f"{_s(g['expected_wait_s'])} | {_s(g['wait_1_over_mean_rate_s'])} | {obs} |"
         )
+    for note in result.get("notes", []):
+        lines += ["", f"Note: {note}."]
     lines += ["", "Times are seconds after departure. `docs/plan.md` explains the model.", ""]
     path.write_text("\n".join(lines), encoding="utf-8")
 
