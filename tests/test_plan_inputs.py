@@ -174,3 +174,21 @@ def test_decision_text_under_the_probability_criterion(rooms_map: Path, tmp_path
             assert f"({-d['extra_s']:.1f} s less) but is less sure" in md
             assert d["p_all_open"] < plan["p_all_open"]
     assert not re.search(r"\(-\d", md), "no negative 'more'"
+
+
+def test_nav2_preview_has_whole_pixels_per_cell(rooms_map: Path, tmp_path: Path) -> None:
+    from PIL import Image
+
+    from dynmap_cli.io.mapfile import load_map
+
+    out = tmp_path / "n"
+    assert CliRunner().invoke(main, ["export", str(rooms_map), "-o", str(out), "--nav2-filters"]).exit_code == 0
+    geo = load_map(rooms_map).geometry
+    with Image.open(out / "nav2_filters.png") as img:
+        w, h = img.size
+        px = np.asarray(img.convert("RGB"))
+    scale = w // geo.width
+    assert scale >= 2
+    assert (w, h) == (geo.width * scale, geo.height * scale)
+    blocks = px.reshape(geo.height, scale, geo.width, scale, 3)
+    assert (blocks == blocks[:, :1, :, :1, :]).all()  # every cell one colour

@@ -9,7 +9,8 @@ them the way nav2's map_server (``map_io``) loads them:
   in keepout areas, white (free, 0) elsewhere;
 - ``nav2_filters.yaml``: two filter mask servers, two ``costmap_filter_info_server``
   nodes and the ``KeepoutFilter`` / ``SpeedFilter`` plugins of the costmaps;
-- ``nav2_filters.png``: a preview of both masks over the map.
+- ``nav2_filters.png``: a preview of both masks over the map, each cell a square of
+  :func:`dynmap_cli.io.picture.cell_scale` pixels (as ``map.png``).
 """
 
 from __future__ import annotations
@@ -146,7 +147,11 @@ def write_nav2_filters(
     ``data``: occupancy 0..100, -1 unknown (for the preview), shape (H, W), row 0 = lowest y.
     """
     speed, keepout = filter_masks(labels, gates, geo.resolution)
-    write_png(folder / "nav2_filters.png", preview(data, speed, keepout))
+    from dynmap_cli.io.picture import cell_scale  # matplotlib is loaded only when it is needed
+
+    scale = cell_scale(geo)  # whole pixels per cell, as map.png
+    big = np.repeat(np.repeat(preview(data, speed, keepout), scale, axis=0), scale, axis=1)
+    write_png(folder / "nav2_filters.png", big)
     write_pnm(folder / "speed_mask.pgm", speed)
     _mask_yaml(folder / "speed_mask.yaml", geo, "speed_mask.pgm", "raw")
     write_pnm(folder / "keepout_mask.pgm", np.where(keepout, 0, 254).astype(np.uint8))
