@@ -147,7 +147,7 @@ def write_nav2_filters(
     ``data``: occupancy 0..100, -1 unknown (for the preview), shape (H, W), row 0 = lowest y.
     """
     speed, keepout = filter_masks(labels, gates, geo.resolution)
-    from dynmap_cli.io.picture import cell_scale  # matplotlib is loaded only when it is needed
+    from dynmap_cli.io.picture import cell_scale  # noqa: PLC0415 (loads matplotlib only when needed)
 
     scale = cell_scale(geo)  # whole pixels per cell, as map.png
     big = np.repeat(np.repeat(preview(data, speed, keepout), scale, axis=0), scale, axis=1)
