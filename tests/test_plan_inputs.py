@@ -192,3 +192,29 @@ def test_nav2_preview_has_whole_pixels_per_cell(rooms_map: Path, tmp_path: Path)
     assert (w, h) == (geo.width * scale, geo.height * scale)
     blocks = px.reshape(geo.height, scale, geo.width, scale, 3)
     assert (blocks == blocks[:, :1, :, :1, :]).all()  # every cell one colour
+
+
+def test_plan_png_gate_labels_do_not_overlap(
+    processed: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from dynmap_cli.io.labels import Label, overlaps
+    from dynmap_cli.io.plan_outputs import write_plan_png
+
+    boxes: list[list[Label]] = []
+    real = write_plan_png
+
+    def spy(*args: Any, **kwargs: Any) -> list[Label]:
+        placed = real(*args, **kwargs)
+        boxes.append(placed)
+        return placed
+
+    monkeypatch.setattr("dynmap_cli.plan.write_plan_png", spy)
+    y = processed["walking"] / "map.yaml"
+    args = ["plan", str(y), "--start", "-2.5,-1.0", "--goal", "2.5,-1.0", "-o", str(tmp_path / "w")]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    (placed,) = boxes
+    assert len(placed) >= 3
+    for i, a in enumerate(placed):
+        for b in placed[i + 1 :]:
+            assert not overlaps(a.box, b.box), (a, b)

@@ -16,10 +16,13 @@ from numpy.typing import NDArray
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.images import encode_colour
+from dynmap_cli.io.labels import Label, place_labels
 
 matplotlib.use("Agg")
 from matplotlib import pyplot as plt
+from matplotlib.font_manager import FontProperties
 
 if TYPE_CHECKING:
     from dynmap_cli.core.plan import Plan
@@ -29,6 +32,7 @@ PATH_TOPIC = "/plan"
 #: gates labelled in plan.png besides those on a route: the largest, with at least this many cells
 MAX_LABELS = 8
 MIN_LABEL_CELLS = 3
+LABEL_FONT = 7
 PATH_TYPE = "nav_msgs/msg/Path"
 
 
@@ -117,8 +121,12 @@ def write_plan_png(
     plans: dict[str, Plan],
     criterion: str,
     result: dict[str, Any],
-) -> None:
-    """The map (its colours) with the chosen path (blue), the other criterion's (dashed), and the gates."""
+) -> list[Label]:
+    """The map (its colours) with the chosen path (blue), the other criterion's (dashed), and the gates.
+
+    Returns the gate labels placed (boxes in metres that do not overlap; a label with no free
+    place is left out, its gate stays in ``plan.md``).
+    """
     geo = m.geometry
     remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
     rgb = encode_colour(data, m.dynamic if m.output is None else m.output["dynamic"], m.dynamic_time_max, remove)
@@ -143,32 +151,77 @@ def write_plan_png(
     crossed = {c["gate"]: c for c in result["crossings"]}
     on_routes = {gid for r in result["routes"].values() if r is not None for gid in r["gates"]}
     largest = {g["id"] for g in sorted(result["gates"], key=lambda g: -g["cells"])[:MAX_LABELS]}
-    for g in result["gates"]:
-        if g["id"] not in on_routes and (g["id"] not in largest or g["cells"] < MIN_LABEL_CELLS):
-            continue
-        cx, cy = g["centroid"]
+    shown = [
+        g for g in result["gates"] if g["id"] in on_routes or (g["id"] in largest and g["cells"] >= MIN_LABEL_CELLS)
+    ]
+    # crossed gates first, then those on the other route, then the largest: they get the best places
+    shown.sort(key=lambda g: (g["id"] not in crossed, g["id"] not in on_routes, -g["cells"]))
+    texts = {}
+    for g in shown:
         text = f"{g['id']}: P {g['p_blocked_long_run']:.2f}"
         if g["expected_wait_s"] is not None:
             text += f", {g['expected_wait_s']:.0f} s"
-        ax.annotate(
-            text,
-            (cx, cy),
-            xytext=(4, 4),
-            textcoords="offset points",
-            fontsize=7,
-            color="black" if g["id"] in crossed else "dimgray",
-            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "alpha": 0.7, "lw": 0},
-        )
+        texts[g["id"]] = text
     title = f"expected {result['expected_time_s']:.1f} s, P(all open) {result['p_all_open']:.2f}"
     if result["expected_time_s"] is None or not math.isfinite(result["expected_time_s"]):
         title = f"P(all open) {result['p_all_open']:.2f}"
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
+    xl, yl = ax.get_xlim(), ax.get_ylim()
+    placed = _place_gate_labels(fig, ax, geo, plans[criterion].cells, shown, texts)
+    for lab in placed:
+        cx, cy = (lab.box[0] + lab.box[2]) / 2, (lab.box[1] + lab.box[3]) / 2
+        ax.annotate(
+            texts[lab.id],
+            lab.anchor,
+            xytext=(cx, cy),
+            textcoords="data",
+            ha="center",
+            va="center",
+            fontsize=LABEL_FONT,
+            color="black" if lab.id in crossed else "dimgray",
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "alpha": 0.8, "lw": 0},
+            arrowprops={"arrowstyle": "-", "color": "dimgray", "lw": 0.6, "shrinkA": 0, "shrinkB": 1}
+            if lab.leader
+            else None,
+            zorder=7,
+        )
+    ax.set_xlim(xl)
+    ax.set_ylim(yl)
+    ax.legend(fontsize=7, loc="best")
     fig.savefig(path)
     plt.close(fig)
+    return placed
+
+
+def _place_gate_labels(
+    fig: Any,
+    ax: Any,
+    geo: GridGeometry,
+    path_cells: list[tuple[int, int]],
+    gates: list[dict[str, Any]],
+    texts: dict[int, str],
+) -> list[Label]:
+    """Boxes for the gate labels that do not overlap one another and avoid the path (io/labels.py)."""
+    fig.canvas.draw()
+    to_px = ax.transData
+    px_per_m = abs(to_px.transform((1.0, 0.0))[0] - to_px.transform((0.0, 0.0))[0])
+    renderer = fig.canvas.get_renderer()
+    font = FontProperties(size=LABEL_FONT)
+    pad_px = 0.2 * LABEL_FONT * fig.dpi / 72.0
+    sizes = {}
+    for g in gates:
+        w, h, _d = renderer.get_text_width_height_descent(texts[g["id"]], font, ismath=False)
+        sizes[g["id"]] = ((w + 2 * pad_px + 2) / px_per_m, (h + 2 * pad_px + 2) / px_per_m)
+    mask = np.zeros((geo.height, geo.width), bool)
+    if path_cells:
+        a = np.asarray(path_cells)
+        mask[a[:, 0], a[:, 1]] = True
+    points = {g["id"]: (float(g["centroid"][0]), float(g["centroid"][1])) for g in gates}
+    xl, yl = ax.get_xlim(), ax.get_ylim()
+    return place_labels(geo, mask, points, sizes, dict.fromkeys(points, 0.0), (xl[0], yl[0], xl[1], yl[1]))
 
 
 def write_path_mcap(path: Path, poses: list[dict[str, float]], stamp_ns: int) -> None:
