@@ -113,3 +113,26 @@ def test_keepout_covers_the_whole_doorway(rooms_map: Path, tmp_path: Path) -> No
     for x in np.linspace(xa, xb, 101):
         rc = _cell(m, (float(x), ya))
         assert keep[rc] or data[rc] > 65, f"door A-C cell at x={x:.2f} is neither kept out nor an obstacle"
+
+
+@pytest.fixture(scope="module")
+def rooms_thesis(rooms_map: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The ``rooms`` log (robot in room A) processed with the thesis estimator."""
+    from dynmap_cli.config import build_config
+    from dynmap_cli.process import process
+
+    out = tmp_path_factory.mktemp("rooms_thesis") / "m"
+    process([rooms_map.parent.parent / "rooms.mcap"], out, build_config(estimator="thesis"))
+    return out / "map.yaml"
+
+
+@pytest.mark.parametrize("clearance", CLEARANCES)
+def test_thesis_rooms_gates_span_the_doorways(rooms_thesis: Path, clearance: float) -> None:
+    """Room A sees doors A-B and A-C: every free cell of each door line is a gate cell."""
+    m, g = _graph(rooms_thesis, clearance)
+    data = m.output["data"] if m.output is not None else m.data
+    for _name, (xa, ya), (xb, _yb), _p, _tau in (ROOMS_DOORS[0], ROOMS_DOORS[2]):
+        cells = {_cell(m, (float(x), ya)) for x in np.linspace(xa, xb, 200)}
+        free = [rc for rc in cells if data[rc] <= 65]
+        assert len(free) >= len(cells) // 2
+        assert all(g.labels[rc] > 0 for rc in free), f"door at y={ya} has free cells outside its gate"

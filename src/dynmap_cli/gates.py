@@ -4,8 +4,9 @@ An area's cells are where the map saw change; the cells of a doorway next to its
 often saw none (the door leaf or the people passing did not reach them).  A gate therefore
 covers its area grown over the free (not occupied) cells within a margin
 (:data:`GATE_MARGIN_M` by default), so that a path through the doorway cannot slip past the
-gate at its edge.  The growth follows free cells only (it does not pass through walls) and
-a cell within the margin of two areas joins the nearer one.
+gate at its edge.  The growth follows free cells only (it does not pass through walls);
+the areas grow largest first, and then each gate closes the gap of up to twice the margin
+to the obstacles beside it (docs/plan.md, "A gate covers its whole passage").
 """
 
 from __future__ import annotations
@@ -88,6 +89,38 @@ def grow(
         near = ndimage.binary_dilation(own, structure=r)
         room = free[rows, cols] & (block == 0) & near
         reach = ndimage.binary_dilation(own, structure=np.ones((3, 3), bool), iterations=cells, mask=room | own)
+        block[reach & (block == 0)] = k
+    return _bridge(out, labels, free, 2 * cells)
+
+
+def _bridge(
+    out: np.ndarray[Any, np.dtype[np.int32]],
+    labels: np.ndarray[Any, np.dtype[np.int32]],
+    free: np.ndarray[Any, np.dtype[np.bool_]],
+    gap: int,
+) -> np.ndarray[Any, np.dtype[np.int32]]:
+    """Close the gaps of up to ``gap`` cells between each gate and the obstacles beside it.
+
+    A free cell joins gate k when it lies between k and an obstacle (not a dynamic cell): its
+    distance to k plus its distance to the obstacle is at most ``gap``, and it is reached from k
+    through free cells.  A doorway wider than the area plus twice the margin is closed too.
+    """
+    h, w = out.shape
+    wall = ~free & (labels == 0)
+    for k, sl in enumerate(ndimage.find_objects(out), start=1):
+        if sl is None:
+            continue
+        rows = slice(max(sl[0].start - gap - 1, 0), min(sl[0].stop + gap + 1, h))
+        cols = slice(max(sl[1].start - gap - 1, 0), min(sl[1].stop + gap + 1, w))
+        block = out[rows, cols]
+        own = block == k
+        obstacle = wall[rows, cols]
+        if not obstacle.any():
+            continue
+        d_gate = ndimage.distance_transform_edt(~own)
+        d_wall = ndimage.distance_transform_edt(~obstacle)
+        room = free[rows, cols] & (block == 0) & (d_gate + d_wall <= gap + 1e-9)
+        reach = ndimage.binary_dilation(own, structure=np.ones((3, 3), bool), iterations=gap, mask=room | own)
         block[reach & (block == 0)] = k
     return out
 
