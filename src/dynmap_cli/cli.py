@@ -674,7 +674,8 @@ def _datetime(ctx: click.Context, param: click.Parameter, value: str | None) -> 
     type=float,
     default=None,
     metavar="M",
-    help="Each gate covers the free cells within M metres of its area [default: max(clearance, 0.25)].",
+    help="A gate covers the free cells within M m of its area, and gaps up to 2M to the walls beside it "
+    "[default: max(clearance, 0.25)].",
 )
 @click.option("--allow-unknown", is_flag=True, help="Plan through unknown cells.")
 @click.option("--at", callback=_datetime, default=None, metavar="TIME", help="Departure, ISO date and time.")
