@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test check browser lint typecheck pytest bench figures accuracy robustness sample-bags clean
+.PHONY: demo test check browser lint typecheck pytest bench figures accuracy robustness realmaps sample-bags clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -55,6 +55,10 @@ accuracy: $(STAMP)
 ## robustness: every file of ../shared/data through info and process -> docs/robustness.md
 robustness: $(STAMP)
 	$(BIN)/python -m benchmarks.robustness
+
+## realmaps: the nav2 export against the textbook grid on every real CARMEN log -> docs/realmaps.md
+realmaps: $(STAMP)
+	$(BIN)/python -m benchmarks.realmaps
 
 ## sample-bags: regenerate sample_bags/ byte for byte
 sample-bags: $(STAMP)

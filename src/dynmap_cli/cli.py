@@ -204,7 +204,20 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
         "--max-urange",
         type=click.FloatRange(min=0.01, min_open=False),
         default=None,
-        help="Use beams up to this range (m).",
+        help="Use beams up to this range (m); the same as --max-range.",
+    ),
+    click.option(
+        "--max-range",
+        type=click.FloatRange(min=0.01),
+        default=None,
+        help="Hits are used up to this range (m; default the scan's range_max); farther readings only clear space.",
+    ),
+    click.option(
+        "--no-return-range",
+        type=click.FloatRange(min=0.0),
+        default=None,
+        help="Free space along a beam with no return (+Inf, >= range_max, CARMEN caps) up to this length "
+        "(m, default 10; 0: none). Larger clears open space farther out and makes the grid larger.",
     ),
     click.option(
         "--map-update-interval",

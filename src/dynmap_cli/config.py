@@ -40,6 +40,8 @@ class ProcessConfig:
     markov_area_size: int = 3
     resolution: float | None = None
     max_urange: float | None = None
+    max_range: float | None = None
+    no_return_range: float = 10.0
     map_update_interval: float = 2.0
     fixed_frame: str | None = None
     tf_tolerance: float = 0.1
@@ -87,6 +89,10 @@ def _check(cfg: ProcessConfig) -> ProcessConfig:
         problems.append(f"resolution must be positive, not {cfg.resolution!r}")
     if cfg.max_urange is not None and not cfg.max_urange > 0:
         problems.append(f"max_urange must be positive, not {cfg.max_urange!r}")
+    if cfg.max_range is not None and not cfg.max_range > 0:
+        problems.append(f"max_range must be positive, not {cfg.max_range!r}")
+    if not cfg.no_return_range >= 0:
+        problems.append(f"no_return_range must not be negative, not {cfg.no_return_range!r}")
     if not cfg.map_update_interval > 0:
         problems.append(f"map_update_interval must be positive, not {cfg.map_update_interval!r}")
     if cfg.tf_tolerance < 0:
@@ -165,7 +171,17 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
             hysteresis=int(thesis.hysteresis),
             events=str(thesis.events),
         )
-        for key in ("resolution", "map_update_interval", "tf_tolerance", "max_urange", "start", "end", "max_gap"):
+        for key in (
+            "resolution",
+            "map_update_interval",
+            "tf_tolerance",
+            "max_urange",
+            "max_range",
+            "no_return_range",
+            "start",
+            "end",
+            "max_gap",
+        ):
             if values.get(key) is not None:
                 values[key] = float(values[key])
         for key in ("max_cells", "min_events", "markov_area_size"):

@@ -5,10 +5,23 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.core.occupancy import nav_occupancy
 from dynmap_cli.errors import DynmapError
-from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.outdir import atomic_folder
 from dynmap_cli.io.outputs import GREY_MODES, dynamic_arrays, write_colour_map, write_grey_map
+
+
+def navigation_layer(loaded: LoadedMap, data: NDArray[np.int8]) -> NDArray[np.int8]:
+    """The occupancy a grey export shows: the ray-traversal layer when the statistics have it, else ``data``."""
+    state = loaded.state
+    lay = state.layers if state is not None else {}
+    if "ray_visits" in lay and (lay["ray_visits"].any() or lay["ray_clear"].any()):
+        return nav_occupancy(lay["ray_visits"], lay["ray_hits"], lay["ray_clear"])
+    return data
 
 
 def export_map(
@@ -26,7 +39,9 @@ def export_map(
     """Write the map again into the folder ``out``; returns the files written.
 
     The layers come from ``map.stats.npz`` when it is beside the YAML (lossless),
-    else from the YAML and its image.
+    else from the YAML and its image.  A grey export (but ``grey_mode="thesis"``)
+    shows the navigation occupancy (``core/occupancy.py``) when the statistics
+    have it, the map's ``data`` otherwise.
 
     Raises:
         DynmapError: unreadable map, unknown mode, a layer asked for that the map does not have.
@@ -50,7 +65,8 @@ def export_map(
     out = Path(out)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         if grey:
-            names = write_grey_map(tmp, loaded.geometry, data, arrays, mode=grey_mode, extra=extra)
+            shown = data if grey_mode == "thesis" else navigation_layer(loaded, data)
+            names = write_grey_map(tmp, loaded.geometry, shown, arrays, mode=grey_mode, extra=extra)
         else:
             names = write_colour_map(
                 tmp, loaded.geometry, data, arrays, dynamic_time_max=dtm, remove_time=remove, extra=extra

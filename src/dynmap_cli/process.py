@@ -170,7 +170,8 @@ def process(
     t = cfg.thesis
     params = MapperParams(
         resolution=res,
-        max_urange=cfg.max_urange,
+        max_urange=_max_range(cfg),
+        no_return_range=cfg.no_return_range,
         map_update_interval_ns=round(cfg.map_update_interval * NS),
         time_period_ms=t.time_period,
         extent=cfg.extent if state is None else None,
@@ -263,9 +264,11 @@ def process(
         stats = replay.stats
         if mapper.state is None or mapper.state.scans == 0:
             reasons = "; ".join(f"{n} {why}" for why, n in stats.skipped.most_common()) or "no scans in the log"
+            if mapper.skipped_scans:
+                reasons = f"{mapper.skipped_scans} scans with no valid beam (all NaN, -Inf or below range_min)"
             raise DynmapError(f"{bag.display}: no scan could be used ({reasons})")
         end_ns = stats.last_ns if replay.end_ns is None else min(stats.last_ns or 0, replay.end_ns)
-        result = mapper.result(end_ns)
+        result = mapper.result(end_ns, share=True)
         fmt, storage, paths = bag.format, bag.storage, [str(p) for p in bag.paths]
         salvaged = bag.salvage
         scan_total = total
@@ -285,6 +288,12 @@ def process(
     write_map_folder(out, mapper.state, result, cfg, report, live, shown, overwrite=overwrite)
     ckpt.remove()
     return ProcessResult(out, report)
+
+
+def _max_range(cfg: ProcessConfig) -> float | None:
+    """The range up to which hits are used: the smaller of --max-range and --max-urange, if any."""
+    given = [v for v in (cfg.max_range, cfg.max_urange) if v is not None]
+    return min(given) if given else None
 
 
 class Checkpoint:

@@ -357,7 +357,10 @@ class Replay:
             p: Pose2D = scan.pose
             pose = (p.x, p.y, p.yaw)
         else:
-            skipped["no pose source (no TF to the scan frame, no odometry, no pose in the log)"] += 1
+            skipped[
+                f"no pose source (no TF to the scan frame {scan.frame!r}, no odometry, no pose in the log; "
+                f"for a sensor that does not move use --fixed-frame {scan.frame})"
+            ] += 1
             return None
         if not all(math.isfinite(v) for v in pose):
             skipped["pose is not finite"] += 1

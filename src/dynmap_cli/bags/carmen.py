@@ -15,8 +15,12 @@ Lines read: ``FLASER``/``RLASER`` (front/rear laser with the pose of the scan),
 - The clock is the ``timestamp`` field.  Lines are in recorded order; a stamp
   lower than the previous line's (zero or quantised stamps in some classic
   logs) is raised to it and counted in ``stamps_raised``.
-- ``range_max`` is 80 m (SICK LMS 2xx); longer readings (81.91 m = no return)
-  are beyond range.
+- ``range_max`` is the ``robot_front_laser_max`` / ``robot_rear_laser_max``
+  PARAM, else 80 m (SICK LMS 2xx), lowered to the log's *repeated maximum*
+  when it has one: many loggers write a no-return beam as a fixed cap (81.91 m,
+  81.83 m, 51.15 m, 50 m, 32.767 m), which is a reading at or above
+  ``range_max`` and so a no-return beam (REP 117), not a hit
+  (:func:`repeated_maximum`).
 """
 
 from __future__ import annotations
@@ -28,12 +32,20 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dynmap_cli.bags.base import RawMessage, TopicInfo
 from dynmap_cli.errors import BagError
 from dynmap_cli.records import Odometry, Pose2D, Record, Scan
 
 CARMEN_RANGE_MAX = 80.0
+#: readings within this of the log's maximum belong to its cap (loggers jitter a cap by about 0.1 m)
+CAP_WIDTH = 0.5
+#: a cap holds at least this many times the readings per CAP_WIDTH of the 5 m below it ...
+CAP_RATIO = 10.0
+#: ... and at least this share of all readings (and 10 readings)
+CAP_SHARE = 0.001
+_MAX_KEYS = {"FLASER": "robot_front_laser_max", "RLASER": "robot_rear_laser_max"}
 CARMEN_SUFFIXES = (".log", ".clf", ".log.gz", ".clf.gz", ".carmen", ".carmen.gz")
 
 _TOPICS = {
@@ -81,6 +93,29 @@ def _open_text(path: Path) -> IO[str]:
     return path.open("r", encoding="ascii", errors="strict")
 
 
+def repeated_maximum(ranges: NDArray[np.floating]) -> float | None:
+    """The no-return cap of a log's readings, or None: the range from which readings are caps.
+
+    A cap is the log's maximum reading M written again and again: the readings
+    within ``CAP_WIDTH`` of M are at least ``CAP_SHARE`` of all readings (and at
+    least 10), and ``CAP_RATIO`` times as many as in an average ``CAP_WIDTH``
+    of the 5 m below.  Real far hits thin out with range; a cap is a spike at
+    the end.  Returns ``M - CAP_WIDTH``.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    r = r[np.isfinite(r) & (r > 0)]
+    if r.size == 0:
+        return None
+    top = float(r.max())
+    lo = top - CAP_WIDTH
+    at_cap = int(np.count_nonzero(r >= lo))
+    below = int(np.count_nonzero((r >= lo - 5.0) & (r < lo)))
+    per_width = below * CAP_WIDTH / 5.0
+    if at_cap >= max(10, CAP_SHARE * r.size) and at_cap >= CAP_RATIO * (per_width + 1.0):
+        return lo
+    return None
+
+
 def _fov(value: str) -> float:
     fov = float(value)
     return fov if fov <= 2 * math.pi + 1e-6 else math.radians(fov)
@@ -99,6 +134,41 @@ class CarmenBackend:
         self.params: dict[str, str] = {}
         self.stamps_raised = 0
         self._counts: dict[str, int] | None = None
+        self._cap: dict[str, float | None] | None = None
+
+    def caps(self) -> dict[str, float | None]:
+        """The repeated-maximum cap of each laser line type (one pass over the file, cached)."""
+        if self._cap is None:
+            values: dict[str, list[NDArray[np.float32]]] = {}
+            for msg in self.raw({"FLASER", "RLASER", "ROBOTLASER1"}):
+                _lineno, f = msg.payload
+                assert isinstance(f, list)
+                try:
+                    if msg.topic == "ROBOTLASER1":
+                        n = int(f[7])
+                        r = np.array(f[8 : 8 + n], dtype=np.float32)
+                    else:
+                        n = int(f[0])
+                        r = np.array(f[1 : 1 + n], dtype=np.float32)
+                except (ValueError, IndexError):
+                    continue  # a malformed line is reported when it is decoded
+                values.setdefault(msg.topic, []).append(r)
+            self._cap = {k: repeated_maximum(np.concatenate(v)) for k, v in values.items()}
+        return self._cap
+
+    def range_max(self, kind: str, declared: float | None = None) -> float:
+        """``range_max`` of a laser line type: the PARAM (or ``declared``, or 80 m), lowered to the log's cap."""
+        key = _MAX_KEYS.get(kind)
+        base = declared if declared is not None else CARMEN_RANGE_MAX
+        if key is not None and key in self.params:
+            try:
+                value = float(self.params[key])
+            except ValueError:
+                value = math.nan
+            if math.isfinite(value) and value > 0:
+                base = value
+        cap = self.caps().get(kind)
+        return base if cap is None else min(base, cap)
 
     def topics(self) -> list[TopicInfo]:
         """Laser and odometry line types present, counted in one pass."""
@@ -169,6 +239,7 @@ class CarmenBackend:
             if ranges.shape[0] != n:
                 raise ValueError(f"{n} beams announced, {ranges.shape[0]} present")
             inc = res if res > 0 else (fov / max(n - 1, 1))
+            rmax = self.range_max(kind, rmax if math.isfinite(rmax) and rmax > 0 else None)
             return Scan(stamp, stamp, kind, frame, start, inc, 0.0, rmax, ranges, Pose2D(lx, ly, lth))
         n = int(f[0])
         if len(f) < n + 1 + 6 + 3:
@@ -185,7 +256,7 @@ class CarmenBackend:
             offset = -offset
         inc = fov / (n - 1) if n % 2 == 1 and n > 1 else fov / max(n, 1)
         pose = Pose2D(x + offset * math.cos(th), y + offset * math.sin(th), math.atan2(math.sin(th), math.cos(th)))
-        return Scan(stamp, stamp, kind, frame, -fov / 2, inc, 0.0, CARMEN_RANGE_MAX, ranges, pose)
+        return Scan(stamp, stamp, kind, frame, -fov / 2, inc, 0.0, self.range_max(kind), ranges, pose)
 
     def close(self) -> None:
         """Nothing to release: the file is opened per pass."""

@@ -14,7 +14,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dynmap_cli.core.beams import NO_RETURN_RANGE, BeamStats, classify
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.occupancy import trace_rays
 from dynmap_cli.core.raycast import (
     counting_map,
     decode_tristate,
@@ -23,7 +25,7 @@ from dynmap_cli.core.raycast import (
     polygon_spans,
     scan_update,
 )
-from dynmap_cli.core.state import MapState
+from dynmap_cli.core.state import OUTPUT_WRITTEN, MapState
 from dynmap_cli.core.thesis import Estimator, LaserScanMaps
 
 NS_PER_MS = 1_000_000
@@ -37,27 +39,12 @@ class MapperParams:
 
     resolution: float = 0.05
     max_urange: float | None = None
+    no_return_range: float = NO_RETURN_RANGE
     map_update_interval_ns: int = 2_000_000_000
     time_period_ms: int = 5000
     extent: tuple[float, float, float, float] | None = None
     max_cells: int = 50_000_000
     own_slam_map: bool = True
-
-
-@dataclass
-class BeamStats:
-    """What happened to the beams (for the report)."""
-
-    beams: int = 0
-    hits: int = 0
-    nan: int = 0
-    inf: int = 0
-    below_min: int = 0
-    beyond_max: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        """Plain numbers."""
-        return dict(self.__dict__)
 
 
 @dataclass
@@ -115,6 +102,8 @@ class Mapper:
 
     # -- time ---------------------------------------------------------------------------------
     clock_jumps = 0
+    #: scans without a single beam of evidence (all invalid), not mapped
+    skipped_scans = 0
 
     def _advance(self, state: MapState, t_ns: int) -> None:
         """Run the clock ticks and own slam-map merges due up to ``t_ns``, in time order."""
@@ -171,19 +160,18 @@ class Mapper:
         range_max: float,
     ) -> None:
         """One scan at its pose: ``angles`` are world-frame beam directions (rad)."""
-        limit = range_max if self.params.max_urange is None else min(range_max, self.params.max_urange)
-        r = ranges.astype(np.float64)
-        finite = np.isfinite(r)
-        with np.errstate(invalid="ignore"):
-            hit = finite & (r >= range_min) & (r <= limit)
-            st = self.beam_stats
-            st.beams += r.size
-            st.hits += int(hit.sum())
-            st.nan += int(np.isnan(r).sum())
-            st.inf += int(np.isinf(r).sum())
-            st.below_min += int((finite & (r < range_min)).sum())
-            st.beyond_max += int((finite & (r > limit)).sum())
-        dist = np.where(hit, r, limit)
+        beams = classify(
+            ranges,
+            range_min,
+            range_max,
+            max_range=self.params.max_urange,
+            no_return_range=self.params.no_return_range,
+            stats=self.beam_stats,
+        )
+        hit, dist = beams.hit, beams.dist
+        if not (dist > 0).any():  # NaN, -Inf or below range_min only: the scan tells nothing (REP 117)
+            self.skipped_scans += 1
+            return
         ox, oy = origin
         ex = ox + dist * np.cos(angles)
         ey = oy + dist * np.sin(angles)
@@ -230,6 +218,18 @@ class Mapper:
             (float(px[0]), float(py[0])),
             spacing,
         )
+        trace_rays(
+            float(px[0]),
+            float(py[0]),
+            px[1:],
+            py[1:],
+            hit,
+            geo.width,
+            geo.height,
+            state.layers["ray_visits"].reshape(-1),
+            state.layers["ray_hits"].reshape(-1),
+            state.layers["ray_clear"].reshape(-1),
+        )
         self.estimator.on_scan(state, maps, t_ns)
         self._last = (cur, code)
         self._prev_hits = cur_hits
@@ -254,17 +254,19 @@ class Mapper:
         """Grow the grid to cover ``bounds`` and return its geometry."""
         return self._ensure(*bounds).geometry
 
-    def result(self, t_ns: int | None = None) -> MapState:
+    def result(self, t_ns: int | None = None, *, share: bool = False) -> MapState:
         """A copy of the state with a final merge of the counting map (the map as of ``t_ns``).
 
         The live state is not changed, so processing can go on (and a saved live
-        state resumes exactly).
+        state resumes exactly).  With ``share`` the statistics layers are shared
+        with the live state instead of copied (half the memory): only for the last
+        result of a run, after which no scan is added.
         """
         if self.state is None:
             msg = "no scan was mapped"
             raise ValueError(msg)
         self.sync()
-        out = self.state.copy()
+        out = self.state.copy(OUTPUT_WRITTEN if share else None)
         end = t_ns if t_ns is not None else out.last_scan_ns or 0
         log = getattr(self.estimator, "event_log", None)
         kept = len(log.parts) if log is not None else 0

@@ -18,6 +18,9 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "dynamic_time": (np.uint32, 0),  # thesis: ms since the cell's last change
     "visits": (np.uint32, 0),  # scans that observed the cell (free or hit)
     "hits": (np.uint32, 0),  # scans that hit the cell
+    "ray_visits": (np.uint32, 0),  # beams that passed through or ended in the cell (core/occupancy.py)
+    "ray_hits": (np.uint32, 0),  # beams that ended in the cell with a hit
+    "ray_clear": (np.uint32, 0),  # beams without a return that passed through the cell
     "laser_prev": (np.int8, -1),  # tri-state map of the latest scan: -1 unobserved, 0 free, 1 hit
     "events": (np.uint32, 0),  # change events counted (after the area rule)
     # Markov estimator (spec §4): filtered state and additive sufficient statistics
@@ -32,6 +35,10 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "n_entry": (np.uint32, 0),  # free -> occupied changes
     "n_exit": (np.uint32, 0),  # occupied -> free changes
 }
+
+
+#: the layers an estimator's final merge and ``finalize`` change in place (the rest it only reads or replaces)
+OUTPUT_WRITTEN = ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")
 
 
 @dataclass
@@ -71,11 +78,11 @@ class MapState:
             self.layers[name] = embed(self.layers[name], geometry, dx, dy, fill)
         self.geometry = geometry
 
-    def copy(self) -> MapState:
-        """A deep copy."""
+    def copy(self, only: tuple[str, ...] | None = None) -> MapState:
+        """A deep copy; with ``only``, just those layers are copied and the others shared (read-only use)."""
         return MapState(
             self.geometry,
-            {k: v.copy() for k, v in self.layers.items()},
+            {k: v.copy() if only is None or k in only else v for k, v in self.layers.items()},
             self.next_tick_ns,
             self.next_map_ns,
             self.last_scan_ns,

@@ -105,20 +105,32 @@ def write_grey_map(
     mode: str,
     extra: dict[str, Any],
 ) -> list[str]:
-    """A map_server / nav2 loadable grey map: ``map.pgm`` (``map.png`` for scale) + ``map.yaml``."""
+    """A map_server / nav2 loadable grey map: ``map.pgm`` (``map.png`` for scale) + ``map.yaml``.
+
+    The YAML of the map_server modes (trinary, raw, scale) has map_server's keys
+    only; the dynamic layers stay in dynmap's own map files.  The ``thesis`` mode
+    is dynmap's own encoding and keeps its keys and layers.
+    """
     px = grey_pixels(data, mode)
     image = "map.png" if mode == "scale" else "map.pgm"
     if mode == "scale":
         write_png(folder / image, px)
     else:
         write_pnm(folder / image, px)
+    if mode != "thesis":  # a map_server / nav2 YAML: map_server's keys only
+        meta: dict[str, Any] = {
+            "image": image,
+            "mode": mode,
+            "resolution": geo.resolution,
+            "origin": [geo.x0, geo.y0, 0.0],
+            "negate": 0,
+            "occupied_thresh": OCCUPIED_THRESH,
+            "free_thresh": FREE_THRESH,
+        }
+        write_map_yaml(folder / "map.yaml", meta, {})
+        return ["map.yaml", image]
     meta = base_meta(geo, image)
-    if mode == "thesis":
-        meta["dynmap_encoding"] = "thesis"
-    else:
-        meta["mode"] = mode
-        if mode == "scale":
-            meta["dynmap_encoding"] = "scale"
+    meta["dynmap_encoding"] = "thesis"
     meta.update(extra)
     meta["dynmap_version"] = __version__
     write_map_yaml(folder / "map.yaml", meta, arrays)
