@@ -10,6 +10,7 @@ import yaml
 from numpy.typing import NDArray
 from PIL import Image
 
+from dynmap_cli.core.occupancy import nav_occupancy
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.export import export_map
 from dynmap_cli.io.mapfile import load_map
@@ -89,34 +90,60 @@ def source(processed: dict[str, Path]) -> tuple[Path, NDArray[np.int8], NDArray[
     return src, data, m.output["dynamic"]
 
 
+@pytest.fixture(scope="module")
+def nav(source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]]) -> NDArray[np.int8]:
+    """The occupancy the grey map_server exports show: the ray-traversal layer (core/occupancy.py)."""
+    m = load_map(source[0])
+    assert m.state is not None
+    lay = m.state.layers
+    out = nav_occupancy(lay["ray_visits"], lay["ray_hits"], lay["ray_clear"])
+    assert (out == -1).any()
+    assert (out == 100).any()
+    assert (out == 0).any()
+    return out
+
+
+MAP_SERVER_KEYS = {"image", "mode", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"}
+
+
 def _export(src: Path, tmp_path: Path, mode: str) -> Path:
     export_map(src, tmp_path / mode, grey=True, grey_mode=mode)
     return tmp_path / mode / "map.yaml"
 
 
 def test_trinary_loads_as_free_occupied_unknown(
-    source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]], tmp_path: Path
+    source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]], nav: NDArray[np.int8], tmp_path: Path
 ) -> None:
-    src, data, _ = source
+    src, _, _ = source
+    data = nav
     y = _export(src, tmp_path, "trinary")
     expect = np.where(data < 0, -1, np.where(data <= 19, 0, np.where(data >= 65, 100, -1)))
     np.testing.assert_array_equal(nav2_load(y), expect)
     np.testing.assert_array_equal(ros1_load(y), expect)
-    assert yaml.safe_load(y.read_text())["mode"] == "trinary"
+    meta = yaml.safe_load(y.read_text())
+    assert meta["mode"] == "trinary"
+    assert set(meta) == MAP_SERVER_KEYS  # map_server's keys only: the dynamic layers stay in dynmap's files
+    assert y.stat().st_size < 400
 
 
-def test_raw_is_lossless(source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]], tmp_path: Path) -> None:
-    src, data, dyn = source
+def test_raw_is_lossless(
+    source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]], nav: NDArray[np.int8], tmp_path: Path
+) -> None:
+    src, _, _ = source
+    data = nav
     y = _export(src, tmp_path, "raw")
     np.testing.assert_array_equal(nav2_load(y), data)
     np.testing.assert_array_equal(ros1_load(y), data)
     back = load_map(y)
     np.testing.assert_array_equal(back.data, data)
-    np.testing.assert_array_equal(back.dynamic, dyn)
+    assert set(yaml.safe_load(y.read_text())) == MAP_SERVER_KEYS
 
 
-def test_scale_within_one_percent(source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]], tmp_path: Path) -> None:
-    src, data, _ = source
+def test_scale_within_one_percent(
+    source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]], nav: NDArray[np.int8], tmp_path: Path
+) -> None:
+    src, _, _ = source
+    data = nav
     y = _export(src, tmp_path, "scale")
     loaded = nav2_load(y).astype(int)
     occ = data / 100.0

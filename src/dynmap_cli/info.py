@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from dynmap_cli.bags import open_bag
+from dynmap_cli.core.beams import NO_RETURN_RANGE, BeamStats, classify
 from dynmap_cli.errors import TopicError
 from dynmap_cli.records import Scan, Transform
 
@@ -115,6 +116,7 @@ def log_info(
         stats: dict[str, _TopicStats] = {t.name: _TopicStats() for t in bag.topics}
         edges: dict[tuple[str, str, bool], _Edge] = {}
         first_scan: dict[str, Scan] = {}
+        beam_stats: dict[str, BeamStats] = {}
         for msg in bag.raw():
             st = stats.setdefault(msg.topic, _TopicStats())
             st.count += 1
@@ -128,10 +130,13 @@ def log_info(
                     key = (rec.parent, rec.child, rec.static)
                     edge = edges.setdefault(key, _Edge(rec.parent, rec.child, rec.static))
                     edge.count += 1
-            elif kind == "scan" and msg.topic not in first_scan:
+            elif kind == "scan":
                 rec0 = bag.backend.decode(msg)[0]
                 assert isinstance(rec0, Scan)
-                first_scan[msg.topic] = rec0
+                first_scan.setdefault(msg.topic, rec0)
+                classify(
+                    rec0.ranges, rec0.range_min, rec0.range_max, stats=beam_stats.setdefault(msg.topic, BeamStats())
+                )
         selection = bag.selection()
         topics = []
         for t in bag.topics:
@@ -167,6 +172,9 @@ def log_info(
                     "range_min": s.range_min,
                     "range_max": s.range_max,
                     "pose_in_log": s.pose is not None,
+                    "beam_stats": beam_stats[name].as_dict() if name in beam_stats else None,
+                    "hits_up_to": s.range_max,
+                    "no_return_clears_up_to": min(NO_RETURN_RANGE, s.range_max),
                 }
             )
         warnings = list(selection.warnings) + list(selection.problems)
@@ -191,7 +199,12 @@ def log_info(
                     warnings.append(f"no transform from the fixed frame {fixed!r} to the scan frame {scan0.frame!r}")
                 warnings.append(
                     "no pose source at all: no TF to the scan frame, no odometry and no pose in the log; "
-                    "only a sensor-frame map (--fixed-frame set to the scan frame) can be made"
+                    "only a sensor-frame map can be made"
+                    + (
+                        f": --fixed-frame {scan0.frame}"
+                        if scan0 is not None
+                        else " (--fixed-frame set to the scan frame)"
+                    )
                 )
         if bag.format == "carmen":
             raised = getattr(bag.backend, "stamps_raised", 0)
@@ -261,6 +274,18 @@ def format_info(info: LogInfo) -> str:
             f"angle {s['angle_min']:.4f}..{s['angle_max']:.4f} rad (inc {s['angle_increment']:.6f}), "
             f"range {s['range_min']:.3f}..{s['range_max']:.3f} m"
         )
+        b = s.get("beam_stats")
+        if b:
+            n = max(b["beams"], 1)
+            lines.append(
+                f"  beams: {b['beams']}: hits {b['hits']} ({100 * b['hits'] / n:.1f}%), "
+                f"no return {b['no_return']} ({100 * b['no_return'] / n:.1f}%), NaN {b['nan']} "
+                f"({100 * b['nan'] / n:.1f}%), -Inf {b['neg_inf']}, below range_min {b['below_min']}"
+            )
+            lines.append(
+                f"  process would use hits up to {s['hits_up_to']:.3f} m (--max-range) and clear "
+                f"{s['no_return_clears_up_to']:.3f} m along beams without a return (--no-return-range)"
+            )
     u = info.use
     lines.append("process would use:")
     lines.append(f"  scans:        {u['scan_topic'] or '-'}")

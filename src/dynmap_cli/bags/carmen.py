@@ -20,7 +20,7 @@ Lines read: ``FLASER``/``RLASER`` (front/rear laser with the pose of the scan),
   when it has one: many loggers write a no-return beam as a fixed cap (81.91 m,
   81.83 m, 51.15 m, 50 m, 32.767 m), which is a reading at or above
   ``range_max`` and so a no-return beam (REP 117), not a hit
-  (:func:`repeated_maximum`).
+  (:func:`repeated_maximum`, :func:`lowest_cap`).
 """
 
 from __future__ import annotations
@@ -116,6 +116,22 @@ def repeated_maximum(ranges: NDArray[np.floating]) -> float | None:
     return None
 
 
+def lowest_cap(ranges: NDArray[np.floating]) -> float | None:
+    """The lowest of the log's caps: :func:`repeated_maximum`, again below each cap found (at most 3).
+
+    Some logs write two no-return values (51.15 m and 50 m in one of the classic logs).
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    found = None
+    for _ in range(3):
+        cap = repeated_maximum(r)
+        if cap is None:
+            break
+        found = cap
+        r = r[r < cap]
+    return found
+
+
 def _fov(value: str) -> float:
     fov = float(value)
     return fov if fov <= 2 * math.pi + 1e-6 else math.radians(fov)
@@ -153,7 +169,7 @@ class CarmenBackend:
                 except (ValueError, IndexError):
                     continue  # a malformed line is reported when it is decoded
                 values.setdefault(msg.topic, []).append(r)
-            self._cap = {k: repeated_maximum(np.concatenate(v)) for k, v in values.items()}
+            self._cap = {k: lowest_cap(np.concatenate(v)) for k, v in values.items()}
         return self._cap
 
     def range_max(self, kind: str, declared: float | None = None) -> float:

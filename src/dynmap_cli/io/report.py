@@ -10,6 +10,7 @@ import base64
 import html
 import json
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +61,32 @@ def _extent(geo: GridGeometry) -> tuple[float, float, float, float]:
     return (geo.x0, geo.x1, geo.y0, geo.y1)
 
 
+#: a map figure shows at most this many cells along its longer side (a figure is about 900 pixels wide)
+FIGURE_CELLS = 1000
+
+
+def _shrink(a: NDArray[Any], fill: float, how: str = "max") -> NDArray[Any]:
+    """``a`` (H, W) reduced by whole blocks to at most FIGURE_CELLS a side (block max or first cell), for drawing.
+
+    Large maps would otherwise be resampled by matplotlib at full size (several
+    float copies of every cell); small maps are returned as they are.
+    """
+    k = -(-max(a.shape) // FIGURE_CELLS)
+    if k <= 1:
+        return a
+    if how == "first":
+        return a[::k, ::k]
+    h, w = -(-a.shape[0] // k) * k, -(-a.shape[1] // k) * k
+    pad = np.full((h, w), fill, dtype=a.dtype)
+    pad[: a.shape[0], : a.shape[1]] = a
+    blocks = pad.reshape(h // k, k, w // k, k)
+    if np.issubdtype(a.dtype, np.floating):
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN blocks stay NaN
+            return np.asarray(np.nanmax(blocks, axis=(1, 3)))
+    return np.asarray(blocks.max(axis=(1, 3)))
+
+
 def _save(fig: Any, path: Path) -> None:
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
@@ -90,6 +117,8 @@ def make_figures(
     # 1. the colour map with the areas numbered
     fig, ax = plt.subplots(figsize=size)
     rgb = encode_colour(data, dyn, dynamic_time_max, remove_time)
+    if max(rgb.shape[:2]) > FIGURE_CELLS:
+        rgb = rgb[:: -(-max(rgb.shape[:2]) // FIGURE_CELLS), :: -(-max(rgb.shape[:2]) // FIGURE_CELLS)]
     ax.imshow(rgb, origin="lower", extent=_extent(geo), interpolation="nearest")
     for a in areas[:50]:
         ax.annotate(
@@ -117,7 +146,15 @@ def make_figures(
     else:  # thesis, or a map without statistics: one change per time until change
         with np.errstate(divide="ignore"):
             rate = np.where((dyn > 0) & (dyn <= remove_time), 1000.0 / np.maximum(dyn, 1), np.nan)
-    ax.imshow(np.where(data >= 0, 0.85, 1.0), origin="lower", extent=_extent(geo), cmap="gray", vmin=0, vmax=1)
+    ax.imshow(
+        _shrink(np.where(data >= 0, 0.85, 1.0), 1.0, "first"),
+        origin="lower",
+        extent=_extent(geo),
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+    )
+    rate = _shrink(rate, np.nan)
     finite = rate[np.isfinite(rate)]
     if finite.size:
         lo, hi = float(finite.min()), float(finite.max())
@@ -147,7 +184,7 @@ def make_figures(
     else:
         cover = np.where(data >= 0, 1.0, 0.0)
         label = "known (no statistics beside this map)"
-    cover = np.where(cover > 0, cover, np.nan)
+    cover = _shrink(np.where(cover > 0, cover, np.nan), np.nan)
     if np.isfinite(cover).any():
         im = ax.imshow(cover, origin="lower", extent=_extent(geo), cmap="magma", interpolation="nearest")
         fig.colorbar(im, ax=ax, label=label, shrink=0.8)

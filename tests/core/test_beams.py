@@ -1,0 +1,203 @@
+"""REP 117 beam rules, CARMEN no-return caps and the ray-traversal occupancy layer."""
+
+from __future__ import annotations
+
+import gzip
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynmap_cli.bags import open_bag
+from dynmap_cli.bags.carmen import repeated_maximum
+from dynmap_cli.config import ThesisParams
+from dynmap_cli.core.beams import BeamStats, classify
+from dynmap_cli.core.mapper import Mapper, MapperParams
+from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+from dynmap_cli.core.occupancy import nav_occupancy, trace_rays
+from dynmap_cli.core.thesis import ThesisEstimator
+from dynmap_cli.records import Scan
+
+
+def _one(r: float, *, range_min: float = 0.1, range_max: float = 30.0, **kw: float) -> tuple[float, bool, BeamStats]:
+    st = BeamStats()
+    b = classify(np.array([r], np.float32), range_min, range_max, stats=st, **kw)
+    return float(b.dist[0]), bool(b.hit[0]), st
+
+
+def test_nan_is_no_information() -> None:
+    d, hit, st = _one(math.nan)
+    assert (d, hit, st.nan, st.hits) == (0.0, False, 1, 0)
+
+
+def test_negative_inf_is_too_close_and_no_information() -> None:
+    d, hit, st = _one(-math.inf)
+    assert (d, hit, st.neg_inf, st.inf, st.no_return) == (0.0, False, 1, 1, 0)
+
+
+def test_below_range_min_is_no_information() -> None:
+    d, hit, st = _one(0.05)
+    assert (d, hit, st.below_min) == (0.0, False, 1)
+
+
+def test_positive_inf_is_no_return_free_up_to_the_no_return_range() -> None:
+    d, hit, st = _one(math.inf, no_return_range=7.0)
+    assert (d, hit, st.no_return, st.inf) == (7.0, False, 1, 1)
+
+
+def test_at_or_above_range_max_is_no_return_not_a_hit() -> None:
+    for r in (30.0, 45.0):
+        d, hit, st = _one(r, no_return_range=10.0)
+        assert (d, hit, st.no_return, st.hits) == (10.0, False, 1, 0)
+
+
+def test_no_return_never_reaches_beyond_range_max() -> None:
+    d, hit, _ = _one(math.inf, range_max=4.0, no_return_range=10.0)
+    assert (d, hit) == (4.0, False)
+
+
+def test_hit_in_range_and_beyond_max_range_only_clears() -> None:
+    d, hit, st = _one(12.5)
+    assert (d, hit, st.hits) == (12.5, True, 1)
+    d, hit, st = _one(25.0, max_range=20.0, no_return_range=10.0)
+    assert (d, hit, st.beyond_max, st.hits) == (10.0, False, 1, 0)
+
+
+def test_classify_does_not_change_its_input() -> None:
+    r = np.array([math.nan, 1.0, math.inf], np.float32)
+    r.flags.writeable = False
+    classify(r, 0.1, 30.0)
+
+
+# -- CARMEN caps --------------------------------------------------------------------------------
+
+
+def _log(tmp_path: Path, ranges: list[list[float]], params: str = "") -> Path:
+    lines = [params] if params else []
+    for i, rs in enumerate(ranges):
+        body = " ".join(f"{r:.2f}" for r in rs)
+        lines.append(f"FLASER {len(rs)} {body} 0 0 0 0 0 0 {i}.0 host {i}.0")
+    path = tmp_path / "cap.log.gz"
+    with gzip.open(path, "wt") as f:
+        f.write("\n".join(lines) + "\n")
+    return path
+
+
+def _scans(path: Path) -> list[Scan]:
+    with open_bag(path) as bag:
+        return [r for r in bag.records() if isinstance(r, Scan)]
+
+
+def test_repeated_maximum_is_a_cap(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    scans = [[*rng.uniform(0.5, 20.0, 170).tolist(), *([51.15] * 10)] for _ in range(30)]
+    s = _scans(_log(tmp_path, scans))
+    assert s[0].range_max == pytest.approx(50.65)  # below 80 m: 51.15 m is the logger's no-return value
+    st = BeamStats()
+    b = classify(s[0].ranges, s[0].range_min, s[0].range_max, stats=st)
+    assert st.no_return == 10
+    assert not b.hit[-10:].any()
+
+
+def test_a_cap_that_jitters_is_found() -> None:
+    rng = np.random.default_rng(1)
+    real = rng.uniform(0.5, 45.0, 50_000)
+    cap = np.concatenate([np.full(900, 51.15), np.full(300, 51.14), [51.25]])
+    assert repeated_maximum(np.concatenate([real, cap])) == pytest.approx(50.75)
+
+
+def test_real_far_readings_are_not_a_cap() -> None:
+    rng = np.random.default_rng(2)
+    r = 30.0 * np.sqrt(rng.uniform(0, 1, 50_000))  # densest far out, but no spike at the end
+    assert repeated_maximum(r) is None
+    assert repeated_maximum(np.array([1.0, 2.0, 3.0])) is None
+    assert repeated_maximum(np.array([math.nan])) is None
+
+
+def test_param_line_sets_range_max(tmp_path: Path) -> None:
+    scans = [[1.0, 2.0, 60.0, 3.0, 2.0]]
+    s = _scans(_log(tmp_path, scans, params="PARAM robot_front_laser_max 50 nohost 0"))
+    assert s[0].range_max == 50.0
+    b = classify(s[0].ranges, s[0].range_min, s[0].range_max, no_return_range=10.0)
+    assert not b.hit[2]
+    assert b.dist[2] == 10.0
+    assert b.hit[[0, 1, 3, 4]].all()
+
+
+# -- the mapper and the occupancy layer ---------------------------------------------------------
+
+
+def _mapper(estimator: str) -> Mapper:
+    est = ThesisEstimator(ThesisParams()) if estimator == "thesis" else MarkovEstimator(MarkovParams())
+    return Mapper(MapperParams(resolution=0.1), est)
+
+
+@pytest.mark.parametrize("estimator", ["markov", "thesis"])
+def test_a_scan_of_nans_changes_nothing(estimator: str) -> None:
+    angles = np.linspace(-1.5, 1.5, 61)
+    good = np.full(61, 3.0, np.float32)
+    m = _mapper(estimator)
+    m.add_scan(0, (0.0, 0.0), angles, good, 0.1, 10.0)
+    m.add_scan(100_000_000, (0.0, 0.0), angles, good, 0.1, 10.0)
+    assert m.state is not None
+    before = {k: v.copy() for k, v in m.state.layers.items()}
+    scans, poly = m.state.scans, m.state.polygon.copy()
+    m.add_scan(200_000_000, (0.5, 0.5), angles, np.full(61, np.nan, np.float32), 0.1, 10.0)
+    m.add_scan(300_000_000, (0.5, 0.5), angles, np.full(61, -np.inf, np.float32), 0.1, 10.0)
+    assert m.state.scans == scans
+    assert m.skipped_scans == 2
+    np.testing.assert_array_equal(m.state.polygon, poly)
+    for k, v in before.items():
+        np.testing.assert_array_equal(m.state.layers[k], v, err_msg=k)
+    assert m.beam_stats.nan == 61
+    assert m.beam_stats.neg_inf == 61
+
+
+def test_grid_reaches_no_farther_than_the_no_return_range() -> None:
+    m = Mapper(MapperParams(resolution=0.05, no_return_range=2.0), MarkovEstimator(MarkovParams()))
+    angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    r = np.full(360, np.inf, np.float32)
+    r[:10] = 1.0
+    m.add_scan(0, (0.0, 0.0), angles, r, 0.1, 80.0)
+    assert m.state is not None
+    g = m.state.geometry
+    pad = 64 * 0.05  # one block of growth
+    assert g.x0 >= -2.0 - pad
+    assert g.y0 >= -2.0 - pad
+    assert g.x1 <= 2.0 + pad
+    assert g.y1 <= 2.0 + pad
+    known = nav_occupancy(m.state.layers["ray_visits"], m.state.layers["ray_hits"], m.state.layers["ray_clear"])
+    assert (known == 100).sum() >= 1
+    assert (known == 0).any()
+
+
+def test_trace_rays_counts_the_line_and_its_end() -> None:
+    w, h = 6, 3
+    visits = np.zeros(w * h, np.uint32)
+    hits = np.zeros(w * h, np.uint32)
+    clear = np.zeros(w * h, np.uint32)
+    trace_rays(0.5, 1.5, np.array([4.5, 5.5]), np.array([1.5, 1.5]), np.array([True, False]), w, h, visits, hits, clear)
+    assert visits.reshape(h, w)[1].tolist() == [1, 1, 1, 1, 1, 0]
+    assert hits.reshape(h, w)[1].tolist() == [0, 0, 0, 0, 1, 0]
+    assert clear.reshape(h, w)[1].tolist() == [1, 1, 1, 1, 1, 1]
+    assert visits.reshape(h, w)[[0, 2]].sum() == 0
+
+
+def test_trace_rays_diagonal_is_bresenham() -> None:
+    w = h = 5
+    visits = np.zeros(w * h, np.uint32)
+    hits = np.zeros(w * h, np.uint32)
+    clear = np.zeros(w * h, np.uint32)
+    trace_rays(0.5, 0.5, np.array([4.5]), np.array([2.5]), np.array([True]), w, h, visits, hits, clear)
+    cells = {(int(c) // w, int(c) % w) for c in np.flatnonzero(visits)}
+    assert cells in ({(0, 0), (0, 1), (1, 2), (1, 3), (2, 4)}, {(0, 0), (1, 1), (1, 2), (2, 3), (2, 4)})
+    assert hits.reshape(h, w)[2, 4] == 1
+
+
+def test_nav_occupancy_rules() -> None:
+    visits = np.array([0, 0, 4, 4, 10, 10], np.uint32)
+    hits = np.array([0, 0, 1, 0, 2, 0], np.uint32)
+    clear = np.array([0, 3, 9, 0, 0, 0], np.uint32)
+    # never reached, cleared only, 1 hit in 4 (occupied, no-return beams do not lower it), free, 20 %, free
+    assert nav_occupancy(visits, hits, clear).tolist() == [-1, 0, 100, 0, 20, 0]
