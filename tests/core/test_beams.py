@@ -190,8 +190,8 @@ def test_trace_rays_diagonal_is_bresenham() -> None:
     hits = np.zeros(w * h, np.uint32)
     clear = np.zeros(w * h, np.uint32)
     trace_rays(0.5, 0.5, np.array([4.5]), np.array([2.5]), np.array([True]), w, h, visits, hits, clear)
-    cells = {(int(c) // w, int(c) % w) for c in np.flatnonzero(visits)}
-    assert cells in ({(0, 0), (0, 1), (1, 2), (1, 3), (2, 4)}, {(0, 0), (1, 1), (1, 2), (2, 3), (2, 4)})
+    cells = sorted((int(c) // w, int(c) % w) for c in np.flatnonzero(visits))  # (iy, ix)
+    assert cells == [(0, 0), (0, 1), (1, 2), (1, 3), (2, 4)]  # one cell per x step, y steps at half way
     assert hits.reshape(h, w)[2, 4] == 1
 
 

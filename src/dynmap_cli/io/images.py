@@ -30,18 +30,28 @@ def grey_of(data: NDArray[np.int8]) -> NDArray[np.int64]:
 def encode_colour(
     data: NDArray[np.int8], dynamic: NDArray[np.uint32], dynamic_time_max: int, remove_time: int
 ) -> NDArray[np.uint8]:
-    """The thesis colour map with the corrections of formats.md; (H, W, 3), row 0 = lowest y."""
+    """The thesis colour map with the corrections of formats.md; (H, W, 3), row 0 = lowest y.
+
+    Per-cell values come from 256-entry tables of the int8 occupancy and the red
+    shade is computed at the dynamic cells only, so the work arrays stay a few
+    bytes per cell on large maps.
+    """
+    levels = np.arange(-128, 128, dtype=np.int64).astype(np.int8)
+    grey = grey_of(levels)  # index: data + 128
+    grey_lut = np.clip(grey, 0, 255).astype(np.uint8)
+    gb_lut = (grey // 5).astype(np.uint8)
+    idx = data.astype(np.int16) + 128
     rgb = np.empty((*data.shape, 3), dtype=np.uint8)
-    grey = grey_of(data)
+    rgb[...] = grey_lut[idx][..., None]
     dyn = (dynamic > 0) & (dynamic <= remove_time) & (data >= 0)
-    rgb[...] = np.clip(grey, 0, 255)[..., None].astype(np.uint8)
+    cells = np.nonzero(dyn)
     red = np.clip(
-        _half_up(np.asarray(255.0 * (1.0 - dynamic.astype(np.float64) / dynamic_time_max), np.float64)), 60, 255
+        _half_up(np.asarray(255.0 * (1.0 - dynamic[cells].astype(np.float64) / dynamic_time_max), np.float64)), 60, 255
     )
-    gb = grey // 5
-    rgb[dyn, 0] = red[dyn].astype(np.uint8)
-    rgb[dyn, 1] = gb[dyn].astype(np.uint8)
-    rgb[dyn, 2] = gb[dyn].astype(np.uint8)
+    gb = gb_lut[idx[cells]]
+    rgb[cells[0], cells[1], 0] = red.astype(np.uint8)
+    rgb[cells[0], cells[1], 1] = gb
+    rgb[cells[0], cells[1], 2] = gb
     rgb[data < 0] = UNKNOWN_RGB
     return rgb
 

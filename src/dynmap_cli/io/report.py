@@ -116,9 +116,8 @@ def make_figures(
 
     # 1. the colour map with the areas numbered
     fig, ax = plt.subplots(figsize=size)
-    rgb = encode_colour(data, dyn, dynamic_time_max, remove_time)
-    if max(rgb.shape[:2]) > FIGURE_CELLS:
-        rgb = rgb[:: -(-max(rgb.shape[:2]) // FIGURE_CELLS), :: -(-max(rgb.shape[:2]) // FIGURE_CELLS)]
+    k = -(-max(data.shape) // FIGURE_CELLS)  # every k-th cell of a large map (the figure has fewer pixels)
+    rgb = encode_colour(data[::k, ::k], dyn[::k, ::k], dynamic_time_max, remove_time)
     ax.imshow(rgb, origin="lower", extent=_extent(geo), interpolation="nearest")
     for a in areas[:50]:
         ax.annotate(
