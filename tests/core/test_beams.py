@@ -178,7 +178,7 @@ def test_trace_rays_counts_the_line_and_its_end() -> None:
     hits = np.zeros(w * h, np.uint32)
     clear = np.zeros(w * h, np.uint32)
     trace_rays(0.5, 1.5, np.array([4.5, 5.5]), np.array([1.5, 1.5]), np.array([True, False]), w, h, visits, hits, clear)
-    assert visits.reshape(h, w)[1].tolist() == [1, 1, 1, 1, 1, 0]
+    assert visits.reshape(h, w)[1].tolist() == [1, 1, 1, 0, 1, 0]  # no evidence just before the hit
     assert hits.reshape(h, w)[1].tolist() == [0, 0, 0, 0, 1, 0]
     assert clear.reshape(h, w)[1].tolist() == [1, 1, 1, 1, 1, 1]
     assert visits.reshape(h, w)[[0, 2]].sum() == 0
@@ -191,7 +191,7 @@ def test_trace_rays_diagonal_is_bresenham() -> None:
     clear = np.zeros(w * h, np.uint32)
     trace_rays(0.5, 0.5, np.array([4.5]), np.array([2.5]), np.array([True]), w, h, visits, hits, clear)
     cells = sorted((int(c) // w, int(c) % w) for c in np.flatnonzero(visits))  # (iy, ix)
-    assert cells == [(0, 0), (0, 1), (1, 2), (1, 3), (2, 4)]  # one cell per x step, y steps at half way
+    assert cells == [(0, 0), (0, 1), (1, 2), (2, 4)]  # one cell per x step, y steps at half way; (1, 3) skipped
     assert hits.reshape(h, w)[2, 4] == 1
 
 

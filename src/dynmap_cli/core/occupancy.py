@@ -46,8 +46,12 @@ def trace_rays(
     the end cell (gmapping's ``GridLineTraversal``): one cell per step along the
     longer axis, so a beam ending on a wall at a slant does not brush the wall
     cells beside its end cell.  A hit beam adds ``ray_visits`` to the cells before
-    its end cell and ``ray_visits`` and ``ray_hits`` to the end cell; a beam without
-    a return adds ``ray_clear`` to all its cells.
+    its end cell but the last one and ``ray_visits`` and ``ray_hits`` to the end
+    cell; a beam without a return adds ``ray_clear`` to all its cells.  The cell
+    just before a hit gets no evidence, as the textbook inverse sensor model
+    gives the obstacle a thickness (about one cell here): with range noise of a
+    centimetre a wall through the middle of a cell ends some beams in the cell
+    before it, which must not clear it.
 
     Args:
         ox: sensor position x, grid units.
@@ -69,6 +73,7 @@ def trace_rays(
         if x1 == x0 and y1 == y0:
             continue
         target = ray_visits if hit[b] else ray_clear
+        skip = 1 if hit[b] else 0  # the cell just before a hit: the surface's own thickness, no free evidence
         dx = abs(x1 - x0)
         dy = abs(y1 - y0)
         sx = 1 if x1 > x0 else -1
@@ -77,8 +82,8 @@ def trace_rays(
         y = y0
         if dx >= dy:
             err = dx // 2
-            for _ in range(dx):
-                if 0 <= x < width and 0 <= y < height:
+            for k in range(dx):
+                if 0 <= x < width and 0 <= y < height and k < dx - skip:
                     target[y * width + x] += 1
                 x += sx
                 err -= dy
@@ -87,8 +92,8 @@ def trace_rays(
                     err += dx
         else:
             err = dy // 2
-            for _ in range(dy):
-                if 0 <= x < width and 0 <= y < height:
+            for k in range(dy):
+                if 0 <= x < width and 0 <= y < height and k < dy - skip:
                     target[y * width + x] += 1
                 y += sy
                 err -= dx
