@@ -70,7 +70,7 @@ def test_slanted_room_has_closed_walls_in_the_nav2_export(tmp_path: Path) -> Non
         mapper.add_scan(i * 100_000_000, (float(pos[0]), float(pos[1])), angles, ranges, 0.05, 8.0)
     state = mapper.result()
     geo = state.geometry
-    nav = nav_occupancy(state.layers["ray_visits"], state.layers["ray_hits"], state.layers["ray_clear"])
+    nav = nav_occupancy(state.layers["ray_visits"], state.layers["ray_clear"], state.layers["ray_logodds"])
     write_grey_map(tmp_path, geo, nav, {}, mode="trinary", extra={})
     with Image.open(tmp_path / "map.pgm") as img:
         px = np.asarray(img)[::-1]  # row 0 = lowest y

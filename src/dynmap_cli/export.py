@@ -20,7 +20,7 @@ def navigation_layer(loaded: LoadedMap, data: NDArray[np.int8]) -> NDArray[np.in
     state = loaded.state
     lay = state.layers if state is not None else {}
     if "ray_visits" in lay and (lay["ray_visits"].any() or lay["ray_clear"].any()):
-        return nav_occupancy(lay["ray_visits"], lay["ray_hits"], lay["ray_clear"])
+        return nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"])
     return data
 
 

@@ -167,8 +167,8 @@ def test_grid_reaches_no_farther_than_the_no_return_range() -> None:
     assert g.y0 >= -2.0 - pad
     assert g.x1 <= 2.0 + pad
     assert g.y1 <= 2.0 + pad
-    known = nav_occupancy(m.state.layers["ray_visits"], m.state.layers["ray_hits"], m.state.layers["ray_clear"])
-    assert (known == 100).sum() >= 1
+    known = nav_occupancy(m.state.layers["ray_visits"], m.state.layers["ray_clear"], m.state.layers["ray_logodds"])
+    assert (known >= 65).sum() >= 1
     assert (known == 0).any()
 
 
@@ -177,10 +177,18 @@ def test_trace_rays_counts_the_line_and_its_end() -> None:
     visits = np.zeros(w * h, np.uint32)
     hits = np.zeros(w * h, np.uint32)
     clear = np.zeros(w * h, np.uint32)
-    trace_rays(0.5, 1.5, np.array([4.5, 5.5]), np.array([1.5, 1.5]), np.array([True, False]), w, h, visits, hits, clear)
-    assert visits.reshape(h, w)[1].tolist() == [1, 1, 1, 0, 1, 0]  # no evidence just before the hit
-    assert hits.reshape(h, w)[1].tolist() == [0, 0, 0, 0, 1, 0]
-    assert clear.reshape(h, w)[1].tolist() == [1, 1, 1, 1, 1, 1]
+    mark = np.zeros(w * h, np.int32)
+    lo = np.zeros(w * h, np.float32)
+    ends = np.array([4.5, 5.5, 4.2]), np.array([1.5, 1.5, 1.5])
+    trace_rays(0.5, 1.5, *ends, np.array([True, False, True]), w, h, visits, hits, clear, lo, mark, 3)
+    assert visits.reshape(h, w)[1].tolist() == [1, 1, 1, 0, 1, 0]  # once per scan; no evidence just before the hit
+    assert hits.reshape(h, w)[1].tolist() == [0, 0, 0, 0, 1, 0]  # two beams end in one cell: one hit this scan
+    assert clear.reshape(h, w)[1].tolist() == [0, 0, 0, 1, 0, 1]  # only cells no hit beam saw in this scan
+    np.testing.assert_allclose(lo.reshape(h, w)[1], [-0.4, -0.4, -0.4, 0, 0.85, 0])
+    for k in range(2, 11):
+        trace_rays(0.5, 1.5, *ends, np.array([True, False, True]), w, h, visits, hits, clear, lo, mark, 3 * k)
+    assert visits.reshape(h, w)[1].tolist() == [10, 10, 10, 0, 10, 0]
+    np.testing.assert_allclose(lo.reshape(h, w)[1], [-3.5, -3.5, -3.5, 0, 3.5, 0])  # clamped
     assert visits.reshape(h, w)[[0, 2]].sum() == 0
 
 
@@ -189,15 +197,17 @@ def test_trace_rays_diagonal_is_bresenham() -> None:
     visits = np.zeros(w * h, np.uint32)
     hits = np.zeros(w * h, np.uint32)
     clear = np.zeros(w * h, np.uint32)
-    trace_rays(0.5, 0.5, np.array([4.5]), np.array([2.5]), np.array([True]), w, h, visits, hits, clear)
+    mark = np.zeros(w * h, np.int32)
+    lo = np.zeros(w * h, np.float32)
+    trace_rays(0.5, 0.5, np.array([4.5]), np.array([2.5]), np.array([True]), w, h, visits, hits, clear, lo, mark, 3)
     cells = sorted((int(c) // w, int(c) % w) for c in np.flatnonzero(visits))  # (iy, ix)
     assert cells == [(0, 0), (0, 1), (1, 2), (2, 4)]  # one cell per x step, y steps at half way; (1, 3) skipped
     assert hits.reshape(h, w)[2, 4] == 1
 
 
 def test_nav_occupancy_rules() -> None:
-    visits = np.array([0, 0, 4, 4, 10, 10], np.uint32)
-    hits = np.array([0, 0, 1, 0, 2, 0], np.uint32)
-    clear = np.array([0, 3, 9, 0, 0, 0], np.uint32)
-    # never reached, cleared only, 1 hit in 4 (occupied, no-return beams do not lower it), free, 20 %, free
-    assert nav_occupancy(visits, hits, clear).tolist() == [-1, 0, 100, 0, 20, 0]
+    visits = np.array([0, 0, 4, 4, 10], np.uint32)
+    clear = np.array([0, 3, 9, 0, 0], np.uint32)
+    lo = np.array([0.0, 0.0, 0.85, -0.4, 0.0], np.float32)
+    # never reached, cleared only, hit once (p 0.70; beams without a return do not lower it), passed once, even
+    assert nav_occupancy(visits, clear, lo).tolist() == [-1, 0, 70, 40, 50]

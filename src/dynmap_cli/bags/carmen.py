@@ -14,7 +14,10 @@ Lines read: ``FLASER``/``RLASER`` (front/rear laser with the pose of the scan),
 - ``RLASER`` is the same for the rear laser, which looks backwards (yaw + pi).
 - The clock is the ``timestamp`` field.  Lines are in recorded order; a stamp
   lower than the previous line's (zero or quantised stamps in some classic
-  logs) is raised to it and counted in ``stamps_raised``.
+  logs) is raised to it and counted in ``stamps_raised``.  When most laser
+  lines repeat the stamp of the one before (stamps printed with six significant
+  digits), the lines of each run of one stamp are spread evenly up to the next
+  stamp (:meth:`CarmenBackend.quantised`).
 - ``range_max`` is the ``robot_front_laser_max`` / ``robot_rear_laser_max``
   PARAM, else 80 m (SICK LMS 2xx), lowered to the log's *repeated maximum*
   when it has one: many loggers write a no-return beam as a fixed cap (81.91 m,
@@ -45,6 +48,10 @@ CAP_WIDTH = 0.5
 CAP_RATIO = 10.0
 #: ... and at least this share of all readings (and 10 readings)
 CAP_SHARE = 0.001
+#: a log is quantised when more than this share of its laser lines repeat the stamp of the one before
+QUANTISED_SHARE = 0.5
+#: spacing of the last run of a quantised log (no next stamp to spread it to): 0.1 s, a classic laser's rate
+QUANTISED_STEP_NS = 100_000_000
 _MAX_KEYS = {"FLASER": "robot_front_laser_max", "RLASER": "robot_rear_laser_max"}
 CARMEN_SUFFIXES = (".log", ".clf", ".log.gz", ".clf.gz", ".carmen", ".carmen.gz")
 
@@ -116,6 +123,12 @@ def repeated_maximum(ranges: NDArray[np.floating]) -> float | None:
     return None
 
 
+def _spread(run: list[RawMessage], step: int) -> Iterator[RawMessage]:
+    """The messages of a run with one stamp, the k-th moved ``k * step`` ns later."""
+    for k, msg in enumerate(run):
+        yield RawMessage(msg.topic, msg.stamp + k * step, msg.payload) if k else msg
+
+
 def lowest_cap(ranges: NDArray[np.floating]) -> float | None:
     """The lowest of the log's caps: :func:`repeated_maximum`, again below each cap found (at most 3).
 
@@ -151,12 +164,13 @@ class CarmenBackend:
         self.stamps_raised = 0
         self._counts: dict[str, int] | None = None
         self._cap: dict[str, float | None] | None = None
+        self._quantised: bool | None = None
 
     def caps(self) -> dict[str, float | None]:
         """The repeated-maximum cap of each laser line type (one pass over the file, cached)."""
         if self._cap is None:
             values: dict[str, list[NDArray[np.float32]]] = {}
-            for msg in self.raw({"FLASER", "RLASER", "ROBOTLASER1"}):
+            for msg in self._lines({"FLASER", "RLASER", "ROBOTLASER1"}):
                 _lineno, f = msg.payload
                 assert isinstance(f, list)
                 try:
@@ -198,6 +212,42 @@ class CarmenBackend:
         ]
 
     def raw(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
+        """Laser and odometry lines in file order, split into fields, on the log's clock.
+
+        When the log's stamps are quantised (:meth:`quantised`), the lines of a run
+        that share one stamp are spread evenly up to the next stamp.
+        """
+        if not self.quantised():
+            yield from self._lines(topics)
+            return
+        run: list[RawMessage] = []
+        step = 0
+        for msg in self._lines(topics):
+            if run and msg.stamp != run[0].stamp:
+                step = (msg.stamp - run[0].stamp) // len(run)
+                yield from _spread(run, step)
+                run = []
+            run.append(msg)
+        yield from _spread(run, step or QUANTISED_STEP_NS)
+
+    def quantised(self) -> bool:
+        """Whether most laser lines share their stamp with the laser line before (a coarse clock, one pass, cached).
+
+        Some classic logs print stamps with six significant digits (1.13486e+09):
+        every 10 s of laser lines share one stamp, and all but the first of each
+        would be dropped as duplicates.
+        """
+        if self._quantised is None:
+            same = total = 0
+            last = None
+            for msg in self._lines({"FLASER", "RLASER", "ROBOTLASER1"}):
+                total += 1
+                same += int(msg.stamp == last)
+                last = msg.stamp
+            self._quantised = total > 10 and same > QUANTISED_SHARE * total
+        return self._quantised
+
+    def _lines(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
         """Laser and odometry lines in file order, split into fields."""
         last = 0
         raised = 0

@@ -29,6 +29,8 @@ from dynmap_cli.core.state import OUTPUT_WRITTEN, MapState
 from dynmap_cli.core.thesis import Estimator, LaserScanMaps
 
 NS_PER_MS = 1_000_000
+#: the ray-traversal marks restart below this (int32)
+RAY_CODE_MAX = 2**31 - 8
 #: a gap between two scans longer than this (10 min) pauses the thesis clock (counted as a clock jump)
 CLOCK_JUMP_NS = 600 * 1_000_000_000
 
@@ -60,6 +62,8 @@ class Mapper:
     _maps: list[NDArray[np.int64]] | None = None
     _last: tuple[NDArray[np.int64], int] | None = None
     _prev_hits: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    _ray_mark: NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, np.int32))
+    _ray_code: int = 3
 
     # -- grid ---------------------------------------------------------------------------------
     def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:
@@ -218,6 +222,9 @@ class Mapper:
             (float(px[0]), float(py[0])),
             spacing,
         )
+        if self._ray_mark.size != geo.cells or self._ray_code > RAY_CODE_MAX:
+            self._ray_mark = np.zeros(geo.cells, np.int32)  # a new or grown grid: no cell seen in this scan yet
+            self._ray_code = 3
         trace_rays(
             float(px[0]),
             float(py[0]),
@@ -229,7 +236,11 @@ class Mapper:
             state.layers["ray_visits"].reshape(-1),
             state.layers["ray_hits"].reshape(-1),
             state.layers["ray_clear"].reshape(-1),
+            state.layers["ray_logodds"].reshape(-1),
+            self._ray_mark,
+            self._ray_code,
         )
+        self._ray_code += 3
         self.estimator.on_scan(state, maps, t_ns)
         self._last = (cur, code)
         self._prev_hits = cur_hits

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.occupancy import L_CLAMP
 from dynmap_cli.core.raycast import counting_map
 from dynmap_cli.core.state import LAYERS, MapState
 from dynmap_cli.errors import DynmapError
@@ -94,6 +95,10 @@ def merge_states(states: Sequence[MapState], *, what: Sequence[str] | None = Non
         if not np.issubdtype(dtype, np.floating) and total.max(initial=0) > np.iinfo(dtype).max:
             raise DynmapError(f"the merged {k!r} count overflows {np.dtype(dtype).name}")
         out.layers[k] = total.astype(dtype)
+    # the navigation log-odds: independent evidence adds, within the clamp
+    out.layers["ray_logodds"] = np.clip(
+        sum(p["ray_logodds"].astype(np.float64) for p in placed), -L_CLAMP, L_CLAMP
+    ).astype(np.float32)
     # the filter state of the session that observed each cell last (ties: larger log-odds, then state)
     key = np.stack([_latest_key(p) for p in placed])
     lo = np.stack([p["m_logodds"].astype(np.float64) for p in placed])

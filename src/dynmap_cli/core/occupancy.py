@@ -1,18 +1,21 @@
-"""The occupancy layer navigation uses: ray-traversal counting, as gmapping does.
+"""The occupancy layer navigation uses: ray traversal with a log-odds inverse sensor model.
 
 Every beam with evidence (:mod:`dynmap_cli.core.beams`) is traced cell by cell
 from the sensor to its end (grid units: cell ``(ix, iy)`` covers
-``[ix, ix + 1) x [iy, iy + 1)``; :func:`trace_rays`).  A hit beam adds
-``ray_visits`` to the cells it passes and ``ray_visits`` and ``ray_hits`` to its
-end cell; a beam without a return adds ``ray_clear`` to every cell it passes.
-A wall seen at a slant is hit by the beams that end in it and passed by none,
-so its cells keep a high hit fraction; the update-area polygon of the thesis
-(``visits``) counts them free whenever an edge between two beam ends runs past
-them.
+``[ix, ix + 1) x [iy, iy + 1)``; :func:`trace_rays`).  Per scan and cell, once:
+a cell a beam ends in is hit (``ray_logodds += L_OCC``, ``ray_visits`` and
+``ray_hits`` counted), a cell a hit beam passes is free (``ray_logodds +=
+L_FREE``, ``ray_visits``), a cell only beams without a return pass is cleared
+(``ray_clear``); log-odds are clamped to ``±L_CLAMP``, so the layer follows the
+place as it is now (a door closed at the end of the log is closed), as
+gmapping's, Cartographer's and slam_toolbox's grids do.  A wall seen at a slant
+is hit by the beams that end in it and passed by none, so its cells stay
+occupied; the thesis' update-area polygon (``visits``) counts them free
+whenever an edge between two beam ends runs past them.
 
-A cell is published occupied when ``ray_hits / ray_visits >= OCC_THRESH``
-(0.25, gmapping's ``occ_thresh``), free otherwise (:func:`nav_occupancy`).
-The counters are additive, so merging sessions stays exact.
+The map is occupied above p = 0.65 and free below p = 0.196 in the nav2
+trinary export (:func:`nav_occupancy`).  The counters are additive; the
+log-odds of merged sessions add (independent evidence) within the clamp.
 """
 
 from __future__ import annotations
@@ -23,8 +26,61 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-#: hit fraction from which a cell is occupied (gmapping's occ_thresh)
-OCC_THRESH = 0.25
+#: log-odds steps of the inverse sensor model (Thrun, Burgard & Fox, *Probabilistic Robotics*, ch. 9) and clamp
+L_OCC = 0.85
+L_FREE = -0.4
+L_CLAMP = 3.5
+
+
+@numba.njit(cache=True, nogil=True)
+def _line(
+    x0: int,
+    y0: int,
+    x1: int,
+    y1: int,
+    skip: int,
+    width: int,
+    height: int,
+    mark: NDArray[np.int32],
+    since: int,
+    code: int,
+    count: NDArray[np.uint32],
+    logodds: NDArray[np.float32],
+    step: float,
+) -> None:
+    """Bresenham from (x0, y0) to (x1, y1), end cell and the last ``skip`` cells before it left out.
+
+    A cell is counted (``count += 1``, ``mark = code``, ``logodds += step`` within
+    ``±L_CLAMP``) when its mark is below ``since`` (not yet seen in this scan).
+    """
+    dx = abs(x1 - x0)
+    dy = abs(y1 - y0)
+    sx = 1 if x1 > x0 else -1
+    sy = 1 if y1 > y0 else -1
+    x = x0
+    y = y0
+    n = max(dx, dy)
+    err = n // 2
+    for _ in range(n - skip):
+        if 0 <= x < width and 0 <= y < height:
+            c = y * width + x
+            if mark[c] < since:
+                mark[c] = code
+                count[c] += 1
+                if step != 0.0:
+                    logodds[c] = max(min(logodds[c] + step, L_CLAMP), -L_CLAMP)
+        if dx >= dy:
+            x += sx
+            err -= dy
+            if err < 0:
+                y += sy
+                err += dx
+        else:
+            y += sy
+            err -= dx
+            if err < 0:
+                x += sx
+                err += dy
 
 
 @numba.njit(cache=True, nogil=True)
@@ -39,19 +95,21 @@ def trace_rays(
     ray_visits: NDArray[np.uint32],
     ray_hits: NDArray[np.uint32],
     ray_clear: NDArray[np.uint32],
+    ray_logodds: NDArray[np.float32],
+    mark: NDArray[np.int32],
+    code: int,
 ) -> None:
     """Count one scan's beams into the flat (H*W,) counters; coordinates in grid units.
 
-    The cells of a beam are those of the Bresenham line from the sensor's cell to
-    the end cell (gmapping's ``GridLineTraversal``): one cell per step along the
-    longer axis, so a beam ending on a wall at a slant does not brush the wall
-    cells beside its end cell.  A hit beam adds ``ray_visits`` to the cells before
-    its end cell but the last one and ``ray_visits`` and ``ray_hits`` to the end
-    cell; a beam without a return adds ``ray_clear`` to all its cells.  The cell
-    just before a hit gets no evidence, as the textbook inverse sensor model
-    gives the obstacle a thickness (about one cell here): with range noise of a
-    centimetre a wall through the middle of a cell ends some beams in the cell
-    before it, which must not clear it.
+    Each cell is counted at most once per scan, as in the textbook's inverse
+    sensor model: hit when a beam ends in it (``ray_visits`` and ``ray_hits``),
+    else visited when a hit beam passes through it (``ray_visits``), else cleared
+    when a beam without a return passes (``ray_clear``).  The cells of a beam are
+    those of the Bresenham line from the sensor's cell to the end cell (gmapping's
+    ``GridLineTraversal``): one per step along the longer axis.  The cell just
+    before a hit gets no evidence from that beam: the obstacle has a thickness
+    (about a cell here), and with range noise of a centimetre a wall through the
+    middle of a cell ends some beams in the cell before it.
 
     Args:
         ox: sensor position x, grid units.
@@ -64,62 +122,65 @@ def trace_rays(
         ray_visits: uint32 counts, updated in place.
         ray_hits: uint32 counts, updated in place.
         ray_clear: uint32 counts, updated in place.
+        ray_logodds: float32 clamped log-odds, updated in place (``L_OCC`` at a hit, ``L_FREE`` where a
+            hit beam passes; beams without a return leave it alone).
+        mark: int32 (H*W,) scratch marks; every value must be below ``code``.
+        code: this scan's code (a multiple of 3, larger than the last scan's + 2).
     """
     x0 = math.floor(ox)
     y0 = math.floor(oy)
-    for b in range(end_x.shape[0]):
-        x1 = math.floor(end_x[b])
-        y1 = math.floor(end_y[b])
-        if x1 == x0 and y1 == y0:
-            continue
-        target = ray_visits if hit[b] else ray_clear
-        skip = 1 if hit[b] else 0  # the cell just before a hit: the surface's own thickness, no free evidence
-        dx = abs(x1 - x0)
-        dy = abs(y1 - y0)
-        sx = 1 if x1 > x0 else -1
-        sy = 1 if y1 > y0 else -1
-        x = x0
-        y = y0
-        if dx >= dy:
-            err = dx // 2
-            for k in range(dx):
-                if 0 <= x < width and 0 <= y < height and k < dx - skip:
-                    target[y * width + x] += 1
-                x += sx
-                err -= dy
-                if err < 0:
-                    y += sy
-                    err += dx
-        else:
-            err = dy // 2
-            for k in range(dy):
-                if 0 <= x < width and 0 <= y < height and k < dy - skip:
-                    target[y * width + x] += 1
-                y += sy
-                err -= dx
-                if err < 0:
-                    x += sx
-                    err += dy
-        if 0 <= x1 < width and 0 <= y1 < height:
-            c = y1 * width + x1
-            target[c] += 1
-            if hit[b]:
-                ray_hits[c] += 1
+    nb = end_x.shape[0]
+    for b in range(nb):  # hits first: a hit cell is hit in this scan whatever other beams do
+        if hit[b]:
+            x1 = math.floor(end_x[b])
+            y1 = math.floor(end_y[b])
+            if 0 <= x1 < width and 0 <= y1 < height and (x1 != x0 or y1 != y0):
+                c = y1 * width + x1
+                if mark[c] != code + 1:
+                    mark[c] = code + 1
+                    ray_visits[c] += 1
+                    ray_hits[c] += 1
+                    ray_logodds[c] = min(ray_logodds[c] + L_OCC, L_CLAMP)
+    for b in range(nb):
+        if hit[b]:
+            _line(
+                x0,
+                y0,
+                math.floor(end_x[b]),
+                math.floor(end_y[b]),
+                1,
+                width,
+                height,
+                mark,
+                code,
+                code,
+                ray_visits,
+                ray_logodds,
+                L_FREE,
+            )
+    for b in range(nb):  # beams without a return: cells no hit beam saw in this scan
+        if not hit[b]:
+            x1 = math.floor(end_x[b])
+            y1 = math.floor(end_y[b])
+            if x1 == x0 and y1 == y0:
+                continue
+            _line(x0, y0, x1, y1, 0, width, height, mark, code, code + 2, ray_clear, ray_logodds, 0.0)
+            if 0 <= x1 < width and 0 <= y1 < height and mark[y1 * width + x1] < code:
+                mark[y1 * width + x1] = code + 2
+                ray_clear[y1 * width + x1] += 1
 
 
 def nav_occupancy(
-    ray_visits: NDArray[np.uint32], ray_hits: NDArray[np.uint32], ray_clear: NDArray[np.uint32]
+    ray_visits: NDArray[np.uint32], ray_clear: NDArray[np.uint32], ray_logodds: NDArray[np.float32]
 ) -> NDArray[np.int8]:
-    """The navigation occupancy 0..100 / -1 of the ray counts, any shape.
+    """The navigation occupancy 0..100 / -1 of the ray layers, any shape.
 
-    100 where ``hits / visits >= OCC_THRESH`` (occupied), ``round(100 * hits / visits)``
-    (below 25: free in a trinary export) elsewhere; a cell never hit but crossed
-    by a beam without a return is 0 (free); -1 where no beam reached.  Beams
-    without a return never lower a hit cell: such a beam through a wall is glass,
-    a gap, or a pose error, and a planner must not drive through it.
+    ``round(100 * p)`` with p = 1 - 1 / (1 + exp(l)) where a hit beam reached the
+    cell (occupied from 65 in a trinary export, free up to 19); 0 (free) where only
+    beams without a return passed; -1 where no beam reached.  Beams without a
+    return never lower a hit cell: such a beam through a wall is glass, a gap, or
+    a pose error, and a planner must not drive through it.
     """
-    v = ray_visits.astype(np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        p = np.where(v > 0, ray_hits / np.maximum(v, 1.0), 0.0)
-    out = np.where(p >= OCC_THRESH, 100, np.floor(100.0 * p + 0.5))
-    return np.where(v > 0, out, np.where(ray_clear > 0, 0, -1)).astype(np.int8)
+    p = 1.0 - 1.0 / (1.0 + np.exp(ray_logodds.astype(np.float64)))
+    out = np.floor(100.0 * p + 0.5)
+    return np.where(ray_visits > 0, out, np.where(ray_clear > 0, 0, -1)).astype(np.int8)

@@ -344,7 +344,7 @@ def load_state(path: Path) -> tuple[MapState, dict[str, NDArray[Any]]]:
             geo = GridGeometry(float(g[0]), float(g[1]), float(g[2]), int(g[3]), int(g[4]))
             layers = {}
             for name, (dtype, fill) in LAYERS.items():
-                if name in ("ray_visits", "ray_hits", "ray_clear") and f"state_{name}" not in z:
+                if name in ("ray_visits", "ray_hits", "ray_clear", "ray_logodds") and f"state_{name}" not in z:
                     layers[name] = np.full(geo.shape, fill, dtype=dtype)  # statistics written before these layers
                     continue
                 arr = z[f"state_{name}"]
