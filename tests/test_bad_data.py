@@ -80,7 +80,8 @@ def test_nan_inf_negative_and_far_ranges_are_counted() -> None:
     ranges = np.array([1.0, np.nan, np.inf, -1.0, 50.0, 0.01], np.float32)
     m.add_scan(S, (0.0, 0.0), np.linspace(-1, 1, 6), ranges, 0.05, 10.0)
     b = m.beam_stats
-    assert (b.beams, b.hits, b.nan, b.inf, b.below_min, b.beyond_max) == (6, 1, 1, 1, 2, 1)
+    assert (b.beams, b.hits, b.nan, b.inf, b.below_min, b.beyond_max) == (6, 1, 1, 1, 2, 0)
+    assert b.no_return == 2  # +Inf and 50 m >= range_max: no return (REP 117), not a hit
 
 
 def test_clock_going_back_and_duplicates() -> None:
