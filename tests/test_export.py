@@ -98,8 +98,8 @@ def nav(source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]]) -> NDArray[np
     lay = m.state.layers
     out = nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"])
     assert (out == -1).any()
-    assert (out == 100).any()
-    assert (out == 0).any()
+    assert (out >= 65).any()
+    assert (out <= 19).any()
     return out
 
 

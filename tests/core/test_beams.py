@@ -183,7 +183,8 @@ def test_trace_rays_counts_the_line_and_its_end() -> None:
     trace_rays(0.5, 1.5, *ends, np.array([True, False, True]), w, h, visits, hits, clear, lo, mark, 3)
     assert visits.reshape(h, w)[1].tolist() == [1, 1, 1, 0, 1, 0]  # once per scan; no evidence just before the hit
     assert hits.reshape(h, w)[1].tolist() == [0, 0, 0, 0, 1, 0]  # two beams end in one cell: one hit this scan
-    assert clear.reshape(h, w)[1].tolist() == [0, 0, 0, 1, 0, 1]  # only cells no hit beam saw in this scan
+    # only cells no hit beam saw in this scan, and not beyond the hit cell: a no-return beam stops at it
+    assert clear.reshape(h, w)[1].tolist() == [0, 0, 0, 1, 0, 0]
     np.testing.assert_allclose(lo.reshape(h, w)[1], [-0.4, -0.4, -0.4, 0, 0.85, 0])
     for k in range(2, 11):
         trace_rays(0.5, 1.5, *ends, np.array([True, False, True]), w, h, visits, hits, clear, lo, mark, 3 * k)

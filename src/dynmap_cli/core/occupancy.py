@@ -6,7 +6,7 @@ from the sensor to its end (grid units: cell ``(ix, iy)`` covers
 a cell a beam ends in is hit (``ray_logodds += L_OCC``, ``ray_visits`` and
 ``ray_hits`` counted), a cell a hit beam passes is free (``ray_logodds +=
 L_FREE``, ``ray_visits``), a cell only beams without a return pass is cleared
-(``ray_clear``); log-odds are clamped to ``±L_CLAMP``, so the layer follows the
+(``ray_clear``), up to the first cell held occupied; log-odds are clamped to ``±L_CLAMP``, so the layer follows the
 place as it is now (a door closed at the end of the log is closed), as
 gmapping's, Cartographer's and slam_toolbox's grids do.  A wall seen at a slant
 is hit by the beams that end in it and passed by none, so its cells stay
@@ -47,11 +47,13 @@ def _line(
     count: NDArray[np.uint32],
     logodds: NDArray[np.float32],
     step: float,
-) -> None:
+) -> bool:
     """Bresenham from (x0, y0) to (x1, y1), end cell and the last ``skip`` cells before it left out.
 
     A cell is counted (``count += 1``, ``mark = code``, ``logodds += step`` within
     ``±L_CLAMP``) when its mark is below ``since`` (not yet seen in this scan).
+    With ``step == 0`` (a beam without a return) the line stops at the first
+    cell the layer holds occupied (log-odds above 0); returns whether it stopped.
     """
     dx = abs(x1 - x0)
     dy = abs(y1 - y0)
@@ -64,6 +66,8 @@ def _line(
     for _ in range(n - skip):
         if 0 <= x < width and 0 <= y < height:
             c = y * width + x
+            if step == 0.0 and logodds[c] > 0.0:
+                return True  # a beam without a return stops at a cell held occupied: what lies beyond is unseen
             if mark[c] < since:
                 mark[c] = code
                 count[c] += 1
@@ -81,6 +85,7 @@ def _line(
             if err < 0:
                 x += sx
                 err += dy
+    return False
 
 
 @numba.njit(cache=True, nogil=True)
@@ -164,8 +169,14 @@ def trace_rays(
             y1 = math.floor(end_y[b])
             if x1 == x0 and y1 == y0:
                 continue
-            _line(x0, y0, x1, y1, 0, width, height, mark, code, code + 2, ray_clear, ray_logodds, 0.0)
-            if 0 <= x1 < width and 0 <= y1 < height and mark[y1 * width + x1] < code:
+            if _line(x0, y0, x1, y1, 0, width, height, mark, code, code + 2, ray_clear, ray_logodds, 0.0):
+                continue
+            if (
+                0 <= x1 < width
+                and 0 <= y1 < height
+                and mark[y1 * width + x1] < code
+                and ray_logodds[y1 * width + x1] <= 0
+            ):
                 mark[y1 * width + x1] = code + 2
                 ray_clear[y1 * width + x1] += 1
 
