@@ -155,8 +155,9 @@ def test_scale_within_one_percent(
     assert (ros1[~known] == -1).all()
     ros1_ideal = np.where(occ > 0.65, 100, np.where(occ < 0.196, 0, 1 + 98 * (occ - 0.196) / (0.65 - 0.196)))
     assert np.abs(ros1[known] - ros1_ideal[known]).max() <= 1.5
+    # map_server's keys only: dynmap reads the scale image back as map_server does
     back = load_map(y)
-    assert np.abs(back.data.astype(int) - data.astype(int)).max() <= 1
+    assert np.abs(back.data.astype(int) - loaded).max() <= 1
     assert (back.data[~known] == -1).all()
 
 

@@ -39,7 +39,8 @@ def test_intel_lab_gives_a_recognisable_map(tmp_path: Path) -> None:
     iy0, iy1 = int((-22.0 - g.y0) / g.resolution), int((3.5 - g.y0) / g.resolution)
     ix0, ix1 = int((-9.0 - g.x0) / g.resolution), int((16.0 - g.x0) / g.resolution)
     lab = data[iy0:iy1, ix0:ix1]
-    assert np.mean(lab >= 0) >= 0.8
+    # beams without a return (this log's 81.83 m cap) clear 10 m only (REP 117, --no-return-range)
+    assert np.mean(lab >= 0) >= 0.7
     ys, xs = np.nonzero(data >= 65)
     assert ys.size >= 2000
     # walls bound free space: occupied cells lie next to free ones
