@@ -30,7 +30,7 @@ from dynmap_cli.core.raycast import counting_map
 from dynmap_cli.core.state import LAYERS, MapState
 from dynmap_cli.errors import DynmapError
 
-ADDITIVE = ("visits", "hits", "ray_visits", "ray_hits", "ray_clear", "t_occ", "t_free", "n_entry", "n_exit", "events")
+ADDITIVE = ("visits", "hits", "ray_visits", "ray_hits", "t_occ", "t_free", "n_entry", "n_exit", "events")
 #: per-cell filter state, taken from the session that observed the cell last
 LATEST = ("m_logodds", "m_state", "m_last_obs_ns", "m_last_flip_ns", "m_agree_ns", "m_contra_ns", "laser_prev")
 
@@ -95,6 +95,11 @@ def merge_states(states: Sequence[MapState], *, what: Sequence[str] | None = Non
         if not np.issubdtype(dtype, np.floating) and total.max(initial=0) > np.iinfo(dtype).max:
             raise DynmapError(f"the merged {k!r} count overflows {np.dtype(dtype).name}")
         out.layers[k] = total.astype(dtype)
+    # the navigation layer's clearing by beams without a return (it stops at cells held occupied, so a
+    # joint run can differ): the sessions' counts add
+    out.layers["ray_clear"] = np.minimum(
+        sum(p["ray_clear"].astype(np.uint64) for p in placed), np.iinfo(np.uint32).max
+    ).astype(np.uint32)
     # the navigation log-odds: independent evidence adds, within the clamp
     out.layers["ray_logodds"] = np.clip(
         sum(p["ray_logodds"].astype(np.float64) for p in placed), -L_CLAMP, L_CLAMP
