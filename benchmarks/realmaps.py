@@ -221,7 +221,7 @@ def measure(log: Path, work: Path, images: Path | None) -> Result:
     )
 
 
-def write_doc(results: list[Result], path: Path) -> None:
+def write_doc(results: list[Result], path: Path, failed: list[str] | None = None) -> None:
     """``docs/realmaps.md``."""
     lines = [
         "# Real logs: the nav2 export against the textbook grid",
@@ -251,6 +251,7 @@ def write_doc(results: list[Result], path: Path) -> None:
             f"{r.free_agreement:.3f} | {r.ref_walls} | {r.export_walls} | {r.cells:,} | {r.peak_rss_mb:.0f} | "
             f"{r.seconds:.1f} | {'met' if r.meets() else 'NOT met'} |"
         )
+    lines += [f"- could not be measured: {f}" for f in failed or []]
     lines += ["", "Reference (left) and dynmap's export (right); black occupied, white free, grey unknown.", ""]
     for r in results:
         lines += [f"### {r.name}", "", f"![{r.name}: reference left, export right](images/realmap-{r.name}.png)", ""]
@@ -264,22 +265,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--output", type=Path, default=ROOT / "docs" / "realmaps.md")
     ap.add_argument("--images", type=Path, default=ROOT / "docs" / "images")
     args = ap.parse_args(argv)
-    logs = args.logs or sorted(CARMEN.glob("*.log.gz"))
-    results = []
+    logs = args.logs or sorted(CARMEN.glob("*.log.gz"), key=lambda p: p.stat().st_size)  # small logs first
+    results: list[Result] = []
+    failed: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
         for log in logs:
             if not usable(log):
                 print(f"{log.name}: no laser lines with poses, skipped", file=sys.stderr)
                 continue
-            r = measure(log, Path(tmp), args.images)
+            try:
+                r = measure(log, Path(tmp), args.images)
+            except RuntimeError as err:
+                print(f"{log.name}: {err}", file=sys.stderr)
+                failed.append(f"{log.name}: {err}")
+                write_doc(results, args.output, failed)
+                continue
             print(
                 f"{r.name}: recall {r.wall_recall:.3f} precision {r.wall_precision:.3f} leaks {100 * r.leaks:.2f}% "
                 f"free {r.free_agreement:.3f} rss {r.peak_rss_mb:.0f} MB {r.seconds:.1f} s",
                 file=sys.stderr,
             )
             results.append(r)
-    write_doc(results, args.output)
-    return 0 if all(r.meets() for r in results) else 1
+            write_doc(results, args.output, failed)  # after every log: a long run keeps what it measured
+    return 0 if all(r.meets() for r in results) and not failed else 1
 
 
 if __name__ == "__main__":

@@ -42,6 +42,8 @@ from dynmap_cli.errors import BagError
 from dynmap_cli.records import Odometry, Pose2D, Record, Scan
 
 CARMEN_RANGE_MAX = 80.0
+#: stamps beyond this (ns, 2**62: year 2116) are garbage in some classic logs, raised like a stamp that goes back
+MAX_STAMP_NS = 2**62
 #: readings within this of the log's maximum belong to its cap (loggers jitter a cap by about 0.1 m)
 CAP_WIDTH = 0.5
 #: a cap holds at least this many times the readings per CAP_WIDTH of the 5 m below it ...
@@ -270,7 +272,7 @@ class CarmenBackend:
                         stamp = round(float(fields[-3]) * 1e9)
                     except (ValueError, OverflowError) as err:  # not a number, or inf / nan
                         raise BagError(f"{self.path}: line {lineno}: bad timestamp {fields[-3]!r}") from err
-                    if stamp < last:
+                    if stamp < last or stamp > MAX_STAMP_NS:  # lower than the line before, or past year 2116
                         stamp = last
                         raised += 1
                     last = stamp
