@@ -223,14 +223,12 @@ class CarmenBackend:
             yield from self._lines(topics)
             return
         run: list[RawMessage] = []
-        step = 0
         for msg in self._lines(topics):
             if run and msg.stamp != run[0].stamp:
-                step = (msg.stamp - run[0].stamp) // len(run)
-                yield from _spread(run, step)
+                yield from _spread(run, (msg.stamp - run[0].stamp) // len(run))  # within the run's interval
                 run = []
             run.append(msg)
-        yield from _spread(run, step or QUANTISED_STEP_NS)
+        yield from _spread(run, QUANTISED_STEP_NS)
 
     def quantised(self) -> bool:
         """Whether most laser lines share their stamp with the laser line before (a coarse clock, one pass, cached).
