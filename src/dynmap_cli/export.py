@@ -5,12 +5,25 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.core.occupancy import nav_occupancy
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.gates import map_gates
-from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.nav2_filters import write_nav2_filters
 from dynmap_cli.io.outdir import atomic_folder, check_output, map_files
 from dynmap_cli.io.outputs import GREY_MODES, dynamic_arrays, write_colour_map, write_grey_map
+
+
+def navigation_layer(loaded: LoadedMap, data: NDArray[np.int8]) -> NDArray[np.int8]:
+    """The occupancy a grey export shows: the ray-traversal layer when the statistics have it, else ``data``."""
+    state = loaded.state
+    lay = state.layers if state is not None else {}
+    if "ray_visits" in lay and (lay["ray_visits"].any() or lay["ray_clear"].any()):
+        return nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"])
+    return data
 
 
 def export_map(
@@ -29,7 +42,9 @@ def export_map(
     """Write the map again into the folder ``out``; returns the files written.
 
     The layers come from ``map.stats.npz`` when it is beside the YAML (lossless),
-    else from the YAML and its image.  ``nav2_filters`` adds the nav2 speed and keepout
+    else from the YAML and its image.  A grey export (but ``grey_mode="thesis"``)
+    shows the navigation occupancy (``core/occupancy.py``) when the statistics
+    have it, the map's ``data`` otherwise.  ``nav2_filters`` adds the nav2 speed and keepout
     masks and their parameters (:mod:`dynmap_cli.io.nav2_filters`).
 
     Raises:
@@ -59,7 +74,8 @@ def export_map(
     extra["dynamic_time_max"] = dtm
     with atomic_folder(out, overwrite=overwrite, inputs=map_files(loaded.path, loaded.meta)) as tmp:
         if grey:
-            names = write_grey_map(tmp, loaded.geometry, data, arrays, mode=grey_mode, extra=extra)
+            shown = data if grey_mode == "thesis" else navigation_layer(loaded, data)
+            names = write_grey_map(tmp, loaded.geometry, shown, arrays, mode=grey_mode, extra=extra)
         else:
             names = write_colour_map(
                 tmp, loaded.geometry, data, arrays, dynamic_time_max=dtm, remove_time=remove, extra=extra

@@ -232,7 +232,8 @@ def _process(
     t = cfg.thesis
     params = MapperParams(
         resolution=res,
-        max_urange=cfg.max_urange,
+        max_urange=_max_range(cfg),
+        no_return_range=cfg.no_return_range,
         map_update_interval_ns=round(cfg.map_update_interval * NS),
         time_period_ms=t.time_period,
         extent=cfg.extent if state is None else None,
@@ -332,9 +333,11 @@ def _process(
         stats = replay.stats
         if mapper.state is None or mapper.state.scans == 0:
             reasons = "; ".join(f"{n} {why}" for why, n in stats.skipped.most_common()) or "no scans in the log"
+            if mapper.skipped_scans:
+                reasons = f"{mapper.skipped_scans} scans with no valid beam (all NaN, -Inf or below range_min)"
             raise DynmapError(f"{bag.display}: no scan could be used ({reasons})")
         end_ns = stats.last_ns if replay.end_ns is None else min(stats.last_ns or 0, replay.end_ns)
-        result = mapper.result(end_ns)
+        result = mapper.result(end_ns, share=True)
         if timeline is not None:
             timeline.finish(result, end_ns or 0)
         fmt, storage, paths = bag.format, bag.storage, [str(p) for p in bag.paths]
@@ -358,6 +361,12 @@ def _process(
     write_map_folder(out, mapper.state, result, cfg, report, live, shown, overwrite=overwrite, moved=files)
     ckpt.remove()
     return ProcessResult(out, report)
+
+
+def _max_range(cfg: ProcessConfig) -> float | None:
+    """The range up to which hits are used: the smaller of --max-range and --max-urange, if any."""
+    given = [v for v in (cfg.max_range, cfg.max_urange) if v is not None]
+    return min(given) if given else None
 
 
 class Checkpoint:

@@ -373,7 +373,10 @@ class Replay:
             skipped[f"TF chain deeper than {TF_DEPTH} frames"] += 1
             return None
         else:
-            skipped["no pose source (no TF to the scan frame, no odometry, no pose in the log)"] += 1
+            skipped[
+                f"no pose source (no TF to the scan frame {scan.frame!r}, no odometry, no pose in the log; "
+                f"for a sensor that does not move use --fixed-frame {scan.frame})"
+            ] += 1
             return None
         if not all(math.isfinite(v) for v in pose):
             skipped["pose is not finite"] += 1

@@ -14,9 +14,16 @@ Lines read: ``FLASER``/``RLASER`` (front/rear laser with the pose of the scan),
 - ``RLASER`` is the same for the rear laser, which looks backwards (yaw + pi).
 - The clock is the ``timestamp`` field.  Lines are in recorded order; a stamp
   lower than the previous line's (zero or quantised stamps in some classic
-  logs) is raised to it and counted in ``stamps_raised``.
-- ``range_max`` is 80 m (SICK LMS 2xx); longer readings (81.91 m = no return)
-  are beyond range.
+  logs) is raised to it and counted in ``stamps_raised``.  When most laser
+  lines repeat the stamp of the one before (stamps printed with six significant
+  digits), the lines of each run of one stamp are spread evenly up to the next
+  stamp (:meth:`CarmenBackend.quantised`).
+- ``range_max`` is the ``robot_front_laser_max`` / ``robot_rear_laser_max``
+  PARAM, else 80 m (SICK LMS 2xx), lowered to the log's *repeated maximum*
+  when it has one: many loggers write a no-return beam as a fixed cap (81.91 m,
+  81.83 m, 51.15 m, 50 m, 32.767 m), which is a reading at or above
+  ``range_max`` and so a no-return beam (REP 117), not a hit
+  (:func:`repeated_maximum`, :func:`lowest_cap`).
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dynmap_cli.bags.base import RawMessage, TopicInfo
 from dynmap_cli.bounds import MAX_LINE_CHARS, read_line, short
@@ -36,6 +44,19 @@ from dynmap_cli.errors import BagError
 from dynmap_cli.records import Odometry, Pose2D, Record, Scan
 
 CARMEN_RANGE_MAX = 80.0
+#: stamps beyond this (ns, 2**62: year 2116) are garbage in some classic logs, raised like a stamp that goes back
+MAX_STAMP_NS = 2**62
+#: readings within this of the log's maximum belong to its cap (loggers jitter a cap by about 0.1 m)
+CAP_WIDTH = 0.5
+#: a cap holds at least this many times the readings per CAP_WIDTH of the 5 m below it ...
+CAP_RATIO = 10.0
+#: ... and at least this share of all readings (and 10 readings)
+CAP_SHARE = 0.001
+#: a log is quantised when more than this share of its laser lines repeat the stamp of the one before
+QUANTISED_SHARE = 0.5
+#: spacing of the last run of a quantised log (no next stamp to spread it to): 0.1 s, a classic laser's rate
+QUANTISED_STEP_NS = 100_000_000
+_MAX_KEYS = {"FLASER": "robot_front_laser_max", "RLASER": "robot_rear_laser_max"}
 CARMEN_SUFFIXES = (".log", ".clf", ".log.gz", ".clf.gz", ".carmen", ".carmen.gz")
 
 _TOPICS = {
@@ -85,6 +106,51 @@ def _open_text(path: Path) -> IO[str]:
     return path.open("r", encoding="ascii", errors="strict")
 
 
+def repeated_maximum(ranges: NDArray[np.floating]) -> float | None:
+    """The no-return cap of a log's readings, or None: the range from which readings are caps.
+
+    A cap is the log's maximum reading M written again and again: the readings
+    within ``CAP_WIDTH`` of M are at least ``CAP_SHARE`` of all readings (and at
+    least 10), and ``CAP_RATIO`` times as many as in an average ``CAP_WIDTH``
+    of the 5 m below.  Real far hits thin out with range; a cap is a spike at
+    the end.  Returns ``M - CAP_WIDTH``.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    r = r[np.isfinite(r) & (r > 0)]
+    if r.size == 0:
+        return None
+    top = float(r.max())
+    lo = top - CAP_WIDTH
+    at_cap = int(np.count_nonzero(r >= lo))
+    below = int(np.count_nonzero((r >= lo - 5.0) & (r < lo)))
+    per_width = below * CAP_WIDTH / 5.0
+    if at_cap >= max(10, CAP_SHARE * r.size) and at_cap >= CAP_RATIO * (per_width + 1.0):
+        return lo
+    return None
+
+
+def _spread(run: list[RawMessage], step: int) -> Iterator[RawMessage]:
+    """The messages of a run with one stamp, the k-th moved ``k * step`` ns later."""
+    for k, msg in enumerate(run):
+        yield RawMessage(msg.topic, msg.stamp + k * step, msg.payload) if k else msg
+
+
+def lowest_cap(ranges: NDArray[np.floating]) -> float | None:
+    """The lowest of the log's caps: :func:`repeated_maximum`, again below each cap found (at most 3).
+
+    Some logs write two no-return values (51.15 m and 50 m in one of the classic logs).
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    found = None
+    for _ in range(3):
+        cap = repeated_maximum(r)
+        if cap is None:
+            break
+        found = cap
+        r = r[r < cap]
+    return found
+
+
 def _fov(value: str) -> float:
     fov = float(value)
     return fov if fov <= 2 * math.pi + 1e-6 else math.radians(fov)
@@ -103,6 +169,42 @@ class CarmenBackend:
         self.params: dict[str, str] = {}
         self.stamps_raised = 0
         self._counts: dict[str, int] | None = None
+        self._cap: dict[str, float | None] | None = None
+        self._quantised: bool | None = None
+
+    def caps(self) -> dict[str, float | None]:
+        """The repeated-maximum cap of each laser line type (one pass over the file, cached)."""
+        if self._cap is None:
+            values: dict[str, list[NDArray[np.float32]]] = {}
+            for msg in self._lines({"FLASER", "RLASER", "ROBOTLASER1"}):
+                _lineno, f = msg.payload
+                assert isinstance(f, list)
+                try:
+                    if msg.topic == "ROBOTLASER1":
+                        n = int(f[7])
+                        r = np.array(f[8 : 8 + n], dtype=np.float32)
+                    else:
+                        n = int(f[0])
+                        r = np.array(f[1 : 1 + n], dtype=np.float32)
+                except (ValueError, IndexError):
+                    continue  # a malformed line is reported when it is decoded
+                values.setdefault(msg.topic, []).append(r)
+            self._cap = {k: lowest_cap(np.concatenate(v)) for k, v in values.items()}
+        return self._cap
+
+    def range_max(self, kind: str, declared: float | None = None) -> float:
+        """``range_max`` of a laser line type: the PARAM (or ``declared``, or 80 m), lowered to the log's cap."""
+        key = _MAX_KEYS.get(kind)
+        base = declared if declared is not None else CARMEN_RANGE_MAX
+        if key is not None and key in self.params:
+            try:
+                value = float(self.params[key])
+            except ValueError:
+                value = math.nan
+            if math.isfinite(value) and value > 0:
+                base = value
+        cap = self.caps().get(kind)
+        return base if cap is None else min(base, cap)
 
     def topics(self) -> list[TopicInfo]:
         """Laser and odometry line types present, counted in one pass."""
@@ -116,6 +218,40 @@ class CarmenBackend:
         ]
 
     def raw(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
+        """Laser and odometry lines in file order, split into fields, on the log's clock.
+
+        When the log's stamps are quantised (:meth:`quantised`), the lines of a run
+        that share one stamp are spread evenly up to the next stamp.
+        """
+        if not self.quantised():
+            yield from self._lines(topics)
+            return
+        run: list[RawMessage] = []
+        for msg in self._lines(topics):
+            if run and msg.stamp != run[0].stamp:
+                yield from _spread(run, (msg.stamp - run[0].stamp) // len(run))  # within the run's interval
+                run = []
+            run.append(msg)
+        yield from _spread(run, QUANTISED_STEP_NS)
+
+    def quantised(self) -> bool:
+        """Whether most laser lines share their stamp with the laser line before (a coarse clock, one pass, cached).
+
+        Some classic logs print stamps with six significant digits (1.13486e+09):
+        every 10 s of laser lines share one stamp, and all but the first of each
+        would be dropped as duplicates.
+        """
+        if self._quantised is None:
+            same = total = 0
+            last = None
+            for msg in self._lines({"FLASER", "RLASER", "ROBOTLASER1"}):
+                total += 1
+                same += int(msg.stamp == last)
+                last = msg.stamp
+            self._quantised = total > 10 and same > QUANTISED_SHARE * total
+        return self._quantised
+
+    def _lines(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
         """Laser and odometry lines in file order, split into fields."""
         last = 0
         raised = 0
@@ -141,7 +277,7 @@ class CarmenBackend:
                         raise BagError(f"{self.path}: line {lineno}: bad timestamp {short(fields[-3])}") from err
                     if abs(stamp) >= 2**63:
                         raise BagError(f"{self.path}: line {lineno}: timestamp {short(fields[-3])} is out of range")
-                    if stamp < last:
+                    if stamp < last or stamp > MAX_STAMP_NS:  # lower than the line before, or past year 2116
                         stamp = last
                         raised += 1
                     last = stamp
@@ -176,6 +312,7 @@ class CarmenBackend:
             if ranges.shape[0] != n:
                 raise ValueError(f"{n} beams announced, {ranges.shape[0]} present")
             inc = res if res > 0 else (fov / max(n - 1, 1))
+            rmax = self.range_max(kind, rmax if math.isfinite(rmax) and rmax > 0 else None)
             return Scan(stamp, stamp, kind, frame, start, inc, 0.0, rmax, ranges, Pose2D(lx, ly, lth))
         n = int(f[0])
         if len(f) < n + 1 + 6 + 3:
@@ -192,7 +329,7 @@ class CarmenBackend:
             offset = -offset
         inc = fov / (n - 1) if n % 2 == 1 and n > 1 else fov / max(n, 1)
         pose = Pose2D(x + offset * math.cos(th), y + offset * math.sin(th), math.atan2(math.sin(th), math.cos(th)))
-        return Scan(stamp, stamp, kind, frame, -fov / 2, inc, 0.0, CARMEN_RANGE_MAX, ranges, pose)
+        return Scan(stamp, stamp, kind, frame, -fov / 2, inc, 0.0, self.range_max(kind), ranges, pose)
 
     def close(self) -> None:
         """Nothing to release: the file is opened per pass."""

@@ -14,7 +14,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dynmap_cli.core.beams import NO_RETURN_RANGE, BeamStats, classify
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.occupancy import trace_rays
 from dynmap_cli.core.raycast import (
     counting_map,
     decode_tristate,
@@ -23,11 +25,13 @@ from dynmap_cli.core.raycast import (
     polygon_spans,
     scan_update,
 )
-from dynmap_cli.core.state import MapState
+from dynmap_cli.core.state import OUTPUT_WRITTEN, MapState
 from dynmap_cli.core.thesis import Estimator, LaserScanMaps
 from dynmap_cli.errors import DynmapError
 
 NS_PER_MS = 1_000_000
+#: the ray-traversal marks restart below this (int32)
+RAY_CODE_MAX = 2**31 - 8
 #: a gap between two scans longer than this (10 min) pauses the thesis clock (counted as a clock jump)
 CLOCK_JUMP_NS = 600 * 1_000_000_000
 
@@ -38,6 +42,7 @@ class MapperParams:
 
     resolution: float = 0.05
     max_urange: float | None = None
+    no_return_range: float = NO_RETURN_RANGE
     map_update_interval_ns: int = 2_000_000_000
     time_period_ms: int = 5000
     extent: tuple[float, float, float, float] | None = None
@@ -45,22 +50,6 @@ class MapperParams:
     own_slam_map: bool = True
     memory: tuple[int, int] | None = None  # (MB, peak bytes per cell) a grid may cost
     source: str = ""  # the log(s), named in the message of a grid that is too large
-
-
-@dataclass
-class BeamStats:
-    """What happened to the beams (for the report)."""
-
-    beams: int = 0
-    hits: int = 0
-    nan: int = 0
-    inf: int = 0
-    below_min: int = 0
-    beyond_max: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        """Plain numbers."""
-        return dict(self.__dict__)
 
 
 @dataclass
@@ -76,6 +65,8 @@ class Mapper:
     _maps: list[NDArray[np.int64]] | None = None
     _last: tuple[NDArray[np.int64], int] | None = None
     _prev_hits: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    _ray_mark: NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, np.int32))
+    _ray_code: int = 3
 
     # -- grid ---------------------------------------------------------------------------------
     def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:
@@ -130,6 +121,8 @@ class Mapper:
 
     # -- time ---------------------------------------------------------------------------------
     clock_jumps = 0
+    #: scans without a single beam of evidence (all invalid), not mapped
+    skipped_scans = 0
 
     def _advance(self, state: MapState, t_ns: int) -> None:
         """Run the clock ticks and own slam-map merges due up to ``t_ns``, in time order."""
@@ -186,19 +179,18 @@ class Mapper:
         range_max: float,
     ) -> None:
         """One scan at its pose: ``angles`` are world-frame beam directions (rad)."""
-        limit = range_max if self.params.max_urange is None else min(range_max, self.params.max_urange)
-        r = ranges.astype(np.float64)
-        finite = np.isfinite(r)
-        with np.errstate(invalid="ignore"):
-            hit = finite & (r >= range_min) & (r <= limit)
-            st = self.beam_stats
-            st.beams += r.size
-            st.hits += int(hit.sum())
-            st.nan += int(np.isnan(r).sum())
-            st.inf += int(np.isinf(r).sum())
-            st.below_min += int((finite & (r < range_min)).sum())
-            st.beyond_max += int((finite & (r > limit)).sum())
-        dist = np.where(hit, r, limit)
+        beams = classify(
+            ranges,
+            range_min,
+            range_max,
+            max_range=self.params.max_urange,
+            no_return_range=self.params.no_return_range,
+            stats=self.beam_stats,
+        )
+        hit, dist = beams.hit, beams.dist
+        if not (dist > 0).any():  # NaN, -Inf or below range_min only: the scan tells nothing (REP 117)
+            self.skipped_scans += 1
+            return
         ox, oy = origin
         ex = ox + dist * np.cos(angles)
         ey = oy + dist * np.sin(angles)
@@ -245,6 +237,25 @@ class Mapper:
             (float(px[0]), float(py[0])),
             spacing,
         )
+        if self._ray_mark.size != geo.cells or self._ray_code > RAY_CODE_MAX:
+            self._ray_mark = np.zeros(geo.cells, np.int32)  # a new or grown grid: no cell seen in this scan yet
+            self._ray_code = 3
+        trace_rays(
+            float(px[0]),
+            float(py[0]),
+            px[1:],
+            py[1:],
+            hit,
+            geo.width,
+            geo.height,
+            state.layers["ray_visits"].reshape(-1),
+            state.layers["ray_hits"].reshape(-1),
+            state.layers["ray_clear"].reshape(-1),
+            state.layers["ray_logodds"].reshape(-1),
+            self._ray_mark,
+            self._ray_code,
+        )
+        self._ray_code += 3
         self.estimator.on_scan(state, maps, t_ns)
         self._last = (cur, code)
         self._prev_hits = cur_hits
@@ -269,17 +280,19 @@ class Mapper:
         """Grow the grid to cover ``bounds`` and return its geometry."""
         return self._ensure(*bounds).geometry
 
-    def result(self, t_ns: int | None = None) -> MapState:
+    def result(self, t_ns: int | None = None, *, share: bool = False) -> MapState:
         """A copy of the state with a final merge of the counting map (the map as of ``t_ns``).
 
         The live state is not changed, so processing can go on (and a saved live
-        state resumes exactly).
+        state resumes exactly).  With ``share`` the statistics layers are shared
+        with the live state instead of copied (half the memory): only for the last
+        result of a run, after which no scan is added.
         """
         if self.state is None:
             msg = "no scan was mapped"
             raise ValueError(msg)
         self.sync()
-        out = self.state.copy()
+        out = self.state.copy(OUTPUT_WRITTEN if share else None)
         end = t_ns if t_ns is not None else out.last_scan_ns or 0
         log = getattr(self.estimator, "event_log", None)
         kept = len(log.parts) if log is not None else 0
