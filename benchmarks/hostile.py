@@ -152,10 +152,11 @@ def bz2_bomb_bag(path: Path, declared: int) -> Path:
 
 
 def robotlaser_log(path: Path, reach: float, lines: int) -> Path:
-    """CARMEN ``ROBOTLASER1`` lines whose 181 beams all reach ``reach`` m (the laser's own max range 200 m)."""
+    """CARMEN ``ROBOTLASER1`` lines whose 181 beams reach from ``reach`` / 2 to ``reach`` m (a far
+    wall seen at a slant; the laser's own max range 200 m), spread evenly so they are no repeated cap."""
     rows = []
+    ranges = " ".join(f"{reach * (0.5 + 0.5 * j / 180):.2f}" for j in range(181))
     for i in range(lines):
-        ranges = " ".join([f"{reach:.1f}"] * 181)
         pose = f"{i * 0.1:.2f} 0 0"
         rows.append(
             f"ROBOTLASER1 0 -1.5708 3.14159 0.01745 200 0.01 0 181 {ranges} 0 {pose} {pose} 0 0 0 0 0 "
