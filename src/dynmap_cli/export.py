@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynmap_cli.core.occupancy import nav_occupancy
+from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.gates import map_gates
 from dynmap_cli.io.mapfile import LoadedMap, load_map
@@ -19,11 +19,7 @@ from dynmap_cli.io.outputs import GREY_MODES, dynamic_arrays, write_colour_map, 
 
 def navigation_layer(loaded: LoadedMap, data: NDArray[np.int8]) -> NDArray[np.int8]:
     """The occupancy a grey export shows: the ray-traversal layer when the statistics have it, else ``data``."""
-    state = loaded.state
-    lay = state.layers if state is not None else {}
-    if "ray_visits" in lay and (lay["ray_visits"].any() or lay["ray_clear"].any()):
-        return nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"])
-    return data
+    return shown_occupancy(loaded.state.layers if loaded.state is not None else {}, data)
 
 
 def export_map(
@@ -78,7 +74,14 @@ def export_map(
             names = write_grey_map(tmp, loaded.geometry, shown, arrays, mode=grey_mode, extra=extra)
         else:
             names = write_colour_map(
-                tmp, loaded.geometry, data, arrays, dynamic_time_max=dtm, remove_time=remove, extra=extra
+                tmp,
+                loaded.geometry,
+                data,
+                arrays,
+                dynamic_time_max=dtm,
+                remove_time=remove,
+                extra=extra,
+                occupancy=navigation_layer(loaded, data),
             )
         if nav2_filters:
             gates, labels, _areas = map_gates(loaded)

@@ -23,6 +23,7 @@ from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
@@ -489,6 +490,7 @@ def write_map_folder(
             dynamic_time_max=t.dynamic_time_max,
             remove_time=t.dynamic_remove_time,
             extra=extra,
+            occupancy=shown_occupancy(o, o["data"]),
         )
         save_state(
             tmp / "map.stats.npz",

@@ -10,7 +10,8 @@ import pytest
 from PIL import Image
 
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.io.images import encode_colour
+from dynmap_cli.core.occupancy import shown_occupancy
+from dynmap_cli.io.images import UNKNOWN_RGB, encode_colour
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.io.picture import (
     MARGINS,
@@ -74,7 +75,10 @@ def test_map_png_shows_every_cell_at_its_scale(processed: dict[str, Path]) -> No
     assert px.shape[1] == geo.width * s + left + right
     cells = px[top : top + geo.height * s, left : left + geo.width * s][::-1]  # row 0 = lowest y
     norm = time_norm(dyn[dynamic_mask(data, dyn, REMOVE)].astype(np.float64) / 1000.0, 600_000)
-    want = np.repeat(np.repeat(picture_rgb(data, dyn, norm, REMOVE), s, axis=0), s, axis=1)
+    assert m.state is not None
+    nav = shown_occupancy(m.state.layers, data)
+    assert (nav != data).any()  # the grey is the navigation layer's, not the thesis map's
+    want = np.repeat(np.repeat(picture_rgb(data, dyn, norm, REMOVE, nav), s, axis=0), s, axis=1)
     np.testing.assert_array_equal(cells, want)  # every pixel of every cell, the frame outside them
     frame = px[top - 1, left - 1 : left + geo.width * s + 1]
     assert (frame.astype(int).sum(axis=1) < 150).all()
@@ -120,3 +124,15 @@ def test_png_of_a_2000_cell_map_stays_under_2_mb() -> None:
     with Image.open(io.BytesIO(png)) as img:
         assert img.size[0] >= n
         assert img.size[1] >= n
+
+
+def test_map_png_grey_is_the_navigation_layer_where_beams_reached() -> None:
+    data = np.array([[0, 0, -1, 100]], dtype=np.int8)
+    nav = np.array([[100, -1, -1, 0]], dtype=np.int8)
+    dyn = np.zeros(data.shape, dtype=np.uint32)
+    norm = time_norm(np.array([1.0]), 600_000)
+    both = picture_rgb(data, dyn, norm, REMOVE, nav)
+    assert both[0, 0].tolist() == picture_rgb(nav, dyn, norm, REMOVE)[0, 0].tolist()  # occupied by the rays
+    assert both[0, 1].tolist() == picture_rgb(data, dyn, norm, REMOVE)[0, 1].tolist()  # no ray: the thesis map
+    assert both[0, 2].tolist() == list(UNKNOWN_RGB)
+    assert both[0, 3].tolist() == picture_rgb(nav, dyn, norm, REMOVE)[0, 3].tolist()

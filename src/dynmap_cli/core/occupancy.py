@@ -21,6 +21,8 @@ log-odds of merged sessions add (independent evidence) within the clamp.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numba
 import numpy as np
@@ -195,3 +197,14 @@ def nav_occupancy(
     p = 1.0 - 1.0 / (1.0 + np.exp(ray_logodds.astype(np.float64)))
     out = np.floor(100.0 * p + 0.5)
     return np.where(ray_visits > 0, out, np.where(ray_clear > 0, 0, -1)).astype(np.int8)
+
+
+def shown_occupancy(layers: Mapping[str, NDArray[Any]], data: NDArray[np.int8]) -> NDArray[np.int8]:
+    """The occupancy people and planners see (``map.png``, the grey export).
+
+    :func:`nav_occupancy` of the ray layers when ``layers`` has them and a beam reached
+    some cell, else the thesis ``data``.
+    """
+    if "ray_visits" in layers and (layers["ray_visits"].any() or layers["ray_clear"].any()):
+        return nav_occupancy(layers["ray_visits"], layers["ray_clear"], layers["ray_logodds"])
+    return data

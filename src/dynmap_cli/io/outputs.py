@@ -62,12 +62,22 @@ def write_colour_map(
     dynamic_time_max: int,
     remove_time: int,
     extra: dict[str, Any],
+    occupancy: NDArray[np.int8] | None = None,
 ) -> list[str]:
-    """``map.yaml``, ``map.ppm`` (thesis colours, corrected) and ``map.png`` (io/picture.py); returns the names."""
+    """``map.yaml``, ``map.ppm`` (thesis colours, corrected) and ``map.png`` (io/picture.py); returns the names.
+
+    ``occupancy`` is the grey of ``map.png`` (the navigation layer); ``map.ppm`` always shows ``data``.
+    """
     rgb = encode_colour(data, arrays["dynamic"], dynamic_time_max, remove_time)
     write_pnm(folder / "map.ppm", rgb)
     write_map_png(
-        folder / "map.png", geo, data, arrays["dynamic"], dynamic_time_max=dynamic_time_max, remove_time=remove_time
+        folder / "map.png",
+        geo,
+        data,
+        arrays["dynamic"],
+        dynamic_time_max=dynamic_time_max,
+        remove_time=remove_time,
+        occupancy=occupancy,
     )
     meta = base_meta(geo, "map.ppm")
     meta.update({"dynamic_time_max": int(dynamic_time_max), "dynamic_map": True, "dynmap_encoding": "colour"})

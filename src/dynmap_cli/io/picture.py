@@ -116,12 +116,22 @@ def tick_label(v: float) -> str:
 
 
 def picture_rgb(
-    data: NDArray[np.int8], dynamic: NDArray[np.uint32], norm: LogNorm, remove_time: int
+    data: NDArray[np.int8],
+    dynamic: NDArray[np.uint32],
+    norm: LogNorm,
+    remove_time: int,
+    occupancy: NDArray[np.int8] | None = None,
 ) -> NDArray[np.uint8]:
-    """Colours of ``map.png`` per cell; (H, W, 3) uint8, row 0 = lowest y."""
+    """Colours of ``map.png`` per cell; (H, W, 3) uint8, row 0 = lowest y.
+
+    The grey cells show ``occupancy`` when given (the navigation layer, whose walls are
+    closed) where a beam reached the cell, else ``data`` (the thesis map, whose update
+    areas also fill the space between beams); the dynamic cells are those of ``data``.
+    """
+    occ = data if occupancy is None else np.where(occupancy >= 0, occupancy, data)
     rgb = np.empty((*data.shape, 3), dtype=np.uint8)
-    rgb[...] = np.clip(grey_of(data), 0, 255)[..., None].astype(np.uint8)
-    rgb[data < 0] = UNKNOWN_RGB
+    rgb[...] = np.clip(grey_of(occ), 0, 255)[..., None].astype(np.uint8)
+    rgb[occ < 0] = UNKNOWN_RGB
     dyn = dynamic_mask(data, dynamic, remove_time)
     if dyn.any():
         secs = np.clip(dynamic[dyn].astype(np.float64) / 1000.0, norm.vmin, norm.vmax)
@@ -148,12 +158,18 @@ def legend_handles() -> list[Patch]:
 
 
 def render_map_png(
-    geo: GridGeometry, data: NDArray[np.int8], dynamic: NDArray[np.uint32], *, dynamic_time_max: int, remove_time: int
+    geo: GridGeometry,
+    data: NDArray[np.int8],
+    dynamic: NDArray[np.uint32],
+    *,
+    dynamic_time_max: int,
+    remove_time: int,
+    occupancy: NDArray[np.int8] | None = None,
 ) -> bytes:
-    """``map.png`` as bytes (see the module docstring)."""
+    """``map.png`` as bytes (see the module docstring and :func:`picture_rgb`)."""
     dyn = dynamic_mask(data, dynamic, remove_time)
     norm = time_norm(dynamic[dyn].astype(np.float64) / 1000.0, dynamic_time_max)
-    rgb = picture_rgb(data, dynamic, norm, remove_time)
+    rgb = picture_rgb(data, dynamic, norm, remove_time, occupancy)
     s = cell_scale(geo)
     cells = np.repeat(np.repeat(rgb, s, axis=0), s, axis=1)
     h_px, w_px = cells.shape[:2]
@@ -233,6 +249,10 @@ def write_map_png(
     *,
     dynamic_time_max: int,
     remove_time: int,
+    occupancy: NDArray[np.int8] | None = None,
 ) -> None:
     """Write ``map.png`` (see :func:`render_map_png`)."""
-    path.write_bytes(render_map_png(geo, data, dynamic, dynamic_time_max=dynamic_time_max, remove_time=remove_time))
+    png = render_map_png(
+        geo, data, dynamic, dynamic_time_max=dynamic_time_max, remove_time=remove_time, occupancy=occupancy
+    )
+    path.write_bytes(png)
