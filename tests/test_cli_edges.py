@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from click.testing import CliRunner
 
 from dynmap_cli.cli import main
@@ -64,3 +65,18 @@ def test_a_text_file_named_log_is_not_a_carmen_log(tmp_path: Path) -> None:
     carmen = tmp_path / "run.log"
     carmen.write_text("# CARMEN log\nODOM 0 0 0 0 0 0 1.0 host 1.0\n")
     assert CliRunner().invoke(main, ["info", str(carmen)]).exit_code == 0
+
+
+def test_a_grey_export_without_statistics_says_what_it_shows(
+    processed: dict[str, Path], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import shutil
+
+    folder = tmp_path / "m"
+    folder.mkdir()
+    for name in ("map.yaml", "map.ppm"):
+        shutil.copy(processed["doors"] / name, folder / name)
+    res = CliRunner().invoke(main, ["export", str(folder / "map.yaml"), "-o", str(tmp_path / "nav"), "--grey"])
+    assert res.exit_code == 0, res.output
+    assert "no statistics file (map.stats.npz)" in caplog.text
+    assert "not the ray-traced occupancy" in caplog.text

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -16,10 +17,19 @@ from dynmap_cli.io.nav2_filters import write_nav2_filters
 from dynmap_cli.io.outdir import atomic_folder, check_output, map_files
 from dynmap_cli.io.outputs import GREY_MODES, dynamic_arrays, write_colour_map, write_grey_map
 
+log = logging.getLogger("dynmap")
+
 
 def navigation_layer(loaded: LoadedMap, data: NDArray[np.int8]) -> NDArray[np.int8]:
     """The occupancy a grey export shows: the ray-traversal layer when the statistics have it, else ``data``."""
-    return shown_occupancy(loaded.state.layers if loaded.state is not None else {}, data)
+    if loaded.state is None:
+        log.warning(
+            "%s: no statistics file (map.stats.npz) beside it: the export shows the thesis map, "
+            "not the ray-traced occupancy whose walls are closed",
+            loaded.path,
+        )
+        return data
+    return shown_occupancy(loaded.state.layers, data)
 
 
 def export_map(

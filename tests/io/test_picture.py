@@ -126,13 +126,14 @@ def test_png_of_a_2000_cell_map_stays_under_2_mb() -> None:
         assert img.size[1] >= n
 
 
-def test_map_png_grey_is_the_navigation_layer_where_beams_reached() -> None:
-    data = np.array([[0, 0, -1, 100]], dtype=np.int8)
-    nav = np.array([[100, -1, -1, 0]], dtype=np.int8)
-    dyn = np.zeros(data.shape, dtype=np.uint32)
-    norm = time_norm(np.array([1.0]), 600_000)
+def test_map_png_grey_is_the_navigation_layer() -> None:
+    data = np.array([[0, 0, -1, 100, 0]], dtype=np.int8)
+    nav = np.array([[100, -1, -1, 0, 0]], dtype=np.int8)
+    dyn = np.array([[0, 0, 0, 0, 5000]], dtype=np.uint32)
+    norm = time_norm(np.array([5.0]), 600_000)
     both = picture_rgb(data, dyn, norm, REMOVE, nav)
-    assert both[0, 0].tolist() == picture_rgb(nav, dyn, norm, REMOVE)[0, 0].tolist()  # occupied by the rays
-    assert both[0, 1].tolist() == picture_rgb(data, dyn, norm, REMOVE)[0, 1].tolist()  # no ray: the thesis map
-    assert both[0, 2].tolist() == list(UNKNOWN_RGB)
-    assert both[0, 3].tolist() == picture_rgb(nav, dyn, norm, REMOVE)[0, 3].tolist()
+    alone = picture_rgb(nav, dyn, norm, REMOVE)
+    assert both[0, :4].tolist() == alone[0, :4].tolist()  # occupancy and unknown as the beams saw them
+    assert both[0, 1].tolist() == list(UNKNOWN_RGB)  # free in the thesis map, but no beam reached it
+    assert both[0, 4].tolist() == picture_rgb(data, dyn, norm, REMOVE)[0, 4].tolist()  # dynamic: the thesis map's
+    assert both[0, 4].tolist() != alone[0, 0].tolist()

@@ -124,11 +124,11 @@ def picture_rgb(
 ) -> NDArray[np.uint8]:
     """Colours of ``map.png`` per cell; (H, W, 3) uint8, row 0 = lowest y.
 
-    The grey cells show ``occupancy`` when given (the navigation layer, whose walls are
-    closed) where a beam reached the cell, else ``data`` (the thesis map, whose update
-    areas also fill the space between beams); the dynamic cells are those of ``data``.
+    The grey and unknown cells show ``occupancy`` when given (the navigation layer: what
+    the beams saw, walls closed, unknown where no beam reached), else ``data``; the
+    dynamic cells are those of ``data``.
     """
-    occ = data if occupancy is None else np.where(occupancy >= 0, occupancy, data)
+    occ = data if occupancy is None else occupancy
     rgb = np.empty((*data.shape, 3), dtype=np.uint8)
     rgb[...] = np.clip(grey_of(occ), 0, 255)[..., None].astype(np.uint8)
     rgb[occ < 0] = UNKNOWN_RGB

@@ -339,6 +339,11 @@ def areas_table(areas: list[dict[str, Any]]) -> list[str]:
     return rows
 
 
+def _code(v: object) -> str:
+    """``v`` as Markdown code, or ``-`` when there is none (a CARMEN log has no frames or map topic)."""
+    return "-" if v is None else f"`{v}`"
+
+
 def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) -> str:
     """``report.md``: the numbers of ``report.json`` for people."""
     m, s, t = r["map"], r["scans"], r["timing"]
@@ -347,8 +352,8 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         "",
         f"- input: {', '.join(r['inputs'])} ({r['format']}, {r['storage']})",
         f"- topics: scan `{r['topics']['scan']}`, odometry `{r['topics']['odom']}`, "
-        f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map `{r['topics']['map']}`",
-        f"- fixed frame: `{r['fixed_frame']}`, poses from: {r['pose_source']}",
+        f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map {_code(r['topics']['map'])}",
+        f"- fixed frame: {_code(r['fixed_frame'])}, poses from: {r['pose_source'] or '-'}",
         f"- processed: {r['time']['duration_s']:.1f} s of log",
         f"- estimator: {r['estimator']}",
         "",
@@ -457,7 +462,7 @@ figure {{ display: inline-block; margin: 1em; vertical-align: top; }} img {{ max
 <h1>dynmap report</h1>
 <ul>
 <li>input: {esc(", ".join(r["inputs"]))} ({esc(r["format"])}, {esc(r["storage"])})</li>
-<li>estimator: {esc(r["estimator"])}; fixed frame <code>{esc(str(r["fixed_frame"]))}</code>;
+<li>estimator: {esc(r["estimator"])}; fixed frame <code>{esc(str(r["fixed_frame"] or "-"))}</code>;
 poses from {esc(str(r["pose_source"]))}</li>
 <li>processed {r["time"]["duration_s"]:.1f} s of log; scans used {s["used"]} of {s["in_log"]},
 skipped {s["skipped_total"]}</li>
