@@ -19,11 +19,12 @@ from rosbags.highlevel import AnyReader
 from dynmap_cli.cli import main
 from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import find_areas
+from dynmap_cli.errors import DynmapError
 from dynmap_cli.export_mcap import export_mcap, export_ros2_bag
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.io.mcap_out import GRID_FIELDS, TOPIC_TYPES, area_outline, typestore
 from dynmap_cli.process import process
-from tests.conftest import SAMPLES
+from tests.conftest import SAMPLES, shared_path
 from tests.io.mcap_check import check_mcap
 
 NS = 1_000_000_000
@@ -165,7 +166,7 @@ def test_ros2_bag_has_the_same_messages(runs: dict[str, Path]) -> None:
     assert types == {t: TOPIC_TYPES[t] for t in want}
     with AnyReader([bag]) as reader:
         for conn, _, raw in reader.messages():
-            msg = reader.deserialize(raw, conn.msgtype)
+            msg: Any = reader.deserialize(raw, conn.msgtype)
             if conn.topic == "/map":
                 _check_map(msg, runs["plain"] / "map.yaml")
             elif conn.topic == "/dynmap/grid":
@@ -332,3 +333,71 @@ def test_thesis_map_and_timeline(runs: dict[str, Path], tmp_path: Path) -> None:
     _check_grid(grids[-1], map_yaml)
     # the thesis estimator's live dynamic layer grows during the run: frames in between show it
     assert np.isfinite(grids[1].data.view("<f4")[1 :: len(grid.fields)]).sum() > 0
+
+
+def _frames_of(path: Path) -> set[str]:
+    """Every frame id in the file: headers, grids, scene entities."""
+    frames: set[str] = set()
+    for topic, _, _, m in _mcap_messages(path):
+        if topic in ("/map", "/dynmap/pose"):
+            frames.add(m.header.frame_id)
+        elif topic == "/dynmap/grid":
+            frames.add(m.frame_id)
+        else:
+            frames.update(e.frame_id for e in m.entities)
+            assert m.entities
+    return frames
+
+
+def test_the_map_fixed_frame_is_the_frame_of_every_message(tmp_path: Path) -> None:
+    """A run with ``--fixed-frame laser``: its export and its timeline are in ``laser``, not ``map``."""
+    bag = shared_path("real", "bags", "leg_tracker", "demos__demo_stationary_simple_environment.bag")
+    out = tmp_path / "leg"
+    res = CliRunner().invoke(
+        main, ["process", str(bag), "-o", str(out), "--fixed-frame", "laser", "--timeline", "2s", "--end", "30"]
+    )
+    assert res.exit_code == 0, res.output
+    report = json.loads((out / "report.json").read_text())
+    assert report["fixed_frame"] == "laser"
+    tl = report["timeline"]
+    assert tl["frame_id"] == "laser"
+    assert tl["file_bytes"] == (out / "timeline.mcap").stat().st_size
+    assert tl["every_s"] == 2.0
+    grids = [m for t, _, _, m in _mcap_messages(out / "timeline.mcap") if t == "/dynmap/grid"]
+    assert tl["frames"] == len(grids)
+    assert int(report["time"]["duration_s"] // 2) <= len(grids) <= int(report["time"]["duration_s"] // 2) + 1
+    assert tl["poses"] == report["scans"]["used"]
+    assert tl["last_frame_cells"] == report["map"]["width"] * report["map"]["height"]
+    assert tl["last_frame_bytes_uncompressed"] == tl["last_frame_cells"] * (1 + 4 * len(GRID_FIELDS))
+    assert f"timeline: {tl['frames']} frames, {tl['poses']} poses, {tl['file_bytes']} bytes" in res.output
+    assert _frames_of(out / "timeline.mcap") == {"laser"}
+    export_mcap(out / "map.yaml", tmp_path / "leg.mcap")
+    assert _frames_of(tmp_path / "leg.mcap") == {"laser"}
+    with (tmp_path / "leg.mcap").open("rb") as f:
+        meta = list(make_reader(f).iter_metadata())
+    assert [(m.name, m.metadata["frame_id"]) for m in meta] == [("dynmap", "laser")]
+    export_ros2_bag(out / "map.yaml", tmp_path / "ros2")
+    with AnyReader([tmp_path / "ros2"]) as reader:
+        for conn, _, raw in reader.messages():
+            msg: Any = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == "/map":
+                assert msg.header.frame_id == "laser"
+            elif conn.topic == "/dynmap/grid":
+                assert msg.frame_id == "laser"
+
+
+def test_a_map_that_does_not_say_its_frame_is_in_map(runs: dict[str, Path], tmp_path: Path) -> None:
+    """Without report.json (and no ``fixed_frame`` in map.yaml) the frame falls back to ``map``."""
+    folder = tmp_path / "copy"
+    shutil.copytree(runs["plain"], folder)
+    (folder / "report.json").unlink()
+    export_mcap(folder / "map.yaml", tmp_path / "m.mcap")
+    assert _frames_of(tmp_path / "m.mcap") == {"map"}
+
+
+def test_timeline_interval_below_the_minimum_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(DynmapError, match=r"at least 0\.1 s"):
+        process([SAMPLES / "doors.mcap"], tmp_path / "o", build_config(), timeline=1e-9)
+    with pytest.raises(DynmapError, match=r"at least 0\.1 s"):
+        process([SAMPLES / "doors.mcap"], tmp_path / "o", build_config(), timeline=float("inf"))
+    assert not (tmp_path / "o").exists()

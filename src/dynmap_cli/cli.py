@@ -154,19 +154,30 @@ def _floats(n: int) -> Callable[[click.Context, click.Parameter, str | None], tu
 
 
 def _duration(ctx: click.Context, param: click.Parameter, value: str | None) -> float | None:
-    """``30``, ``30s``, ``5m``, ``1h`` as seconds."""
+    """``30``, ``500ms``, ``30s``, ``5m``, ``1.5min``, ``1h`` as seconds (:mod:`dynmap_cli.durations`)."""
     if value is None:
         return None
-    units = {"s": 1.0, "m": 60.0, "h": 3600.0}
-    text = value.strip().lower()
-    scale = units.get(text[-1:])
-    number = text[:-1] if scale is not None else text
+    from dynmap_cli.durations import parse_duration
+
     try:
-        seconds = float(number) * (scale or 1.0)
-    except ValueError:
-        raise click.BadParameter(f"expected a duration like 30s, 5m or 1h, got {value!r}") from None
-    if not math.isfinite(seconds) or seconds <= 0:
-        raise click.BadParameter(f"the duration must be positive, got {value!r}")
+        return parse_duration(value)
+    except ValueError as err:
+        raise click.BadParameter(str(err)) from None
+
+
+def _timeline_duration(ctx: click.Context, param: click.Parameter, value: str | None) -> float | None:
+    """A ``--timeline`` interval: a duration of at least :data:`~dynmap_cli.io.timeline.MIN_EVERY_S`."""
+    if value is None:
+        return None
+    from dynmap_cli.durations import parse_duration
+    from dynmap_cli.io.timeline import MIN_EVERY_S
+
+    try:
+        seconds = parse_duration(value)
+    except ValueError as err:
+        raise click.BadParameter(str(err)) from None
+    if seconds < MIN_EVERY_S:
+        raise click.BadParameter(f"at least {MIN_EVERY_S:g} s (each frame holds the whole grid), got {value!r}")
     return seconds
 
 
@@ -311,9 +322,10 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
 @click.option("--resume", is_flag=True, help="Continue an interrupted run from OUTPUT.checkpoint/.")
 @click.option(
     "--timeline",
-    callback=_duration,
+    callback=_timeline_duration,
     metavar="DURATION",
-    help="Also write OUTPUT/timeline.mcap: the map every DURATION of log time (10s, 1m) and the scan poses.",
+    help="Also write OUTPUT/timeline.mcap: the map every DURATION of log time (10s, 1.5min; at least 100ms) "
+    "and the scan poses.",
 )
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
@@ -369,6 +381,14 @@ def process(
 
         for line in salvage_lines(r.get("salvage")):
             click.echo(line, err=True)
+        if r.get("timeline"):
+            tl = r["timeline"]
+            click.echo(
+                f"timeline: {tl['frames']} frames, {tl['poses']} poses, {tl['file_bytes']} bytes "
+                f"(frames of {tl['last_frame_cells']} cells, {tl['last_frame_bytes_uncompressed']} bytes each "
+                "before compression)",
+                err=True,
+            )
     click.echo(str(result.out / "map.png"))
 
 

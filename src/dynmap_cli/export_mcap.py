@@ -15,6 +15,7 @@ from dynmap_cli.core.areas import find_areas
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.mcap_out import (
+    FRAME_ID,
     NS,
     TOPIC_AREAS,
     TOPIC_GRID,
@@ -41,6 +42,7 @@ class MapMessages:
     report: dict[str, Any] | None
     report_bytes: bytes | None
     stamp_ns: int
+    frame_id: str = FRAME_ID
 
 
 def _stats_arrays(loaded: LoadedMap) -> tuple[dict[str, NDArray[np.float32]] | None, dict[str, NDArray[Any]]]:
@@ -74,10 +76,20 @@ def _report(loaded: LoadedMap) -> tuple[dict[str, Any] | None, bytes | None]:
     return (report if isinstance(report, dict) else None), raw
 
 
+def map_frame(meta: dict[str, Any], report: dict[str, Any] | None) -> str:
+    """The map's fixed frame: ``fixed_frame`` of map.yaml, else of the report beside it, else ``map``."""
+    for source in (meta, report or {}):
+        frame = source.get("fixed_frame")
+        if isinstance(frame, str) and frame.strip():
+            return frame.strip()
+    return FRAME_ID
+
+
 def map_messages(map_yaml: str | Path) -> MapMessages:
     """``/map``, ``/dynmap/grid`` and ``/dynmap/areas`` of a map, stamped with the end of its run.
 
-    The stamp is ``time.processed_to`` of the ``report.json`` beside the map, else 0.
+    The stamp is ``time.processed_to`` of the ``report.json`` beside the map, else 0; the
+    frame is the map's fixed frame (:func:`map_frame`).
 
     Raises:
         DynmapError: an unreadable map, statistics or report.
@@ -94,12 +106,13 @@ def map_messages(map_yaml: str | Path) -> MapMessages:
     fields = grid_fields(data, dynamic, rates, extra)
     remove = int(loaded.meta.get("dynamic_remove_time", 86_400_000))
     areas, labels = find_areas(loaded.layers(), geo, loaded.made_by, remove)
+    frame = map_frame(loaded.meta, report)
     messages = [
-        (TOPIC_MAP, stamp, occupancy_grid_cdr(geo, yaw, data, stamp)),
-        (TOPIC_GRID, stamp, grid_cdr(geo, yaw, fields, stamp)),
-        (TOPIC_AREAS, stamp, scene_update_cdr(areas, labels, geo, yaw, stamp)),
+        (TOPIC_MAP, stamp, occupancy_grid_cdr(geo, yaw, data, stamp, frame)),
+        (TOPIC_GRID, stamp, grid_cdr(geo, yaw, fields, stamp, frame)),
+        (TOPIC_AREAS, stamp, scene_update_cdr(areas, labels, geo, yaw, stamp, frame)),
     ]
-    return MapMessages(messages, report, raw, stamp)
+    return MapMessages(messages, report, raw, stamp, frame)
 
 
 def _refuse_input(map_yaml: Path, out: Path) -> None:
@@ -142,7 +155,7 @@ def export_mcap(map_yaml: str | Path, out: str | Path, *, overwrite: bool = Fals
             sink.write(topic, stamp, data)
         if mm.report_bytes is not None:
             sink.attach("report.json", "application/json", mm.report_bytes, mm.stamp_ns)
-        sink.metadata("dynmap", {"map": map_yaml.name, "frame_id": "map"})
+        sink.metadata("dynmap", {"map": map_yaml.name, "frame_id": mm.frame_id})
         sink.finish()
         tmp.chmod(0o644)  # like the other outputs (the temporary file is private)
     return [out]
@@ -173,4 +186,4 @@ def export_ros2_bag(map_yaml: str | Path, out: str | Path, *, overwrite: bool = 
     return [out / n for n in names]
 
 
-__all__ = ["EXTRA_PREFIX", "MapMessages", "export_mcap", "export_ros2_bag", "map_messages"]
+__all__ = ["EXTRA_PREFIX", "MapMessages", "export_mcap", "export_ros2_bag", "map_frame", "map_messages"]

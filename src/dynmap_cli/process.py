@@ -307,7 +307,7 @@ def _process(
                     item.stamp, (item.pose[0], item.pose[1]), item.beam_angles(), s.ranges, s.range_min, s.range_max
                 )
                 if timeline is not None:
-                    timeline.scan(item.stamp, item.pose, mapper.state)
+                    timeline.scan(item.stamp, item.pose, mapper.state, replay.fixed_frame)
                 if every_ns is not None:
                     if next_ckpt is None:
                         next_ckpt = item.stamp + every_ns
@@ -354,6 +354,8 @@ def _process(
     assert mapper.state is not None
     if resumed is not None:
         report["resumed_from_s"] = int(resumed["stamp_ns"]) / NS
+    if timeline is not None:
+        report["timeline"] = timeline.summary()
     files = {TIMELINE_NAME: timeline.path} if timeline is not None else None
     write_map_folder(out, mapper.state, result, cfg, report, live, shown, overwrite=overwrite, moved=files)
     ckpt.remove()

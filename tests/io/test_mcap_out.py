@@ -42,13 +42,14 @@ from tests.io.mcap_check import check_mcap
     st.floats(-1e4, 1e4, allow_nan=False),
     st.floats(-1e4, 1e4, allow_nan=False),
     st.floats(-10, 10, allow_nan=False),
+    st.sampled_from(["map", "laser", "odom", "m", "base_link", "a_frame_of_15ch"]),
 )
-def test_pose_cdr_is_rosbags_cdr(stamp: int, x: float, y: float, yaw: float) -> None:
+def test_pose_cdr_is_rosbags_cdr(stamp: int, x: float, y: float, yaw: float, frame: str) -> None:
     ts = typestore()
     t = ts.types
     msg = t[POSE_STAMPED](
         header=t["std_msgs/msg/Header"](
-            stamp=t["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="map"
+            stamp=t["builtin_interfaces/msg/Time"](sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=frame
         ),
         pose=t["geometry_msgs/msg/Pose"](
             position=t["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
@@ -57,7 +58,7 @@ def test_pose_cdr_is_rosbags_cdr(stamp: int, x: float, y: float, yaw: float) -> 
     )
     if stamp // 10**9 >= 2**31:
         return  # int32 seconds
-    assert pose_cdr(stamp, x, y, yaw) == bytes(ts.serialize_cdr(msg, POSE_STAMPED))
+    assert pose_cdr(stamp, x, y, yaw, frame) == bytes(ts.serialize_cdr(msg, POSE_STAMPED))
 
 
 def _random_state(seed: int, h: int = 30, w: int = 40) -> MapState:

@@ -222,11 +222,13 @@ def _pose(x: float, y: float, yaw: float) -> Any:
     )
 
 
-def occupancy_grid_cdr(geo: GridGeometry, yaw: float, data: NDArray[np.int8], stamp_ns: int) -> bytes:
-    """``nav_msgs/msg/OccupancyGrid`` of ``data`` (0..100, -1), origin = the lower-left cell corner."""
+def occupancy_grid_cdr(
+    geo: GridGeometry, yaw: float, data: NDArray[np.int8], stamp_ns: int, frame_id: str = FRAME_ID
+) -> bytes:
+    """``nav_msgs/msg/OccupancyGrid`` of ``data`` (0..100, -1) in ``frame_id``, origin = the lower-left cell corner."""
     t = typestore().types
     msg = t[OCCUPANCY_GRID](
-        header=t["std_msgs/msg/Header"](stamp=_time(stamp_ns), frame_id=FRAME_ID),
+        header=t["std_msgs/msg/Header"](stamp=_time(stamp_ns), frame_id=frame_id),
         info=t["nav_msgs/msg/MapMetaData"](
             map_load_time=_time(stamp_ns),
             resolution=float(geo.resolution),
@@ -239,9 +241,15 @@ def occupancy_grid_cdr(geo: GridGeometry, yaw: float, data: NDArray[np.int8], st
     return bytes(typestore().serialize_cdr(msg, OCCUPANCY_GRID))
 
 
-def grid_cdr(geo: GridGeometry, yaw: float, fields: Mapping[str, NDArray[np.float32]], stamp_ns: int) -> bytes:
-    """``foxglove_msgs/msg/Grid``: one little-endian float32 per field per cell, cells row-major (y rows)."""
-    return bytes(GridPacker().pack(geo, yaw, fields, stamp_ns))
+def grid_cdr(
+    geo: GridGeometry,
+    yaw: float,
+    fields: Mapping[str, NDArray[np.float32]],
+    stamp_ns: int,
+    frame_id: str = FRAME_ID,
+) -> bytes:
+    """``foxglove_msgs/msg/Grid`` in ``frame_id``: one little-endian float32 per field per cell, rows of y."""
+    return bytes(GridPacker().pack(geo, yaw, fields, stamp_ns, frame_id))
 
 
 class GridPacker:
@@ -261,7 +269,12 @@ class GridPacker:
         self._last: dict[str, NDArray[np.float32]] = {}
 
     def pack(
-        self, geo: GridGeometry, yaw: float, fields: Mapping[str, NDArray[np.float32]], stamp_ns: int
+        self,
+        geo: GridGeometry,
+        yaw: float,
+        fields: Mapping[str, NDArray[np.float32]],
+        stamp_ns: int,
+        frame_id: str = FRAME_ID,
     ) -> memoryview:
         """The message's CDR bytes (a view of the buffer, valid until the next call)."""
         t = typestore().types
@@ -269,7 +282,7 @@ class GridPacker:
         cell_stride = 4 * len(names)
         msg = t[GRID](
             timestamp=_time(stamp_ns),
-            frame_id=FRAME_ID,
+            frame_id=frame_id,
             pose=_pose(geo.x0, geo.y0, yaw),
             column_count=geo.width,
             cell_size=t["foxglove_msgs/msg/Vector2"](x=float(geo.resolution), y=float(geo.resolution)),
@@ -331,9 +344,14 @@ def area_label(area: Area) -> str:
 
 
 def scene_update_cdr(
-    areas: list[Area], labels: NDArray[np.int32], geo: GridGeometry, yaw: float, stamp_ns: int
+    areas: list[Area],
+    labels: NDArray[np.int32],
+    geo: GridGeometry,
+    yaw: float,
+    stamp_ns: int,
+    frame_id: str = FRAME_ID,
 ) -> bytes:
-    """``foxglove_msgs/msg/SceneUpdate``: delete all, then one entity per area (outline + label)."""
+    """``foxglove_msgs/msg/SceneUpdate`` in ``frame_id``: delete all, then one entity per area (outline + label)."""
     t = typestore().types
     colour = t["foxglove_msgs/msg/Color"]
     point = t["geometry_msgs/msg/Point"]
@@ -367,7 +385,7 @@ def scene_update_cdr(
         entities.append(
             t["foxglove_msgs/msg/SceneEntity"](
                 timestamp=_time(stamp_ns),
-                frame_id=FRAME_ID,
+                frame_id=frame_id,
                 id=f"area-{area.id}",
                 lifetime=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
                 frame_locked=False,
@@ -389,14 +407,16 @@ def scene_update_cdr(
     return bytes(typestore().serialize_cdr(msg, SCENE_UPDATE))
 
 
-_POSE_HEAD = struct.Struct("<4siII4s")
+_POSE_HEAD = struct.Struct("<4siII")
 _POSE_BODY = struct.Struct("<7d")
 
 
-def pose_cdr(stamp_ns: int, x: float, y: float, yaw: float) -> bytes:
-    """``geometry_msgs/msg/PoseStamped`` in frame ``map``, packed directly (the same bytes as rosbags)."""
+def pose_cdr(stamp_ns: int, x: float, y: float, yaw: float, frame_id: str = FRAME_ID) -> bytes:
+    """``geometry_msgs/msg/PoseStamped`` in ``frame_id``, packed directly (the same bytes as rosbags)."""
     sec, nsec = divmod(int(stamp_ns), NS)
-    head = _POSE_HEAD.pack(b"\x00\x01\x00\x00", sec, nsec, len(FRAME_ID) + 1, FRAME_ID.encode() + b"\x00")
+    name = frame_id.encode() + b"\x00"
+    pad = b"\x00" * (-(12 + len(name)) % 8)  # the pose's float64s are 8-aligned in the CDR body
+    head = _POSE_HEAD.pack(b"\x00\x01\x00\x00", sec, nsec, len(name)) + name + pad
     return head + _POSE_BODY.pack(x, y, 0.0, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
 
 

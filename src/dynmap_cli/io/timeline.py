@@ -10,6 +10,7 @@ last frame, at the end of the run, is the map as written to ``map.yaml``.
 
 from __future__ import annotations
 
+import math
 import os
 import queue
 import tempfile
@@ -28,6 +29,8 @@ from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mcap_out import (
+    FRAME_ID,
+    GRID_FIELDS,
     NS,
     RATE_FIELDS,
     TOPIC_AREAS,
@@ -44,6 +47,10 @@ from dynmap_cli.io.mcap_out import (
 )
 
 TIMELINE_NAME = "timeline.mcap"
+#: the shortest ``--timeline`` interval (s): each frame holds the whole grid (25 bytes a cell before compression)
+MIN_EVERY_S = 0.1
+#: bytes a cell in one frame before compression: 1 in ``/map`` (int8), 4 per float32 field of ``/dynmap/grid``
+CELL_BYTES = 1 + 4 * len(GRID_FIELDS)
 
 
 #: the layers a frame reads, copied from the live state when the frame is taken
@@ -57,6 +64,7 @@ class _Job:
     poses: list[tuple[int, float, float, float]]
     frame: tuple[int, GridGeometry, dict[str, NDArray[Any]]] | None = None
     areas: tuple[list[Area], NDArray[np.int32]] | None = None
+    frame_id: str = FRAME_ID
 
 
 class Timeline:
@@ -76,8 +84,12 @@ class Timeline:
         self._next: int | None = None
         self._estimator = estimator
         self._remove_time = remove_time
+        self.every_s = every_s
         self.frames = 0
         self.poses = 0
+        self.frame_cells = 0
+        #: the frame every message is in: the run's fixed frame once the replay has chosen it
+        self.frame_id = FRAME_ID
         self._packer = GridPacker()
         self._nan: NDArray[np.float32] | None = None
         self._pending: list[tuple[int, float, float, float]] = []
@@ -88,12 +100,18 @@ class Timeline:
         self._thread.start()
 
     # -- the replay's side -------------------------------------------------------------------------
-    def scan(self, stamp_ns: int, pose: tuple[float, float, float], state: MapState | None) -> None:
-        """A scan was mapped at ``pose``: its pose, and a frame when the frame time has come.
+    def scan(
+        self, stamp_ns: int, pose: tuple[float, float, float], state: MapState | None, frame_id: str | None = None
+    ) -> None:
+        """A scan was mapped at ``pose`` in ``frame_id``: its pose, and a frame when the frame time has come.
+
+        ``frame_id`` is the run's fixed frame (``map`` when None).
 
         Raises:
             DynmapError: the file cannot be written (no space...).
         """
+        if frame_id:
+            self.frame_id = frame_id
         self._pending.append((stamp_ns, pose[0], pose[1], pose[2]))
         self.poses += 1
         if self._next is None:
@@ -103,7 +121,7 @@ class Timeline:
             skipped = (stamp_ns - self._next) // self.every_ns + 1
             self._next += skipped * self.every_ns
         elif len(self._pending) >= POSE_BATCH:
-            self._submit(_Job(self._pending))
+            self._submit(_Job(self._pending, frame_id=self.frame_id))
             self._pending = []
 
     def frame(self, stamp_ns: int, state: MapState, *, areas: bool = False, copy: bool = True) -> None:
@@ -116,9 +134,10 @@ class Timeline:
         """
         lay = {k: state.layers[k].copy() if copy else state.layers[k] for k in SNAPSHOT}
         found = find_areas(state.layers, state.geometry, self._estimator, self._remove_time) if areas else None
-        self._submit(_Job(self._pending, (stamp_ns, state.geometry, lay), found))
+        self._submit(_Job(self._pending, (stamp_ns, state.geometry, lay), found, self.frame_id))
         self._pending = []
         self.frames += 1
+        self.frame_cells = state.geometry.cells
 
     def finish(self, result: MapState, end_ns: int) -> None:
         """The last frame (the map as written, with its areas), then the summary; the file is complete.
@@ -136,6 +155,22 @@ class Timeline:
             self._stream.close()
         except OSError as err:
             raise DynmapError(f"{self.path}: cannot write the timeline ({err.strerror or err})") from err
+
+    def summary(self) -> dict[str, Any]:
+        """What the finished file holds, for the report: frames, poses, frame and file size."""
+        try:
+            size = self.path.stat().st_size
+        except OSError:
+            size = None
+        return {
+            "every_s": self.every_s,
+            "frame_id": self.frame_id,
+            "frames": self.frames,
+            "poses": self.poses,
+            "last_frame_cells": self.frame_cells,
+            "last_frame_bytes_uncompressed": self.frame_cells * CELL_BYTES,
+            "file_bytes": size,
+        }
 
     def stop(self) -> None:
         """End the writer without finishing the file (the run failed or was interrupted)."""
@@ -175,12 +210,13 @@ class Timeline:
             self._error = err
 
     def _write(self, job: _Job) -> None:
+        frame = job.frame_id
         for stamp, x, y, yaw in job.poses:
-            self._sink.write(TOPIC_POSE, stamp, pose_cdr(stamp, x, y, yaw))
+            self._sink.write(TOPIC_POSE, stamp, pose_cdr(stamp, x, y, yaw, frame))
         if job.frame is None:
             return
         stamp_ns, geo, lay = job.frame
-        self._sink.write(TOPIC_MAP, stamp_ns, occupancy_grid_cdr(geo, 0.0, lay["data"], stamp_ns))
+        self._sink.write(TOPIC_MAP, stamp_ns, occupancy_grid_cdr(geo, 0.0, lay["data"], stamp_ns, frame))
         if lay["t_occ"].any() or lay["t_free"].any():
             rates = markov_fields(lay)
         else:  # no time in any state (the thesis estimator): every rate is NaN, one read-only layer
@@ -189,10 +225,10 @@ class Timeline:
                 self._nan.flags.writeable = False
             rates = dict.fromkeys(RATE_FIELDS, self._nan)
         fields = grid_fields(lay["data"], lay["dynamic"], rates)
-        self._sink.write(TOPIC_GRID, stamp_ns, self._packer.pack(geo, 0.0, fields, stamp_ns))
+        self._sink.write(TOPIC_GRID, stamp_ns, self._packer.pack(geo, 0.0, fields, stamp_ns, frame))
         if job.areas is not None:
             found, labels = job.areas
-            self._sink.write(TOPIC_AREAS, stamp_ns, scene_update_cdr(found, labels, geo, 0.0, stamp_ns))
+            self._sink.write(TOPIC_AREAS, stamp_ns, scene_update_cdr(found, labels, geo, 0.0, stamp_ns, frame))
 
 
 @contextmanager
@@ -203,11 +239,13 @@ def timeline_file(out: Path, every_s: float | None, estimator: str, remove_time:
     the output folder (see :func:`dynmap_cli.process.write_map_folder`).
 
     Raises:
-        DynmapError: the file cannot be created.
+        DynmapError: the file cannot be created; ``every_s`` below :data:`MIN_EVERY_S` or not finite.
     """
     if every_s is None:
         yield None
         return
+    if not (math.isfinite(every_s) and every_s >= MIN_EVERY_S):
+        raise DynmapError(f"{out}: the timeline interval must be at least {MIN_EVERY_S:g} s, got {every_s!r}")
     parent = out.resolve().parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -228,4 +266,4 @@ def timeline_file(out: Path, every_s: float | None, estimator: str, remove_time:
         path.unlink(missing_ok=True)
 
 
-__all__ = ["TIMELINE_NAME", "Timeline", "timeline_file"]
+__all__ = ["CELL_BYTES", "MIN_EVERY_S", "TIMELINE_NAME", "Timeline", "timeline_file"]
