@@ -389,6 +389,8 @@ def process(
                 "before compression)",
                 err=True,
             )
+            if tl.get("warning"):
+                click.echo(f"warning: timeline: {tl['warning']}", err=True)
     click.echo(str(result.out / "map.png"))
 
 

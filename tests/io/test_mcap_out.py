@@ -247,3 +247,28 @@ def test_timeline_frames_in_bag_time(tmp_path: Path) -> None:
     res = check_mcap(path.read_bytes())
     assert res.messages_in_chunks == 101 + 2 * 5 + 1  # poses, /map + /dynmap/grid at 2.5, 5, 7.5, 10 s and the end
     assert tl.frames == 5
+
+
+def test_timeline_summary_counts_frames_and_warns_when_large(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from dynmap_cli.io import timeline
+
+    s = _random_state(6)
+    path = tmp_path / "t.mcap"
+    tl = Timeline(path, path.open("wb"), 1.0, "markov", 86_400_000)
+    for k in range(31):  # 3 s at 10 Hz: frames at 1, 2, 3 s, then the end
+        tl.scan(k * 10**8, (0.0, 0.0, 0.0), s, "laser")
+    tl.finish(s, 3 * 10**9)
+    cells = s.geometry.cells
+    summary = tl.summary()
+    assert summary == {
+        "every_s": 1.0,
+        "frame_id": "laser",
+        "frames": 4,
+        "poses": 31,
+        "last_frame_cells": cells,
+        "last_frame_bytes_uncompressed": cells * 25,
+        "frames_bytes_uncompressed": 4 * cells * 25,
+        "file_bytes": path.stat().st_size,
+    }
+    monkeypatch.setattr(timeline, "LARGE_BYTES", 4 * cells * 25 - 1)
+    assert "a longer --timeline than 1 s writes fewer" in tl.summary()["warning"]

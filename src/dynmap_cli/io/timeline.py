@@ -51,6 +51,8 @@ TIMELINE_NAME = "timeline.mcap"
 MIN_EVERY_S = 0.1
 #: bytes a cell in one frame before compression: 1 in ``/map`` (int8), 4 per float32 field of ``/dynmap/grid``
 CELL_BYTES = 1 + 4 * len(GRID_FIELDS)
+#: frames holding more than this many bytes before compression in all get a warning (report.json and stderr)
+LARGE_BYTES = 1 << 30
 
 
 #: the layers a frame reads, copied from the live state when the frame is taken
@@ -88,6 +90,7 @@ class Timeline:
         self.frames = 0
         self.poses = 0
         self.frame_cells = 0
+        self.frames_bytes = 0
         #: the frame every message is in: the run's fixed frame once the replay has chosen it
         self.frame_id = FRAME_ID
         self._packer = GridPacker()
@@ -138,6 +141,7 @@ class Timeline:
         self._pending = []
         self.frames += 1
         self.frame_cells = state.geometry.cells
+        self.frames_bytes += state.geometry.cells * CELL_BYTES
 
     def finish(self, result: MapState, end_ns: int) -> None:
         """The last frame (the map as written, with its areas), then the summary; the file is complete.
@@ -162,15 +166,22 @@ class Timeline:
             size = self.path.stat().st_size
         except OSError:
             size = None
-        return {
+        out: dict[str, Any] = {
             "every_s": self.every_s,
             "frame_id": self.frame_id,
             "frames": self.frames,
             "poses": self.poses,
             "last_frame_cells": self.frame_cells,
             "last_frame_bytes_uncompressed": self.frame_cells * CELL_BYTES,
+            "frames_bytes_uncompressed": self.frames_bytes,
             "file_bytes": size,
         }
+        if self.frames_bytes > LARGE_BYTES:
+            out["warning"] = (
+                f"the {self.frames} frames held {self.frames_bytes} bytes before compression "
+                f"(each frame is the whole grid); a longer --timeline than {self.every_s:g} s writes fewer"
+            )
+        return out
 
     def stop(self) -> None:
         """End the writer without finishing the file (the run failed or was interrupted)."""
@@ -266,4 +277,4 @@ def timeline_file(out: Path, every_s: float | None, estimator: str, remove_time:
         path.unlink(missing_ok=True)
 
 
-__all__ = ["CELL_BYTES", "MIN_EVERY_S", "TIMELINE_NAME", "Timeline", "timeline_file"]
+__all__ = ["CELL_BYTES", "LARGE_BYTES", "MIN_EVERY_S", "TIMELINE_NAME", "Timeline", "timeline_file"]
