@@ -536,6 +536,7 @@ def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
 @click.argument("map_b", metavar="NEW", type=click.Path(path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout instead of the summary.")
 @click.option("--image", type=click.Path(path_type=str), default=None, help="Write a colour-coded PNG of the changes.")
+@click.option("--overwrite", is_flag=True, help="Replace an existing --image that dynmap wrote.")
 @click.option(
     "--min-area", type=click.FloatRange(min=0.0), default=0.0, show_default=True, help="Ignore changes smaller (m²)."
 )
@@ -565,6 +566,7 @@ def diff(
     map_b: str,
     as_json: bool,
     image: str | None,
+    overwrite: bool,
     min_area: float,
     occupancy_tolerance: float,
     rate_tolerance: float,
@@ -577,6 +579,12 @@ def diff(
     """
     from dynmap_cli.diff import Tolerances, diff_maps, format_diff, write_diff_image
 
+    if image is not None:
+        from pathlib import Path
+
+        from dynmap_cli.io.single_file import check_file_output
+
+        check_file_output(Path(image), overwrite=overwrite, inputs=[map_a, map_b])
     result = diff_maps(
         map_a,
         map_b,

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from PIL import Image, ImageDraw, ImageFont
+from PIL.PngImagePlugin import PngInfo
 from scipy import ndimage
 
 from dynmap_cli import __version__
@@ -37,6 +38,7 @@ from dynmap_cli.core.merge import place, union_geometry
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.outdir import atomic_file
+from dynmap_cli.io.single_file import SOFTWARE
 
 CLASSES = ("newly_occupied", "newly_free", "newly_known", "newly_unknown")
 #: colours of the diff image (RGB)
@@ -270,6 +272,13 @@ def format_diff(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _software() -> PngInfo:
+    """The PNG text chunk that marks the image as dynmap's (docs/robustness.md)."""
+    info = PngInfo()
+    info.add_text("Software", SOFTWARE)
+    return info
+
+
 def write_diff_image(result: DiffResult, path: str | Path) -> Path:
     """A PNG of the changes over the second map's occupancy, with a legend; written atomically.
 
@@ -302,7 +311,7 @@ def write_diff_image(result: DiffResult, path: str | Path) -> Path:
     out = Path(path)
     try:
         with atomic_file(out) as tmp:
-            canvas.save(tmp, format="PNG")
+            canvas.save(tmp, format="PNG", pnginfo=_software())
     except OSError as err:  # raised by Pillow while writing
         raise DynmapError(f"{out}: cannot write the diff image ({err.strerror or err})") from err
     return out

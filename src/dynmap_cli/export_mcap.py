@@ -27,6 +27,7 @@ from dynmap_cli.io.mcap_out import (
     write_ros2_bag,
 )
 from dynmap_cli.io.outdir import atomic_file, atomic_folder
+from dynmap_cli.io.single_file import check_file_output
 
 #: map.stats.npz arrays named ``layer_NAME`` (shape of the grid) become the extra grid field ``NAME``
 EXTRA_PREFIX = "layer_"
@@ -133,8 +134,7 @@ def export_mcap(map_yaml: str | Path, out: str | Path, *, overwrite: bool = Fals
     _refuse_input(map_yaml, out)
     if out.is_dir():
         raise DynmapError(f"{out}: is a folder; --mcap writes one file")
-    if out.exists() and not overwrite:
-        raise DynmapError(f"{out}: exists (use --overwrite to replace the file)")
+    check_file_output(out, overwrite=overwrite, inputs=[map_yaml])
     mm = map_messages(map_yaml)
     with atomic_file(out) as tmp, tmp.open("wb") as f:
         sink = McapSink(f)
