@@ -32,7 +32,15 @@ def _run(*args: str) -> tuple[int, str]:
 
 def _victims(maps: dict[str, Path]) -> list[Path]:
     a, b = maps["A"].parent, maps["B"].parent
-    return [maps["A"], maps["B"], b / "map.ppm", a / "map.png", a / "map.stats.npz", b / "report.json", b / "dynmap-manifest.json"]
+    return [
+        maps["A"],
+        maps["B"],
+        b / "map.ppm",
+        a / "map.png",
+        a / "map.stats.npz",
+        b / "report.json",
+        b / "dynmap-manifest.json",
+    ]
 
 
 def test_diff_image_never_writes_over_an_input(maps: dict[str, Path]) -> None:
@@ -41,12 +49,13 @@ def test_diff_image_never_writes_over_an_input(maps: dict[str, Path]) -> None:
         for extra in ([], ["--overwrite"]):
             code, out = _run("diff", str(maps["A"]), str(maps["B"]), "--image", str(victim), *extra)
             assert code == 2, out
-            assert out.startswith("Error: ") and out.count("\n") == 1, out
+            assert out.startswith("Error: "), out
+            assert out.count("\n") == 1, out
             assert victim.read_bytes() == before
 
 
 def test_export_mcap_never_writes_over_an_input(maps: dict[str, Path]) -> None:
-    for victim in _victims(maps)[:1] + [maps["A"].parent / "map.png", maps["A"].parent / "report.md"]:
+    for victim in [*_victims(maps)[:1], maps["A"].parent / "map.png", maps["A"].parent / "report.md"]:
         before = victim.read_bytes()
         code, out = _run("export", str(maps["A"]), "-o", str(victim), "--mcap", "--overwrite")
         assert code == 2, out
@@ -65,21 +74,27 @@ def test_overwrite_replaces_only_files_dynmap_wrote(maps: dict[str, Path], tmp_p
     for victim in (recording, carmen, text, foreign_png):
         before = victim.read_bytes()
         code, out = _run("export", str(maps["A"]), "-o", str(victim), "--mcap", "--overwrite")
-        assert code == 2 and "dynmap marker" in out, out
+        assert code == 2, out
+        assert "dynmap marker" in out, out
         code, out = _run("diff", str(maps["A"]), str(maps["B"]), "--image", str(victim), "--overwrite")
-        assert code == 2 and "dynmap marker" in out, out
+        assert code == 2, out
+        assert "dynmap marker" in out, out
         assert victim.read_bytes() == before
     # what dynmap wrote carries its marker and is replaced with --overwrite only
     mcap, png = tmp_path / "map.mcap", tmp_path / "d.png"
     assert _run("export", str(maps["A"]), "-o", str(mcap), "--mcap")[0] == 0
-    assert mcap_is_dynmap(mcap) and not mcap_is_dynmap(recording)
+    assert mcap_is_dynmap(mcap)
+    assert not mcap_is_dynmap(recording)
     code, out = _run("export", str(maps["A"]), "-o", str(mcap), "--mcap")
-    assert code == 2 and "--overwrite" in out
+    assert code == 2
+    assert "--overwrite" in out
     assert _run("export", str(maps["A"]), "-o", str(mcap), "--mcap", "--overwrite")[0] == 0
     assert _run("diff", str(maps["A"]), str(maps["B"]), "--image", str(png))[0] == 1
-    assert png_is_dynmap(png) and not png_is_dynmap(foreign_png)
+    assert png_is_dynmap(png)
+    assert not png_is_dynmap(foreign_png)
     code, out = _run("diff", str(maps["A"]), str(maps["B"]), "--image", str(png))
-    assert code == 2 and "--overwrite" in out
+    assert code == 2
+    assert "--overwrite" in out
     assert _run("diff", str(maps["A"]), str(maps["B"]), "--image", str(png), "--overwrite")[0] == 1
 
 
@@ -87,4 +102,5 @@ def test_a_file_of_another_output_folder_is_refused(maps: dict[str, Path], tmp_p
     other = tmp_path / "other"
     shutil.copytree(maps["B"].parent, other)
     code, out = _run("diff", str(maps["A"]), str(maps["B"]), "--image", str(other / "map.ppm"), "--overwrite")
-    assert code == 2 and "output folder" in out, out
+    assert code == 2, out
+    assert "output folder" in out, out
