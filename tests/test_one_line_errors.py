@@ -259,3 +259,115 @@ def test_yaml_and_repr_helpers_are_strict() -> None:
     assert len(short("x" * 10**6)) <= 60
     assert len(short(list(range(10**5)))) <= 60
     assert len(short(10**300)) <= 60
+
+
+def test_numbers_of_too_many_digits(small_map: Path, tmp_path: Path) -> None:
+    path = copy_map(small_map, tmp_path / "m")
+    edit_yaml(path, "width", "9" * 100_000)
+    one_line_error(["areas", path], path, "a number of 100000 digits is too long")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("resolution: " + "1" * 5_000_000 + "\n")
+    one_line_error(["process", BAG, "-o", tmp_path / "o", "--config", cfg], cfg, "a number of 5000000 digits")
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_extent_of_1e308(tmp_path: Path) -> None:
+    one_line_error(
+        ["process", BAG, "-o", tmp_path / "o", "--extent", "0,0,1e308,1e308"], None, "extent must lie within ±1e+09 m"
+    )
+
+
+@pytest.mark.parametrize(
+    ("members", "problem"),
+    [
+        ({"info": np.array("[" * 100_000)}, "its info is not valid YAML (nested too deeply)"),
+        (
+            {"events_t": np.zeros(10, np.int64), "events_x": np.zeros(3, np.float32)},
+            "the event arrays disagree in length (events_t 10, events_x 3, events_y",
+        ),
+        ({"events_x": np.full(0, np.nan, np.float32)}, "the event arrays disagree in length"),
+        ({"geometry": np.float64(0.05)}, "'geometry' has shape () float64, expected 5 numbers"),
+        ({"polygon": np.zeros((2, 20_000_000), np.float32)}, "'polygon' has 20,000,000 points, more than 1,048,577"),
+        ({"polygon": np.zeros(7)}, "'polygon' has shape (7,) float64, expected (2, N) floats"),
+        ({"info": np.array("x" * 2_000_000)}, "'info' holds 2,000,000 characters"),
+        ({"state_t_occ": np.zeros((128, 256), np.complex64)}, "expected (128, 256) float64"),
+        ({"state_visits": np.zeros((128, 256), np.int64)}, "expected (128, 256) uint32"),
+    ],
+)
+def test_hostile_npz_members(small_map: Path, tmp_path: Path, members: dict[str, Any], problem: str) -> None:
+    path = copy_map(small_map, tmp_path / "m")
+    npz = path.parent / "map.stats.npz"
+    orig = tmp_path / "orig.npz"
+    shutil.copyfile(npz, orig)
+    shape = np.load(orig)["state_visits"].shape
+    if "state_t_occ" in members or "state_visits" in members:
+        members = {k: np.zeros(shape, v.dtype) for k, v in members.items()}
+        problem = problem.replace("(128, 256)", str(shape))
+    _npz_with(orig, npz, **members)
+    for cmd in (["areas", path], ["export", path, "-o", tmp_path / "e"], ["report", path, "-o", tmp_path / "r"]):
+        one_line_error(cmd, npz, problem)
+    one_line_error(["merge", small_map, path, "-o", tmp_path / "merged"], npz, problem)
+    one_line_error(["diff", small_map, path], npz, problem)
+    assert not (tmp_path / "merged").exists()
+    assert not (tmp_path / "e").exists()
+
+
+def test_event_logs_longer_than_the_counted_events_or_not_finite(small_map: Path, tmp_path: Path) -> None:
+    path = copy_map(small_map, tmp_path / "m")
+    npz = path.parent / "map.stats.npz"
+    orig = tmp_path / "orig.npz"
+    shutil.copyfile(npz, orig)
+    z = np.load(orig)
+    counted = int(z["state_events"].sum(dtype=np.int64))
+    n = counted + 1
+    _npz_with(
+        orig, npz, events_t=np.zeros(n, np.int64), events_x=np.zeros(n, np.float32), events_y=np.zeros(n, np.float32)
+    )
+    one_line_error(["areas", path], npz, f"the event log has {n:,} entries, more than the {counted:,} events")
+    assert counted > 0
+    x = z["events_x"].copy()
+    x[0] = np.nan
+    _npz_with(orig, npz, events_x=x)
+    one_line_error(["areas", path], npz, "the event log holds NaN or infinite coordinates")
+
+
+def test_nan_rate_layers_are_refused_where_the_rate_is_defined(small_map: Path, tmp_path: Path) -> None:
+    path = copy_map(small_map, tmp_path / "m")
+    npz = path.parent / "map.stats.npz"
+    orig = tmp_path / "orig.npz"
+    shutil.copyfile(npz, orig)
+    z = np.load(orig)
+    assert np.isnan(z["rate_lambda_e"]).any()  # NaN where no free time was observed: what dynmap writes
+    defined = int((z["state_t_free"] > 0).sum())
+    _npz_with(orig, npz, rate_lambda_e=np.full(z["rate_lambda_e"].shape, np.nan, np.float32))
+    problem = f"layer 'rate_lambda_e' holds NaN in {defined:,} cells where the rate is defined"
+    for cmd in (["areas", path], ["export", path, "-o", tmp_path / "e"], ["report", path, "-o", tmp_path / "r"]):
+        one_line_error(cmd, npz, problem)
+    one_line_error(["merge", small_map, path, "-o", tmp_path / "merged"], npz, problem)
+    assert not (tmp_path / "merged").exists()
+    inf = z["rate_wait_to_clear"].copy()
+    inf[0, 0] = np.inf
+    _npz_with(orig, npz, rate_wait_to_clear=inf)
+    one_line_error(["areas", path], npz, "layer 'rate_wait_to_clear' holds infinite values")
+
+
+def test_a_pgm_with_long_tokens_is_named_in_clean_text(small_map: Path, tmp_path: Path) -> None:
+    path = copy_map(small_map, tmp_path / "m")
+    edit_yaml(path, "image", "map.pgm")
+    edit_yaml(path, "dynmap_encoding", "grey")
+    (path.parent / "map.pgm").write_text("P2\n256 128\n255\n" + ("1" * 5000 + " ") * 10)
+    line = one_line_error(["areas", path], path.parent / "map.pgm", "cannot read the map image (Token too long")
+    assert "b'" not in line
+
+
+@pytest.mark.parametrize(
+    ("address", "problem"),
+    [
+        ("tcp://127.0.0.1:99999", "not a valid address (Port out of range 0-65535)"),
+        ("tcp://[::1", "not a valid address (Invalid IPv6 URL)"),
+        ("tcp://10.0.0.5:87x6", "not a valid address (Port could not be cast"),
+    ],
+)
+def test_invalid_scheduler_addresses(tmp_path: Path, address: str, problem: str) -> None:
+    line = one_line_error(["batch", BAG, "-o", tmp_path / "o", "--scheduler", address], None, problem)
+    assert "cannot reach" not in line

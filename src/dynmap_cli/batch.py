@@ -21,6 +21,7 @@ import re
 import signal
 import sys
 import time
+import urllib.parse
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from multiprocessing import connection as mp_connection
@@ -441,6 +442,13 @@ def check_scheduler(address: str) -> None:
             f"--scheduler {address!r}: not a Dask scheduler address "
             f"({', '.join(s + '://' for s in SCHEDULER_SCHEMES)} followed by host:port, e.g. tcp://10.0.0.5:8786)"
         )
+    if scheme in ("tcp", "tls", "ws", "wss"):
+        try:
+            port = urllib.parse.urlsplit(f"{scheme}://{rest}").port  # reading the port checks host and port
+        except ValueError as err:
+            raise DynmapError(f"--scheduler {address!r}: not a valid address ({err})") from None
+        if port == 0:
+            raise DynmapError(f"--scheduler {address!r}: not a valid address (port 0)")
 
 
 async def _probe(address: str, timeout: float) -> None:

@@ -9,6 +9,7 @@ decompressor with an output limit, and the memory a grid costs at peak.
 
 from __future__ import annotations
 
+import re
 import resource
 import stat
 import zipfile
@@ -121,7 +122,15 @@ def load_yaml(text: str) -> Any:
     Raises:
         yaml.YAMLError: not valid YAML, an alias, or a key given twice (the message is short).
     """
-    return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    try:
+        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except RecursionError:
+        raise yaml.YAMLError("nested too deeply") from None
+    except ValueError as err:  # an integer of more digits than Python converts (sys.get_int_max_str_digits)
+        digits = re.search(r"has (\d+) digits", str(err))
+        if digits:
+            raise yaml.YAMLError(f"a number of {digits.group(1)} digits is too long") from None
+        raise yaml.YAMLError(f"a value cannot be read ({cut(str(err), 120)})") from None
 
 
 def yaml_problem(err: yaml.YAMLError) -> str:

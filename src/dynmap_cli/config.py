@@ -26,6 +26,9 @@ from dynmap_cli.bounds import (
 )
 from dynmap_cli.errors import ConfigError
 
+#: Largest coordinate of ``--extent`` (m), the bound of a map's origin.
+MAX_EXTENT = 1e9
+
 
 @dataclass(frozen=True)
 class ThesisParams:
@@ -134,6 +137,8 @@ def _check(cfg: ProcessConfig) -> ProcessConfig:
         problems.append(f"start ({cfg.start:g} s) must be before end ({cfg.end:g} s)")
     if cfg.extent is not None and not (cfg.extent[0] < cfg.extent[2] and cfg.extent[1] < cfg.extent[3]):
         problems.append(f"extent must be x0,y0,x1,y1 with x0 < x1 and y0 < y1, not {short(cfg.extent)}")
+    if cfg.extent is not None and not all(abs(v) <= MAX_EXTENT for v in cfg.extent):
+        problems.append(f"extent must lie within ±{MAX_EXTENT:g} m, not {short(cfg.extent)}")
     if not 0 <= t.map_weight <= 1:
         problems.append(f"map_weight must be between 0 and 1, not {short(t.map_weight)}")
     if not 0 <= t.dynamic_weight <= 1:

@@ -83,6 +83,14 @@ def png_bytes(pixels: NDArray[np.uint8]) -> bytes:
     return buf.getvalue()
 
 
+def _text(err: BaseException) -> str:
+    """The message of ``err`` as clean text (Pillow gives some as bytes: ``b'Token too long ...'``)."""
+    arg = err.args[0] if len(err.args) == 1 else None
+    if isinstance(arg, bytes):
+        return arg.decode("ascii", errors="replace")
+    return str(err)
+
+
 def read_image(
     path: Path, *, max_cells: int = DEFAULT_MAX_CELLS
 ) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None, bool]:
@@ -136,4 +144,4 @@ def read_image(
     except MapFileError:
         raise
     except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as err:
-        raise MapFileError(f"{path}: cannot read the map image ({cut(str(err))})") from err
+        raise MapFileError(f"{path}: cannot read the map image ({cut(_text(err))})") from err

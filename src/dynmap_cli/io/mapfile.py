@@ -34,6 +34,7 @@ from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.state import LAYERS, MapState
 from dynmap_cli.errors import MapFileError
 from dynmap_cli.io.images import decode_colour, read_image
+from dynmap_cli.io.npz_checks import check_event_count, check_event_values, check_members, check_rates
 
 ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time")
 _ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time):\s*\[(.*)\]\s*$")
@@ -52,11 +53,13 @@ def _problem(err: BaseException) -> str:
     return cut(f"{type(err).__name__}: {err}")
 
 
-def check_npz(path: Path, max_cells: int = DEFAULT_MAX_CELLS) -> None:
+def check_npz(path: Path, max_cells: int = DEFAULT_MAX_CELLS) -> dict[str, tuple[tuple[int, ...], np.dtype[Any]]]:
     """Refuse an npz whose arrays would be too large, from its ``.npy`` headers (before decompressing).
 
     The grid layers (``state_*``, ``out_*``, ``rate_*``) must all have one shape of at most
-    ``max_cells`` cells; the other members together at most :data:`MAX_NPZ_EXTRA_BYTES`.
+    ``max_cells`` cells; the other members together at most :data:`MAX_NPZ_EXTRA_BYTES`, each of
+    the shape and size :func:`~dynmap_cli.io.npz_checks.check_members` accepts. Returns the members'
+    shapes and dtypes.
 
     Raises:
         MapFileError: not an npz, a layer of another shape, or too large.
@@ -82,6 +85,8 @@ def check_npz(path: Path, max_cells: int = DEFAULT_MAX_CELLS) -> None:
     extra = npz_bytes({k: v for k, v in members.items() if k not in grid})
     if extra > MAX_NPZ_EXTRA_BYTES:
         raise MapFileError(f"{path}: its arrays other than the grid layers would take {extra:,} bytes; refused")
+    check_members(path, members)
+    return members
 
 
 def _fmt(v: float) -> str:
@@ -407,7 +412,7 @@ def load_state(path: Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[MapSt
         MapFileError: unreadable, of another version, with missing or mismatched layers (checked
             from the npz headers before decompressing), more than ``max_cells`` cells, or non-finite values.
     """
-    check_npz(path, max_cells)
+    members = check_npz(path, max_cells)
     try:
         with np.load(path, allow_pickle=False) as z:
             if int(z["version"]) != STATE_VERSION:
@@ -419,7 +424,8 @@ def load_state(path: Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[MapSt
                 arr = z[f"state_{name}"]
                 if arr.shape != geo.shape or arr.dtype != dtype:
                     raise MapFileError(
-                        f"{path}: layer {name!r} has shape {arr.shape} {arr.dtype}, expected {geo.shape}"
+                        f"{path}: layer {name!r} has shape {arr.shape} {arr.dtype}, "
+                        f"expected {geo.shape} {np.dtype(dtype)}"
                     )
                 if arr.dtype.kind == "f" and not np.isfinite(arr).all():
                     raise MapFileError(f"{path}: layer {name!r} holds NaN or infinite values")
@@ -427,8 +433,12 @@ def load_state(path: Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[MapSt
             output = {k: z[f"out_{k}"].copy() for k in OUTPUT_LAYERS}
             if any(v.shape != geo.shape for v in output.values()):
                 raise MapFileError(f"{path}: an output layer does not match the grid {geo.shape}")
+            counted = max(int(layers["events"].sum(dtype=np.int64)), int(output["events"].sum(dtype=np.int64)))
+            check_event_count(path, members, counted)
             for key in ("events_t", "events_x", "events_y"):
                 output[key] = z[key].copy() if key in z else np.zeros(0)
+            check_event_values(path, output["events_x"], output["events_y"])
+            check_rates(path, z, layers, geo.shape)
             info = load_yaml(str(z["info"])) if "info" in z else {}
             output["estimator"] = np.array(str((info or {}).get("estimator", "thesis")))
             t = [int(v) for v in z["timing"]]

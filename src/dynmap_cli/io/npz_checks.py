@@ -1,0 +1,145 @@
+"""Checks of ``map.stats.npz`` beyond the grid layers: the small arrays, the event log, the rate layers.
+
+The rules (docs/robustness.md, "Small files and bounded cost"):
+
+- ``version`` is a 0-d integer, ``geometry`` and ``timing`` hold 5 numbers, ``info`` is one string of at
+  most :data:`MAX_INFO_CHARS` characters, ``polygon`` is ``(2, N)`` floats with ``N`` at most
+  :data:`MAX_POLYGON_POINTS` (the last scan's origin and beam ends);
+- ``events_t``, ``events_x``, ``events_y`` are 1-D numbers of one length, no longer than the change events the
+  map counted (the sum of ``state_events``: one entry per counted event), all checked from the ``.npy`` headers;
+- ``events_x`` / ``events_y`` are finite;
+- the rate layers are float and hold no infinity; NaN only where the rate is undefined (no time observed in the
+  state it leaves, no change counted, no rate to divide by), exactly where dynmap writes NaN.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.errors import MapFileError
+
+#: The most characters ``info`` may hold (dynmap writes about a kilobyte: version, estimator, parameters).
+MAX_INFO_CHARS = 1 << 20
+#: The most points ``polygon`` may hold: the origin and one end per beam of a scan of up to 2**20 beams.
+MAX_POLYGON_POINTS = 1 + (1 << 20)
+
+_Members = dict[str, tuple[tuple[int, ...], np.dtype[Any]]]
+_SMALL = {"version": (), "geometry": (5,), "timing": (5,)}
+_EVENTS = ("events_t", "events_x", "events_y")
+
+
+def _dtype_name(dtype: np.dtype[Any]) -> str:
+    return str(dtype) if dtype.kind in "biufcUS" else dtype.kind
+
+
+def check_members(path: Path, members: _Members) -> None:
+    """Refuse non-grid members of a shape, dtype or size dynmap never writes (from the npy headers).
+
+    Raises:
+        MapFileError: naming the member and what is expected.
+    """
+    for name, shape in _SMALL.items():
+        if name in members:
+            got, dtype = members[name]
+            kind = "i" if name == "version" else "if"
+            if len(got) == 1 and shape and got != shape and dtype.kind in kind:
+                raise MapFileError(f"{path}: {name!r} has {got[0]} values, not {shape[0]}")
+            if got != shape or dtype.kind not in kind:
+                want = "a 0-d integer" if name == "version" else f"{shape[0]} numbers"
+                raise MapFileError(f"{path}: {name!r} has shape {got} {_dtype_name(dtype)}, expected {want}")
+    if "info" in members:
+        got, dtype = members["info"]
+        if got != () or dtype.kind != "U":
+            raise MapFileError(f"{path}: 'info' has shape {got} {_dtype_name(dtype)}, expected one string")
+        if dtype.itemsize // 4 > MAX_INFO_CHARS:
+            raise MapFileError(f"{path}: 'info' holds {dtype.itemsize // 4:,} characters, more than {MAX_INFO_CHARS:,}")
+    if "polygon" in members:
+        got, dtype = members["polygon"]
+        if len(got) != 2 or got[0] != 2 or dtype.kind not in "if":
+            raise MapFileError(f"{path}: 'polygon' has shape {got} {_dtype_name(dtype)}, expected (2, N) floats")
+        if got[1] > MAX_POLYGON_POINTS:
+            raise MapFileError(f"{path}: 'polygon' has {got[1]:,} points, more than {MAX_POLYGON_POINTS:,}")
+    lengths = set()
+    for name in _EVENTS:
+        if name in members:
+            got, dtype = members[name]
+            if len(got) != 1 or dtype.kind not in ("i" if name == "events_t" else "f"):
+                want = "int64" if name == "events_t" else "float32"
+                raise MapFileError(f"{path}: {name!r} has shape {got} {_dtype_name(dtype)}, expected (N,) {want}")
+            lengths.add(got[0])
+    if len(lengths) > 1:
+        sizes = ", ".join(f"{n} {members[n][0][0]}" for n in _EVENTS if n in members)
+        raise MapFileError(f"{path}: the event arrays disagree in length ({sizes})")
+
+
+def check_event_count(path: Path, members: _Members, counted: int) -> None:
+    """Refuse an event log longer than the ``counted`` change events of the map (from the npy headers).
+
+    Raises:
+        MapFileError: the event log is longer.
+    """
+    n = members["events_t"][0][0] if "events_t" in members else 0
+    if n > counted:
+        raise MapFileError(f"{path}: the event log has {n:,} entries, more than the {counted:,} events the map counted")
+
+
+def check_event_values(path: Path, x: NDArray[Any], y: NDArray[Any]) -> None:
+    """Refuse event coordinates that are not finite.
+
+    Raises:
+        MapFileError: NaN or infinite coordinates.
+    """
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise MapFileError(f"{path}: the event log holds NaN or infinite coordinates")
+
+
+def check_rates(path: Path, z: Any, layers: dict[str, NDArray[Any]], shape: tuple[int, ...]) -> None:
+    """Refuse rate layers that are not float of the grid's shape, hold infinity, or NaN where a rate is defined.
+
+    ``z`` is the open npz, ``layers`` the state layers (``t_occ``, ``t_free``, ``n_entry``, ``n_exit``).
+
+    Raises:
+        MapFileError: naming the layer.
+    """
+    names = [n for n in z.files if n.startswith("rate_")]
+    if not names:
+        return
+    rates: dict[str, NDArray[Any]] = {}
+    for name in names:
+        arr = z[name]
+        if arr.shape != shape or arr.dtype.kind != "f":
+            raise MapFileError(f"{path}: layer {name!r} has shape {arr.shape} {arr.dtype}, expected {shape} float32")
+        if np.isinf(arr).any():
+            raise MapFileError(f"{path}: layer {name!r} holds infinite values")
+        rates[name[5:]] = arr
+    n = layers["n_entry"].astype(np.float64) + layers["n_exit"]
+    defined: dict[str, NDArray[np.bool_]] = {}
+    for key, t in (("lambda_e", layers["t_free"]), ("lambda_x", layers["t_occ"])):
+        for suffix in ("", "_lo", "_hi"):
+            defined[key + suffix] = t > 0
+    defined["mean_time_until_change"] = n > 0
+    if "lambda_e" in rates and "lambda_x" in rates:
+        with np.errstate(invalid="ignore"):
+            total = rates["lambda_e"].astype(np.float64) + rates["lambda_x"]
+            defined["occupancy_long_run"] = total > 0
+            defined["wait_to_clear"] = rates["lambda_x"] > 0
+    for key, arr in rates.items():
+        ok = defined.get(key)
+        if ok is not None:
+            bad = int(np.count_nonzero(np.isnan(arr) & ok))
+            if bad:
+                raise MapFileError(f"{path}: layer 'rate_{key}' holds NaN in {bad:,} cells where the rate is defined")
+
+
+__all__ = [
+    "MAX_INFO_CHARS",
+    "MAX_POLYGON_POINTS",
+    "check_event_count",
+    "check_event_values",
+    "check_members",
+    "check_rates",
+]
