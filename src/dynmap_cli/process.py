@@ -406,7 +406,7 @@ class Checkpoint:
             raise DynmapError(f"{self.folder}: no checkpoint to resume from (run with --checkpoint-every first)")
         try:
             meta = json.loads(meta_path.read_text(encoding="utf-8"))
-            state, output = load_state(self.folder / "state.npz")
+            state, output = load_state(self.folder / "state.npz", checkpoint=True)
             sizes = np.load(self.folder / "event_sizes.npy")
         except (OSError, ValueError) as err:
             raise DynmapError(f"{self.folder}: cannot read the checkpoint ({err})") from err

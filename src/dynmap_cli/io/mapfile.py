@@ -53,7 +53,9 @@ def _problem(err: BaseException) -> str:
     return cut(f"{type(err).__name__}: {err}")
 
 
-def check_npz(path: Path, max_cells: int = DEFAULT_MAX_CELLS) -> dict[str, tuple[tuple[int, ...], np.dtype[Any]]]:
+def check_npz(
+    path: Path, max_cells: int = DEFAULT_MAX_CELLS, *, checkpoint: bool = False
+) -> dict[str, tuple[tuple[int, ...], np.dtype[Any]]]:
     """Refuse an npz whose arrays would be too large, from its ``.npy`` headers (before decompressing).
 
     The grid layers (``state_*``, ``out_*``, ``rate_*``) must all have one shape of at most
@@ -85,7 +87,7 @@ def check_npz(path: Path, max_cells: int = DEFAULT_MAX_CELLS) -> dict[str, tuple
     extra = npz_bytes({k: v for k, v in members.items() if k not in grid})
     if extra > MAX_NPZ_EXTRA_BYTES:
         raise MapFileError(f"{path}: its arrays other than the grid layers would take {extra:,} bytes; refused")
-    check_members(path, members)
+    check_members(path, members, checkpoint=checkpoint)
     return members
 
 
@@ -405,14 +407,16 @@ def load_info(path: Path) -> dict[str, Any]:
     return info if isinstance(info, dict) else {}
 
 
-def load_state(path: Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[MapState, dict[str, NDArray[Any]]]:
+def load_state(
+    path: Path, *, max_cells: int = DEFAULT_MAX_CELLS, checkpoint: bool = False
+) -> tuple[MapState, dict[str, NDArray[Any]]]:
     """The live state saved by :func:`save_state`, and the output layers (with ``events_t/x/y``, ``estimator``).
 
     Raises:
         MapFileError: unreadable, of another version, with missing or mismatched layers (checked
             from the npz headers before decompressing), more than ``max_cells`` cells, or non-finite values.
     """
-    members = check_npz(path, max_cells)
+    members = check_npz(path, max_cells, checkpoint=checkpoint)
     try:
         with np.load(path, allow_pickle=False) as z:
             if int(z["version"]) != STATE_VERSION:

@@ -36,8 +36,11 @@ def _dtype_name(dtype: np.dtype[Any]) -> str:
     return str(dtype) if dtype.kind in "biufcUS" else dtype.kind
 
 
-def check_members(path: Path, members: _Members) -> None:
+def check_members(path: Path, members: _Members, *, checkpoint: bool = False) -> None:
     """Refuse non-grid members of a shape, dtype or size dynmap never writes (from the npy headers).
+
+    In a checkpoint's ``state.npz`` ``events_t`` holds one stamp per scan with events (their sizes are in
+    ``event_sizes.npy``), so only ``events_x`` and ``events_y`` must agree in length.
 
     Raises:
         MapFileError: naming the member and what is expected.
@@ -70,7 +73,8 @@ def check_members(path: Path, members: _Members) -> None:
             if len(got) != 1 or dtype.kind not in ("i" if name == "events_t" else "f"):
                 want = "int64" if name == "events_t" else "float32"
                 raise MapFileError(f"{path}: {name!r} has shape {got} {_dtype_name(dtype)}, expected (N,) {want}")
-            lengths.add(got[0])
+            if not (checkpoint and name == "events_t"):
+                lengths.add(got[0])
     if len(lengths) > 1:
         sizes = ", ".join(f"{n} {members[n][0][0]}" for n in _EVENTS if n in members)
         raise MapFileError(f"{path}: the event arrays disagree in length ({sizes})")
@@ -82,7 +86,7 @@ def check_event_count(path: Path, members: _Members, counted: int) -> None:
     Raises:
         MapFileError: the event log is longer.
     """
-    n = members["events_t"][0][0] if "events_t" in members else 0
+    n = members["events_x"][0][0] if "events_x" in members else 0
     if n > counted:
         raise MapFileError(f"{path}: the event log has {n:,} entries, more than the {counted:,} events the map counted")
 
