@@ -530,3 +530,39 @@ def test_a_checkpoint_folder_dynmap_did_not_write_is_kept(tmp_path: Path) -> Non
     assert not (tmp_path / "o").exists()
     assert run("process", str(log), "-o", str(tmp_path / "o"))[0] == 0  # a complete run removes only its own
     assert (theirs / "notes.txt").read_text() == "mine"
+
+
+def _parent(pid: int) -> int:
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    return int(stat.rsplit(")", 1)[1].split()[1])
+
+
+def test_a_killed_fork_server_does_not_stop_the_batch(tmp_path: Path) -> None:
+    proc, out = _batch_subprocess(tmp_path, 4)
+    server = _parent(_wait_for_workers(proc)[0])
+    assert server != proc.pid
+    os.kill(server, signal.SIGKILL)
+    _, err = proc.communicate(timeout=600)
+    assert "Traceback" not in err, err
+    assert "internal error" not in err, err
+    data = json.loads((out / "batch.json").read_text())
+    assert len(data["logs"]) == 4
+    assert proc.returncode == (2 if data["counts"]["failed"] else 0), err
+    for entry in data["logs"]:
+        assert entry["status"] == "ok" or "fork server" in entry["error"], entry
+
+
+def test_a_worker_killed_after_its_fork_server_fails_only_its_log(tmp_path: Path) -> None:
+    proc, out = _batch_subprocess(tmp_path, 4)
+    victim = _wait_for_workers(proc)[0]
+    os.kill(_parent(victim), signal.SIGKILL)
+    time.sleep(0.3)
+    os.kill(victim, signal.SIGKILL)
+    _, err = proc.communicate(timeout=600)
+    assert "Traceback" not in err, err
+    assert proc.returncode == 2, err
+    data = json.loads((out / "batch.json").read_text())
+    failed = [e for e in data["logs"] if e["status"] == "failed"]
+    assert len(failed) == 1, data
+    assert failed[0]["error"] == "worker died after its fork server was killed"
+    assert data["counts"]["ok"] == 3

@@ -317,10 +317,13 @@ def _run_local(
                 pool.append(_Worker.start(ctx, cfg, overwrite, salvage))
                 pool[-1].give(queue.pop(0))
             busy = [w for w in pool if w.job is not None]
-            ready = set(mp_connection.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy]))
+            sentinels = [w.proc.sentinel for w in busy if not w.orphan]
+            ready = set(mp_connection.wait([w.conn for w in busy] + sentinels))
             for w in busy:
-                if w.conn in ready or w.proc.sentinel in ready:
+                if w.conn in ready or (not w.orphan and w.proc.sentinel in ready):
                     got = w.collect()
+                    if got is None and w.lost_server():
+                        continue  # its fork server died, not the worker: it goes on, watched through its pipe
                     if got is None:  # the worker died: its log fails, a new worker takes the next one
                         got = w.dead_entry()
                         pool.remove(w)
@@ -352,9 +355,13 @@ def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> No
             conn.send(run_job(job, cfg, overwrite, salvage))
     except Terminated:
         sys.exit(128 + signal.SIGTERM)  # stopped by the batch: its partial folder is already removed
-    except EOFError:
+    except (EOFError, OSError):  # BrokenPipeError and the like
         pass  # the batch process is gone
     conn.close()
+
+
+#: tries to start a worker while its fork server is being replaced
+_START_ATTEMPTS = 25
 
 
 @dataclass
@@ -364,14 +371,27 @@ class _Worker:
     proc: Any
     conn: Any
     job: Job | None = None
+    #: its fork server died: its exit status can no longer be read, its death shows as the end of its pipe
+    orphan: bool = False
 
     @classmethod
     def start(cls, ctx: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> _Worker:
-        ours, theirs = ctx.Pipe(duplex=True)
-        proc = ctx.Process(target=_child, args=(theirs, cfg, overwrite, salvage), daemon=True)
-        proc.start()
-        theirs.close()
-        return cls(proc, ours)
+        """A new worker; a fork server that died is started again (multiprocessing does) once it is gone."""
+        for attempt in range(_START_ATTEMPTS):
+            ours, theirs = ctx.Pipe(duplex=True)
+            proc = ctx.Process(target=_child, args=(theirs, cfg, overwrite, salvage), daemon=True)
+            try:
+                proc.start()
+            except (EOFError, ConnectionError) as err:  # the fork server was killed: it is not reaped yet
+                ours.close()
+                theirs.close()
+                if attempt == _START_ATTEMPTS - 1:
+                    raise DynmapError(f"cannot start a worker process (its fork server died: {err})") from err
+                time.sleep(0.2)
+                continue
+            theirs.close()
+            return cls(proc, ours)
+        raise AssertionError("unreachable")
 
     def give(self, job: Job) -> None:
         self.job = job
@@ -388,11 +408,32 @@ class _Worker:
             return entry
         return None
 
+    def lost_server(self) -> bool:
+        """True (and the worker becomes an orphan) when its sentinel ended but the worker still runs.
+
+        A worker's pipe ends when it dies, before its fork server reports the exit status; a sentinel
+        that ends while the pipe is open means the fork server died (multiprocessing then reports
+        exit code 255). The orphan goes on with its log and is watched through its pipe.
+        """
+        if self.orphan:
+            return False  # an orphan whose pipe ended: dead
+        try:
+            if self.conn.poll():
+                return False
+        except (EOFError, OSError):
+            return False
+        self.orphan = True
+        return True
+
     def dead_entry(self) -> Entry:
         self.conn.close()
-        self.proc.join()
-        code = self.proc.exitcode
-        if code is not None and code < 0:
+        code = None
+        if not self.orphan:
+            self.proc.join()
+            code = self.proc.exitcode
+        if self.orphan:
+            why = "died after its fork server was killed"
+        elif code is not None and code < 0:
             try:
                 why = f"killed by {signal.Signals(-code).name}"
             except ValueError:
@@ -408,15 +449,32 @@ class _Worker:
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.send(None)
-        self.proc.join()
+        if not self.orphan:
+            with contextlib.suppress(EOFError, OSError):
+                self.proc.join()
         self.conn.close()
 
     def stop(self) -> None:
-        self.proc.terminate()
-        self.proc.join(10)
-        if self.proc.is_alive():
-            self.proc.kill()
-            self.proc.join()
+        if self.orphan:  # not a child of ours any more: signal it by pid, see it end by its pipe
+            with contextlib.suppress(OSError):
+                os.kill(self.proc.pid, signal.SIGTERM)
+            ended = False
+            with contextlib.suppress(EOFError, OSError):
+                ended = bool(mp_connection.wait([self.conn], 10))
+            if not ended:
+                with contextlib.suppress(OSError):
+                    os.kill(self.proc.pid, signal.SIGKILL)
+            self.conn.close()
+            return
+        try:
+            self.proc.terminate()
+            self.proc.join(10)
+            if self.proc.is_alive():
+                self.proc.kill()
+                self.proc.join()
+        except (EOFError, OSError):
+            with contextlib.suppress(OSError):
+                os.kill(self.proc.pid, signal.SIGKILL)
         self.conn.close()
 
 
