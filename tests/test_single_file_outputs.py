@@ -104,3 +104,27 @@ def test_a_file_of_another_output_folder_is_refused(maps: dict[str, Path], tmp_p
     code, out = _run("diff", str(maps["A"]), str(maps["B"]), "--image", str(other / "map.ppm"), "--overwrite")
     assert code == 2, out
     assert "output folder" in out, out
+
+
+def test_simulate_overwrite_replaces_only_a_log_it_simulated(tmp_path: Path) -> None:
+    mine = tmp_path / "mine.mcap"
+    shutil.copyfile(SAMPLES / "doors.mcap", mine)  # a recording without its truth file
+    folder = tmp_path / "home"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("mine\n")
+    for victim in (mine, folder):
+        code, out = _run("simulate", "doors", "-o", str(victim), "--duration", "5", "--overwrite")
+        assert code == 2, out
+        assert "replaces only a log dynmap simulated" in out
+    assert mine.read_bytes() == (SAMPLES / "doors.mcap").read_bytes()
+    assert (folder / "notes.txt").read_text() == "mine\n"
+    log = tmp_path / "s.mcap"
+    (tmp_path / "s.mcap.truth.json").write_text("not mine either\n")
+    code, out = _run("simulate", "doors", "-o", str(log), "--duration", "5")
+    assert code == 2, out
+    assert "already exists" in out
+    (tmp_path / "s.mcap.truth.json").unlink()
+    assert _run("simulate", "doors", "-o", str(log), "--duration", "5")[0] == 0
+    assert _run("simulate", "doors", "-o", str(log), "--duration", "5")[0] == 2
+    code, out = _run("simulate", "doors", "-o", str(log), "--duration", "6", "--overwrite")
+    assert code == 0, out

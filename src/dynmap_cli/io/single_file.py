@@ -14,6 +14,7 @@ The rules (docs/robustness.md, "Outputs, overwrites and batches"):
 
 from __future__ import annotations
 
+import json
 import struct
 from collections.abc import Iterable
 from pathlib import Path
@@ -130,6 +131,39 @@ def check_file_output(out: Path, *, overwrite: bool, inputs: Iterable[str | Path
             raise DynmapError(
                 f"{out}: --overwrite replaces only a file dynmap wrote, and this one has no dynmap marker; "
                 "move it away or choose another file"
+            )
+
+
+def _truth_names(truth: Path, name: str) -> bool:
+    """True when ``truth`` is the ground truth dynmap's ``simulate`` wrote for the log ``name``."""
+    try:
+        if truth.is_symlink() or not truth.is_file() or truth.stat().st_size > 64 << 20:
+            return False
+        data = json.loads(truth.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("file") == name and "scenario" in data
+
+
+def check_simulated_output(out: Path, *, overwrite: bool) -> None:
+    """Refuse to replace a log (file or folder) or a truth file that ``simulate`` did not write.
+
+    A simulated log is recognised by the ground truth dynmap writes beside it: ``<out>.truth.json``
+    naming it (``"file"``) and its scenario.
+
+    Raises:
+        DynmapError: the output or its truth file exists and is not replaceable.
+    """
+    truth = out.parent / (out.name + ".truth.json")
+    for path in (out, truth):
+        if not (path.exists() or path.is_symlink()):
+            continue
+        if not overwrite:
+            raise DynmapError(f"{path}: already exists (use --overwrite to replace it)")
+        if not _truth_names(truth, out.name) or out.is_symlink():
+            raise DynmapError(
+                f"{path}: --overwrite replaces only a log dynmap simulated (with its {truth.name} naming it); "
+                "move it away or choose another output"
             )
 
 

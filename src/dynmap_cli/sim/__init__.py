@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynmap_cli.errors import DynmapError
+from dynmap_cli.io.single_file import check_simulated_output
 from dynmap_cli.replay import compose, inverse
 from dynmap_cli.sim.scenarios import Scenario, ground_truth, make_scenario
 from dynmap_cli.sim.world import cast
@@ -193,9 +193,8 @@ def simulate_to(
     out = Path(output)
     if fmt is None:
         fmt = "ros1" if out.suffix == ".bag" else "mcap" if out.suffix == ".mcap" else "ros2-mcap"
+    check_simulated_output(out, overwrite=overwrite)
     if out.exists():
-        if not overwrite:
-            raise DynmapError(f"{out}: already exists (use --overwrite to replace it)")
         shutil.rmtree(out) if out.is_dir() else out.unlink()
     sc = make_scenario(scenario, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed)
     truth = ground_truth(sc)
