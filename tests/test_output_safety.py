@@ -564,5 +564,6 @@ def test_a_worker_killed_after_its_fork_server_fails_only_its_log(tmp_path: Path
     data = json.loads((out / "batch.json").read_text())
     failed = [e for e in data["logs"] if e["status"] == "failed"]
     assert len(failed) == 1, data
-    assert failed[0]["error"] == "worker died after its fork server was killed"
+    # when the worker dies before the batch saw its fork server go, multiprocessing reports exit code 255
+    assert failed[0]["error"] in ("worker died after its fork server was killed", "worker exited with code 255")
     assert data["counts"]["ok"] == 3
