@@ -128,3 +128,17 @@ def test_simulate_overwrite_replaces_only_a_log_it_simulated(tmp_path: Path) -> 
     assert _run("simulate", "doors", "-o", str(log), "--duration", "5")[0] == 2
     code, out = _run("simulate", "doors", "-o", str(log), "--duration", "6", "--overwrite")
     assert code == 0, out
+
+
+def test_simulate_overwrite_keeps_a_users_files_inside_a_simulated_bag_folder(tmp_path: Path) -> None:
+    bag = tmp_path / "sim"
+    assert _run("simulate", "doors", "-o", str(bag), "--duration", "5")[0] == 0
+    assert bag.is_dir()  # a ROS 2 bag folder
+    (bag / "notes").mkdir()
+    (bag / "notes" / "a.txt").write_text("important\n")
+    code, out = _run("simulate", "doors", "-o", str(bag), "--duration", "6", "--overwrite")
+    assert code == 2, out
+    assert "notes is not one of the files dynmap simulated there" in out
+    assert (bag / "notes" / "a.txt").read_text() == "important\n"
+    shutil.rmtree(bag / "notes")
+    assert _run("simulate", "doors", "-o", str(bag), "--duration", "6", "--overwrite")[0] == 0

@@ -165,6 +165,15 @@ def check_simulated_output(out: Path, *, overwrite: bool) -> None:
                 f"{path}: --overwrite replaces only a log dynmap simulated (with its {truth.name} naming it); "
                 "move it away or choose another output"
             )
+    if overwrite and out.is_dir() and not out.is_symlink():
+        # a simulated ROS 2 bag folder holds metadata.yaml and its storage files, nothing else
+        own = {"metadata.yaml", f"{out.name}.mcap", f"{out.name}.db3", f"{out.name}_0.mcap", f"{out.name}_0.db3"}
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in own)
+        if foreign:
+            raise DynmapError(
+                f"{out}: {foreign[0]} is not one of the files dynmap simulated there; move it away first "
+                "(--overwrite replaces only what simulate wrote)"
+            )
 
 
 __all__ = ["SOFTWARE", "check_file_output", "input_files", "mcap_is_dynmap", "png_is_dynmap", "written_by_dynmap"]
