@@ -213,3 +213,28 @@ def test_process_and_batch_take_salvage(bags: dict[str, Path], tmp_path: Path) -
     assert not (tmp_path / "out2").exists()
     res = CliRunner().invoke(main, ["batch", str(damaged), "-o", str(tmp_path / "b"), "--salvage"])
     assert res.exit_code == 0, res.output
+
+
+def test_a_cut_off_gzip_carmen_log_is_read_up_to_the_cut(tmp_path: Path) -> None:
+    import gzip
+    import random
+
+    from dynmap_cli.errors import DynmapError
+
+    rng = random.Random(1)
+    lines = []
+    for i in range(400):
+        ranges = " ".join(f"{rng.uniform(1, 5):.3f}" for _ in range(181))
+        lines.append(f"FLASER 181 {ranges} 0 0 0 0 0 0 {100 + i * 0.1:.3f} host {100 + i * 0.1:.3f}")
+    whole = gzip.compress(("\n".join(lines) + "\n").encode())
+    cut = tmp_path / "cut.log.gz"
+    cut.write_bytes(whole[: len(whole) * 6 // 10])
+    with pytest.raises(DynmapError, match="--salvage reads a damaged log"), open_bag(cut) as bag:
+        list(bag.raw())
+    with open_bag(cut, salvage=True) as bag:
+        n = sum(1 for _ in bag.raw())
+        report = bag.salvage
+    assert 0 < n < 400
+    assert report is not None
+    assert report[0]["messages"] == n
+    assert "cut-off" in report[0]["stopped"] or "cut off" in report[0]["stopped"]

@@ -83,7 +83,7 @@ def _backend(paths: Sequence[Path], *, salvage: bool = False) -> Backend:
                 raise BagError("only ROS 1 .bag files can be read together")
             return Ros1SalvageBackend(list(paths))
         if formats[0] == "carmen":
-            return CarmenBackend(paths[0])  # a text log: every readable line is read anyway
+            return CarmenBackend(paths[0], salvage=True)  # read up to a cut-off or damaged gzip stream
         return salvage_backend(paths[0], formats[0])  # type: ignore[no-any-return]
     if len(paths) > 1:
         if set(formats) != {"ros1"}:

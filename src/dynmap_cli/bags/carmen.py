@@ -33,7 +33,7 @@ import math
 import zlib
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -161,9 +161,15 @@ class CarmenBackend:
 
     format = "carmen"
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, salvage: bool = False) -> None:
         self.paths = [path]
         self.path = path
+        #: with ``salvage``, a cut-off or damaged (gzip) log is read up to the damage, said here
+        self.salvage: list[Any] | None = None
+        if salvage:
+            from dynmap_cli.bags.salvage import SalvageReport  # noqa: PLC0415 (salvage imports the backends)
+
+            self.salvage = [SalvageReport(str(path), bytes_total=path.stat().st_size)]
         with path.open("rb") as f:
             self.storage = "gzip text" if f.read(2) == b"\x1f\x8b" else "text"
         self.params: dict[str, str] = {}
@@ -256,9 +262,15 @@ class CarmenBackend:
         last = 0
         raised = 0
         lineno = 0
+        rep = self.salvage[0] if self.salvage else None
+        if rep is not None:
+            rep.stopped, rep.messages = None, 0
         try:
             with _open_text(self.path) as f:
                 while line := read_line(f, self.path, lineno + 1, BagError):
+                    if rep is not None and not line.endswith("\n"):
+                        rep.stopped = f"line {lineno + 1} is cut off (no end of line); read up to line {lineno}"
+                        break
                     lineno += 1
                     head, _, rest = line.partition(" ")
                     if head == "PARAM":
@@ -282,9 +294,16 @@ class CarmenBackend:
                         raised += 1
                     last = stamp
                     if topics is None or head in topics:
+                        if rep is not None:
+                            rep.messages += 1
                         yield RawMessage(head, stamp, (lineno, fields))
-        except (OSError, EOFError, gzip.BadGzipFile, UnicodeDecodeError) as err:
-            raise BagError(f"{self.path}: cannot read the CARMEN log near line {lineno}: {err}") from err
+        except (OSError, EOFError, gzip.BadGzipFile, zlib.error, UnicodeDecodeError) as err:
+            if rep is None:
+                raise BagError(
+                    f"{self.path}: cannot read the CARMEN log near line {lineno}: {err}; "
+                    "--salvage reads a damaged log as far as it goes"
+                ) from err
+            rep.stopped = f"damaged or cut-off log after line {lineno}: {type(err).__name__}: {err}"
         self.stamps_raised = raised
 
     def decode(self, message: RawMessage) -> list[Record]:
