@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.occupancy import shown_occupancy
+from dynmap_cli.core.occupancy import fill_beam_gaps, shown_occupancy
 from dynmap_cli.io.images import UNKNOWN_RGB, encode_colour
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.io.picture import (
@@ -126,14 +126,17 @@ def test_png_of_a_2000_cell_map_stays_under_2_mb() -> None:
         assert img.size[1] >= n
 
 
-def test_map_png_grey_is_the_navigation_layer() -> None:
-    data = np.array([[0, 0, -1, 100, 0]], dtype=np.int8)
-    nav = np.array([[100, -1, -1, 0, 0]], dtype=np.int8)
-    dyn = np.array([[0, 0, 0, 0, 5000]], dtype=np.uint32)
+def test_map_png_grey_is_the_navigation_layer_with_its_beam_gaps_filled() -> None:
+    data = np.zeros((1, 8), dtype=np.int8)  # the thesis map: free everywhere
+    data[0, 3] = 100
+    nav = np.full((1, 8), -1, dtype=np.int8)
+    nav[0, 0], nav[0, 3] = 100, 0  # the rays: an occupied cell, a free one; no ray reached the others
+    dyn = np.zeros(data.shape, dtype=np.uint32)
+    dyn[0, 7] = 5000
     norm = time_norm(np.array([5.0]), 600_000)
-    both = picture_rgb(data, dyn, norm, REMOVE, nav)
-    alone = picture_rgb(nav, dyn, norm, REMOVE)
-    assert both[0, :4].tolist() == alone[0, :4].tolist()  # occupancy and unknown as the beams saw them
-    assert both[0, 1].tolist() == list(UNKNOWN_RGB)  # free in the thesis map, but no beam reached it
-    assert both[0, 4].tolist() == picture_rgb(data, dyn, norm, REMOVE)[0, 4].tolist()  # dynamic: the thesis map's
-    assert both[0, 4].tolist() != alone[0, 0].tolist()
+    filled = fill_beam_gaps(nav, data)
+    assert filled.tolist() == [[100, 0, 0, 0, 0, 0, -1, -1]]  # gaps up to 2 cells from a ray: the thesis map
+    shown = picture_rgb(data, dyn, norm, REMOVE, nav)
+    assert shown[0, :7].tolist() == picture_rgb(filled, dyn, norm, REMOVE)[0, :7].tolist()
+    assert shown[0, 6].tolist() == list(UNKNOWN_RGB)  # free in the thesis map, but far from every ray
+    assert shown[0, 7].tolist() == picture_rgb(data, dyn, norm, REMOVE)[0, 7].tolist()  # dynamic: the thesis map's

@@ -27,6 +27,7 @@ from typing import Any
 import numba
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 #: log-odds steps of the inverse sensor model (Thrun, Burgard & Fox, *Probabilistic Robotics*, ch. 9) and clamp
 L_OCC = 0.85
@@ -208,3 +209,23 @@ def shown_occupancy(layers: Mapping[str, NDArray[Any]], data: NDArray[np.int8]) 
     if "ray_visits" in layers and (layers["ray_visits"].any() or layers["ray_clear"].any()):
         return nav_occupancy(layers["ray_visits"], layers["ray_clear"], layers["ray_logodds"])
     return data
+
+
+#: cells of ``data`` shown where the navigation layer has no beam, up to this many cells from a cell it has
+GAP_CELLS = 2
+
+
+def fill_beam_gaps(nav: NDArray[np.int8], data: NDArray[np.int8], cells: int = GAP_CELLS) -> NDArray[np.int8]:
+    """``nav`` with its unknown cells within ``cells`` of a known one taken from ``data``.
+
+    A ray-traced layer leaves the cells between diverging beams unseen; the thesis map
+    (``data``) fills them from its update areas. Farther from every beam (no-return
+    fans outside a building, the rooms a sensor never looked into) the cell stays as
+    ``nav`` says: unknown. Both arrays (H, W) int8, 0..100 / -1; ``nav`` is not changed.
+    """
+    known = nav >= 0
+    near = ndimage.binary_dilation(known, structure=np.ones((3, 3), dtype=bool), iterations=cells)
+    fill = near & ~known & (data >= 0)
+    out = nav.copy()
+    out[fill] = data[fill]
+    return out

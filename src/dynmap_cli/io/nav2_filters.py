@@ -27,7 +27,7 @@ from dynmap_cli.core.costmap_filters import KEEPOUT_OCCUPANCY, SPEED_MARGIN_M, f
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.plan import Gate
 from dynmap_cli.io.images import grey_of, write_png, write_pnm
-from dynmap_cli.io.outputs import FREE_THRESH, OCCUPIED_THRESH
+from dynmap_cli.io.outputs import map_server_meta
 
 FILES = (
     "speed_mask.yaml",
@@ -52,16 +52,7 @@ class _NoAliases(yaml.SafeDumper):
 
 
 def _mask_yaml(path: Path, geo: GridGeometry, image: str, mode: str) -> None:
-    meta = {
-        "image": image,
-        "mode": mode,
-        "resolution": geo.resolution,
-        "origin": [geo.x0, geo.y0, 0.0],
-        "negate": 0,
-        "occupied_thresh": OCCUPIED_THRESH,
-        "free_thresh": FREE_THRESH,
-    }
-    path.write_text(yaml.safe_dump(meta, sort_keys=False), encoding="utf-8")
+    path.write_text(yaml.safe_dump(map_server_meta(geo, image, mode), sort_keys=False), encoding="utf-8")
 
 
 def nav2_params(folder: Path) -> dict[str, Any]:

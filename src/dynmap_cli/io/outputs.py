@@ -87,6 +87,19 @@ def write_colour_map(
     return ["map.yaml", "map.ppm", "map.png"]
 
 
+def map_server_meta(geo: GridGeometry, image: str, mode: str) -> dict[str, Any]:
+    """The keys of a map_server / nav2 map YAML, and only those (nav2 map_io, ROS 1 map_server)."""
+    return {
+        "image": image,
+        "mode": mode,
+        "resolution": geo.resolution,
+        "origin": [geo.x0, geo.y0, 0.0],
+        "negate": 0,
+        "occupied_thresh": OCCUPIED_THRESH,
+        "free_thresh": FREE_THRESH,
+    }
+
+
 def grey_pixels(data: NDArray[np.int8], mode: str) -> NDArray[np.uint8]:
     """Pixels of a grey export (formats.md table); (H, W) or (H, W, 2) for ``scale``."""
     d = data.astype(np.int16)
@@ -131,16 +144,7 @@ def write_grey_map(
     else:
         write_pnm(folder / image, px)
     if mode != "thesis":  # a map_server / nav2 YAML: map_server's keys only
-        meta: dict[str, Any] = {
-            "image": image,
-            "mode": mode,
-            "resolution": geo.resolution,
-            "origin": [geo.x0, geo.y0, 0.0],
-            "negate": 0,
-            "occupied_thresh": OCCUPIED_THRESH,
-            "free_thresh": FREE_THRESH,
-        }
-        write_map_yaml(folder / "map.yaml", meta, {})
+        write_map_yaml(folder / "map.yaml", map_server_meta(geo, image, mode), {})
         return ["map.yaml", image]
     meta = base_meta(geo, image)
     meta["dynmap_encoding"] = "thesis"

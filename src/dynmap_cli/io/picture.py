@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.occupancy import fill_beam_gaps
 from dynmap_cli.io.images import UNKNOWN_RGB, grey_of
 
 CMAP_NAME = "YlOrRd"
@@ -125,10 +126,11 @@ def picture_rgb(
     """Colours of ``map.png`` per cell; (H, W, 3) uint8, row 0 = lowest y.
 
     The grey and unknown cells show ``occupancy`` when given (the navigation layer: what
-    the beams saw, walls closed, unknown where no beam reached), else ``data``; the
-    dynamic cells are those of ``data``.
+    the beams saw, walls closed), with the gaps between its beams filled from ``data``
+    (:func:`~dynmap_cli.core.occupancy.fill_beam_gaps`), else ``data``; the dynamic cells
+    are those of ``data``.
     """
-    occ = data if occupancy is None else occupancy
+    occ = data if occupancy is None else fill_beam_gaps(occupancy, data)
     rgb = np.empty((*data.shape, 3), dtype=np.uint8)
     rgb[...] = np.clip(grey_of(occ), 0, 255)[..., None].astype(np.uint8)
     rgb[occ < 0] = UNKNOWN_RGB
