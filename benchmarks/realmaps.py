@@ -70,17 +70,36 @@ class Result:
         )
 
 
+# The child prints its own peak (VmHWM) when it exits: ru_maxrss of a child would keep the peak of
+# the process it was forked from (Linux carries it across exec), the test runner's when run by pytest.
+CHILD = """
+import atexit, sys
+
+def _peak():
+    with open("/proc/self/status") as f:
+        kb = next(int(x.split()[1]) for x in f if x.startswith("VmHWM:"))
+    print(f"PEAK_RSS_KB {kb}", file=sys.stderr)
+
+atexit.register(_peak)
+from dynmap_cli.cli import main
+main()
+"""
+
+
 def run_child(args: list[str]) -> tuple[float, float]:
-    """Run a command; (peak RSS in MB, wall seconds).  Raises when it fails."""
+    """Run ``dynmap ARGS`` in a child; (its own peak RSS in MB, wall seconds).  Raises when it fails."""
     started = time.perf_counter()
     with tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=err)
-        _, status, usage = os.wait4(proc.pid, 0)  # the child's own peak RSS
+        proc = subprocess.Popen([sys.executable, "-c", CHILD, *args], stdout=subprocess.DEVNULL, stderr=err)
+        _, status, usage = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
+        err.seek(0)
+        text = err.read().decode(errors="replace")
         if proc.returncode != 0:
-            err.seek(0)
-            raise RuntimeError(f"{' '.join(args)} failed: {err.read().decode(errors='replace').strip()}")
-    return usage.ru_maxrss / 1024.0, time.perf_counter() - started
+            raise RuntimeError(f"dynmap {' '.join(args)} failed: {text.strip()}")
+    peaks = [int(line.split()[1]) for line in text.splitlines() if line.startswith("PEAK_RSS_KB ")]
+    kb = peaks[-1] if peaks else usage.ru_maxrss
+    return kb / 1024.0, time.perf_counter() - started
 
 
 def posed_scans(log: Path) -> list[tuple[float, float, NDArray[np.float64], NDArray[np.float32]]]:
@@ -196,9 +215,8 @@ def measure(log: Path, work: Path, images: Path | None) -> Result:
     """Process, export and compare one log."""
     name = log.name.split(".")[0]
     out, nav = work / name, work / f"{name}-nav"
-    exe = [sys.executable, "-c", "from dynmap_cli.cli import main; main()"]
-    rss1, sec1 = run_child([*exe, "--quiet", "process", str(log), "-o", str(out), "--overwrite"])
-    rss2, sec2 = run_child([*exe, "--quiet", "export", str(out / "map.yaml"), "-o", str(nav), "--grey", "--overwrite"])
+    rss1, sec1 = run_child(["--quiet", "process", str(log), "-o", str(out), "--overwrite"])
+    rss2, sec2 = run_child(["--quiet", "export", str(out / "map.yaml"), "-o", str(nav), "--grey", "--overwrite"])
     exp, ex0, ey0 = trinary_of_export(nav / "map.yaml")
     scans = posed_scans(log)
     ref = reference(scans, ex0, ey0)
