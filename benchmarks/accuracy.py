@@ -24,17 +24,18 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from benchmarks.scenarios import DATA, ROOT
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
+from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.process import process
 from dynmap_cli.replay import compose
 from dynmap_cli.sim import simulate_to
 from dynmap_cli.sim.scenarios import ground_truth, make_scenario
 from dynmap_cli.sim.world import Person, World, cast
 
 CACHE = Path(__file__).resolve().parent / ".cache" / "accuracy"
-REMOVE = 86_400_000
+REMOVE = DEFAULT_REMOVE_TIME_MS
 TARGETS = {"rel_error": 0.10, "recall": 0.9, "wall_fp": 0.005}
 
 #: name, scenario, duration (s), scan rate, what it exercises

@@ -287,7 +287,7 @@ def bench_merge() -> list[str]:
     from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
     from dynmap_cli.core.merge import merge_states
     from dynmap_cli.core.state import MapState
-    from dynmap_cli.merge import Partial, write_partial
+    from dynmap_cli.mapping.sessions import Partial, write_partial
 
     rng = np.random.default_rng(1)
     n = 1000

@@ -16,17 +16,18 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
+from dynmap_cli.commands.export import export_map
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
+from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.export import export_map
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.io.picture import cell_scale
-from dynmap_cli.process import process
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_bags"
 DATA = (ROOT / ".." / "shared" / "data").resolve()
-REMOVE = 86_400_000
+REMOVE = DEFAULT_REMOVE_TIME_MS
 
 
 def cells_along(geo: GridGeometry, a: list[float], b: list[float], pad: int = 1) -> set[tuple[int, int]]:

@@ -20,9 +20,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from mcap.reader import make_reader
 
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.io.mcap_out import typestore
-from dynmap_cli.process import process
 
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = Path(__file__).resolve().parent / ".cache"

@@ -62,8 +62,8 @@ def processed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Each sample processed once (``--trend --time``): ``NAME`` with the default (Markov)
     estimator, ``NAME_thesis`` with the thesis estimator, and the box samples also as
     ``NAME_moved`` with ``--min-events 1`` (a moved object changes once)."""
+    from dynmap_cli.commands.process import process
     from dynmap_cli.config import build_config
-    from dynmap_cli.process import process
 
     root = tmp_path_factory.mktemp("processed")
     out = {}
@@ -82,8 +82,8 @@ def processed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def sessions(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Three 20 s sessions of the walking scenario, 5 s apart (``a``, ``b``, ``c``), each processed
     (``A``, ``B``, ``C``), and ``a`` + ``b`` processed as one log (``AB``)."""
+    from dynmap_cli.commands.process import process
     from dynmap_cli.config import build_config
-    from dynmap_cli.process import process
     from dynmap_cli.sim import simulate_to
 
     root = tmp_path_factory.mktemp("sessions")
@@ -104,9 +104,9 @@ def rooms_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Thesis Figure 4.6 as a learned map: ``dynmap simulate rooms``, ``rooms-b`` and ``rooms-c`` (a
     robot standing in room A, B or C for 40 min, one door schedule), each processed with the default
     options and merged; returns the merged ``map.yaml``."""
+    from dynmap_cli.commands.merge import merge_maps
+    from dynmap_cli.commands.process import process
     from dynmap_cli.config import build_config
-    from dynmap_cli.merge import merge_maps
-    from dynmap_cli.process import process
     from dynmap_cli.sim import simulate_to
 
     root = tmp_path_factory.mktemp("rooms")

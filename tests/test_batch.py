@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from dynmap_cli.batch import discover, plan, run_batch, safe_name
 from dynmap_cli.cli import main
+from dynmap_cli.commands.batch import discover, plan, run_batch, safe_name
+from dynmap_cli.commands.merge import merge_maps
 from dynmap_cli.config import build_config
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.merge import merge_maps
 from tests.conftest import SAMPLES
 
 CARMEN = """# a tiny CARMEN log

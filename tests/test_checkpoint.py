@@ -14,11 +14,11 @@ import pytest
 from click.testing import CliRunner
 
 from dynmap_cli.cli import main
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.core.state import LAYERS
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.process import process
 from tests.conftest import SAMPLES
 
 

@@ -11,9 +11,9 @@ from click.testing import CliRunner
 from PIL import Image
 
 from dynmap_cli.cli import main
+from dynmap_cli.commands.diff import Tolerances, diff_maps
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
-from dynmap_cli.diff import Tolerances, diff_maps
-from dynmap_cli.process import process
 from tests.conftest import SAMPLES
 
 

@@ -10,9 +10,9 @@ import yaml
 from numpy.typing import NDArray
 from PIL import Image
 
+from dynmap_cli.commands.export import export_map
 from dynmap_cli.core.occupancy import nav_occupancy
 from dynmap_cli.errors import DynmapError
-from dynmap_cli.export import export_map
 from dynmap_cli.io.mapfile import load_map
 
 

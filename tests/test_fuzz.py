@@ -136,8 +136,8 @@ _WRITTEN: dict[str, bytes] = {}
 def _written_map() -> dict[str, bytes]:
     """map.yaml and map.ppm of a real processed map (made once)."""
     if not _WRITTEN:
+        from dynmap_cli.commands.process import process
         from dynmap_cli.config import build_config
-        from dynmap_cli.process import process
 
         with tempfile.TemporaryDirectory() as tmp:
             process([SAMPLES / "box_removed.bag"], Path(tmp) / "o", build_config(end=3.0, trend=True, time=True))

@@ -17,13 +17,13 @@ from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader
 
 from dynmap_cli.cli import main
+from dynmap_cli.commands.export_mcap import export_mcap, export_ros2_bag
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.errors import DynmapError
-from dynmap_cli.export_mcap import export_mcap, export_ros2_bag
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.io.mcap_out import GRID_FIELDS, TOPIC_TYPES, area_outline, typestore
-from dynmap_cli.process import process
 from tests.conftest import SAMPLES, shared_path
 from tests.io.mcap_check import check_mcap
 

@@ -9,10 +9,10 @@ import pytest
 from click.testing import CliRunner
 
 from dynmap_cli.cli import main
+from dynmap_cli.commands.merge import merge_maps
 from dynmap_cli.core.merge import ADDITIVE, place
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
-from dynmap_cli.merge import merge_maps
 
 FLOATS = ("t_occ", "t_free")
 
@@ -77,8 +77,8 @@ def test_merge_refuses_maps_without_statistics(sessions: dict[str, Path], tmp_pa
 
 
 def test_merge_refuses_thesis_maps_and_other_resolutions(sessions: dict[str, Path], tmp_path: Path) -> None:
+    from dynmap_cli.commands.process import process
     from dynmap_cli.config import build_config
-    from dynmap_cli.process import process
 
     process([sessions["a"]], tmp_path / "T", build_config(estimator="thesis"))
     with pytest.raises(DynmapError, match="estimator thesis"):

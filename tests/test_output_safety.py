@@ -422,9 +422,9 @@ def test_resume_of_a_checkpoint_refuses_a_changed_log(tmp_path: Path) -> None:
     log = tmp_path / "walking"
     shutil.copytree(SAMPLES / "walking", log)
     out = tmp_path / "o"
+    from dynmap_cli.commands.process import process
     from dynmap_cli.config import build_config
     from dynmap_cli.errors import DynmapError
-    from dynmap_cli.process import process
 
     class StopError(Exception):
         pass

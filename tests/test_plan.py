@@ -263,8 +263,8 @@ def test_plan_on_the_doors_sample(processed: dict[str, Path], tmp_path: Path) ->
 
 
 def test_plan_on_a_real_log(tmp_path: Path) -> None:
+    from dynmap_cli.commands.process import process
     from dynmap_cli.config import build_config
-    from dynmap_cli.process import process
 
     bag = shared_path("real", "bags", "leg_tracker", "demos__demo_stationary_simple_environment.bag")
     process([bag], tmp_path / "leg", build_config(fixed_frame="laser"))

@@ -118,8 +118,8 @@ def test_keepout_covers_the_whole_doorway(rooms_map: Path, tmp_path: Path) -> No
 @pytest.fixture(scope="module")
 def rooms_thesis(rooms_map: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The ``rooms`` log (robot in room A) processed with the thesis estimator."""
+    from dynmap_cli.commands.process import process
     from dynmap_cli.config import build_config
-    from dynmap_cli.process import process
 
     out = tmp_path_factory.mktemp("rooms_thesis") / "m"
     process([rooms_map.parent.parent / "rooms.mcap"], out, build_config(estimator="thesis"))

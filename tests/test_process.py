@@ -11,10 +11,10 @@ import yaml
 from click.testing import CliRunner
 
 from dynmap_cli.cli import main
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.errors import ConfigError, DynmapError, MapFileError
 from dynmap_cli.io.mapfile import load_map, load_state
-from dynmap_cli.process import process
 from tests.conftest import SAMPLES
 
 
@@ -203,14 +203,14 @@ def test_no_usable_scan_is_an_error(tmp_path: Path) -> None:
 
 
 def test_import_without_stats_restores_the_dynamic_layers(tmp_path: Path, processed: dict[str, Path]) -> None:
-    from dynmap_cli.export import export_map
+    from dynmap_cli.commands.export import export_map
 
     export_map(processed["doors"] / "map.yaml", tmp_path / "plain", trend=True, time=True)
     plain = load_map(tmp_path / "plain" / "map.yaml")
     assert plain.state is None
     assert plain.dynamic_trend is not None
     assert plain.dynamic_time is not None
-    from dynmap_cli.process import state_from_import
+    from dynmap_cli.mapping.imports import state_from_import
 
     state = state_from_import(plain, None, resample=False)
     np.testing.assert_array_equal(state.layers["dynamic"], plain.dynamic)

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.process import process
 from tests.conftest import shared_path
 
 

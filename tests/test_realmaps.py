@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from benchmarks.realmaps import TARGETS, measure
 
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.core.beams import NO_RETURN_RANGE
 from dynmap_cli.core.grid import GROW_BLOCK
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.process import process
 from tests.conftest import shared_path
 
 

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.process import process, regrid
+from dynmap_cli.mapping.imports import regrid
 from dynmap_cli.records import Grid, Odometry, Pose2D, Record, Scan, Transform
 from dynmap_cli.replay import PosedScan, Replay, TfBuffer, compose, inverse
 from dynmap_cli.sim import EPOCH_NS, emit, make_scenario

@@ -16,12 +16,12 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from dynmap_cli.cli import main
+from dynmap_cli.commands.process import process
+from dynmap_cli.commands.reports import map_areas
 from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import classify
 from dynmap_cli.io.labels import LABEL_MAX
-from dynmap_cli.process import process
 from dynmap_cli.progress import Progress
-from dynmap_cli.reports import map_areas
 from tests.conftest import shared_path
 from tests.io.pictures import bar_luminance, check_labels, colour_bar_runs
 

@@ -61,7 +61,7 @@ def test_sigterm_while_writing_removes_the_temporary_folder(tmp_path: Path, monk
         os.kill(os.getpid(), signal.SIGTERM)
         return write(folder, *args, **kwargs)
 
-    monkeypatch.setattr("dynmap_cli.process.write_reports", write_then_signal)
+    monkeypatch.setattr("dynmap_cli.mapping.folder.write_reports", write_then_signal)
     result = CliRunner().invoke(main, ["-q", "process", str(SAMPLES / "box_placed"), "-o", str(out), "--overwrite"])
     assert result.exit_code == 143
     assert (out / "map.yaml").read_bytes() == before

@@ -10,9 +10,9 @@ from click.testing import CliRunner
 from PIL import Image
 
 from dynmap_cli.cli import main
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.io.single_file import mcap_is_dynmap, png_is_dynmap
-from dynmap_cli.process import process
 from tests.conftest import SAMPLES
 
 

@@ -120,7 +120,7 @@ def info(
 
     PATHS is one log (file or ROS 2 bag folder) or several ROS 1 .bag files read as one.
     """
-    from dynmap_cli.info import format_info, log_info
+    from dynmap_cli.commands.info import format_info, log_info
 
     result = log_info(
         list(paths),
@@ -358,8 +358,8 @@ def process(
 
     Writes map.yaml, map.ppm, map.png, map.stats.npz, report.json, report.md and config.yaml.
     """
+    from dynmap_cli.commands.process import process as run
     from dynmap_cli.config import build_config
-    from dynmap_cli.process import process as run
     from dynmap_cli.progress import Progress
 
     opts["time"] = opts.pop("with_time")
@@ -390,7 +390,7 @@ def process(
             f"{r['timing']['realtime_factor']}x real time",
             err=True,
         )
-        from dynmap_cli.info import salvage_lines
+        from dynmap_cli.commands.info import salvage_lines
 
         for line in salvage_lines(r.get("salvage")):
             click.echo(line, err=True)
@@ -442,7 +442,7 @@ def batch(
     or glob patterns. One failing log does not stop the others; exit 2 if any failed. Logs whose output
     is complete are skipped (an interrupted batch resumes) unless --overwrite.
     """
-    from dynmap_cli.batch import format_table, run_batch
+    from dynmap_cli.commands.batch import format_table, run_batch
     from dynmap_cli.config import build_config
 
     opts["time"] = opts.pop("with_time")
@@ -501,10 +501,10 @@ def export(
     overwrite: bool,
 ) -> None:
     """Re-export MAP_YAML: grey for map_server / nav2, the colour map with other settings, MCAP or a ROS 2 bag."""
-    from dynmap_cli.export import export_map
+    from dynmap_cli.commands.export import export_map
 
     if as_mcap or as_ros2_bag:
-        from dynmap_cli.export_mcap import export_mcap, export_ros2_bag
+        from dynmap_cli.commands.export_mcap import export_mcap, export_ros2_bag
 
         if as_mcap and as_ros2_bag:
             raise click.UsageError("--mcap and --ros2-bag write different outputs; give one of them")
@@ -536,7 +536,7 @@ def export(
 @click.option("-o", "--output", type=click.Path(path_type=str), default=None, help="Folder (default: the map's).")
 def report(map_yaml: str, output: str | None) -> None:
     """Regenerate report.md, report.html, report.json and figures/ of MAP_YAML."""
-    from dynmap_cli.reports import regenerate_report
+    from dynmap_cli.commands.reports import regenerate_report
 
     for f in regenerate_report(map_yaml, output):
         click.echo(str(f))
@@ -553,8 +553,8 @@ def report(map_yaml: str, output: str | None) -> None:
 )
 def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
     """The dynamic areas of MAP_YAML: id, size, centroid, bounding box, time until change, class."""
+    from dynmap_cli.commands.reports import map_areas
     from dynmap_cli.io.report import areas_table
-    from dynmap_cli.reports import map_areas
 
     _m, found = map_areas(map_yaml, max_cells=max_cells)
     rows = [a.as_dict() for a in found]
@@ -612,7 +612,7 @@ def diff(
 
     Exit 0 when nothing differs beyond the tolerances, 1 when something does, 2 on an error (like diff(1)).
     """
-    from dynmap_cli.diff import Tolerances, diff_maps, format_diff, write_diff_image
+    from dynmap_cli.commands.diff import Tolerances, diff_maps, format_diff, write_diff_image
 
     if image is not None:
         from pathlib import Path
@@ -652,7 +652,7 @@ def merge(
 
     Exact and associative: the order and grouping of merges do not matter.
     """
-    from dynmap_cli.merge import merge_maps
+    from dynmap_cli.commands.merge import merge_maps
 
     result = merge_maps(
         list(maps),
@@ -794,7 +794,7 @@ def plan(
     overwrite: bool,
 ) -> None:
     """A path from START to GOAL through MAP_YAML weighing its doors: plan.json, plan.md, plan.png, plan.mcap."""
-    from dynmap_cli.plan import PlanRequest, plan_route
+    from dynmap_cli.commands.plan import PlanRequest, plan_route
 
     request = PlanRequest(start, goal, criterion, speed, allow_unknown, slowdown, clearance, at, observe, gate_margin)
     result = plan_route(map_yaml, output, request, overwrite=overwrite)

@@ -24,25 +24,11 @@ from dynmap_cli.bounds import (
     short,
     yaml_problem,
 )
-from dynmap_cli.errors import ConfigError
+from dynmap_cli.core.estimator import ThesisParams
+from dynmap_cli.errors import ConfigError, reason
 
 #: Largest coordinate of ``--extent`` (m), the bound of a map's origin.
 MAX_EXTENT = 1e9
-
-
-@dataclass(frozen=True)
-class ThesisParams:
-    """The parameters of thesis §5.5.6, with its defaults (times in ms)."""
-
-    area_size: int = 10
-    map_weight: float = 0.8
-    dilate_size: int = 7
-    dynamic_weight: float = 0.8
-    dynamic_time_max: int = 600_000
-    dynamic_remove_time: int = 86_400_000
-    time_period: int = 5000
-    hysteresis: int = 0
-    events: str = "laser"
 
 
 @dataclass(frozen=True)
@@ -187,7 +173,7 @@ def build_config(file: str | Path | None = None, **flags: Any) -> ProcessConfig:
             require_regular_file(path, "configuration", ConfigError)
             loaded = load_yaml(path.read_text(encoding="utf-8")) or {}
         except (OSError, UnicodeDecodeError) as err:
-            raise ConfigError(f"{path}: cannot read the configuration ({err})") from err
+            raise ConfigError(f"{path}: cannot read the configuration ({reason(err)})") from err
         except yaml.YAMLError as err:
             raise ConfigError(f"{path}: cannot read the configuration ({yaml_problem(err)})") from err
         if not isinstance(loaded, dict):

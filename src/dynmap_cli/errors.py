@@ -31,5 +31,12 @@ class MapFileError(DynmapError):
     """A map file (YAML, image, npz) is missing, damaged or inconsistent."""
 
 
+def reason(err: BaseException) -> str:
+    """A plain one-line reason for a message: an OSError's own text, without "[Errno N]" and the path."""
+    if isinstance(err, OSError) and err.strerror:
+        return err.strerror
+    return " ".join(str(err).split())
+
+
 class Terminated(BaseException):
     """SIGTERM arrived: unwind (removing temporary output) and exit with 143."""

@@ -18,6 +18,7 @@ import numpy as np
 from scipy import ndimage
 
 from dynmap_cli.core.areas import Area, find_areas
+from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
 from dynmap_cli.core.plan import OCCUPIED_THRESH, Gate, gate_from_area
 from dynmap_cli.io.mapfile import LoadedMap
 
@@ -35,7 +36,7 @@ def map_gates(
     rates are those of the area's own cells.
     """
     layers = m.layers()
-    remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
+    remove = int(m.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
     areas, labels = find_areas(layers, m.geometry, m.made_by, remove)
     gates = []
     markov = m.made_by == "markov" and "t_occ" in layers

@@ -11,8 +11,8 @@ import pytest
 
 from dynmap_cli.bags import open_bag
 from dynmap_cli.bags.carmen import repeated_maximum
-from dynmap_cli.config import ThesisParams
 from dynmap_cli.core.beams import BeamStats, classify
+from dynmap_cli.core.estimator import ThesisParams
 from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.occupancy import nav_occupancy, trace_rays

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dynmap_cli.core.estimator import LaserScanMaps
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov import L_CLAMP, MarkovEstimator, MarkovParams, pooled_rate, rate_layers
 from dynmap_cli.core.state import MapState
-from dynmap_cli.core.thesis import LaserScanMaps
 
 W = H = 9
 C = 4 * W + 4  # the cell under test, in the middle

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from dynmap_cli.config import ThesisParams
+from dynmap_cli.core.estimator import ThesisParams
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.raycast import encode_tristate
 from dynmap_cli.core.state import MapState

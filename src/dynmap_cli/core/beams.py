@@ -45,6 +45,11 @@ class BeamStats:
         """Plain numbers."""
         return dict(self.__dict__)
 
+    @classmethod
+    def from_dict(cls, counts: dict[str, int]) -> BeamStats:
+        """The counts of :meth:`as_dict` (a checkpoint's) back."""
+        return cls(**{k: int(v) for k, v in counts.items()})
+
 
 @dataclass(frozen=True)
 class Beams:

@@ -155,3 +155,42 @@ def embed(array: NDArray[Any], geo: GridGeometry, dx: int, dy: int, fill: float)
     h, w = array.shape
     out[dy : dy + h, dx : dx + w] = array
     return out
+
+
+def place(arr: NDArray[Any], src: GridGeometry, dst: GridGeometry, fill: float) -> NDArray[Any]:
+    """``arr`` of grid ``src`` placed into the (larger, aligned) grid ``dst``, ``fill`` elsewhere."""
+    dx = round((src.x0 - dst.x0) / dst.resolution)
+    dy = round((src.y0 - dst.y0) / dst.resolution)
+    return embed(arr, dst, dx, dy, fill)
+
+
+def resample_onto(
+    arr: NDArray[Any], src: GridGeometry, dst: GridGeometry, fill: float, *, clip: bool = False
+) -> NDArray[Any]:
+    """Nearest-neighbour values of ``arr`` (grid ``src``) at the cell centres of ``dst``.
+
+    Cell centres of ``dst`` outside ``src`` get ``fill``, or with ``clip`` the value of the
+    nearest edge cell (a grid resampled over its own extent, whose last centre can fall just
+    beyond it).
+    """
+    ix = np.floor(((dst.x0 - src.x0) + (np.arange(dst.width) + 0.5) * dst.resolution) / src.resolution)
+    iy = np.floor(((dst.y0 - src.y0) + (np.arange(dst.height) + 0.5) * dst.resolution) / src.resolution)
+    ix, iy = ix.astype(np.int64), iy.astype(np.int64)
+    if clip:
+        return arr[np.ix_(np.clip(iy, 0, src.height - 1), np.clip(ix, 0, src.width - 1))]
+    okx = (ix >= 0) & (ix < src.width)
+    oky = (iy >= 0) & (iy < src.height)
+    out = np.full(dst.shape, fill, dtype=arr.dtype)
+    out[np.ix_(np.flatnonzero(oky), np.flatnonzero(okx))] = arr[np.ix_(iy[oky], ix[okx])]
+    return out
+
+
+def resample_nearest(arr: NDArray[Any], src: GridGeometry, dst_res: float) -> tuple[NDArray[Any], GridGeometry]:
+    """Nearest-neighbour resampling of a layer to another resolution over the same extent.
+
+    Returns the layer and its new geometry (same origin, ``round(extent / dst_res)`` cells a side).
+    """
+    w = max(1, round(src.width * src.resolution / dst_res))
+    h = max(1, round(src.height * src.resolution / dst_res))
+    geo = GridGeometry(dst_res, src.x0, src.y0, w, h)
+    return resample_onto(arr, src, geo, 0, clip=True), geo

@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.beams import NO_RETURN_RANGE, BeamStats, classify
+from dynmap_cli.core.estimator import Estimator, LaserScanMaps
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.occupancy import trace_rays
 from dynmap_cli.core.raycast import (
@@ -26,7 +27,6 @@ from dynmap_cli.core.raycast import (
     scan_update,
 )
 from dynmap_cli.core.state import OUTPUT_WRITTEN, MapState
-from dynmap_cli.core.thesis import Estimator, LaserScanMaps
 from dynmap_cli.errors import DynmapError
 
 NS_PER_MS = 1_000_000
@@ -67,6 +67,12 @@ class Mapper:
     _prev_hits: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     _ray_mark: NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, np.int32))
     _ray_code: int = 3
+
+    def restore(self, beams: BeamStats, external_maps: int, events: list[Any]) -> None:
+        """Continue a run interrupted at a checkpoint: its beam counts, slam maps used and change events."""
+        self.beam_stats = beams
+        self.external_maps = external_maps
+        self.estimator.event_log.parts[:0] = events
 
     # -- grid ---------------------------------------------------------------------------------
     def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:

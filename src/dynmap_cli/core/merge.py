@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.grid import GridGeometry, place
 from dynmap_cli.core.occupancy import L_CLAMP
 from dynmap_cli.core.raycast import counting_map
 from dynmap_cli.core.state import LAYERS, MapState
@@ -60,15 +60,6 @@ def union_geometry(geos: Sequence[GridGeometry], *, what: Sequence[str] | None =
     x1 = max(g.x1 for g in geos)
     y1 = max(g.y1 for g in geos)
     return GridGeometry(res, x0, y0, round((x1 - x0) / res), round((y1 - y0) / res))
-
-
-def place(arr: NDArray[Any], src: GridGeometry, dst: GridGeometry, fill: float) -> NDArray[Any]:
-    """``arr`` of grid ``src`` placed into the (larger, aligned) grid ``dst``, ``fill`` elsewhere."""
-    out = np.full(dst.shape, fill, dtype=arr.dtype)
-    dx = round((src.x0 - dst.x0) / dst.resolution)
-    dy = round((src.y0 - dst.y0) / dst.resolution)
-    out[dy : dy + src.height, dx : dx + src.width] = arr
-    return out
 
 
 def _latest_key(layers: dict[str, NDArray[Any]]) -> NDArray[np.float64]:

@@ -9,88 +9,17 @@ same methods (:class:`Estimator`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Protocol
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from dynmap_cli.config import ThesisParams
 from dynmap_cli.core.dilation import dilate
+from dynmap_cli.core.estimator import EventLog, LaserScanMaps, ThesisParams
 from dynmap_cli.core.state import MapState
 
 U32_MAX = np.iinfo(np.uint32).max
-
-
-@dataclass(frozen=True)
-class LaserScanMaps:
-    """The tri-state maps of the previous and the new scan, stamp-coded (see ``raycast.scan_update``).
-
-    A cell is free in a map when its value equals the map's code, hit when it
-    equals code + 1, unobserved otherwise.
-    """
-
-    prev: NDArray[np.int64]
-    prev_code: int
-    cur: NDArray[np.int64]
-    cur_code: int
-    prev_hits: NDArray[np.int64]
-    cur_hits: NDArray[np.int64]
-    spans: NDArray[np.int64]
-    end_x: NDArray[np.float64] | None = None
-    end_y: NDArray[np.float64] | None = None
-    end_hit: NDArray[np.bool_] | None = None
-    origin: tuple[float, float] = (0.0, 0.0)
-    beam_spacing: float = 0.0  # rad between neighbouring beams (0: free evidence everywhere)
-
-
-class Estimator(Protocol):
-    """What the mapper calls; every method updates ``state`` in place."""
-
-    name: str
-
-    def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
-        """A new scan, already in the counting map; ``state.layers['laser_prev']`` is still the old map."""
-        ...
-
-    def on_map(self, state: MapState, slam: NDArray[np.int8], stamp_ns: int) -> None:
-        """A new slam map S, shape (H, W), 0..100 or -1."""
-        ...
-
-    def on_tick(self, state: MapState, area: NDArray[np.int64], period_ms: int) -> None:
-        """The clock: ``period_ms`` passed; ``area`` = flat cells in the latest scan's update area."""
-        ...
-
-    def finalize(self, state: MapState, end_ns: int) -> None:
-        """Turn the statistics into the output layers (``dynamic``...) of a map as of ``end_ns``."""
-        ...
-
-
-class EventLog:
-    """Where and when change events were counted: world coordinates (m) of the cells, stamps (ns)."""
-
-    def __init__(self) -> None:
-        self.parts: list[tuple[int, NDArray[np.float32], NDArray[np.float32]]] = []
-
-    def add(self, state: MapState, stamp_ns: int, cells: NDArray[np.int64]) -> None:
-        """Record events at flat ``cells`` of the current grid."""
-        if cells.size:
-            geo = state.geometry
-            iy, ix = np.divmod(cells, geo.width)
-            x, y = geo.cell_center(ix, iy)
-            self.parts.append((stamp_ns, x.astype(np.float32), y.astype(np.float32)))
-
-    def arrays(
-        self, extra: list[tuple[int, NDArray[np.float32], NDArray[np.float32]]] | None = None
-    ) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]:
-        """(stamps, x, y), one entry per event (then those of ``extra``)."""
-        parts = self.parts + (extra or [])
-        if not parts:
-            return np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32)
-        t = np.concatenate([np.full(x.size, s, np.int64) for s, x, _ in parts])
-        return t, np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts])
 
 
 def round_half_up(x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -309,3 +238,17 @@ class ThesisEstimator:
 def dynamic_mask(dynamic: NDArray[np.uint32], remove_time: int) -> NDArray[np.bool_]:
     """Cells that are dynamic: 0 < dynamic <= dynamic_remove_time (spec §3.8)."""
     return np.asarray((dynamic > 0) & (dynamic <= remove_time))
+
+
+#: the shared estimator types live in core/estimator.py; imported from here too
+__all__ = [
+    "EventLog",
+    "LaserScanMaps",
+    "ThesisEstimator",
+    "ThesisParams",
+    "area_ok",
+    "area_ok_at",
+    "dynamic_mask",
+    "laser_events",
+    "round_half_up",
+]

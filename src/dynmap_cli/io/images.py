@@ -72,13 +72,11 @@ def decode_colour(rgb: NDArray[np.uint8]) -> NDArray[np.int8]:
 
 
 def write_pnm(path: Path, pixels: NDArray[np.uint8]) -> None:
-    """Binary PGM (H, W) or PPM (H, W, 3); row 0 of ``pixels`` is the lowest y (written last)."""
-    flipped = np.ascontiguousarray(pixels[::-1])
-    h, w = pixels.shape[:2]
-    magic = b"P6" if pixels.ndim == 3 else b"P5"
-    with path.open("wb") as f:
-        f.write(magic + b"\n%d %d\n255\n" % (w, h))
-        f.write(flipped.tobytes())
+    """Binary PGM (H, W) or PPM (H, W, 3), written by Pillow; row 0 of ``pixels`` is the lowest y (written last).
+
+    The header is ``P5``/``P6``, width and height, then 255, each on its own line (netpbm).
+    """
+    Image.fromarray(np.ascontiguousarray(pixels[::-1])).save(path, format="PPM")
 
 
 def write_png(path: Path, pixels: NDArray[np.uint8]) -> None:

@@ -20,10 +20,9 @@ from __future__ import annotations
 import io
 import math
 from pathlib import Path
+from typing import Any
 
 import matplotlib
-
-matplotlib.use("Agg")
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
@@ -45,6 +44,17 @@ MIN_TIME_S = 0.1
 DPI = 100
 MAX_PNG_BYTES = 2_000_000
 MARGINS = (70, 200, 50, 34)  # left, right, bottom, top, in pixels around the cells
+
+
+def pyplot() -> Any:
+    """Matplotlib's pyplot on the Agg backend (no display needed), chosen when a figure is made.
+
+    Importing dynmap's modules does not switch the backend of a program that uses them.
+    """
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
 
 
 def change_cmap() -> Colormap:

@@ -10,19 +10,17 @@ import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import matplotlib
 import numpy as np
+from matplotlib.font_manager import FontProperties
 from numpy.typing import NDArray
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.images import encode_colour
 from dynmap_cli.io.labels import Label, place_labels
-
-matplotlib.use("Agg")
-from matplotlib import pyplot as plt
-from matplotlib.font_manager import FontProperties
+from dynmap_cli.io.picture import pyplot
 
 if TYPE_CHECKING:
     from dynmap_cli.core.plan import Plan
@@ -128,10 +126,11 @@ def write_plan_png(
     place is left out, its gate stays in ``plan.md``).
     """
     geo = m.geometry
-    remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
+    remove = int(m.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
     rgb = encode_colour(data, m.dynamic if m.output is None else m.output["dynamic"], m.dynamic_time_max, remove)
     extent = (geo.x0, geo.x1, geo.y0, geo.y1)
     aspect = geo.height / max(geo.width, 1)
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.0, max(3.0, min(12.0, 7.0 * aspect))), dpi=110)
     ax.imshow(rgb, origin="lower", extent=extent, interpolation="nearest")
     res = geo.resolution

@@ -11,13 +11,10 @@ import html
 import json
 import math
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import yaml
 from matplotlib.cm import ScalarMappable
@@ -25,7 +22,7 @@ from matplotlib.colors import LogNorm
 from matplotlib.font_manager import FontProperties
 from numpy.typing import NDArray
 
-from dynmap_cli.core.areas import Area, find_areas
+from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.labels import LABEL_MAX, anchors, covered_cells, place_labels
 from dynmap_cli.io.picture import (
@@ -33,6 +30,7 @@ from dynmap_cli.io.picture import (
     dynamic_mask,
     legend_handles,
     picture_rgb,
+    pyplot,
     tick_label,
     time_norm,
     time_ticks,
@@ -52,22 +50,6 @@ def read_report(folder: Path) -> dict[str, Any] | None:
     except (OSError, ValueError):
         return None
     return data if isinstance(data, dict) else None
-
-
-def map_summary(geo: GridGeometry, data: NDArray[np.int8], dynamic: NDArray[np.bool_], events: int) -> dict[str, Any]:
-    """The ``map`` section of a report."""
-    return {
-        "width": geo.width,
-        "height": geo.height,
-        "resolution": geo.resolution,
-        "origin": [geo.x0, geo.y0, 0.0],
-        "cells": geo.cells,
-        "known_cells": int((data >= 0).sum()),
-        "occupied_cells": int((data >= 65).sum()),
-        "dynamic_cells": int(dynamic.sum()),
-        "dynamic_area_m2": float(dynamic.sum() * geo.resolution**2),
-        "events": events,
-    }
 
 
 def _extent(geo: GridGeometry) -> tuple[float, float, float, float]:
@@ -102,7 +84,7 @@ def _shrink(a: NDArray[Any], fill: float, how: str = "max") -> NDArray[Any]:
 
 def _save(fig: Any, path: Path) -> None:
     fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    pyplot().close(fig)
 
 
 def draw_map_areas(
@@ -122,7 +104,7 @@ def draw_map_areas(
     """
     mask = dynamic_mask(data, dyn, remove_time)
     norm = time_norm(dyn[mask].astype(np.float64) / 1000.0, dynamic_time_max)
-    fig, ax = plt.subplots(figsize=size)
+    fig, ax = pyplot().subplots(figsize=size)
     ax.imshow(picture_rgb(data, dyn, norm, remove_time), origin="lower", extent=_extent(geo), interpolation="nearest")
     bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), ax=ax, shrink=0.7, pad=0.02)
     ticks = time_ticks(norm)
@@ -146,7 +128,7 @@ def draw_map_areas(
     )
     to_px = ax.transData
     px_per_m = abs(to_px.transform((1.0, 0.0))[0] - to_px.transform((0.0, 0.0))[0])
-    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    renderer = fig.canvas.get_renderer()
     font = FontProperties(size=LABEL_FONT)
     pad_px = 0.3 * LABEL_FONT * fig.dpi / 72.0
     sizes: dict[int, tuple[float, float]] = {}
@@ -216,7 +198,7 @@ def make_figures(
     draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time)
 
     # 2. change rate, log scale
-    fig, ax = plt.subplots(figsize=size)
+    fig, ax = pyplot().subplots(figsize=size)
     if stats:
         n = layers["n_entry"].astype(np.float64) + layers["n_exit"]
         t = layers["t_occ"] + layers["t_free"]
@@ -253,7 +235,7 @@ def make_figures(
     _save(fig, out["change_rate"])
 
     # 3. coverage: how long (Markov) or how often (thesis) each cell was observed
-    fig, ax = plt.subplots(figsize=size)
+    fig, ax = pyplot().subplots(figsize=size)
     if stats:
         cover = layers["t_occ"] + layers["t_free"]
         label = "observed time (s)"
@@ -274,7 +256,7 @@ def make_figures(
     _save(fig, out["coverage"])
 
     # 4. histogram of time until change
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig, ax = pyplot().subplots(figsize=(7, 3.5))
     mask = (dyn > 0) & ((dyn <= remove_time) if estimator == "thesis" else True)
     values = dyn[mask].astype(np.float64) / 1000.0
     if values.size:
@@ -291,7 +273,7 @@ def make_figures(
 
     # 5. per area: its events over time
     shown = areas[:MAX_AREA_PLOTS]
-    fig, ax = plt.subplots(figsize=(8, 0.45 * max(len(shown), 1) + 1.5))
+    fig, ax = pyplot().subplots(figsize=(8, 0.45 * max(len(shown), 1) + 1.5))
     t, ex, ey = events
     if t.size and shown:
         ix = np.floor((ex - geo.x0) / geo.resolution).astype(np.int64)
@@ -487,18 +469,22 @@ def write_reports(
     geo: GridGeometry,
     layers: dict[str, NDArray[Any]],
     events: tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]],
+    areas: Sequence[Area],
+    labels: NDArray[np.int32],
 ) -> list[str]:
-    """Find the areas, draw the figures, write report.json/.md/.html; returns the file names written."""
+    """Draw the figures, write report.json/.md/.html; returns the file names written.
+
+    ``areas`` are the map's dynamic areas and ``labels`` their label image (found by the caller).
+    """
     estimator = report["estimator"]
     params = report["parameters"]["thesis"]
     remove = int(params["dynamic_remove_time"])
-    areas, labels = find_areas(layers, geo, estimator, remove)
     report["areas"] = [a.as_dict() for a in areas]
     figs = make_figures(
         folder / "figures",
         geo,
         layers,
-        areas,
+        list(areas),
         labels,
         events,
         estimator=estimator,

@@ -247,7 +247,7 @@ def timeline_file(out: Path, every_s: float | None, estimator: str, remove_time:
     """A :class:`Timeline` for the run into ``out`` (None without ``every_s``).
 
     The temporary file is removed when the block ends, unless it was moved into
-    the output folder (see :func:`dynmap_cli.process.write_map_folder`).
+    the output folder (see :func:`dynmap_cli.mapping.folder.write_map_folder`).
 
     Raises:
         DynmapError: the file cannot be created; ``every_s`` below :data:`MIN_EVERY_S` or not finite.

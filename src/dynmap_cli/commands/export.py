@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
 from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.gates import map_gates
@@ -74,7 +75,9 @@ def export_map(
     dtm = int(dynamic_time_max if dynamic_time_max is not None else loaded.dynamic_time_max)
     if dtm < 1:
         raise DynmapError(f"--dynamic-time-max must be positive, not {dtm}")
-    remove = int(remove_time if remove_time is not None else loaded.meta.get("dynamic_remove_time", 86_400_000))
+    remove = int(
+        remove_time if remove_time is not None else loaded.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS)
+    )
     arrays = dynamic_arrays(dynamic, trend_l, time_l, with_trend=trend, with_time=time)
     extra: dict[str, Any] = {k: loaded.meta[k] for k in ("dynamic_estimator",) if k in loaded.meta}
     extra["dynamic_time_max"] = dtm

@@ -30,16 +30,18 @@ from typing import Any
 
 from dynmap_cli import __version__
 from dynmap_cli.bags import detect_format
+from dynmap_cli.bags.carmen import CARMEN_SUFFIXES
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.errors import DynmapError, Terminated
 from dynmap_cli.io.fingerprint import changed, input_fingerprints, input_paths
 from dynmap_cli.io.outdir import atomic_file, check_not_input, check_output_name, output_lock, resolved
 from dynmap_cli.io.report import read_report
-from dynmap_cli.merge import Partial, combine, partial_from_map, write_partial
-from dynmap_cli.process import process
+from dynmap_cli.mapping.run import process_to_folder
+from dynmap_cli.mapping.sessions import Partial, combine, partial_from_map, write_partial
 
 LOG_SUFFIXES = (".bag", ".mcap", ".db3")
-CARMEN_SUFFIXES = (".log", ".clf", ".txt", ".gz", ".carmen")
+#: names whose content is looked at: CARMEN's names and text or gzip files that may be CARMEN logs
+CANDIDATE_SUFFIXES = (*CARMEN_SUFFIXES, ".txt", ".gz")
 STATUS_OK, STATUS_SKIPPED, STATUS_FAILED = "ok", "skipped", "failed"
 
 
@@ -77,13 +79,13 @@ def _is_log_file(path: Path, notes: list[str] | None = None) -> bool:
         return False
     if name.endswith(LOG_SUFFIXES):
         return True
-    if name.endswith(CARMEN_SUFFIXES):
+    if name.endswith(CANDIDATE_SUFFIXES):
         try:
             if detect_format(path) == "carmen" and _carmen_content(path):
                 return True
         except DynmapError:
             pass
-        if notes is not None and name.endswith((".log", ".clf", ".carmen", ".log.gz", ".clf.gz")):
+        if notes is not None and name.endswith(CARMEN_SUFFIXES):
             notes.append(f"{path}: skipped, not a CARMEN log (no CARMEN message in its first lines)")
     return False
 
@@ -272,7 +274,9 @@ def run_job(job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool = Fals
         if done is not None:
             return _entry(job, STATUS_SKIPPED, 0.0, done)
     try:
-        result = process([job.path], out, config_from_dict(cfg, source="batch"), overwrite=True, salvage=salvage)
+        result = process_to_folder(
+            [job.path], out, config_from_dict(cfg, source="batch"), overwrite=True, salvage=salvage
+        )
     except DynmapError as err:
         message = " ".join(str(err).split())
         return Entry(job.name, job.path, job.out, STATUS_FAILED, round(time.perf_counter() - started, 3), error=message)
@@ -303,7 +307,7 @@ def _run_local(
     ctx = multiprocessing.get_context(method)
     if method == "forkserver":
         ctx.set_forkserver_preload(
-            ["dynmap_cli.batch", "dynmap_cli.process", "dynmap_cli.core.markov", "dynmap_cli.io.report"]
+            ["dynmap_cli.commands.batch", "dynmap_cli.mapping.run", "dynmap_cli.core.markov", "dynmap_cli.io.report"]
         )
     results: dict[str, Entry] = {}
     queue = list(jobs)

@@ -1,18 +1,15 @@
-"""``dynmap merge``: fuse maps of one fixed frame by adding their statistics (core/merge.py)."""
+"""Sessions merged: maps of one fixed frame fused by adding their statistics (core/merge.py)."""
 
 from __future__ import annotations
 
-import functools
 import math
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dynmap_cli import __version__
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
@@ -21,9 +18,19 @@ from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, MapFileError
 from dynmap_cli.io.fingerprint import content_key, file_fingerprint
 from dynmap_cli.io.mapfile import LoadedMap, load_map
-from dynmap_cli.io.outdir import check_output, output_lock
-from dynmap_cli.io.report import map_summary, read_report
-from dynmap_cli.process import Events, ProcessResult, write_map_folder
+from dynmap_cli.io.report import read_report
+from dynmap_cli.mapping.folder import ProcessResult, write_map_folder
+from dynmap_cli.mapping.result import (
+    Analysis,
+    Events,
+    MapInputs,
+    MapSummary,
+    RunResult,
+    ScanCounts,
+    Session,
+    TimeSpan,
+    Timing,
+)
 
 NS = 1_000_000_000
 
@@ -148,9 +155,8 @@ def finish(
     return result, cfg
 
 
-def _merge_report(part: Partial, result: MapState, cfg: ProcessConfig, wall: float) -> dict[str, Any]:
-    geo = result.geometry
-    dyn = dynamic_cells(result.layers, "markov", cfg.thesis.dynamic_remove_time)
+def merged_result(part: Partial, live: MapState, result: MapState, cfg: ProcessConfig, wall: float) -> RunResult:
+    """The typed result of a merge: the sessions' scans and times added up."""
     sessions = []
     starts, ends, used, duration = [], [], 0, 0.0
     for src in part.sources:
@@ -158,14 +164,14 @@ def _merge_report(part: Partial, result: MapState, cfg: ProcessConfig, wall: flo
         t = prev.get("time") or {}
         scans = int((prev.get("scans") or {}).get("used") or 0)
         sessions.append(
-            {
-                "map": src["path"],
-                "inputs": prev.get("inputs", []),
-                "keys": src.get("keys", []),
-                "scans": scans,
-                "processed_from": t.get("processed_from"),
-                "processed_to": t.get("processed_to"),
-            }
+            Session(
+                map=src["path"],
+                inputs=prev.get("inputs", []),
+                keys=src.get("keys", []),
+                scans=scans,
+                processed_from=t.get("processed_from"),
+                processed_to=t.get("processed_to"),
+            )
         )
         used += scans
         duration += float(t.get("duration_s") or 0.0)
@@ -173,33 +179,34 @@ def _merge_report(part: Partial, result: MapState, cfg: ProcessConfig, wall: flo
             starts.append(float(t["processed_from"]))
         if t.get("processed_to") is not None:
             ends.append(float(t["processed_to"]))
-    return {
-        "dynmap_version": __version__,
-        "command": "merge",
-        "inputs": [src["path"] for src in part.sources],
-        "sessions": sessions,
-        "format": "map",
-        "storage": "dynmap",
-        "topics": {"scan": None, "odom": None, "tf": [], "map": None},
-        "fixed_frame": None,
-        "pose_source": None,
-        "messages": {},
-        "scans": {"in_log": None, "used": used, "skipped": {}, "skipped_total": 0},
-        "beams": {"beams": 0, "hits": 0, "nan": 0, "inf": 0, "below_min": 0, "beyond_max": 0},
-        "maps": {"used": 0, "skipped": {}, "merges": result.merges},
-        "tf_problems": {},
-        "time": {
-            "log_start": min(starts) if starts else None,
-            "processed_from": min(starts) if starts else None,
-            "processed_to": max(ends) if ends else None,
-            "duration_s": duration,
-        },
-        "map": map_summary(geo, result.layers["data"], dyn, int(result.layers["events"].sum())),
-        "import": None,
-        "estimator": "markov",
-        "parameters": cfg.as_dict(),
-        "timing": {"wall_s": round(wall, 3), "scans_per_s": None, "realtime_factor": None},
-    }
+    layers = result.layers
+    remove = cfg.thesis.dynamic_remove_time
+    return RunResult(
+        command="merge",
+        inputs=tuple(src["path"] for src in part.sources),
+        estimator="markov",
+        config=cfg,
+        geometry=result.geometry,
+        layers=layers,
+        state=result,
+        live=live,
+        live_events=part.events,
+        shown_events=part.events,
+        summary=MapSummary.of(
+            result.geometry, layers["data"], dynamic_cells(layers, "markov", remove), int(layers["events"].sum())
+        ),
+        analysis=Analysis.of(layers, result.geometry, "markov", remove),
+        sessions=tuple(sessions),
+        scans=ScanCounts(None, used, {}),
+        maps=MapInputs(0, {}, result.merges),
+        time=TimeSpan(
+            min(starts) if starts else None,
+            min(starts) if starts else None,
+            max(ends) if ends else None,
+            duration,
+        ),
+        timing=Timing(round(wall, 3), None, None),
+    )
 
 
 def write_partial(
@@ -218,37 +225,8 @@ def write_partial(
     """
     t0 = time.perf_counter() if started is None else started
     result, cfg = finish(part, min_events=min_events, area_size=area_size)
-    report = _merge_report(part, result, cfg, time.perf_counter() - t0)
-    write_map_folder(Path(out), part.live, result, cfg, report, part.events, part.events, overwrite=overwrite)
-    return ProcessResult(Path(out), report)
-
-
-def merge_maps(
-    paths: Sequence[str | Path],
-    out: str | Path,
-    *,
-    min_events: int | None = None,
-    area_size: int | None = None,
-    overwrite: bool = False,
-    allow_duplicates: bool = False,
-) -> ProcessResult:
-    """Merge the maps at ``paths`` (map.yaml of dynmap outputs) into the folder ``out``.
-
-    Raises:
-        DynmapError: a map cannot be read or merged, a session given twice (unless ``allow_duplicates``),
-            an output over an input, or the output cannot be written.
-    """
-    started = time.perf_counter()
-    if not paths:
-        raise DynmapError("merge needs at least one map")
-    check_output(Path(out), overwrite=overwrite, inputs=paths)
-    with output_lock(Path(out)):
-        part = functools.reduce(
-            functools.partial(combine, allow_duplicates=allow_duplicates), (partial_from_map(p) for p in paths)
-        )
-        return write_partial(
-            part, out, min_events=min_events, area_size=area_size, overwrite=overwrite, started=started
-        )
+    run = merged_result(part, part.live, result, cfg, time.perf_counter() - t0)
+    return write_map_folder(Path(out), run, overwrite=overwrite)
 
 
 __all__ = [
@@ -256,7 +234,7 @@ __all__ = [
     "combine",
     "finish",
     "load_session",
-    "merge_maps",
+    "merged_result",
     "partial_from_map",
     "session_keys",
     "write_partial",

@@ -33,8 +33,9 @@ from scipy import ndimage
 from dynmap_cli import __version__
 from dynmap_cli.bounds import DEFAULT_MAX_CELLS
 from dynmap_cli.core.areas import Area, find_areas
-from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.merge import place, union_geometry
+from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
+from dynmap_cli.core.grid import GridGeometry, place, resample_onto
+from dynmap_cli.core.merge import union_geometry
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.outdir import atomic_file
@@ -85,20 +86,6 @@ class DiffResult:
     def different(self) -> bool:
         """Whether anything differs beyond the tolerances."""
         return bool(self.report["different"])
-
-
-def resample_onto(arr: NDArray[Any], src: GridGeometry, dst: GridGeometry, fill: float) -> NDArray[Any]:
-    """Nearest-neighbour values of ``arr`` (grid ``src``) at the cell centres of ``dst``; ``fill`` outside."""
-    xs = dst.x0 + (np.arange(dst.width) + 0.5) * dst.resolution
-    ys = dst.y0 + (np.arange(dst.height) + 0.5) * dst.resolution
-    ix = np.floor((xs - src.x0) / src.resolution).astype(np.int64)
-    iy = np.floor((ys - src.y0) / src.resolution).astype(np.int64)
-    okx = (ix >= 0) & (ix < src.width)
-    oky = (iy >= 0) & (iy < src.height)
-    out = np.full(dst.shape, fill, dtype=arr.dtype)
-    sub = arr[np.ix_(iy[oky], ix[okx])]
-    out[np.ix_(np.flatnonzero(oky), np.flatnonzero(okx))] = sub
-    return out
 
 
 def _thresholds(m: LoadedMap) -> tuple[float, float]:
@@ -188,8 +175,8 @@ def diff_maps(
         n = int(mask.sum())
         occupancy[name] = {"cells": n, "m2": round(n * cell_m2, 4), "regions": regions}
     # dynamic areas, matched by overlap
-    remove_a = int(a.meta.get("dynamic_remove_time", 86_400_000))
-    remove_b = int(b.meta.get("dynamic_remove_time", 86_400_000))
+    remove_a = int(a.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
+    remove_b = int(b.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
     areas_a, lab_a = find_areas(pa, geo, a.made_by, remove_a)
     areas_b, lab_b = find_areas(pb, geo, b.made_by, remove_b)
     big_a = [x for x in areas_a if x.area_m2 >= tol.min_area]

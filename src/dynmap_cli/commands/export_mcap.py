@@ -12,7 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.areas import find_areas
-from dynmap_cli.errors import DynmapError
+from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
+from dynmap_cli.errors import DynmapError, reason
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.mcap_out import (
     FRAME_ID,
@@ -73,7 +74,7 @@ def _report(loaded: LoadedMap) -> tuple[dict[str, Any] | None, bytes | None]:
         raw = path.read_bytes()
         report = json.loads(raw)
     except (OSError, ValueError) as err:
-        raise DynmapError(f"{path}: cannot read the report ({err})") from err
+        raise DynmapError(f"{path}: cannot read the report ({reason(err)})") from err
     return (report if isinstance(report, dict) else None), raw
 
 
@@ -105,7 +106,7 @@ def map_messages(map_yaml: str | Path) -> MapMessages:
         data, dynamic = loaded.output["data"], loaded.output["dynamic"]
     rates, extra = _stats_arrays(loaded)
     fields = grid_fields(data, dynamic, rates, extra)
-    remove = int(loaded.meta.get("dynamic_remove_time", 86_400_000))
+    remove = int(loaded.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
     areas, labels = find_areas(loaded.layers(), geo, loaded.made_by, remove)
     frame = map_frame(loaded.meta, report)
     messages = [

@@ -1,0 +1,208 @@
+"""What a run hands on: :class:`RunResult`, typed and frozen (docs/architecture.md).
+
+``process`` makes one from a log (:mod:`dynmap_cli.mapping.run`), ``merge`` from sessions
+(:mod:`dynmap_cli.mapping.sessions`), ``report`` from a map on disk; the map folder and the
+reports are written from it (:mod:`dynmap_cli.mapping.folder`, :mod:`dynmap_cli.mapping.report`).
+The areas are found here, once, in the core (:func:`~dynmap_cli.core.areas.find_areas`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.config import ProcessConfig
+from dynmap_cli.core.areas import Area, find_areas
+from dynmap_cli.core.beams import BeamStats
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.state import MapState
+
+#: change events: (stamps ns int64, x m float32, y m float32), one entry per event
+Events = tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]
+
+
+def no_events() -> Events:
+    """An empty event log."""
+    return np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32)
+
+
+def concat_events(a: Events, b: Events) -> Events:
+    """``a`` then ``b``."""
+    return (np.concatenate([a[0], b[0]]), np.concatenate([a[1], b[1]]), np.concatenate([a[2], b[2]]))
+
+
+@dataclass(frozen=True)
+class Topics:
+    """The topics read (None: not in the log, or not a log)."""
+
+    scan: str | None = None
+    odom: str | None = None
+    tf: tuple[str, ...] = ()
+    map: str | None = None
+
+
+@dataclass(frozen=True)
+class ScanCounts:
+    """Scans in the log, used and skipped (why: how many)."""
+
+    in_log: int | None = None
+    used: int = 0
+    skipped: Mapping[str, int] = field(default_factory=dict)
+
+    @property
+    def skipped_total(self) -> int:
+        """All skipped scans."""
+        return sum(self.skipped.values())
+
+
+@dataclass(frozen=True)
+class MapInputs:
+    """OccupancyGrid messages used and skipped, and the slam-map merges of the state."""
+
+    used: int = 0
+    skipped: Mapping[str, int] = field(default_factory=dict)
+    merges: int = 0
+
+
+@dataclass(frozen=True)
+class TimeSpan:
+    """The log time processed (s since the epoch) and its length (s)."""
+
+    log_start: float | None = None
+    processed_from: float | None = None
+    processed_to: float | None = None
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Wall-clock time of the run (the only fields that differ between two identical runs)."""
+
+    wall_s: float = 0.0
+    scans_per_s: float | None = None
+    realtime_factor: float | None = None
+
+    @classmethod
+    def of(cls, wall: float, scans: int, duration_s: float) -> Timing:
+        """The timing of a run of ``wall`` s that mapped ``scans`` scans of ``duration_s`` s of log."""
+        return cls(
+            round(wall, 3),
+            round(scans / wall, 1) if wall > 0 else None,
+            round(duration_s / wall, 1) if wall > 0 else None,
+        )
+
+
+@dataclass(frozen=True)
+class ImportInfo:
+    """The map a run started from (``--import``)."""
+
+    path: str
+    encoding: str
+    with_stats: bool
+
+
+@dataclass(frozen=True)
+class Session:
+    """One session of a merged map."""
+
+    map: str
+    inputs: list[str]
+    keys: list[str]
+    scans: int
+    processed_from: float | None
+    processed_to: float | None
+
+
+@dataclass(frozen=True)
+class MapSummary:
+    """Size and content of the map as written."""
+
+    geometry: GridGeometry
+    known_cells: int
+    occupied_cells: int
+    dynamic_cells: int
+    events: int
+
+    @classmethod
+    def of(cls, geo: GridGeometry, data: NDArray[np.int8], dynamic: NDArray[np.bool_], events: int) -> MapSummary:
+        """Counted from the occupancy ``data`` (H, W) and the ``dynamic`` mask (H, W)."""
+        return cls(geo, int((data >= 0).sum()), int((data >= 65).sum()), int(dynamic.sum()), events)
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """The dynamic areas of a map and its label image (0 = none, else the area id), found once."""
+
+    areas: tuple[Area, ...]
+    labels: NDArray[np.int32]
+
+    @classmethod
+    def of(cls, layers: dict[str, NDArray[Any]], geo: GridGeometry, estimator: str, remove_time: int) -> Analysis:
+        """Areas of the output layers (:func:`~dynmap_cli.core.areas.find_areas`)."""
+        areas, labels = find_areas(layers, geo, estimator, remove_time)
+        return cls(tuple(areas), labels)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Everything a run produced: the state layers, events, statistics, configuration and timing.
+
+    ``state`` is the map as written (finalized; its ``layers``), ``live`` the state to resume or
+    merge from (both None for a map read back from disk), ``shown_events`` the events the figures show.
+    Fields that only one command has (``notes``, ``sessions``, ``salvage`` ...) are None elsewhere
+    and absent from its ``report.json``. A new section: a field here and one line in
+    :func:`dynmap_cli.mapping.report.build_report`.
+    """
+
+    command: str
+    inputs: tuple[str, ...]
+    estimator: str
+    config: ProcessConfig
+    geometry: GridGeometry
+    layers: dict[str, NDArray[Any]]
+    state: MapState | None
+    live: MapState | None
+    live_events: Events
+    shown_events: Events
+    summary: MapSummary
+    analysis: Analysis
+    format: str = "map"
+    storage: str = "dynmap"
+    topics: Topics = Topics()
+    fixed_frame: str | None = None
+    pose_source: str | None = None
+    messages: Mapping[str, int] = field(default_factory=dict)
+    scans: ScanCounts = ScanCounts()
+    beams: BeamStats = field(default_factory=BeamStats)
+    maps: MapInputs = MapInputs()
+    tf_problems: Mapping[str, int] = field(default_factory=dict)
+    notes: Mapping[str, int] | None = None
+    time: TimeSpan = TimeSpan()
+    imported: ImportInfo | None = None
+    timing: Timing = Timing()
+    sessions: tuple[Session, ...] | None = None
+    salvage: list[dict[str, Any]] | None = None
+    input_files: list[dict[str, Any]] | None = None
+    resumed_from_s: float | None = None
+    timeline: Mapping[str, Any] | None = None
+
+
+__all__ = [
+    "Analysis",
+    "Events",
+    "ImportInfo",
+    "MapInputs",
+    "MapSummary",
+    "RunResult",
+    "ScanCounts",
+    "Session",
+    "TimeSpan",
+    "Timing",
+    "Topics",
+    "concat_events",
+    "no_events",
+]
