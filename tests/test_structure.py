@@ -8,7 +8,7 @@ import json
 import os
 import subprocess
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -154,3 +154,55 @@ def test_golden_compare_ignores_only_timing_and_folder_names(tmp_path: Path) -> 
     assert golden.compare(tmp_path / "a", tmp_path / "c") == ["m/map.png: differs", "m/report.json: differs"]
     (tmp_path / "c" / "extra").write_text("x", encoding="utf-8")
     assert "extra: only in after" in golden.compare(tmp_path / "a", tmp_path / "c")
+
+
+@pytest.mark.parametrize("name", ["box_removed", "box_placed", "walking", "doors"])
+def test_info_and_process_choose_the_same_pose_source(processed: dict[str, Path], name: str) -> None:
+    from dynmap_cli.commands.info import log_info
+
+    report = json.loads((processed[name] / "report.json").read_text(encoding="utf-8"))
+    use = log_info(report["inputs"]).use
+    assert (use["pose_source"], use["fixed_frame"]) == (report["pose_source"], report["fixed_frame"])
+
+
+def test_pose_source_rule() -> None:
+    from dynmap_cli.records import Pose2D, Scan
+    from dynmap_cli.replay import choose_pose_source
+
+    scan = Scan(
+        stamp=0,
+        header_stamp=0,
+        topic="/scan",
+        frame="laser",
+        angle_min=0.0,
+        angle_increment=0.1,
+        range_min=0.0,
+        range_max=5.0,
+        ranges=np.ones(3, np.float32),
+    )
+
+    def never(parent: str, child: str) -> bool:
+        return False
+
+    def always(parent: str, child: str) -> bool:
+        return True
+
+    def pick(
+        fixed: str | None, frames: set[str], connected: Callable[[str, str], bool], *, odom: bool = True, s: Scan = scan
+    ) -> tuple[str, str | None]:
+        return choose_pose_source(
+            fixed_frame=fixed,
+            frames=frames,
+            scan=s,
+            connected=connected,
+            has_odometry=odom,
+            odom_frame="odom" if odom else None,
+        )
+
+    assert pick(None, {"map"}, always) == ("tf", "map")
+    # no chain to the laser: odometry, in the odometry's frame
+    assert pick(None, {"map"}, never) == ("odometry", "odom")
+    # a fixed frame asked for that does not connect (and is not the odometry's): TF, skipped until it connects
+    assert pick("world", set(), never) == ("tf", "world")
+    assert pick(None, set(), never, odom=False) == ("none", None)
+    assert pick(None, {"odom"}, always, s=dataclasses.replace(scan, pose=Pose2D(1.0, 2.0, 0.0))) == ("log", "odom")

@@ -381,21 +381,21 @@ def process(
         )
     finally:
         bar.close()
-    r = result.report
+    r = result.run
     if not (click.get_current_context().obj or {}).get("quiet"):
-        m = r["map"]
+        m = r.summary
         click.echo(
-            f"{r['scans']['used']} scans used ({r['scans']['skipped_total']} skipped), "
-            f"{m['width']} x {m['height']} cells, {m['dynamic_cells']} dynamic, "
-            f"{r['timing']['realtime_factor']}x real time",
+            f"{r.scans.used} scans used ({r.scans.skipped_total} skipped), "
+            f"{m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic, "
+            f"{r.timing.realtime_factor}x real time",
             err=True,
         )
         from dynmap_cli.commands.info import salvage_lines
 
-        for line in salvage_lines(r.get("salvage")):
+        for line in salvage_lines(r.salvage):
             click.echo(line, err=True)
-        if r.get("timeline"):
-            tl = r["timeline"]
+        if r.timeline:
+            tl = r.timeline
             click.echo(
                 f"timeline: {tl['frames']} frames, {tl['poses']} poses, {tl['file_bytes']} bytes "
                 f"(frames of {tl['last_frame_cells']} cells, {tl['last_frame_bytes_uncompressed']} bytes each "
@@ -662,10 +662,11 @@ def merge(
         overwrite=overwrite,
         allow_duplicates=allow_duplicates,
     )
-    m = result.report["map"]
+    m = result.run.summary
     if not (click.get_current_context().obj or {}).get("quiet"):
         click.echo(
-            f"{len(maps)} maps merged, {m['width']} x {m['height']} cells, {m['dynamic_cells']} dynamic", err=True
+            f"{len(maps)} maps merged, {m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic",
+            err=True,
         )
     click.echo(str(result.out / "map.yaml"))
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import Counter, deque
-from collections.abc import Iterable
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -209,6 +209,36 @@ class ReplayStats:
     last_ns: int | None = None
 
 
+def choose_pose_source(
+    *,
+    fixed_frame: str | None,
+    frames: Collection[str],
+    scan: Scan,
+    connected: Callable[[str, str], bool],
+    has_odometry: bool,
+    odom_frame: str | None,
+) -> tuple[str, str | None]:
+    """Where the poses of a log come from, and the fixed frame: the one rule of ``process`` and ``info``.
+
+    ``fixed_frame`` is ``--fixed-frame`` (None: ``map`` if a TF frame, else ``odom``), ``frames`` the
+    TF frames known, ``scan`` the first scan, ``connected(parent, child)`` whether a chain of
+    transforms leads from one frame to the other. Returns (``log``, ``tf``, ``odometry`` or
+    ``none``; the fixed frame).
+    """
+    fixed = fixed_frame
+    if fixed is None:
+        fixed = "map" if "map" in frames else "odom" if "odom" in frames else None
+    if scan.pose is not None and fixed_frame is None:
+        return "log", fixed  # CARMEN: the laser line's own (corrected) pose beats raw odometry
+    if fixed is not None and (fixed == scan.frame or connected(fixed, scan.frame)):
+        return "tf", fixed
+    if has_odometry and (fixed_frame is None or fixed_frame == odom_frame):
+        return "odometry", odom_frame
+    if fixed is not None and fixed_frame is not None:
+        return "tf", fixed  # asked for; scans are skipped until the tree connects
+    return "none", fixed
+
+
 class Replay:
     """Gives scans their pose and passes them (and grids) on, in time order.
 
@@ -316,22 +346,14 @@ class Replay:
 
     def _choose_source(self, scan: Scan) -> None:
         """Decide, at the first scan, where poses come from (and the fixed frame)."""
-        frames = self.tf.frames()
-        fixed = self.fixed_frame
-        if fixed is None:
-            fixed = "map" if "map" in frames else "odom" if "odom" in frames else None
-        if scan.pose is not None and self.fixed_frame is None:
-            self.source = "log"  # CARMEN: the laser line's own (corrected) pose beats raw odometry
-        elif fixed is not None and (fixed == scan.frame or self.tf.connected(fixed, scan.frame)):
-            self.source = "tf"
-        elif self.odom.stamps and (self.fixed_frame is None or self.fixed_frame == self.odom_frame):
-            self.source = "odometry"
-            fixed = self.odom_frame
-        elif fixed is not None and self.fixed_frame is not None:
-            self.source = "tf"  # asked for; scans are skipped until the tree connects
-        else:
-            self.source = "none"
-        self.fixed_frame = fixed
+        self.source, self.fixed_frame = choose_pose_source(
+            fixed_frame=self.fixed_frame,
+            frames=self.tf.frames(),
+            scan=scan,
+            connected=self.tf.connected,
+            has_odometry=bool(self.odom.stamps),
+            odom_frame=self.odom_frame,
+        )
 
     def _pose(self, t: int, scan: Scan) -> PosedScan | None:
         skipped = self.stats.skipped

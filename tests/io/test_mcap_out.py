@@ -227,7 +227,7 @@ def test_timeline_writer_errors_reach_the_replay(tmp_path: Path) -> None:
     def run() -> None:
         for k in range(200):
             tl.scan(k * 10**8, (0.0, 0.0, 0.0), s)
-        tl.finish(s, 200 * 10**8)
+        tl.finish(s, 200 * 10**8, find_areas(s.layers, s.geometry, "markov", 86_400_000))
 
     try:
         with pytest.raises(DynmapError, match=r"cannot write the timeline \(No space left"):
@@ -243,7 +243,7 @@ def test_timeline_frames_in_bag_time(tmp_path: Path) -> None:
     tl = Timeline(path, path.open("wb"), 2.5, "markov", 86_400_000)
     for k in range(101):  # 10 s at 10 Hz
         tl.scan(10**9 + k * 10**8, (0.01 * k, 0.0, 0.0), s)
-    tl.finish(s, 11 * 10**9)
+    tl.finish(s, 11 * 10**9, find_areas(s.layers, s.geometry, "markov", 86_400_000))
     res = check_mcap(path.read_bytes())
     assert res.messages_in_chunks == 101 + 2 * 5 + 1  # poses, /map + /dynmap/grid at 2.5, 5, 7.5, 10 s and the end
     assert tl.frames == 5
@@ -257,7 +257,7 @@ def test_timeline_summary_counts_frames_and_warns_when_large(tmp_path: Path, mon
     tl = Timeline(path, path.open("wb"), 1.0, "markov", 86_400_000)
     for k in range(31):  # 3 s at 10 Hz: frames at 1, 2, 3 s, then the end
         tl.scan(k * 10**8, (0.0, 0.0, 0.0), s, "laser")
-    tl.finish(s, 3 * 10**9)
+    tl.finish(s, 3 * 10**9, find_areas(s.layers, s.geometry, "markov", 86_400_000))
     cells = s.geometry.cells
     summary = tl.summary()
     assert summary == {

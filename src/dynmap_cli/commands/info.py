@@ -12,7 +12,8 @@ from dynmap_cli.bags import open_bag
 from dynmap_cli.bounds import short
 from dynmap_cli.core.beams import NO_RETURN_RANGE, BeamStats, classify
 from dynmap_cli.errors import TopicError
-from dynmap_cli.records import Scan, Transform
+from dynmap_cli.records import Odometry, Scan, Transform
+from dynmap_cli.replay import choose_pose_source
 
 NS = 1_000_000_000
 
@@ -118,6 +119,7 @@ def log_info(
         edges: dict[tuple[str, str, bool], _Edge] = {}
         first_scan: dict[str, Scan] = {}
         beam_stats: dict[str, BeamStats] = {}
+        odom_frame: str | None = None
         for msg in bag.raw():
             st = stats.setdefault(msg.topic, _TopicStats())
             st.count += 1
@@ -131,6 +133,10 @@ def log_info(
                     key = (rec.parent, rec.child, rec.static)
                     edge = edges.setdefault(key, _Edge(rec.parent, rec.child, rec.static))
                     edge.count += 1
+            elif kind == "odom" and msg.topic == chosen.odom and odom_frame is None:
+                odom0 = bag.backend.decode(msg)[0]
+                assert isinstance(odom0, Odometry)
+                odom_frame = odom0.frame
             elif kind == "scan":
                 rec0 = bag.backend.decode(msg)[0]
                 assert isinstance(rec0, Scan)
@@ -182,32 +188,45 @@ def log_info(
         frames = {e.parent for e in edges.values()} | {e.child for e in edges.values()}
         fixed = fixed_frame or ("map" if "map" in frames else "odom" if "odom" in frames else None)
         pose_source = None
-        if selection.scan is not None:
-            scan0 = first_scan.get(selection.scan)
-            if scan0 is not None and scan0.pose is not None:
-                pose_source = "log"
-            elif fixed is not None and scan0 is not None and _connected(list(edges.values()), fixed, scan0.frame):
-                pose_source = "tf"
-            elif selection.odom is not None:
-                pose_source = "odometry"
-                if fixed is not None and scan0 is not None:
-                    warnings.append(
-                        f"no transform from the fixed frame {short(fixed)} to the scan frame {short(scan0.frame)}; "
-                        f"poses would come from {selection.odom} plus --laser-offset"
-                    )
-            else:
-                if fixed is not None and scan0 is not None:
+        scan0 = first_scan.get(selection.scan) if selection.scan is not None else None
+        if scan0 is not None:
+            # the replay's own rule, on what the whole log holds
+            source, use_fixed = choose_pose_source(
+                fixed_frame=fixed_frame,
+                frames=frames,
+                scan=scan0,
+                connected=lambda parent, child: _connected(list(edges.values()), parent, child),
+                has_odometry=odom_frame is not None,
+                odom_frame=odom_frame,
+            )
+            pose_source = None if source == "none" else source
+            if source == "odometry" and fixed is not None:
+                warnings.append(
+                    f"no transform from the fixed frame {short(fixed)} to the scan frame {short(scan0.frame)}; "
+                    f"poses would come from {selection.odom} plus --laser-offset"
+                )
+            elif source == "tf" and fixed is not None and not _connected(list(edges.values()), fixed, scan0.frame):
+                warnings.append(
+                    f"no transform from the fixed frame {short(fixed)} to the scan frame {short(scan0.frame)}; "
+                    "its scans are skipped until one arrives"
+                )
+            elif source == "none":
+                if fixed is not None:
                     warnings.append(
                         f"no transform from the fixed frame {short(fixed)} to the scan frame {short(scan0.frame)}"
                     )
                 warnings.append(
                     "no pose source at all: no TF to the scan frame, no odometry and no pose in the log; "
-                    "only a sensor-frame map can be made"
-                    + (
-                        f": --fixed-frame {scan0.frame}"
-                        if scan0 is not None
-                        else " (--fixed-frame set to the scan frame)"
-                    )
+                    f"only a sensor-frame map can be made: --fixed-frame {scan0.frame}"
+                )
+            fixed = use_fixed
+        elif selection.scan is not None:  # a scan topic without a message: no scan to decide on
+            if selection.odom is not None:
+                pose_source = "odometry"
+            else:
+                warnings.append(
+                    "no pose source at all: no TF to the scan frame, no odometry and no pose in the log; "
+                    "only a sensor-frame map can be made (--fixed-frame set to the scan frame)"
                 )
         if bag.format == "carmen":
             raised = getattr(bag.backend, "stamps_raised", 0)

@@ -30,7 +30,6 @@ from dynmap_cli.bounds import (
     yaml_problem,
 )
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.state import LAYERS, MapState
 from dynmap_cli.errors import MapFileError
 from dynmap_cli.io.images import decode_colour, read_image
@@ -357,16 +356,18 @@ def save_state(
     extra: dict[str, Any],
     *,
     events: tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]] | None = None,
+    rates: dict[str, NDArray[Any]],
 ) -> None:
     """Every layer, lossless: the live state (for resume and merge), the output layers, the event log.
 
-    The Markov rate layers (λe, λx with intervals, mean time until change,
-    long-run occupancy, wait to clear) are stored too, as ``rate_*``.
+    The Markov rate layers ``rates`` (λe, λx with intervals, mean time until change, long-run
+    occupancy, wait to clear: :func:`dynmap_cli.core.markov.rate_layers` of ``output``) are stored
+    too, as ``rate_*``.
     """
     geo = state.geometry
     arrays: dict[str, Any] = {f"state_{k}": v for k, v in state.layers.items()}
     arrays.update({f"out_{k}": output.layers[k] for k in OUTPUT_LAYERS})
-    arrays.update({f"rate_{k}": v for k, v in rate_layers(output.layers).items()})
+    arrays.update({f"rate_{k}": v for k, v in rates.items()})
     empty = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
     t, x, y = events if events is not None else empty
     arrays.update({"events_t": t, "events_x": x, "events_y": y})

@@ -24,7 +24,7 @@ from typing import IO, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynmap_cli.core.areas import Area, find_areas
+from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError
@@ -127,8 +127,17 @@ class Timeline:
             self._submit(_Job(self._pending, frame_id=self.frame_id))
             self._pending = []
 
-    def frame(self, stamp_ns: int, state: MapState, *, areas: bool = False, copy: bool = True) -> None:
-        """``/map`` and ``/dynmap/grid`` of ``state`` (and ``/dynmap/areas`` if asked) at ``stamp_ns``.
+    def frame(
+        self,
+        stamp_ns: int,
+        state: MapState,
+        *,
+        areas: tuple[list[Area], NDArray[np.int32]] | None = None,
+        copy: bool = True,
+    ) -> None:
+        """``/map`` and ``/dynmap/grid`` of ``state`` at ``stamp_ns`` (and ``/dynmap/areas`` when given).
+
+        ``areas``: the areas of ``state`` and their label image (found by the caller).
 
         ``copy``: take a copy of the layers (the live state goes on changing); not needed for a final state.
 
@@ -136,21 +145,22 @@ class Timeline:
             DynmapError: the file cannot be written (no space...).
         """
         lay = {k: state.layers[k].copy() if copy else state.layers[k] for k in SNAPSHOT}
-        found = find_areas(state.layers, state.geometry, self._estimator, self._remove_time) if areas else None
-        self._submit(_Job(self._pending, (stamp_ns, state.geometry, lay), found, self.frame_id))
+        self._submit(_Job(self._pending, (stamp_ns, state.geometry, lay), areas, self.frame_id))
         self._pending = []
         self.frames += 1
         self.frame_cells = state.geometry.cells
         self.frames_bytes += state.geometry.cells * CELL_BYTES
 
-    def finish(self, result: MapState, end_ns: int) -> None:
-        """The last frame (the map as written, with its areas), then the summary; the file is complete.
+    def finish(self, result: MapState, end_ns: int, areas: tuple[list[Area], NDArray[np.int32]]) -> None:
+        """The last frame (the map as written, with its ``areas``), then the summary; the file is complete.
+
+        ``areas``: the areas of ``result`` and their label image (found by the caller).
 
         Raises:
             DynmapError: the file cannot be written (no space...).
         """
         stamp = max(end_ns, result.last_scan_ns or end_ns)
-        self.frame(stamp, result, areas=True, copy=False)
+        self.frame(stamp, result, areas=areas, copy=False)
         self._submit(None)
         self._thread.join()
         self._raise()

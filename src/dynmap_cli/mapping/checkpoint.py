@@ -16,6 +16,7 @@ from dynmap_cli import __version__
 from dynmap_cli.config import ProcessConfig
 from dynmap_cli.core.beams import BeamStats
 from dynmap_cli.core.mapper import Mapper
+from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, reason
 from dynmap_cli.io.fingerprint import changed, input_fingerprints
@@ -65,7 +66,14 @@ class Checkpoint:
         }
         # interrupted or failing while writing: the previous checkpoint stays as it was
         with atomic_folder(self.folder, overwrite=True) as tmp:
-            save_state(tmp / "state.npz", mapper.state, mapper.state, {"checkpoint": True}, events=(t, x, y))
+            save_state(
+                tmp / "state.npz",
+                mapper.state,
+                mapper.state,
+                {"checkpoint": True},
+                events=(t, x, y),
+                rates=rate_layers(mapper.state.layers),
+            )
             np.save(tmp / "event_sizes.npy", sizes)
             (tmp / "checkpoint.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
 

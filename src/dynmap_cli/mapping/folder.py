@@ -12,6 +12,7 @@ from typing import Any
 
 from dynmap_cli import __version__
 from dynmap_cli.config import write_config
+from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.io.mapfile import save_state
 from dynmap_cli.io.outdir import MANIFEST, atomic_folder
@@ -74,6 +75,7 @@ def write_map_folder(
             result,
             {"dynmap_version": __version__, "estimator": cfg.estimator, "parameters": cfg.as_dict()},
             events=run.live_events,
+            rates=rate_layers(result.layers),
         )
         write_config(cfg, tmp / "config.yaml")
         files += ["map.stats.npz", "config.yaml"]

@@ -6,7 +6,7 @@
     estimator  the estimator and the mapper around it
     replay     the log in time order through the replay (clock, TF, poses), each posed scan and
                slam map into the mapper; checkpoints and timeline frames on the way
-    finish     the map as of the end of the processed time
+    finish     the map as of the end of the processed time and its dynamic areas (found once)
     result     the typed RunResult: layers, events, statistics, configuration, timing
 
 Units are converted here, at the start of the run: the configuration's seconds into the
@@ -126,8 +126,8 @@ class MappingRun:
         state, loaded, resumed = self.start()
         estimator, mapper = self.estimator(state, resumed)
         read = self.replay(mapper, estimator, resumed)
-        result = self.finish(mapper, read)
-        return self.result(estimator, mapper, result, read, loaded, resumed, time.perf_counter() - started)
+        result, analysis = self.finish(mapper, read)
+        return self.result(estimator, mapper, result, analysis, read, loaded, resumed, time.perf_counter() - started)
 
     # -- stages -------------------------------------------------------------------------------
     def start(self) -> tuple[MapState | None, LoadedMap | None, Resumed | None]:
@@ -250,18 +250,21 @@ class MappingRun:
                 grid_skips=grid_skips,
             )
 
-    def finish(self, mapper: Mapper, read: _Read) -> MapState:
-        """The map as of the end of the processed time (and the timeline's last frame)."""
+    def finish(self, mapper: Mapper, read: _Read) -> tuple[MapState, Analysis]:
+        """The map as of the end of the processed time, its areas (and the timeline's last frame)."""
+        cfg = self.cfg
         result = mapper.result(read.end_ns, share=True)
+        analysis = Analysis.of(result.layers, result.geometry, cfg.estimator, cfg.thesis.dynamic_remove_time)
         if self.timeline is not None:
-            self.timeline.finish(result, read.end_ns or 0)
-        return result
+            self.timeline.finish(result, read.end_ns or 0, (list(analysis.areas), analysis.labels))
+        return result, analysis
 
     def result(
         self,
         estimator: ThesisEstimator | MarkovEstimator,
         mapper: Mapper,
         result: MapState,
+        analysis: Analysis,
         read: _Read,
         loaded: LoadedMap | None,
         resumed: Resumed | None,
@@ -280,7 +283,6 @@ class MappingRun:
             shown = concat_events(loaded.events, shown)
         assert mapper.state is not None
         layers = result.layers
-        analysis = Analysis.of(layers, result.geometry, cfg.estimator, cfg.thesis.dynamic_remove_time)
         notes = dict(st.notes)
         if mapper.clock_jumps:
             notes["clock jumps (gaps over 10 min between scans)"] = mapper.clock_jumps
