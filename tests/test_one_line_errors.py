@@ -234,7 +234,7 @@ def test_a_grid_too_large_names_the_log_without_hundreds_of_digits(tmp_path: Pat
 
 @pytest.mark.filterwarnings("default")
 def test_library_warnings_do_not_reach_stderr(small_map: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from dynmap_cli import reports
+    from dynmap_cli.commands import reports
 
     real = reports.map_areas
 

@@ -380,8 +380,8 @@ def process_to_folder(
     """
     out = Path(out)
     sources = [*inputs, *([import_map] if import_map is not None else [])]
-    ckpt = Checkpoint(out)
     check_output(out, overwrite=overwrite, inputs=sources)
+    ckpt = Checkpoint(out)
     check_not_input(ckpt.folder, sources)
     if checkpoint_every is not None:
         check_output(ckpt.folder, overwrite=True, inputs=sources)
