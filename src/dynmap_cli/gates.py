@@ -32,23 +32,17 @@ def map_gates(
 
     ``margin``: metres each gate grows over the cells that are not occupied in ``data``
     (occupancy 0..100, -1 unknown; by default the map's), see :func:`grow`.  The gates'
-    rates are those of the area's own cells.
+    rates are the area's posterior (:mod:`dynmap_cli.core.area_posterior`: the counts of its
+    median cell), the same the report and ``dynmap areas`` show.
     """
     layers = m.layers()
     remove = int(m.meta.get("dynamic_remove_time", 86_400_000))
     areas, labels = find_areas(layers, m.geometry, m.made_by, remove)
     gates = []
-    markov = m.made_by == "markov" and "t_occ" in layers
-    if markov and areas:
-        idx = np.arange(1, len(areas) + 1)
-        sums = [
-            ndimage.sum_labels(layers[key].astype(np.float64), labels, idx)
-            for key in ("n_entry", "t_free", "n_exit", "t_occ")
-        ]
-    for k, a in enumerate(areas):
-        if markov:
-            ne, tf, nx, to = (float(v[k]) / a.cells for v in sums)
-            gates.append(gate_from_area(a, (ne, tf, nx, to)))
+    for a in areas:
+        p = a.posterior
+        if p is not None:
+            gates.append(gate_from_area(a, (p["n_entry"], p["t_free_s"], p["n_exit"], p["t_occ_s"])))
         else:
             gates.append(gate_from_area(a))
     if data is None:

@@ -1,6 +1,7 @@
 """Dynamic areas (spec §5): connected components of dynamic cells, with their numbers and a class guess.
 
-Class guess (thesis §4.1.3), on the pooled numbers of an area:
+Class guess (thesis §4.1.3), on the numbers of an area (for the Markov estimator its
+posterior, :mod:`dynmap_cli.core.area_posterior`):
 
 - *moved object*: its cells changed once (median changes per cell below 2): a box
   taken away or put down;
@@ -24,8 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from dynmap_cli.core.area_posterior import area_counts, rate_posterior, time_until_change
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.markov import pooled_rates
 
 DOOR_OCCUPANCY = 0.2
 PATH_WAIT_S = 5.0
@@ -48,6 +49,11 @@ class Area:
     events: int
     changes_per_cell: float
     kind: str
+    #: what the area's posterior counts (Markov): the median cell's changes, seconds observed, and the same
+    #: split into entries / seconds free and exits / seconds occupied (docs/markov.md, "An area's posterior")
+    posterior: dict[str, float] | None = None
+    #: median over the area's cells of each cell's own time until change (s), a per-cell figure
+    cell_time_until_change_median_s: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready, NaN as None."""
@@ -58,6 +64,8 @@ class Area:
                 return None
             if isinstance(v, tuple | list):
                 return [clean(x) for x in v]
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
             return v
 
         return {k: clean(v) for k, v in d.items()}
@@ -119,13 +127,10 @@ def find_areas(
     med_time = ndimage.median(dyn_s, labels, idx)
     markov = estimator == "markov" and "t_occ" in layers
     if markov:
-        t_occ = ndimage.sum_labels(layers["t_occ"], labels, idx)
-        t_free = ndimage.sum_labels(layers["t_free"], labels, idx)
-        ne = ndimage.sum_labels(layers["n_entry"].astype(np.float64), labels, idx)
-        nx = ndimage.sum_labels(layers["n_exit"].astype(np.float64), labels, idx)
-        r_e = pooled_rates(ne, t_free)
-        r_x = pooled_rates(nx, t_occ)
-        r_all = pooled_rates(ne + nx, t_occ + t_free)
+        counts = area_counts(layers["n_entry"], layers["t_free"], layers["n_exit"], layers["t_occ"], labels, n)
+        r_e = rate_posterior(counts.n_entry, counts.t_free)
+        r_x = rate_posterior(counts.n_exit, counts.t_occ)
+        r_all = rate_posterior(counts.changes, counts.observed_s)
     occ_mean = ndimage.mean(np.clip(layers["data"].astype(np.float64), 0, 100) / 100.0, labels, idx)
     areas = []
     for k in range(n):
@@ -144,13 +149,24 @@ def find_areas(
         occupancy: float | None = float(occ_mean[k])
         wait = None
         time_s = float(med_time[k])
+        posterior = None
+        cell_time = None
         if markov:
             le = (float(r_e[0][k]), float(r_e[1][k]), float(r_e[2][k]))
             lx = (float(r_x[0][k]), float(r_x[1][k]), float(r_x[2][k]))
             rate = (float(r_all[0][k]), float(r_all[1][k]), float(r_all[2][k]))
-            interval = (1.0 / rate[2], 1.0 / rate[1]) if rate[1] > 0 else (1.0 / rate[2], math.inf)
+            cell_time = time_s
+            time_s, interval = time_until_change(rate)
             occupancy = le[0] / (le[0] + lx[0]) if (le[0] + lx[0]) > 0 else math.nan
             wait = 1.0 / lx[0] if lx[0] > 0 else math.inf
+            posterior = {
+                "changes": float(counts.changes[k]),
+                "observed_s": float(counts.observed_s[k]),
+                "n_entry": float(counts.n_entry[k]),
+                "t_free_s": float(counts.t_free[k]),
+                "n_exit": float(counts.n_exit[k]),
+                "t_occ_s": float(counts.t_occ[k]),
+            }
         changes = float(med_changes[k])
         areas.append(
             Area(
@@ -167,6 +183,8 @@ def find_areas(
                 events=int(sums["events"][k]),
                 changes_per_cell=changes,
                 kind=classify(changes, occupancy, wait),
+                posterior=posterior,
+                cell_time_until_change_median_s=cell_time,
             )
         )
     return areas, labels.astype(np.int32)
