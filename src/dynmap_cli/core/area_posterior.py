@@ -87,4 +87,3 @@ def time_until_change(rate: tuple[float, float, float]) -> tuple[float, tuple[fl
         return math.nan, None
     upper = 1.0 / lo if lo > 0 else math.inf
     return 1.0 / med, (1.0 / hi, upper)
-

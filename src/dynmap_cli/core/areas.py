@@ -51,7 +51,7 @@ class Area:
     kind: str
     #: what the area's posterior counts (Markov): the median cell's changes, seconds observed, and the same
     #: split into entries / seconds free and exits / seconds occupied (docs/markov.md, "An area's posterior")
-    posterior: dict[str, float] | None = None
+    posterior: dict[str, Any] | None = None
     #: median over the area's cells of each cell's own time until change (s), a per-cell figure
     cell_time_until_change_median_s: float | None = None
 
@@ -160,6 +160,7 @@ def find_areas(
             occupancy = le[0] / (le[0] + lx[0]) if (le[0] + lx[0]) > 0 else math.nan
             wait = 1.0 / lx[0] if lx[0] > 0 else math.inf
             posterior = {
+                "counts": "median cell",
                 "changes": float(counts.changes[k]),
                 "observed_s": float(counts.observed_s[k]),
                 "n_entry": float(counts.n_entry[k]),

@@ -324,19 +324,30 @@ def _fmt(v: Any, digits: int = 2) -> str:
 def areas_table(areas: list[dict[str, Any]]) -> list[str]:
     """Markdown table rows of the areas."""
     rows = [
-        "| id | class | cells | m² | centroid (m) | time until change (s) | 90% interval (s) | occupancy "
-        "| changes/cell |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| id | class | cells | m² | centroid (m) | time until change (s) | 90% interval (s) "
+        "| area changes / observed (s) | occupancy | changes/cell |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for a in areas:
         iv = a["time_until_change_interval_s"]
+        post = a.get("posterior")
+        counts = "-" if post is None else f"{_fmt(post['changes'], 1)} / {_fmt(post['observed_s'], 1)}"
         rows.append(
             f"| {a['id']} | {a['kind']} | {a['cells']} | {_fmt(a['area_m2'], 3)} | "
             f"({a['centroid'][0]:.2f}, {a['centroid'][1]:.2f}) | {_fmt(a['time_until_change_s'])} | "
-            f"{'-' if iv is None else _fmt(iv[0]) + ' - ' + _fmt(iv[1])} | {_fmt(a['mean_occupancy'])} | "
+            f"{'-' if iv is None else _fmt(iv[0]) + ' - ' + _fmt(iv[1])} | {counts} | {_fmt(a['mean_occupancy'])} | "
             f"{_fmt(a['changes_per_cell'], 1)} |"
         )
     return rows
+
+
+#: what the areas table's numbers are (report.md and report.html)
+AREAS_NOTE = (
+    "Time until change and its 90% interval are the area's posterior (median and 5-95% quantiles); it counts "
+    "the area's changes and the seconds it was observed (its median cell's, not a sum over cells: one door "
+    "opening is one change however many cells saw it). Per-cell intervals are in map.stats.npz "
+    "(rate_lambda_e_lo, ...), one per cell."
+)
 
 
 def _code(v: object) -> str:
@@ -394,6 +405,8 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         "",
     ]
     areas = r.get("areas", [])
+    if areas and r.get("estimator") == "markov":
+        lines += [AREAS_NOTE, ""]
     lines += areas_table(areas[:50]) if areas else ["No dynamic area."]
     if len(areas) > 50:
         lines.append(f"\n{len(areas) - 50} smaller areas are in report.json.")
@@ -472,6 +485,7 @@ skipped {s["skipped_total"]}</li>
 </ul>
 {"<h2>Skipped scans</h2><ul>" + skipped + "</ul>" if skipped else ""}
 <h2>Dynamic areas ({len(areas)})</h2>
+{"<p>" + esc(AREAS_NOTE) + "</p>" if areas and r.get("estimator") == "markov" else ""}
 {table}
 <h2>Figures</h2>
 {"".join(imgs)}

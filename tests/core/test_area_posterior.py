@@ -1,0 +1,134 @@
+"""The area posterior (core/area_posterior.py): it counts the area's changes once, its point lies in its interval."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.typing import NDArray
+
+from dynmap_cli.core.area_posterior import area_counts, rate_posterior
+from dynmap_cli.core.areas import Area, find_areas
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.plan import crossing, gate_from_area
+
+GEO = GridGeometry(0.05, 0.0, 0.0, 12, 10)
+
+
+def _layers(
+    dyn: NDArray[np.bool_], ne: NDArray[Any], nx: NDArray[Any], tf: NDArray[Any], to: NDArray[Any]
+) -> dict[str, NDArray[Any]]:
+    n = (ne + nx).astype(np.float64)
+    t = tf + to
+    mean_ms = np.where(n > 0, 1000.0 * t / np.maximum(n, 1), 0.0)
+    return {
+        "dynamic": np.where(dyn, np.maximum(mean_ms, 1.0), 0.0).astype(np.uint32),
+        "events": n.astype(np.uint32),
+        "data": np.full(dyn.shape, 50, np.int8),
+        "n_entry": ne.astype(np.uint32),
+        "n_exit": nx.astype(np.uint32),
+        "t_free": tf.astype(np.float64),
+        "t_occ": to.astype(np.float64),
+    }
+
+
+def _door(changes: int, seconds: float, cells: int = 33) -> Area:
+    """One area of ``cells`` cells in a row, each with ``changes`` changes (half exits) in ``seconds``."""
+    geo = GridGeometry(0.05, 0.0, 0.0, cells + 2, 3)
+    dyn = np.zeros(geo.shape, bool)
+    dyn[1, 1 : cells + 1] = True
+    ne = np.where(dyn, changes - changes // 2, 0)
+    nx = np.where(dyn, changes // 2, 0)
+    tf = np.where(dyn, seconds / 2, 0.0)
+    areas, _ = find_areas(_layers(dyn, ne, nx, tf, tf.copy()), geo, "markov", 86_400_000)
+    assert len(areas) == 1
+    return areas[0]
+
+
+def test_a_door_seen_changing_4_times_has_the_interval_of_4_changes() -> None:
+    """33 cells with the same 4 changes: the interval is that of 4 events (about x0.45 to x2.1), not 132."""
+    a = _door(4, 300.0)
+    assert a.posterior is not None
+    assert a.posterior["changes"] == 4
+    assert a.posterior["observed_s"] == 300.0
+    lo, hi = a.time_until_change_interval_s or (math.nan, math.nan)
+    mle = 300.0 / 4
+    assert lo < 0.6 * mle
+    assert hi > 1.9 * mle
+    assert lo <= a.time_until_change_s <= hi
+    # the same door seen 400 times is 10 times narrower (relative width)
+    b = _door(400, 30_000.0)
+    lo_b, hi_b = b.time_until_change_interval_s or (math.nan, math.nan)
+    assert (hi_b - lo_b) / b.time_until_change_s < 0.1 * (hi - lo) / a.time_until_change_s
+
+
+def test_the_area_counts_are_medians_over_its_cells() -> None:
+    labels = np.array([[1, 1, 1, 2]], np.int32)
+    ne = np.array([[1.0, 3.0, 9.0, 5.0]])
+    c = area_counts(ne, ne * 10, ne, ne, labels, 2)
+    assert c.n_entry.tolist() == [3.0, 5.0]
+    assert c.t_free.tolist() == [30.0, 50.0]
+    assert c.changes.tolist() == [6.0, 10.0]
+    assert c.observed_s.tolist() == [33.0, 55.0]
+
+
+def test_rate_posterior_median_and_quantiles() -> None:
+    med, lo, hi = rate_posterior(np.array([4.0, 0.0, 3.0]), np.array([100.0, 10.0, 0.0]))
+    # Gamma(4.5, 100): median 0.0417, 5% 0.0160, 95% 0.0817 (scipy.stats.gamma)
+    assert math.isclose(med[0], 0.04170, rel_tol=1e-3)
+    assert lo[0] < med[0] < hi[0]
+    assert lo[1] < med[1] < hi[1]
+    assert all(math.isnan(v[2]) for v in (med, lo, hi))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    mask=st.lists(st.booleans(), min_size=120, max_size=120),
+    ne=st.lists(st.integers(0, 60), min_size=120, max_size=120),
+    nx=st.lists(st.integers(0, 60), min_size=120, max_size=120),
+    tf=st.lists(st.one_of(st.just(0.0), st.floats(0.01, 5000.0)), min_size=120, max_size=120),
+    to=st.lists(st.one_of(st.just(0.0), st.floats(0.01, 5000.0)), min_size=120, max_size=120),
+)
+def test_no_area_reports_a_point_outside_its_interval(
+    mask: list[bool], ne: list[int], nx: list[int], tf: list[float], to: list[float]
+) -> None:
+    """Random maps and change counts: every area's time until change, λe and λx lie inside their intervals."""
+
+    def grid(v: list[Any]) -> NDArray[Any]:
+        return np.array(v).reshape(GEO.shape)
+
+    areas, _ = find_areas(
+        _layers(grid(mask).astype(bool), grid(ne), grid(nx), grid(tf), grid(to)), GEO, "markov", 86_400_000
+    )
+    for a in areas:
+        iv = a.time_until_change_interval_s
+        if iv is None:
+            assert math.isnan(a.time_until_change_s)
+        else:
+            assert iv[0] <= a.time_until_change_s <= iv[1]
+        for rate in (a.lambda_e, a.lambda_x):
+            assert rate is not None
+            if math.isfinite(rate[0]):
+                assert rate[1] <= rate[0] <= rate[2]
+        d = a.as_dict()
+        assert d["posterior"]["counts"] == "median cell"
+
+
+def test_a_gate_with_4_exits_pays_more_wait_than_one_with_400() -> None:
+    """The same point estimate of λx: the gate seen to clear 4 times waits longer in expectation (E[1/λx])."""
+    few, many = _door(8, 400.0), _door(800, 40_000.0)
+    gates = []
+    for a in (few, many):
+        p = a.posterior
+        assert p is not None
+        gates.append(gate_from_area(a, (p["n_entry"], p["t_free_s"], p["n_exit"], p["t_occ_s"])))
+    g_few, g_many = gates
+    assert math.isclose(g_few.rates.lambda_x, g_many.rates.lambda_x)
+    assert math.isclose(g_few.rates.occupancy, g_many.rates.occupancy)
+    # Gamma(4.5, 200): E[1/λx] = 200 / 3.5; Gamma(400.5, 20000): 20000 / 399.5
+    assert math.isclose(g_few.rates.expected_wait, 200.0 / 3.5)
+    assert math.isclose(g_many.rates.expected_wait, 20_000.0 / 399.5)
+    assert crossing(g_few, 0.0).delay > crossing(g_many, 0.0).delay
