@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
+from benchmarks import calibration
 from benchmarks.scenarios import DATA, ROOT
 from dynmap_cli.config import build_config
 from dynmap_cli.core.grid import GridGeometry
@@ -419,7 +420,8 @@ def main() -> None:
                 f"| `{name}` | {run} | {res['wall_cells']} | {_f(res['wall_fp'], True)} | {met} | "
                 f"{res['free_cells']} | {_f(res['free_fp'], True)} |"
             )
-    lines += ["", "## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
+    lines += ["", *calibration.section(calibration.run())]
+    lines += ["## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
     lines += [
         "## What the numbers say",
         "",

@@ -673,7 +673,9 @@ def merge(
 @main.command()
 @click.argument(
     "scenario",
-    type=click.Choice(["box-removed", "box-placed", "walking", "doors", "drive", "rooms", "rooms-b", "rooms-c"]),
+    type=click.Choice(
+        ["box-removed", "box-placed", "walking", "doors", "doors-markov", "drive", "rooms", "rooms-b", "rooms-c"]
+    ),
 )
 @click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Log to write.")
 @click.option(

@@ -83,7 +83,9 @@ def make_scenario(
     beams: int | None = None,
     seed: int = 0,
 ) -> Scenario:
-    """One of ``box-removed``, ``box-placed``, ``walking``, ``doors``, ``drive``, ``rooms``, ``rooms-b``, ``rooms-c``.
+    """A scenario by name: ``box-removed``, ``box-placed``, ``walking``, ``doors``, ``doors-markov``, ``drive``, ...
+
+    ... ``rooms``, ``rooms-b``, ``rooms-c``.
 
     Raises:
         ValueError: unknown name.
@@ -128,7 +130,7 @@ def make_scenario(
             notes="one person walking the same path back and forth (thesis experiment 3)",
             **kw,
         )
-    if name == "doors":
+    if name in {"doors", "doors-markov"}:
         d = duration or 180.0
         # Two rooms off a corridor; door A toggles about every 6 s, door B every 18 s.
         walls = [
@@ -145,6 +147,8 @@ def make_scenario(
             Door("door_a", (-2.5, 2.0), (-1.5, 2.0), _jittered(0.0, 6.0, d, rng)),
             Door("door_b", (1.5, 2.0), (2.5, 2.0), _jittered(0.0, 18.0, d, rng)),
         ]
+        if name == "doors-markov":
+            return _doors_markov(d, walls, rng, kw)
         world = World(walls=walls, doors=doors)
         return Scenario(
             name,
@@ -207,6 +211,45 @@ def make_scenario(
     if name in {"rooms", "rooms-b", "rooms-c"}:
         return _rooms(name, duration, seed, kw)
     raise ValueError(f"unknown scenario {name!r}")
+
+
+#: the doors of ``doors-markov``: name, P(closed), mean time between changes (s)
+MARKOV_DOORS = (("door_a", 0.5, 20.0), ("door_b", 0.3, 60.0))
+
+
+def _markov_toggles(p_closed: float, interval: float, end: float, rng: np.random.Generator) -> tuple[float, ...]:
+    """Toggles of a two-state Markov chain that starts closed: exponential dwells of mean 2·p·τ closed, 2·(1-p)·τ open.
+
+    The mean time between changes is τ and the long-run fraction of time closed p.
+    """
+    times: list[float] = []
+    t, closed = 0.0, True
+    while True:
+        t += float(rng.exponential(2.0 * interval * (p_closed if closed else 1.0 - p_closed)))
+        if t >= end:
+            return tuple(times)
+        if not times or round(t, 3) > times[-1]:
+            times.append(round(t, 3))
+            closed = not closed
+
+
+def _doors_markov(d: float, walls: list[tuple[Point, Point]], rng: np.random.Generator, kw: dict[str, Any]) -> Scenario:
+    """The ``doors`` office with doors that are true two-state Markov chains (:data:`MARKOV_DOORS`).
+
+    The dwell times are exponential, so the number of changes seen in a run is random (Poisson-like)
+    and the door's true rate is the chain's, which the rate intervals are calibrated against.
+    """
+    ends = {"door_a": ((-2.5, 2.0), (-1.5, 2.0)), "door_b": ((1.5, 2.0), (2.5, 2.0))}
+    doors = [Door(n, *ends[n], _markov_toggles(p, tau, d, rng), model_mean_interval=tau) for n, p, tau in MARKOV_DOORS]
+    return Scenario(
+        "doors-markov",
+        World(walls=walls, doors=doors),
+        d,
+        pose=(0.0, -1.2, math.pi / 2),
+        notes="the doors office with two-state Markov doors: A 20 s between changes (P closed 0.5), "
+        "B 60 s (P closed 0.3), exponential dwell times",
+        **kw,
+    )
 
 
 #: the doors of thesis Figure 4.6: name, ends, P(closed), mean time until change (s)
@@ -293,6 +336,8 @@ def ground_truth(sc: Scenario) -> dict[str, Any]:
                 "true_mean_interval_s": round(float(np.mean(gaps)), 4) if gaps else None,
             }
         )
+        if d.model_mean_interval is not None:
+            doors[-1]["model_mean_interval_s"] = d.model_mean_interval
     return {
         "scenario": sc.name,
         "notes": sc.notes,

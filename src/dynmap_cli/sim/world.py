@@ -27,6 +27,8 @@ class Door:
     b: Point
     toggles: tuple[float, ...]
     closed_at_start: bool = True
+    #: the mean time between changes (s) of the two-state Markov chain that drew ``toggles``, when one did
+    model_mean_interval: float | None = None
 
     def closed(self, t: float) -> bool:
         """Whether the door is closed at time ``t``."""
