@@ -5,7 +5,8 @@ that every door changes many times).  Measures, per door: the true mean interval
 between changes, each estimator's estimate (median over the door's cells) and its
 relative error; door-cell recall; box and path detection; the false-positive rate on
 wall cells and on free space away from moving things.  Also runs both estimators on
-the leg_tracker stationary demo and draws them side by side.
+the leg_tracker stationary demo and draws them side by side, and the calibration sweep
+of the areas' 90% intervals (:mod:`benchmarks.calibration`).
 """
 
 from __future__ import annotations
