@@ -5,7 +5,8 @@ that every door changes many times).  Measures, per door: the true mean interval
 between changes, each estimator's estimate (median over the door's cells) and its
 relative error; door-cell recall; box and path detection; the false-positive rate on
 wall cells and on free space away from moving things.  Also runs both estimators on
-the leg_tracker stationary demo and draws them side by side.
+the leg_tracker stationary demo and draws them side by side, and the calibration sweep
+of the areas' 90% intervals (:mod:`benchmarks.calibration`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
+from benchmarks import calibration
 from benchmarks.scenarios import DATA, ROOT
 from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
@@ -420,7 +422,8 @@ def main() -> None:
                 f"| `{name}` | {run} | {res['wall_cells']} | {_f(res['wall_fp'], True)} | {met} | "
                 f"{res['free_cells']} | {_f(res['free_fp'], True)} |"
             )
-    lines += ["", "## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
+    lines += ["", *calibration.section(calibration.run())]
+    lines += ["## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
     lines += [
         "## What the numbers say",
         "",
