@@ -238,3 +238,39 @@ def test_a_cut_off_gzip_carmen_log_is_read_up_to_the_cut(tmp_path: Path) -> None
     assert report is not None
     assert report[0]["messages"] == n
     assert "cut-off" in report[0]["stopped"] or "cut off" in report[0]["stopped"]
+
+
+def _string_bag(path: Path, stamps: list[int], chunk_bytes: int) -> None:
+    """A ROS 1 bag of std_msgs/String messages written in the given order (stamps need not increase)."""
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    w = Writer(path)
+    w.chunk_threshold = chunk_bytes
+    with w:
+        conn = w.add_connection("/text", "std_msgs/msg/String", typestore=store)
+        for k, stamp in enumerate(stamps):
+            msg = store.types["std_msgs/msg/String"](data=f"m{k}-" + "x" * 200)
+            w.write(conn, stamp, store.serialize_ros1(msg, "std_msgs/msg/String"))
+
+
+def test_salvaged_ros1_bags_come_in_time_order_across_chunks_and_files(tmp_path: Path) -> None:
+    """Chunks that overlap in time and bags read together: the same order as the normal backend."""
+    # the second half of each bag was recorded late: its chunks hold stamps older than the chunks before
+    a = [EPOCH_NS + 10_000_000 * k for k in (*range(40), *range(20, 30), *range(40, 60))]
+    b = [EPOCH_NS + 5_000_000 + 10_000_000 * k for k in (*range(30, 60), *range(30))]
+    paths = [tmp_path / "a.bag", tmp_path / "b.bag"]
+    for path, stamps in zip(paths, (a, b), strict=True):
+        _string_bag(path, stamps, chunk_bytes=2048)
+        with Reader(path) as r:
+            assert len(r.chunk_infos) > 4  # several chunks, out of order in time
+    for sel in ([paths[0]], [paths[1]], paths):
+        with open_bag(sel) as bag:
+            normal = [(m.stamp, bytes(m.payload[1])) for m in bag.raw()]
+        with open_bag(sel, salvage=True) as bag:
+            salv = [(m.stamp, bytes(m.payload[1])) for m in bag.raw()]
+        assert [s for s, _ in salv] == sorted(s for s, _ in salv)
+        assert len(salv) == len(normal) == sum(len(s) for s in ((a, b)[paths.index(p)] for p in sel))
+        assert sorted(salv) == sorted(normal)
+        assert [s for s, _ in salv] == [s for s, _ in normal]

@@ -9,7 +9,6 @@ so a log is never loaded whole.
 
 from __future__ import annotations
 
-import heapq
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -292,8 +291,3 @@ def open_bag(
         yield Bag(backend, scan_topic, odom_topic, map_topic)
     finally:
         backend.close()
-
-
-def merge_records(*streams: Iterator[Record]) -> Iterator[Record]:
-    """Merge record streams of several logs by their stamps."""
-    return heapq.merge(*streams, key=lambda r: r.stamp)

@@ -1,46 +1,41 @@
-"""``--salvage``: reading damaged logs as far as they go, saying exactly what was lost.
+"""``--salvage`` for ROS 1 bags: the records read one after the other from the start, without the index.
 
-- ROS 1 bags: the records are read one after the other from the start, without
-  the index (which is written last, so it is missing when a recording was cut
-  off, and may be damaged). Chunks are decompressed one at a time; a chunk that
-  does not decompress is skipped and reported; after bytes that are not a
-  record the reader looks for the next record and reports how much it skipped;
-  an index record whose length field disagrees with its entry count is read by
-  its count. Reading stops at the end of the file or where a record runs past
-  it (a truncated file).
-- MCAP: the records are streamed from the start (the summary at the end is not
-  needed); reading stops at the first record that is cut off or damaged.
-- ROS 2 sqlite3: the messages table is read in row order until sqlite reports
-  damage.
+The index is written last, so it is missing when a recording was cut off, and
+may be damaged. Chunks are decompressed one at a time; a chunk that does not
+decompress is skipped and reported; after bytes that are not a record the
+reader looks for the next record and reports how much it skipped; an index
+record whose length field disagrees with its entry count is read by its count.
+Reading stops at the end of the file or where a record runs past it (a
+truncated file).
 
-Every backend keeps a :class:`SalvageReport` (messages recovered, bytes read,
-where and why reading stopped, what was skipped) that goes into the report.
+Messages come in time order, as from the normal backend: each file's chunks
+(whose messages are sorted) are merged lazily, a chunk being opened only when
+its earliest message (known from the first pass) is due, and the files are
+merged with :func:`heapq.merge`.
 """
 
 from __future__ import annotations
 
 import bz2
-import contextlib
-import sqlite3
+import heapq
+import itertools
+import math
 import struct
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import lz4.frame
-from mcap.reader import NonSeekingReader
 from rosbags.interfaces import (
     Connection,
     ConnectionExtRosbag1,
-    ConnectionExtRosbag2,
     MessageDefinition,
     MessageDefinitionFormat,
 )
 
 from dynmap_cli.bags.base import RawMessage, TopicInfo, normalize_msgtype
-from dynmap_cli.bags.mcap_backend import McapBackend
 from dynmap_cli.bags.rosbags_backend import RosbagsBackend
+from dynmap_cli.bags.salvage.report import SalvageReport
 from dynmap_cli.bounds import MAX_CHUNK_BYTES, decompress_bounded, short
 from dynmap_cli.errors import BagError
 
@@ -48,25 +43,6 @@ OP_MSG, OP_HEADER, OP_INDEX, OP_CHUNK, OP_CHUNK_INFO, OP_CONN = 2, 3, 4, 5, 6, 7
 MAX_HEADER = 1 << 20
 #: bytes searched past damage for the next record before giving up
 RESYNC_WINDOW = 64 << 20
-
-
-@dataclass
-class SalvageReport:
-    """What a salvaging reader recovered and lost."""
-
-    path: str
-    bytes_total: int = 0
-    bytes_read: int = 0
-    messages: int = 0
-    chunks: int = 0
-    chunks_skipped: list[str] = field(default_factory=list)
-    skipped_bytes: list[str] = field(default_factory=list)
-    stopped: str | None = None  # why reading stopped before the end, None if it reached the end
-    notes: list[str] = field(default_factory=list)
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-ready."""
-        return asdict(self)
 
 
 def _fields(buf: bytes) -> dict[str, bytes] | None:
@@ -117,10 +93,13 @@ class Ros1SalvageBackend(RosbagsBackend):
         self.salvage = [SalvageReport(str(p)) for p in paths]
         self._by_id: list[dict[int, Connection]] = [{} for _ in paths]
         counts: list[dict[int, int]] = [{} for _ in paths]
-        for i, path in enumerate(paths):  # first pass: connections and message counts
-            for kind, item in self._scan(i, path, want_messages=False):
-                if kind == "msg":
-                    counts[i][item] = counts[i].get(item, 0) + 1
+        #: per file, the earliest stamp of each chunk in file order (None: no readable message)
+        self._unit_first: list[list[int | None]] = [[] for _ in paths]
+        for i, path in enumerate(paths):  # first pass: connections, message counts, chunk start times
+            for unit in self._scan(i, path, want_messages=False):
+                for _kind, (cid, _stamp) in unit:
+                    counts[i][cid] = counts[i].get(cid, 0) + 1
+                self._unit_first[i].append(min((stamp for _kind, (_cid, stamp) in unit), default=None))
         for i, conns in enumerate(self._by_id):
             for cid, conn in conns.items():
                 full = conn._replace(msgcount=counts[i].get(cid, 0))
@@ -164,8 +143,12 @@ class Ros1SalvageBackend(RosbagsBackend):
                     return p
             k += 1
 
-    def _scan(self, i: int, path: Path, *, want_messages: bool) -> Iterator[tuple[str, Any]]:
-        """("msg", conn id) or ("msg", RawMessage) for every readable message, in file order."""
+    def _scan(self, i: int, path: Path, *, want_messages: bool) -> Iterator[list[tuple[str, Any]]]:
+        """The readable messages of each chunk (and of each message outside a chunk), in file order.
+
+        Items are ("msg", (conn id, stamp)) or, with ``want_messages``, ("msg", RawMessage);
+        with ``want_messages`` a chunk's messages are in time order.
+        """
         rep = self.salvage[i]
         buf = self._open(path)
         end = len(buf)
@@ -199,18 +182,18 @@ class Ros1SalvageBackend(RosbagsBackend):
                     rep.chunks += 1
                     part = self._partial_chunk(hdr, buf[dstart:end], pos, rep)
                     if part:
-                        yield from self._inner(i, part, pos, rep, want_messages=want_messages, cut=True)
+                        yield list(self._inner(i, part, pos, rep, want_messages=want_messages, cut=True))
                 pos = end
                 break
             if op == OP_CHUNK:
                 rep.chunks += 1
                 data = self._chunk(hdr, buf[dstart : dstart + dlen], pos, rep)
                 if data is not None:
-                    yield from self._inner(i, data, pos, rep, want_messages=want_messages)
+                    yield list(self._inner(i, data, pos, rep, want_messages=want_messages))
             elif op == OP_CONN:
                 self._connection(i, hdr, bytes(buf[dstart : dstart + dlen]))
             elif op == OP_MSG:  # a message outside a chunk (not written by rosbag, but legal)
-                yield from self._message(i, hdr, bytes(buf[dstart : dstart + dlen]), rep, want_messages)
+                yield list(self._message(i, hdr, bytes(buf[dstart : dstart + dlen]), rep, want_messages))
             pos = dstart + dlen
         rep.bytes_read = min(pos, end)
 
@@ -331,177 +314,36 @@ class Ros1SalvageBackend(RosbagsBackend):
         if want:
             yield ("msg", RawMessage(conn.topic, sec * 1_000_000_000 + nsec, (conn, data)))
         else:
-            yield ("msg", cid)
+            yield ("msg", (cid, sec * 1_000_000_000 + nsec))
 
     def topics(self) -> list[TopicInfo]:
         """Topics with the number of messages that can be read."""
         return super().topics()
 
-    def raw(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
-        """Readable messages, file by file, in time order within each chunk."""
-        self._reset_reports()
-        for i, path in enumerate(self.paths):
-            for _kind, item in self._scan(i, path, want_messages=True):
+    def _ordered(self, i: int, path: Path, topics: set[str] | None) -> Iterator[RawMessage]:
+        """One file's readable messages in time order (equal stamps in file order).
+
+        A chunk's messages wait in a heap until no later chunk can hold an
+        earlier one (the earliest stamp of every chunk is known from the first
+        pass), so only chunks that overlap in time are held at once.
+        """
+        first = [math.inf if f is None else f for f in self._unit_first[i]]
+        later = list(itertools.accumulate(reversed(first), min, initial=math.inf))[::-1]  # later[k]: min of k..
+        heap: list[tuple[int, int, RawMessage]] = []
+        seq = 0
+        for k, unit in enumerate(self._scan(i, path, want_messages=True)):
+            for _kind, item in unit:
                 if topics is None or item.topic in topics:
-                    yield item
-
-
-class McapSalvageBackend(McapBackend):
-    """An MCAP file (any profile) streamed from the start up to the first damaged record."""
-
-    def __init__(self, path: Path) -> None:
-        self.paths = [path]
-        self.path = path
-        self.profile = ""
-        self.storage = "mcap (salvaged)"
-        self.format = "mcap"
-        self.salvage = [SalvageReport(str(path), bytes_total=path.stat().st_size)]
-        try:
-            self._file = path.open("rb")
-        except OSError as err:
-            raise BagError(f"{path}: cannot read the file ({err.strerror})") from err
-        self._channels = {}
-        self._schemas = {}
-        self._counts = {}
-        self._decoders = {}
-        from mcap_ros1.decoder import DecoderFactory  # noqa: PLC0415
-
-        self._ros1 = DecoderFactory()
-        counts: dict[int, int] = {}
-        for _schema, channel, _msg in self._stream():
-            counts[channel.id] = counts.get(channel.id, 0) + 1
-        self._counts = counts
-
-    def _stream(self) -> Iterator[tuple[Any, Any, Any]]:
-        rep = self.salvage[0]
-        rep.messages = 0
-        rep.stopped = None
-        self._file.seek(0)
-        reader = NonSeekingReader(self._file, validate_crcs=True)
-        try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                self._channels.setdefault(channel.id, channel)
-                if schema is not None:
-                    self._schemas.setdefault(schema.id, schema)
-                rep.messages += 1
-                yield schema, channel, message
-        except Exception as err:  # noqa: BLE001 (EndOfFile, CRC and record errors: the damage point)
-            rep.stopped = (
-                f"damaged or cut-off record near byte {self._file.tell()} of {rep.bytes_total}: "
-                f"{type(err).__name__}: {err}".rstrip(": ")
-            )
-        rep.bytes_read = self._file.tell()
+                    heapq.heappush(heap, (item.stamp, seq, item))
+                    seq += 1
+            due = later[k + 1] if k + 1 < len(later) else math.inf
+            while heap and heap[0][0] <= due:
+                yield heapq.heappop(heap)[2]
+        while heap:
+            yield heapq.heappop(heap)[2]
 
     def raw(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
-        """Readable messages in file order, up to the damage."""
-        for _schema, channel, message in self._stream():
-            if topics is None or channel.topic in topics:
-                yield RawMessage(channel.topic, message.log_time, (channel, message.data))
-
-
-def salvage_backend(path: Path, fmt: str) -> Any:
-    """The salvaging backend for one log of format ``fmt`` (as :func:`detect_format` names it).
-
-    Raises:
-        BagError: the format cannot be salvaged, or not even its start can be read.
-    """
-    if fmt == "ros1":
-        return Ros1SalvageBackend([path])
-    if fmt == "mcap" or (fmt == "ros2" and path.is_file() and path.suffix == ".mcap"):
-        return McapSalvageBackend(path)
-    if fmt == "ros2" and path.is_file():
-        return Sqlite3SalvageBackend(path)
-    if fmt == "ros2":
-        files = sorted(path.glob("*.mcap")) + sorted(path.glob("*.db3"))
-        if len(files) != 1:
-            raise BagError(
-                f"{path}: --salvage reads one storage file; this bag has {len(files)} "
-                f"({', '.join(f.name for f in files) or 'none'}): give the file to salvage"
-            )
-        return McapSalvageBackend(files[0]) if files[0].suffix == ".mcap" else Sqlite3SalvageBackend(files[0])
-    raise BagError(f"{path}: --salvage reads ROS 1 bags, MCAP files and ROS 2 bags, not {fmt} logs")
-
-
-class Sqlite3SalvageBackend(RosbagsBackend):
-    """A ROS 2 sqlite3 bag read row by row until sqlite reports damage."""
-
-    def __init__(self, path: Path) -> None:
-        self._setup([path], ros2=True)
-        self.format = "ros2"
-        self.storage = "sqlite3 (salvaged)"
-        db = path
-        if path.is_dir():
-            dbs = sorted(path.glob("*.db3"))
-            if not dbs:
-                raise BagError(f"{path}: no .db3 file to salvage")
-            db = dbs[0]
-        self._db = db
-        self.salvage = [SalvageReport(str(db), bytes_total=db.stat().st_size)]
-        try:
-            self._sql = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-            self._stack.callback(self._sql.close)
-            rows = self._sql.execute("SELECT id, name, type, serialization_format FROM topics").fetchall()
-        except sqlite3.Error as err:
-            self._stack.close()
-            raise BagError(f"{db}: sqlite cannot read even the topics table ({err}); nothing to salvage") from err
-        defs: dict[str, str] = {}
-        with contextlib.suppress(sqlite3.Error):
-            for name, encoding, text in self._sql.execute(
-                "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
-            ):
-                if encoding == "ros2msg" and text:
-                    defs[str(name)] = str(text)
-        self._by_id: dict[int, Connection] = {}
-        for tid, name, typ, ser in rows:
-            msgtype = normalize_msgtype(str(typ))
-            conn = Connection(
-                id=int(tid),
-                topic=str(name),
-                msgtype=msgtype,
-                msgdef=MessageDefinition(
-                    MessageDefinitionFormat.MSG if str(typ) in defs else MessageDefinitionFormat.NONE,
-                    defs.get(str(typ), ""),
-                ),
-                digest="",
-                msgcount=0,
-                ext=ConnectionExtRosbag2(serialization_format=str(ser), offered_qos_profiles=[]),
-                owner=None,
-            )
-            self._by_id[int(tid)] = conn
-        counts = dict.fromkeys(self._by_id, 0)
-        for tid, _t, _d in self._rows(count_only=True):
-            counts[tid] = counts.get(tid, 0) + 1
-        for tid, conn in self._by_id.items():
-            full = conn._replace(msgcount=counts.get(tid, 0))
-            self._by_id[tid] = full
-            self._conns.setdefault(full.topic, []).append(full)
-
-    def _rows(self, *, count_only: bool) -> Iterator[tuple[int, int, bytes]]:
-        rep = self.salvage[0]
-        rep.messages = 0
-        rep.stopped = None
-        query = (
-            "SELECT topic_id, timestamp, NULL FROM messages ORDER BY id"
-            if count_only
-            else ("SELECT topic_id, timestamp, data FROM messages ORDER BY id")
-        )
-        try:
-            cur = self._sql.execute(query)
-            while True:
-                row = cur.fetchone()
-                if row is None:
-                    break
-                rep.messages += 1
-                yield int(row[0]), int(row[1]), row[2]
-        except sqlite3.Error as err:
-            rep.stopped = f"sqlite reports damage after {rep.messages} messages: {err}"
-
-    def raw(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
-        """Readable messages in row order (the order they were recorded in)."""
-        for tid, stamp, data in self._rows(count_only=False):
-            conn = self._by_id.get(tid)
-            if conn is not None and (topics is None or conn.topic in topics):
-                yield RawMessage(conn.topic, stamp, (conn, data))
-
-
-__all__ = ["McapSalvageBackend", "Ros1SalvageBackend", "SalvageReport", "Sqlite3SalvageBackend", "salvage_backend"]
+        """Readable messages in time order across chunks and files, as from the normal backend."""
+        self._reset_reports()
+        streams = [self._ordered(i, path, topics) for i, path in enumerate(self.paths)]
+        yield from streams[0] if len(streams) == 1 else heapq.merge(*streams, key=lambda m: m.stamp)

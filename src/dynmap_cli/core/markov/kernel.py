@@ -1,4 +1,4 @@
-"""The Markov change-rate estimator (spec §4), dynmap's default.
+"""The Markov estimator's per-scan kernel (spec §4): evidence, filtered state and additive statistics.
 
 Each cell is a two-state continuous-time Markov chain, free <-> occupied, with
 entry rate λe (free -> occupied) and exit rate λx (occupied -> free) in 1/s,
@@ -33,17 +33,11 @@ began, so that it happened while the cell was observed.  After a gap longer than
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats as sps
-
-from dynmap_cli.core.raycast import polygon_spans
-from dynmap_cli.core.state import MapState
-from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
 
 L_HIT = 0.9
 L_FREE = -0.5
@@ -62,17 +56,49 @@ GRAZING_DEG = 20.0
 #: a surface is trusted where that gradient is at least this (3.8 to 7.6 at a straight face, 3.6 one cell
 #: inside a face with occupied cells behind, 1 where a row of cells is half flipped)
 SURFACE_GRADIENT = 2.5
-#: Gamma prior shape for the rates (Jeffreys-like), prior rate 0
-PRIOR_SHAPE = 0.5
 
 
-@dataclass(frozen=True)
-class MarkovParams:
-    """Parameters of the Markov estimator."""
+class Cells(NamedTuple):
+    """The Markov layers of every cell, flattened (one entry per cell, row-major), that a scan updates.
 
-    max_gap: float = 1.0
-    min_events: int = 2
-    area_size: int = 3
+    Filtered state: ``logodds`` (clamped), ``state`` (1 occupied, 0 free, -1
+    unknown), ``last_obs`` / ``last_flip`` / ``agree`` / ``contra`` (ns, -1
+    none); additive statistics: ``t_occ`` / ``t_free`` (s observed in each
+    state), ``n_entry`` / ``n_exit`` (counted changes).  Views of the
+    :class:`~dynmap_cli.core.state.MapState` layers of the same names
+    (``m_logodds``, ``m_state``, ``m_last_obs_ns``, ...), written in place.
+    """
+
+    logodds: NDArray[np.float32]
+    state: NDArray[np.int8]
+    last_obs: NDArray[np.int64]
+    last_flip: NDArray[np.int64]
+    agree: NDArray[np.int64]
+    contra: NDArray[np.int64]
+    t_occ: NDArray[np.float64]
+    t_free: NDArray[np.float64]
+    n_entry: NDArray[np.uint32]
+    n_exit: NDArray[np.uint32]
+
+
+#: the :class:`Cells` field and the ``MapState`` layer it views
+CELL_LAYERS = (
+    ("logodds", "m_logodds"),
+    ("state", "m_state"),
+    ("last_obs", "m_last_obs_ns"),
+    ("last_flip", "m_last_flip_ns"),
+    ("agree", "m_agree_ns"),
+    ("contra", "m_contra_ns"),
+    ("t_occ", "t_occ"),
+    ("t_free", "t_free"),
+    ("n_entry", "n_entry"),
+    ("n_exit", "n_exit"),
+)
+
+
+def cells_of(layers: dict[str, NDArray[Any]]) -> Cells:
+    """The flat views of a map's Markov layers (written in place by :func:`markov_scan`)."""
+    return Cells(*(layers[name].reshape(-1) for _field, name in CELL_LAYERS))
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
@@ -161,21 +187,21 @@ def _observe_spans(
     free_reach2: float,
     t: int,
     max_gap_ns: int,
-    logodds: NDArray[np.float32],
-    mstate: NDArray[np.int8],
-    last_obs: NDArray[np.int64],
-    last_flip: NDArray[np.int64],
-    agree: NDArray[np.int64],
-    contra: NDArray[np.int64],
-    t_occ: NDArray[np.float64],
-    t_free: NDArray[np.float64],
-    n_entry: NDArray[np.uint32],
-    n_exit: NDArray[np.uint32],
+    cells: Cells,
     beams: NDArray[np.float64],
     events: NDArray[np.int64],
     n: int,
 ) -> int:
     """Evidence, observed time and changes for the cells of row spans; counted changes go to ``events``."""
+    logodds, mstate, last_obs, last_flip = cells.logodds, cells.state, cells.last_obs, cells.last_flip
+    agree, contra, t_occ, t_free, n_entry, n_exit = (
+        cells.agree,
+        cells.contra,
+        cells.t_occ,
+        cells.t_free,
+        cells.n_entry,
+        cells.n_exit,
+    )
     for s in range(spans.shape[0]):  # the cells of the update area, row span by row span
         iy = spans[s, 0]
         base = iy * width
@@ -264,16 +290,7 @@ def markov_scan(
     height: int,
     t: int,
     max_gap_ns: int,
-    logodds: NDArray[np.float32],
-    mstate: NDArray[np.int8],
-    last_obs: NDArray[np.int64],
-    last_flip: NDArray[np.int64],
-    agree: NDArray[np.int64],
-    contra: NDArray[np.int64],
-    t_occ: NDArray[np.float64],
-    t_free: NDArray[np.float64],
-    n_entry: NDArray[np.uint32],
-    n_exit: NDArray[np.uint32],
+    cells: Cells,
     end_x: NDArray[np.float64],
     end_y: NDArray[np.float64],
     end_hit: NDArray[np.bool_],
@@ -350,16 +367,7 @@ def markov_scan(
         free_reach2,
         t,
         max_gap_ns,
-        logodds,
-        mstate,
-        last_obs,
-        last_flip,
-        agree,
-        contra,
-        t_occ,
-        t_free,
-        n_entry,
-        n_exit,
+        cells,
         beams,
         events,
         0,
@@ -368,6 +376,7 @@ def markov_scan(
     # moves one cell toward the sensor the hidden cell is still seen occupied): one-cell spans
     cand = np.empty(cur_hits.shape[0] + ne, np.int64)
     m = 0
+    last_obs = cells.last_obs
     for c in cur_hits:
         if last_obs[c] != t:
             cand[m] = c
@@ -376,10 +385,10 @@ def markov_scan(
         if last_obs[edge[i]] != t:
             cand[m] = edge[i]
             m += 1
-    cells = np.unique(cand[:m])
-    extra = np.empty((cells.shape[0], 3), np.int64)
+    outside = np.unique(cand[:m])
+    extra = np.empty((outside.shape[0], 3), np.int64)
     k = 0
-    for c in cells:
+    for c in outside:
         extra[k, 0] = c // width
         extra[k, 1] = c % width
         extra[k, 2] = c % width + 1
@@ -397,16 +406,7 @@ def markov_scan(
         free_reach2,
         t,
         max_gap_ns,
-        logodds,
-        mstate,
-        last_obs,
-        last_flip,
-        agree,
-        contra,
-        t_occ,
-        t_free,
-        n_entry,
-        n_exit,
+        cells,
         beams,
         events,
         n,
@@ -445,141 +445,3 @@ def shadow_polygon(
     px[1::2], py[1::2] = end_x, end_y
     px[2::2], py[2::2] = qx, qy
     return px, py
-
-
-class MarkovEstimator:
-    """Entry and exit rates of a two-state Markov chain per cell (spec §4)."""
-
-    name = "markov"
-
-    def __init__(self, params: MarkovParams) -> None:
-        self.p = params
-        self._near: NDArray[np.int32] = np.zeros(0, np.int32)
-        self._far: NDArray[np.int32] = np.zeros(0, np.int32)
-        self.event_log = EventLog()
-
-    def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
-        """Evidence of one scan: filtered state, observed time and changes."""
-        h, w = state.geometry.shape
-        if self._near.size != h * w:
-            self._near = np.zeros(h * w, np.int32)
-            self._far = np.zeros(h * w, np.int32)
-        lay = state.layers
-        empty = np.zeros(0, np.float64)
-        ex = scan.end_x if scan.end_x is not None else empty
-        ey = scan.end_y if scan.end_y is not None else empty
-        eh = scan.end_hit if scan.end_hit is not None else np.zeros(0, np.bool_)
-        spans = scan.spans
-        if scan.end_x is not None and scan.end_y is not None and scan.end_x.size > 1:
-            px, py = shadow_polygon(scan.origin, scan.end_x, scan.end_y)
-            spans = polygon_spans(px, py, w, h)
-        changed = markov_scan(
-            spans,
-            scan.cur,
-            scan.cur_code,
-            scan.cur_hits,
-            self._near,
-            self._far,
-            w,
-            h,
-            stamp_ns,
-            round(self.p.max_gap * 1e9),
-            lay["m_logodds"].reshape(-1),
-            lay["m_state"].reshape(-1),
-            lay["m_last_obs_ns"].reshape(-1),
-            lay["m_last_flip_ns"].reshape(-1),
-            lay["m_agree_ns"].reshape(-1),
-            lay["m_contra_ns"].reshape(-1),
-            lay["t_occ"].reshape(-1),
-            lay["t_free"].reshape(-1),
-            lay["n_entry"].reshape(-1),
-            lay["n_exit"].reshape(-1),
-            ex,
-            ey,
-            eh,
-            scan.origin[0],
-            scan.origin[1],
-            (FREE_SPACING_CELLS / max(scan.beam_spacing, 1e-6)) ** 2,
-        )
-        if changed.size:
-            lay["events"].reshape(-1)[changed] += 1
-            self.event_log.add(state, stamp_ns, changed)
-
-    def on_map(self, state: MapState, slam: NDArray[np.int8], stamp_ns: int) -> None:
-        """Occupancy D follows the slam map where it is known (the imported map elsewhere)."""
-        state.layers["data"] = np.where(slam >= 0, slam, state.layers["data"]).astype(np.int8)
-        state.merges += 1
-
-    def on_tick(self, state: MapState, area: NDArray[np.int64], period_ms: int) -> None:
-        """The Markov estimator has no clock of its own."""
-
-    def finalize(self, state: MapState, end_ns: int) -> None:
-        """Write ``dynamic``, ``dynamic_time`` and ``dynamic_trend`` with their Markov meanings (spec §4)."""
-        lay = state.layers
-        n = lay["n_entry"].astype(np.float64) + lay["n_exit"]
-        total = lay["t_occ"] + lay["t_free"]
-        known = (lay["visits"] > 0) | (lay["data"] >= 0)
-        dyn = (n >= self.p.min_events) & area_ok(known, self.p.area_size) & (total > 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
-        lay["dynamic"] = np.clip(mean_ms, 0, np.iinfo(np.uint32).max).astype(np.uint32)
-        flip = lay["m_last_flip_ns"]
-        since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)
-        lay["dynamic_time"] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)
-        lay["dynamic_trend"] = lay["m_state"].copy()
-
-
-def _gamma_ppf(q: float, shape: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Gamma quantiles of unit scale, computed once per distinct shape (counts are integers: few of them)."""
-    values, inverse = np.unique(shape, return_inverse=True)
-    return np.asarray(sps.gamma.ppf(q, values)[inverse].reshape(shape.shape), dtype=np.float64)
-
-
-def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[str, NDArray[np.float32]]:
-    """The per-cell Markov layers, NaN where a cell has no observed time in a state.
-
-    λe and λx (1/s) with their Gamma-posterior interval (``_lo``, ``_hi``), mean
-    time until change (s), long-run occupancy, expected wait for a blocked cell to
-    clear (s).
-    """
-    t_occ, t_free = layers["t_occ"], layers["t_free"]
-    ne, nx = layers["n_entry"].astype(np.float64), layers["n_exit"].astype(np.float64)
-    lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
-    out: dict[str, NDArray[np.float32]] = {}
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for key, n, t in (("lambda_e", ne, t_free), ("lambda_x", nx, t_occ)):
-            ok = t > 0
-            out[key] = np.where(ok, n / np.where(ok, t, 1), np.nan).astype(np.float32)
-            a = n + PRIOR_SHAPE
-            scale = 1.0 / np.where(ok, t, 1)
-            out[f"{key}_lo"] = np.where(ok, _gamma_ppf(lo, a) * scale, np.nan).astype(np.float32)
-            out[f"{key}_hi"] = np.where(ok, _gamma_ppf(hi, a) * scale, np.nan).astype(np.float32)
-        total = t_occ + t_free
-        n = ne + nx
-        out["mean_time_until_change"] = np.where(n > 0, total / np.where(n > 0, n, 1), np.nan).astype(np.float32)
-        le, lx = out["lambda_e"].astype(np.float64), out["lambda_x"].astype(np.float64)
-        out["occupancy_long_run"] = np.where((le + lx) > 0, le / (le + lx), np.nan).astype(np.float32)
-        out["wait_to_clear"] = np.where(lx > 0, 1.0 / lx, np.nan).astype(np.float32)
-    return out
-
-
-def pooled_rates(
-    n: NDArray[np.float64], t: NDArray[np.float64], *, level: float = 0.9
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Rates n / t (1/s) and their Gamma-posterior intervals, for many (n, t) at once; NaN where t <= 0."""
-    lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
-    ok = t > 0
-    scale = 1.0 / np.where(ok, t, 1.0)
-    a = n + PRIOR_SHAPE
-    rate = np.where(ok, n * scale, np.nan)
-    low = np.where(ok, _gamma_ppf(lo, a) * scale, np.nan)
-    return rate, low, np.where(ok, _gamma_ppf(hi, a) * scale, np.nan)
-
-
-def pooled_rate(n: float, t: float, *, level: float = 0.9) -> tuple[float, float, float]:
-    """Rate n / t (1/s) and its Gamma-posterior interval."""
-    if t <= 0:
-        return (math.nan, math.nan, math.nan)
-    lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
-    a = n + PRIOR_SHAPE
-    return (n / t, float(sps.gamma.ppf(lo, a, scale=1 / t)), float(sps.gamma.ppf(hi, a, scale=1 / t)))

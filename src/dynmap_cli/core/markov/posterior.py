@@ -1,0 +1,84 @@
+"""Per-cell and pooled posterior statistics of the Markov rates (docs/markov.md, "Estimates").
+
+A rate λ observed for time T with n changes has the Gamma posterior of shape
+n + ``PRIOR_SHAPE`` and rate T; :func:`gamma_interval` is the one place its
+central interval is computed.  The functions here take the additive statistics
+of one cell or of many cells already summed (an area), so they pool.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import stats as sps
+
+#: Gamma prior shape for the rates (Jeffreys-like), prior rate 0
+PRIOR_SHAPE = 0.5
+
+
+def _gamma_ppf(q: float, shape: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Gamma quantiles of unit scale, computed once per distinct shape (counts are integers: few of them)."""
+    values, inverse = np.unique(shape, return_inverse=True)
+    return np.asarray(sps.gamma.ppf(q, values)[inverse].reshape(shape.shape), dtype=np.float64)
+
+
+def gamma_interval(
+    n: NDArray[np.float64], t: NDArray[np.float64], *, level: float = 0.9
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The central ``level`` interval (1/s) of the Gamma posterior of rates with ``n`` changes in ``t`` s.
+
+    Shape n + ``PRIOR_SHAPE``, rate t; NaN where t <= 0.  ``n`` and ``t`` are
+    arrays of one shape (0-d for a single rate).
+    """
+    lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
+    ok = t > 0
+    scale = 1.0 / np.where(ok, t, 1.0)
+    a = np.asarray(n + PRIOR_SHAPE, dtype=np.float64)
+    return np.where(ok, _gamma_ppf(lo, a) * scale, np.nan), np.where(ok, _gamma_ppf(hi, a) * scale, np.nan)
+
+
+def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[str, NDArray[np.float32]]:
+    """The per-cell Markov layers, NaN where a cell has no observed time in a state.
+
+    λe and λx (1/s) with their Gamma-posterior interval (``_lo``, ``_hi``), mean
+    time until change (s), long-run occupancy, expected wait for a blocked cell to
+    clear (s).
+    """
+    t_occ, t_free = layers["t_occ"], layers["t_free"]
+    ne, nx = layers["n_entry"].astype(np.float64), layers["n_exit"].astype(np.float64)
+    out: dict[str, NDArray[np.float32]] = {}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for key, n, t in (("lambda_e", ne, t_free), ("lambda_x", nx, t_occ)):
+            ok = t > 0
+            out[key] = np.where(ok, n / np.where(ok, t, 1), np.nan).astype(np.float32)
+            low, high = gamma_interval(n, t, level=level)
+            out[f"{key}_lo"] = low.astype(np.float32)
+            out[f"{key}_hi"] = high.astype(np.float32)
+        total = t_occ + t_free
+        n = ne + nx
+        out["mean_time_until_change"] = np.where(n > 0, total / np.where(n > 0, n, 1), np.nan).astype(np.float32)
+        le, lx = out["lambda_e"].astype(np.float64), out["lambda_x"].astype(np.float64)
+        out["occupancy_long_run"] = np.where((le + lx) > 0, le / (le + lx), np.nan).astype(np.float32)
+        out["wait_to_clear"] = np.where(lx > 0, 1.0 / lx, np.nan).astype(np.float32)
+    return out
+
+
+def pooled_rates(
+    n: NDArray[np.float64], t: NDArray[np.float64], *, level: float = 0.9
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Rates n / t (1/s) and their Gamma-posterior intervals, for many (n, t) at once; NaN where t <= 0."""
+    ok = t > 0
+    rate = np.where(ok, n * (1.0 / np.where(ok, t, 1.0)), np.nan)
+    low, high = gamma_interval(n, t, level=level)
+    return rate, low, high
+
+
+def pooled_rate(n: float, t: float, *, level: float = 0.9) -> tuple[float, float, float]:
+    """Rate n / t (1/s) and its Gamma-posterior interval."""
+    if t <= 0:
+        return (math.nan, math.nan, math.nan)
+    low, high = gamma_interval(np.asarray(float(n)), np.asarray(float(t)), level=level)
+    return (n / t, float(low), float(high))
