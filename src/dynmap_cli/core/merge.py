@@ -8,7 +8,9 @@ knows (an imported map).  The filter state (``m_*``, ``laser_prev``) is taken pe
 cell from the session that observed the cell last, so a merged map resumes like
 the latest session.  Sums, maxima and "latest" are associative and commutative,
 so the order and the grouping of merges do not matter (ties on the time are
-broken by the values themselves).
+broken by the values themselves).  The observation pairs across gaps add, and
+the tail of one session and the head of the next make one more pair
+(:func:`~dynmap_cli.core.markov.pairs.merge_pairs`).
 
 A merge equals one run over the sessions one after the other when they are more
 than ``--max-gap`` apart: the Markov filter starts afresh after such a gap, so a
@@ -25,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.pairs import merge_pairs
 from dynmap_cli.core.occupancy import L_CLAMP
 from dynmap_cli.core.raycast import counting_map
 from dynmap_cli.core.state import LAYERS, MapState
@@ -114,6 +117,7 @@ def merge_states(states: Sequence[MapState], *, what: Sequence[str] | None = Non
     for k in LATEST:
         stack = np.stack([p[k] for p in placed])
         out.layers[k] = stack[best, rows, cols]
+    merge_pairs(placed, out.layers)  # observation pairs across gaps, with the pair that joins two sessions
     # occupancy: the summed counting map; elsewhere the most occupied value an input knows
     counted = np.empty(geo.shape, np.int8)
     counting_map(out.layers["visits"].reshape(-1), out.layers["hits"].reshape(-1), counted.reshape(-1))

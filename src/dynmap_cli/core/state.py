@@ -10,6 +10,16 @@ from numpy.typing import NDArray
 
 from dynmap_cli.core.grid import GridGeometry, embed
 
+#: lower edges (s) of the gap bins of the observation pairs across gaps (docs/markov.md, "Revisits")
+GAP_EDGES_S = (0.0, 10.0, 40.0, 160.0, 640.0, 2560.0)
+#: the pair counts of gap bin b from state d to state s: ``pair_{b}_{d}{s}``; the sum of their gaps (0.1 s)
+PAIR_COUNTS = tuple(f"pair_{b}_{d}{s}" for b in range(len(GAP_EDGES_S)) for d in (0, 1) for s in (0, 1))
+PAIR_GAPS = tuple(f"pair_{b}_gap_ds" for b in range(len(GAP_EDGES_S)))
+PAIR_LAYERS: dict[str, tuple[type[np.generic], float]] = {
+    **dict.fromkeys(PAIR_COUNTS, (np.uint16, 0)),
+    **dict.fromkeys(PAIR_GAPS, (np.uint32, 0)),
+}
+
 #: every persistent layer: dtype and the value of a cell never observed
 LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "data": (np.int8, -1),  # D: the dynamic map's occupancy 0..100, -1 unknown
@@ -35,8 +45,17 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "t_free": (np.float64, 0),  # s observed while free
     "n_entry": (np.uint32, 0),  # free -> occupied changes
     "n_exit": (np.uint32, 0),  # occupied -> free changes
+    # observation pairs across gaps (docs/markov.md, "Revisits"): the ends of what was seen of the cell
+    "m_tail_state": (np.int8, -1),  # confirmed state at the latest observation that had one
+    "m_tail_ns": (np.int64, -1),  # when
+    "m_head_state": (np.int8, -1),  # first confirmed state of the session (-1: none, or a tail from before)
+    "m_head_ns": (np.int64, -1),  # when
+    **PAIR_LAYERS,
 }
 
+
+#: the ends of what a session saw of each cell (written before them: all -1)
+HEAD_TAIL = ("m_tail_state", "m_tail_ns", "m_head_state", "m_head_ns")
 
 #: the layers an estimator's final merge and ``finalize`` change in place (the rest it only reads or replaces)
 OUTPUT_WRITTEN = ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")

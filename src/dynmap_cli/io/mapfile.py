@@ -31,7 +31,7 @@ from dynmap_cli.bounds import (
 )
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov import rate_layers
-from dynmap_cli.core.state import LAYERS, MapState
+from dynmap_cli.core.state import HEAD_TAIL, LAYERS, PAIR_LAYERS, MapState
 from dynmap_cli.errors import MapFileError
 from dynmap_cli.io.images import decode_colour, read_image
 from dynmap_cli.io.npz_checks import check_event_count, check_event_values, check_members, check_rates
@@ -425,7 +425,11 @@ def load_state(
             geo = GridGeometry(float(g[0]), float(g[1]), float(g[2]), int(g[3]), int(g[4]))
             layers = {}
             for name, (dtype, fill) in LAYERS.items():
-                if name in ("ray_visits", "ray_hits", "ray_clear", "ray_logodds") and f"state_{name}" not in z:
+                if (
+                    name in ("ray_visits", "ray_hits", "ray_clear", "ray_logodds")
+                    or name in PAIR_LAYERS
+                    or name in HEAD_TAIL
+                ) and f"state_{name}" not in z:
                     layers[name] = np.full(geo.shape, fill, dtype=dtype)  # statistics written before these layers
                     continue
                 arr = z[f"state_{name}"]

@@ -222,6 +222,8 @@ def make_figures(
         t = layers["t_occ"] + layers["t_free"]
         with np.errstate(divide="ignore", invalid="ignore"):
             rate = np.where((dyn > 0) & (t > 0), n / np.where(t > 0, t, 1), np.nan)
+            # cells whose changes were seen across gaps only: one change per time until change
+            rate = np.where((dyn > 0) & ~(rate > 0), 1000.0 / np.maximum(dyn, 1), rate)
     else:  # thesis, or a map without statistics: one change per time until change
         with np.errstate(divide="ignore"):
             rate = np.where((dyn > 0) & (dyn <= remove_time), 1000.0 / np.maximum(dyn, 1), np.nan)

@@ -8,6 +8,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS, cells_of, markov_scan, shadow_polygon
+from dynmap_cli.core.markov.pairs import add_pairs, changed_pairs
+from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
 from dynmap_cli.core.raycast import polygon_spans
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
@@ -48,7 +50,7 @@ class MarkovEstimator:
         if scan.end_x is not None and scan.end_y is not None and scan.end_x.size > 1:
             px, py = shadow_polygon(scan.origin, scan.end_x, scan.end_y)
             spans = polygon_spans(px, py, w, h)
-        changed = markov_scan(
+        changed, pairs = markov_scan(
             spans,
             scan.cur,
             scan.cur_code,
@@ -67,6 +69,8 @@ class MarkovEstimator:
             scan.origin[1],
             (FREE_SPACING_CELLS / max(scan.beam_spacing, 1e-6)) ** 2,
         )
+        if pairs.size:
+            add_pairs(lay, pairs[:, 0], pairs[:, 1], pairs[:, 2], pairs[:, 3])
         if changed.size:
             lay["events"].reshape(-1)[changed] += 1
             self.event_log.add(state, stamp_ns, changed)
@@ -85,9 +89,18 @@ class MarkovEstimator:
         n = lay["n_entry"].astype(np.float64) + lay["n_exit"]
         total = lay["t_occ"] + lay["t_free"]
         known = (lay["visits"] > 0) | (lay["data"] >= 0)
-        dyn = (n >= self.p.min_events) & area_ok(known, self.p.area_size) & (total > 0)
+        # changes seen across gaps count as changes; such cells take the estimate of both kinds of evidence
+        idx, est = combined_estimates(lay)
+        n_all = n.copy()
+        n_all.reshape(-1)[idx] += changed_pairs(lay).reshape(-1)[idx]
+        evidence = total > 0
+        evidence.reshape(-1)[idx] = True
+        dyn = (n_all >= self.p.min_events) & area_ok(known, self.p.area_size) & evidence
         with np.errstate(divide="ignore", invalid="ignore"):
             mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
+            both = np.floor(1000.0 * mean_time_until_change(est[:, 0], est[:, 1]) + 0.5)
+        flat = mean_ms.reshape(-1)
+        flat[idx] = np.where(dyn.reshape(-1)[idx], np.nan_to_num(both, nan=0.0, posinf=np.inf), 0)
         lay["dynamic"] = np.clip(mean_ms, 0, np.iinfo(np.uint32).max).astype(np.uint32)
         flip = lay["m_last_flip_ns"]
         since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)

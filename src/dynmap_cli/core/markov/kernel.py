@@ -64,7 +64,10 @@ class Cells(NamedTuple):
     Filtered state: ``logodds`` (clamped), ``state`` (1 occupied, 0 free, -1
     unknown), ``last_obs`` / ``last_flip`` / ``agree`` / ``contra`` (ns, -1
     none); additive statistics: ``t_occ`` / ``t_free`` (s observed in each
-    state), ``n_entry`` / ``n_exit`` (counted changes).  Views of the
+    state), ``n_entry`` / ``n_exit`` (counted changes); the ends of what a session
+    saw of the cell: ``tail_state`` / ``tail_t`` (the confirmed state at its latest
+    observation and when) and ``head_state`` / ``head_t`` (the first confirmed
+    state of the session and when; -1 while the cell has a tail from before).  Views of the
     :class:`~dynmap_cli.core.state.MapState` layers of the same names
     (``m_logodds``, ``m_state``, ``m_last_obs_ns``, ...), written in place.
     """
@@ -79,6 +82,10 @@ class Cells(NamedTuple):
     t_free: NDArray[np.float64]
     n_entry: NDArray[np.uint32]
     n_exit: NDArray[np.uint32]
+    tail_state: NDArray[np.int8]
+    tail_t: NDArray[np.int64]
+    head_state: NDArray[np.int8]
+    head_t: NDArray[np.int64]
 
 
 #: the :class:`Cells` field and the ``MapState`` layer it views
@@ -93,6 +100,10 @@ CELL_LAYERS = (
     ("t_free", "t_free"),
     ("n_entry", "n_entry"),
     ("n_exit", "n_exit"),
+    ("tail_state", "m_tail_state"),
+    ("tail_t", "m_tail_ns"),
+    ("head_state", "m_head_state"),
+    ("head_t", "m_head_ns"),
 )
 
 
@@ -191,8 +202,15 @@ def _observe_spans(
     beams: NDArray[np.float64],
     events: NDArray[np.int64],
     n: int,
-) -> int:
-    """Evidence, observed time and changes for the cells of row spans; counted changes go to ``events``."""
+    pairs: NDArray[np.int64],
+    m: int,
+) -> tuple[int, int]:
+    """Evidence, observed time and changes for the cells of row spans.
+
+    Counted changes go to ``events`` (from ``n`` on), observation pairs across a
+    gap to ``pairs`` (from ``m`` on; rows: cell, state before, state after, gap ns).
+    Returns the new (n, m).
+    """
     logodds, mstate, last_obs, last_flip = cells.logodds, cells.state, cells.last_obs, cells.last_flip
     agree, contra, t_occ, t_free, n_entry, n_exit = (
         cells.agree,
@@ -259,6 +277,18 @@ def _observe_spans(
                 if mstate[c] >= 0:
                     agree[c] = t
                     contra[c] = -1
+                    # the first state confirmed after a gap: with the confirmed state last seen before it, a
+                    # pair of observations however far apart (the small-gap statistics do not see it)
+                    if cells.tail_state[c] >= 0:
+                        if t > cells.tail_t[c]:
+                            pairs[m, 0] = c
+                            pairs[m, 1] = cells.tail_state[c]
+                            pairs[m, 2] = mstate[c]
+                            pairs[m, 3] = t - cells.tail_t[c]
+                            m += 1
+                    elif cells.head_state[c] < 0:
+                        cells.head_state[c] = mstate[c]
+                        cells.head_t[c] = t
             elif (st == 0 and lo >= L_FLIP) or (st == 1 and lo <= -L_FLIP):
                 mstate[c] = 1 - st
                 last_flip[c] = t
@@ -272,10 +302,13 @@ def _observe_spans(
                     flipped = True
                 agree[c] = t
                 contra[c] = -1
+            if mstate[c] >= 0:
+                cells.tail_state[c] = mstate[c]
+                cells.tail_t[c] = t
             if flipped:
                 events[n] = c
                 n += 1
-    return n
+    return n, m
 
 
 @numba.njit(cache=True, nogil=True)
@@ -297,8 +330,12 @@ def markov_scan(
     gx: float,
     gy: float,
     free_reach2: float,
-) -> NDArray[np.int64]:
-    """One scan's evidence for every observed cell; returns the cells whose state changed (counted)."""
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """One scan's evidence for every observed cell.
+
+    Returns the cells whose state changed (counted), and the observation pairs
+    across a gap (rows: cell, state before, state after, gap ns).
+    """
     # the edge between two neighbouring hits on one surface: the cells it passes through are that surface
     # (occupied evidence, when the hits are at most EDGE_CELLS apart), the cells next to it get no evidence
     bound = 0
@@ -354,7 +391,8 @@ def markov_scan(
     for s in range(spans.shape[0]):
         total += spans[s, 2] - spans[s, 1]
     events = np.empty(total, np.int64)
-    n = _observe_spans(
+    pairs = np.empty((total, 4), np.int64)
+    n, npairs = _observe_spans(
         spans,
         cur,
         near,
@@ -370,6 +408,8 @@ def markov_scan(
         cells,
         beams,
         events,
+        0,
+        pairs,
         0,
     )
     # hit cells and surface cells outside the update area (a surface hides the cells just behind it; when it
@@ -393,7 +433,7 @@ def markov_scan(
         extra[k, 1] = c % width
         extra[k, 2] = c % width + 1
         k += 1
-    n = _observe_spans(
+    n, npairs = _observe_spans(
         extra[:k],
         cur,
         near,
@@ -410,8 +450,10 @@ def markov_scan(
         beams,
         events,
         n,
+        pairs,
+        npairs,
     )
-    return events[:n]
+    return events[:n], pairs[:npairs]
 
 
 def shadow_polygon(

@@ -15,6 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats as sps
 
+from dynmap_cli.core.markov.pairs import changed_pairs, pair_rates, pair_stats
+
 #: Gamma prior shape for the rates (Jeffreys-like), prior rate 0
 PRIOR_SHAPE = 0.5
 
@@ -40,6 +42,36 @@ def gamma_interval(
     return np.where(ok, _gamma_ppf(lo, a) * scale, np.nan), np.where(ok, _gamma_ppf(hi, a) * scale, np.nan)
 
 
+def mean_time_until_change(le: NDArray[np.float64], lx: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Long-run mean time between changes (s) of chains with rates ``le``, ``lx``: (λe + λx) / (2 λe λx)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray((le + lx) / (2.0 * le * lx), dtype=np.float64)
+
+
+def combined_estimates(
+    layers: dict[str, NDArray[Any]], *, level: float = 0.9
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The cells that saw a change across a gap (flat indices) and their estimates from both kinds of evidence.
+
+    Returns (idx, est): est of shape (len(idx), 6) as from
+    :func:`~dynmap_cli.core.markov.pairs.pair_rates` (λe, λx, then the intervals).
+    Every other cell keeps the small-gap estimate n / T.
+    """
+    idx = np.flatnonzero(changed_pairs(layers).reshape(-1) > 0)
+    counts, gaps = pair_stats({k: v.reshape(-1)[idx] for k, v in layers.items() if k.startswith("pair_")})
+    est = pair_rates(
+        layers["n_entry"].reshape(-1)[idx].astype(np.float64),
+        layers["n_exit"].reshape(-1)[idx].astype(np.float64),
+        layers["t_free"].reshape(-1)[idx],
+        layers["t_occ"].reshape(-1)[idx],
+        counts,
+        gaps,
+        level=level,
+        prior_shape=PRIOR_SHAPE,
+    )
+    return idx, est
+
+
 def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[str, NDArray[np.float32]]:
     """The per-cell Markov layers, NaN where a cell has no observed time in a state.
 
@@ -60,6 +92,10 @@ def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[
         total = t_occ + t_free
         n = ne + nx
         out["mean_time_until_change"] = np.where(n > 0, total / np.where(n > 0, n, 1), np.nan).astype(np.float32)
+        idx, est = combined_estimates(layers, level=level)
+        for col, key in enumerate(("lambda_e", "lambda_x", "lambda_e_lo", "lambda_e_hi", "lambda_x_lo", "lambda_x_hi")):
+            out[key].reshape(-1)[idx] = est[:, col]
+        out["mean_time_until_change"].reshape(-1)[idx] = mean_time_until_change(est[:, 0], est[:, 1])
         le, lx = out["lambda_e"].astype(np.float64), out["lambda_x"].astype(np.float64)
         out["occupancy_long_run"] = np.where((le + lx) > 0, le / (le + lx), np.nan).astype(np.float32)
         out["wait_to_clear"] = np.where(lx > 0, 1.0 / lx, np.nan).astype(np.float32)

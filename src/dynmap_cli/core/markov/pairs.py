@@ -1,0 +1,256 @@
+"""Observation pairs across gaps: what a cell did while nobody watched (docs/markov.md, "Revisits").
+
+For a two-state chain with entry rate λe and exit rate λx, seen in state δ
+(1 occupied, 0 free) and again Δ seconds later,
+
+    P(occupied at t + Δ | δ at t) = π + (δ − π) e^(−κΔ),   π = λe / κ,  κ = λe + λx.
+
+Each cell keeps, per gap bin b (lower edges :data:`~dynmap_cli.core.state.GAP_EDGES_S`),
+the counts of pairs from state d to state s (``pair_{b}_{d}{s}``, uint16,
+saturating) and the sum of their gaps (``pair_{b}_gap_ds``, uint32, 0.1 s):
+additive statistics, so sessions merge by adding them, plus the one pair that
+joins two sessions (the earlier one's tail, the later one's head).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.core.state import GAP_EDGES_S, PAIR_COUNTS, PAIR_GAPS
+
+NB = len(GAP_EDGES_S)
+_U16 = np.iinfo(np.uint16).max
+_U32 = np.iinfo(np.uint32).max
+_EDGES_NS = np.asarray([round(e * 1e9) for e in GAP_EDGES_S], np.int64)
+
+
+def gap_bin(gap_ns: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The gap bin of each gap (ns): the last lower edge at or below it."""
+    return np.asarray(np.searchsorted(_EDGES_NS, gap_ns, side="right") - 1, dtype=np.int64).clip(0, NB - 1)
+
+
+def add_pairs(
+    layers: dict[str, NDArray[Any]],
+    cell: NDArray[np.int64],
+    before: NDArray[np.int64],
+    after: NDArray[np.int64],
+    gap_ns: NDArray[np.int64],
+) -> None:
+    """Count observation pairs (flat cell index, state before, state after, gap ns) into ``layers`` in place."""
+    if cell.size == 0:
+        return
+    b = gap_bin(gap_ns)
+    ds = (gap_ns + 50_000_000) // 100_000_000
+    key = (b * 2 + before) * 2 + after
+
+    for k in np.unique(key):
+        sel = key == k
+        name = PAIR_COUNTS[int(k)]
+        flat = layers[name].reshape(-1)
+        u, n = np.unique(cell[sel], return_counts=True)
+        flat[u] = np.minimum(flat[u].astype(np.int64) + n, _U16).astype(np.uint16)
+    for k in np.unique(b):
+        sel = b == k
+        flat = layers[PAIR_GAPS[int(k)]].reshape(-1)
+        u, inv = np.unique(cell[sel], return_inverse=True)
+        tot = np.bincount(inv, weights=ds[sel].astype(np.float64)).astype(np.int64)
+        flat[u] = np.minimum(flat[u].astype(np.int64) + tot, _U32).astype(np.uint32)
+
+
+def merge_pairs(placed: Sequence[dict[str, NDArray[Any]]], out: dict[str, NDArray[Any]]) -> None:
+    """The pair statistics of merged sessions, into ``out`` (layers of the union grid).
+
+    Counts add (saturating); per cell, the sessions that saw it are ordered by
+    their head (first confirmed state), and each one's tail joins the next one's
+    head as one more pair when the head comes after the tail (sessions that
+    overlap in time at a cell add no pair between them).  The merged head is the
+    earliest head, the merged tail the latest tail.  Sums and this chaining do
+    not depend on the order or grouping of the merges for sessions that follow
+    each other in time.
+    """
+    for name in PAIR_COUNTS:
+        tot = sum(p[name].astype(np.int64) for p in placed)
+        out[name] = np.minimum(tot, _U16).astype(np.uint16)
+    for name in PAIR_GAPS:
+        tot = sum(p[name].astype(np.int64) for p in placed)
+        out[name] = np.minimum(tot, _U32).astype(np.uint32)
+    shape = out[PAIR_COUNTS[0]].shape
+    hs = np.stack([p["m_head_state"] for p in placed]).reshape(len(placed), -1)
+    ht = np.stack([p["m_head_ns"] for p in placed]).reshape(len(placed), -1)
+    ts = np.stack([p["m_tail_state"] for p in placed]).reshape(len(placed), -1)
+    tt = np.stack([p["m_tail_ns"] for p in placed]).reshape(len(placed), -1)
+    seen = hs >= 0
+    order = np.lexsort((np.where(seen, tt, np.iinfo(np.int64).max), np.where(seen, ht, np.iinfo(np.int64).max)), axis=0)
+    cols = np.arange(hs.shape[1])
+    for k in range(len(placed) - 1):
+        a, b = order[k], order[k + 1]
+        ok = seen[a, cols] & seen[b, cols] & (ht[b, cols] > tt[a, cols])
+        c = np.flatnonzero(ok)
+        a, b = a[c], b[c]
+        add_pairs(out, c, ts[a, c].astype(np.int64), hs[b, c].astype(np.int64), ht[b, c] - tt[a, c])
+    first = order[0]
+    out["m_head_state"] = hs[first, cols].reshape(shape)
+    out["m_head_ns"] = ht[first, cols].reshape(shape)
+    last = np.argmax(np.where(ts >= 0, tt, -2), axis=0)
+    out["m_tail_state"] = ts[last, cols].reshape(shape)
+    out["m_tail_ns"] = tt[last, cols].reshape(shape)
+
+
+def pair_stats(layers: dict[str, NDArray[Any]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Pair counts, shape (..., NB, 4) as (00, 01, 10, 11), and the mean gap of each bin (s), shape (..., NB)."""
+    counts = np.stack([layers[name].astype(np.float64) for name in PAIR_COUNTS], axis=-1)
+    counts = counts.reshape((*counts.shape[:-1], NB, 4))
+    gaps = np.stack([layers[name].astype(np.float64) * 0.1 for name in PAIR_GAPS], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_gap = np.where(counts.sum(-1) > 0, gaps / counts.sum(-1), 0.0)
+    return counts, mean_gap
+
+
+def changed_pairs(layers: dict[str, NDArray[Any]]) -> NDArray[np.float64]:
+    """Per cell, the pairs whose states differ (a change seen across a gap)."""
+    total: NDArray[np.float64] = np.zeros(layers[PAIR_COUNTS[0]].shape, np.float64)
+    for b in range(NB):
+        total += layers[f"pair_{b}_01"] + layers[f"pair_{b}_10"].astype(np.float64)
+    return total
+
+
+#: the rate grid of the posterior (1/s), log-spaced
+GRID = np.geomspace(1e-6, 10.0, 72)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _loglik(
+    le: float, lx: float, ne: float, nx: float, tf: float, to: float, cnt: NDArray[np.float64], gap: NDArray[np.float64]
+) -> float:
+    """Log-likelihood of the small-gap statistics and the pairs of one cell (constant terms dropped)."""
+    ll = ne * math.log(le) - le * tf + nx * math.log(lx) - lx * to
+    k = le + lx
+    pi = le / k
+    for b in range(cnt.shape[0]):
+        if cnt[b, 0] + cnt[b, 1] + cnt[b, 2] + cnt[b, 3] == 0.0:
+            continue
+        e = -math.expm1(-k * gap[b])  # 1 - e^(-κΔ)
+        p01 = pi * e
+        p10 = (1.0 - pi) * e
+        ll += cnt[b, 0] * math.log(max(1.0 - p01, 1e-300)) + cnt[b, 1] * math.log(max(p01, 1e-300))
+        ll += cnt[b, 2] * math.log(max(p10, 1e-300)) + cnt[b, 3] * math.log(max(1.0 - p10, 1e-300))
+    return ll
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _cdf_quantile(w: NDArray[np.float64], logg: NDArray[np.float64], q: float) -> float:
+    """The q-quantile of a density given by weights ``w`` on the log grid, linear within a grid step."""
+    total = w.sum()
+    acc = 0.0
+    for i in range(w.shape[0]):
+        nxt = acc + w[i]
+        if nxt >= q * total:
+            f = (q * total - acc) / w[i] if w[i] > 0 else 0.0
+            lo = logg[i] - 0.5 * (logg[1] - logg[0])
+            return math.exp(lo + f * (logg[1] - logg[0]))
+        acc = nxt
+    return math.exp(logg[-1])
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _pair_rates(
+    ne: NDArray[np.float64],
+    nx: NDArray[np.float64],
+    tf: NDArray[np.float64],
+    to: NDArray[np.float64],
+    cnt: NDArray[np.float64],
+    gap: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    qlo: float,
+    qhi: float,
+    prior_shape: float,
+) -> NDArray[np.float64]:
+    n = ne.shape[0]
+    g = grid.shape[0]
+    logg = np.log(grid)
+    out = np.empty((n, 6), np.float64)
+    ll = np.empty((g, g), np.float64)
+    for c in range(n):
+        best = -np.inf
+        bi = 0
+        bj = 0
+        for i in range(g):
+            for j in range(g):
+                v = _loglik(grid[i], grid[j], ne[c], nx[c], tf[c], to[c], cnt[c], gap[c])
+                ll[i, j] = v
+                if v > best:
+                    best, bi, bj = v, i, j
+        # the mode, refined around the best grid point (steps of a fifth of the last each round)
+        x = logg[bi]
+        y = logg[bj]
+        step = logg[1] - logg[0]
+        for _r in range(4):
+            step /= 5.0
+            bx, by, bv = x, y, best
+            for di in range(-5, 6):
+                for dj in range(-5, 6):
+                    v = _loglik(
+                        math.exp(x + di * step), math.exp(y + dj * step), ne[c], nx[c], tf[c], to[c], cnt[c], gap[c]
+                    )
+                    if v > bv:
+                        bx, by, bv = x + di * step, y + dj * step, v
+            x, y, best = bx, by, bv
+        out[c, 0] = math.exp(x)
+        out[c, 1] = math.exp(y)
+        # the posterior on the grid: prior λ^(shape - 1) per rate, λ the Jacobian of the log grid
+        we = np.zeros(g)
+        wx = np.zeros(g)
+        top = ll.max()
+        for i in range(g):
+            for j in range(g):
+                w = math.exp(ll[i, j] - top + prior_shape * (logg[i] + logg[j]))
+                we[i] += w
+                wx[j] += w
+        out[c, 2] = _cdf_quantile(we, logg, qlo)
+        out[c, 3] = _cdf_quantile(we, logg, qhi)
+        out[c, 4] = _cdf_quantile(wx, logg, qlo)
+        out[c, 5] = _cdf_quantile(wx, logg, qhi)
+    return out
+
+
+def pair_rates(
+    ne: NDArray[np.float64],
+    nx: NDArray[np.float64],
+    t_free: NDArray[np.float64],
+    t_occ: NDArray[np.float64],
+    counts: NDArray[np.float64],
+    mean_gap: NDArray[np.float64],
+    *,
+    level: float = 0.9,
+    prior_shape: float = 0.5,
+) -> NDArray[np.float64]:
+    """λe, λx (1/s, maximum likelihood) and their posterior intervals from the small-gap statistics and the pairs.
+
+    Inputs of N cells (or of N areas, each the sum of its cells' statistics):
+    ``ne``, ``nx``, ``t_free``, ``t_occ`` shape (N,), ``counts`` (N, NB, 4),
+    ``mean_gap`` (N, NB) from :func:`pair_stats`.  Returns shape (N, 6): λe, λx,
+    λe_lo, λe_hi, λx_lo, λx_hi; the posterior is computed on :data:`GRID` with
+    the Gamma(``prior_shape``, 0) prior of each rate.
+    """
+    lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
+    f = np.ascontiguousarray
+    return np.asarray(
+        _pair_rates(
+            f(ne, np.float64),
+            f(nx, np.float64),
+            f(t_free, np.float64),
+            f(t_occ, np.float64),
+            f(counts, np.float64),
+            f(mean_gap, np.float64),
+            GRID,
+            lo,
+            hi,
+            prior_shape,
+        )
+    )
