@@ -673,7 +673,9 @@ def merge(
 @main.command()
 @click.argument(
     "scenario",
-    type=click.Choice(["box-removed", "box-placed", "walking", "doors", "drive", "rooms", "rooms-b", "rooms-c"]),
+    type=click.Choice(
+        ["box-removed", "box-placed", "walking", "doors", "drive", "rooms", "rooms-b", "rooms-c", "patrol"]
+    ),
 )
 @click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Log to write.")
 @click.option(
@@ -691,6 +693,7 @@ def merge(
     "--time-offset", type=float, default=0.0, show_default=True, help="Seconds added to the log's clock (sessions)."
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing output.")
+@click.option("--split-visits", is_flag=True, help="OUTPUT is a folder with one log per visit of the robot (patrol).")
 def simulate(
     scenario: str,
     output: str,
@@ -701,6 +704,7 @@ def simulate(
     seed: int,
     time_offset: float,
     overwrite: bool,
+    split_visits: bool,
 ) -> None:
     """Write a simulated log of a SCENARIO with its ground truth (OUTPUT.truth.json)."""
     from dynmap_cli.sim import simulate_to
@@ -715,6 +719,7 @@ def simulate(
         seed=seed,
         overwrite=overwrite,
         time_offset=time_offset,
+        split_visits=split_visits,
     )
     click.echo(f"wrote {output} ({truth['scans']} scans, {truth['duration']:.1f} s) and {truth['truth_file']}")
 

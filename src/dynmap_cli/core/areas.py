@@ -26,6 +26,7 @@ from scipy import ndimage
 
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov import pooled_rates
+from dynmap_cli.core.markov.posterior import mean_time_until_change, pooled_pair_rates
 
 DOOR_OCCUPANCY = 0.2
 PATH_WAIT_S = 5.0
@@ -126,6 +127,7 @@ def find_areas(
         r_e = pooled_rates(ne, t_free)
         r_x = pooled_rates(nx, t_occ)
         r_all = pooled_rates(ne + nx, t_occ + t_free)
+        across, pooled = pooled_pair_rates(layers, labels, idx)  # areas that saw changes across gaps
     occ_mean = ndimage.mean(np.clip(layers["data"].astype(np.float64), 0, 100) / 100.0, labels, idx)
     areas = []
     for k in range(n):
@@ -149,6 +151,10 @@ def find_areas(
             lx = (float(r_x[0][k]), float(r_x[1][k]), float(r_x[2][k]))
             rate = (float(r_all[0][k]), float(r_all[1][k]), float(r_all[2][k]))
             interval = (1.0 / rate[2], 1.0 / rate[1]) if rate[1] > 0 else (1.0 / rate[2], math.inf)
+            if across[k]:  # both kinds of evidence pooled; the interval from the rates' intervals (monotone)
+                e, x, e_lo, e_hi, x_lo, x_hi = (float(v) for v in pooled[k])
+                le, lx = (e, e_lo, e_hi), (x, x_lo, x_hi)
+                interval = (float(mean_time_until_change(e_hi, x_hi)), float(mean_time_until_change(e_lo, x_lo)))
             occupancy = le[0] / (le[0] + lx[0]) if (le[0] + lx[0]) > 0 else math.nan
             wait = 1.0 / lx[0] if lx[0] > 0 else math.inf
         changes = float(med_changes[k])

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.single_file import check_simulated_output
 from dynmap_cli.replay import compose, inverse
 from dynmap_cli.sim.scenarios import Scenario, ground_truth, make_scenario
@@ -113,8 +114,14 @@ def emit(sc: Scenario, *, seed: int = 0) -> Iterator[Emitted]:
     events += [(i / sc.tf_rate, 2, "tf") for i in range(int(sc.duration * sc.tf_rate))]
     if sc.slam_map:
         events += [((i + 1) * sc.slam_map_interval, 4, "map") for i in range(int(sc.duration / sc.slam_map_interval))]
+    if sc.visits:  # the robot watches the place only during its visits
+        starts = np.asarray([v[0] for v in sc.visits])
+        k = np.searchsorted(starts, [e[0] for e in events], side="right") - 1
+        ends = np.asarray([v[1] for v in sc.visits])
+        events = [e for e, i in zip(events, k, strict=True) if i >= 0 and e[0] < ends[i]]
     events.sort()
-    yield Emitted(0.0, "/tf_static", "tf_static", {"transforms": [("base_link", "laser", _r6(sc.laser_offset))]})
+    static = {"transforms": [("base_link", "laser", _r6(sc.laser_offset))]}
+    yield Emitted(sc.visits[0][0] if sc.visits else 0.0, "/tf_static", "tf_static", static)
     angles = -sc.fov / 2 + np.arange(sc.beams) * (sc.fov / (sc.beams - 1))
     cmap = _CountingMap(sc) if sc.slam_map else None
     # odometry: integrate the true motion with a scale error and a yaw drift per metre
@@ -182,8 +189,13 @@ def simulate_to(
     overwrite: bool = False,
     compression: str | None = None,
     time_offset: float = 0.0,
+    split_visits: bool = False,
 ) -> dict[str, Any]:
     """Simulate ``scenario`` into ``output`` and write ``<output>.truth.json`` beside it.
+
+    ``split_visits``: ``output`` is a folder with one log per visit of the robot
+    (``visit_000.mcap``, ... in ``fmt``, default mcap), the same messages as the
+    single log, each starting with the static transforms.
 
     ``time_offset`` (s) moves the log's clock: sessions of one place recorded one after the other.
 
@@ -198,6 +210,15 @@ def simulate_to(
         shutil.rmtree(out) if out.is_dir() else out.unlink()
     sc = make_scenario(scenario, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed)
     truth = ground_truth(sc)
+    if split_visits:
+        return _write_visits(
+            sc,
+            out,
+            truth,
+            fmt="mcap" if fmt == "ros2-mcap" and not out.suffix else fmt,
+            seed=seed,
+            time_offset=time_offset,
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=".dynmap-sim-") as tmp:
         target = Path(tmp) / out.name
@@ -205,6 +226,51 @@ def simulate_to(
         scans = write_log(emit(sc, seed=seed), target, fmt, epoch_ns=epoch, compression=compression)
         target.rename(out)
     truth.update({"format": fmt, "file": out.name, "scans": scans, "epoch_ns": epoch, "seed": seed})
+    truth_file = out.parent / (out.name + ".truth.json")
+    truth_file.write_text(json.dumps(truth, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    truth["truth_file"] = str(truth_file)
+    return truth
+
+
+def visit_streams(sc: Scenario, *, seed: int = 0) -> Iterator[list[Emitted]]:
+    """The messages of a scenario with visits, one list per visit, each starting with the static transforms."""
+    it = emit(sc, seed=seed)
+    static = next(it)
+    starts = np.asarray([v[0] for v in sc.visits])
+    current: list[Emitted] = []
+    k = -1
+    for m in it:
+        i = int(np.searchsorted(starts, m.t, side="right")) - 1
+        if i != k:
+            if current:
+                yield current
+            current = [Emitted(sc.visits[i][0], static.topic, static.kind, static.data)]
+            k = i
+        current.append(m)
+    if current:
+        yield current
+
+
+def _write_visits(
+    sc: Scenario, out: Path, truth: dict[str, Any], *, fmt: str, seed: int, time_offset: float
+) -> dict[str, Any]:
+    """One log per visit into the folder ``out`` (see :func:`simulate_to`)."""
+    if not sc.visits:
+        raise DynmapError(f"{out}: scenario {sc.name!r} has no visits to split; --split-visits is for 'patrol'")
+    suffix = {"ros1": ".bag", "mcap": ".mcap"}.get(fmt, "")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    epoch = EPOCH_NS + round(time_offset * 1e9)
+    scans = 0
+    files = []
+    with tempfile.TemporaryDirectory(dir=out.parent, prefix=".dynmap-sim-") as tmp:
+        folder = Path(tmp) / out.name
+        folder.mkdir()
+        for i, msgs in enumerate(visit_streams(sc, seed=seed)):
+            name = f"visit_{i:03d}{suffix}"
+            scans += write_log(iter(msgs), folder / name, fmt, epoch_ns=epoch)
+            files.append(name)
+        folder.rename(out)
+    truth.update({"format": fmt, "file": out.name, "files": files, "scans": scans, "epoch_ns": epoch, "seed": seed})
     truth_file = out.parent / (out.name + ".truth.json")
     truth_file.write_text(json.dumps(truth, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     truth["truth_file"] = str(truth_file)

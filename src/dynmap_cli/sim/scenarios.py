@@ -41,6 +41,8 @@ class Scenario:
     slam_map_resolution: float = 0.1
     notes: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    #: when the robot watches the place, (start, end) s in time order; empty: the whole log
+    visits: tuple[tuple[float, float], ...] = ()
 
     def robot_pose(self, t: float) -> tuple[float, float, float]:
         """True pose of ``base_link`` in ``map`` at time ``t``."""
@@ -83,7 +85,7 @@ def make_scenario(
     beams: int | None = None,
     seed: int = 0,
 ) -> Scenario:
-    """One of ``box-removed``, ``box-placed``, ``walking``, ``doors``, ``drive``, ``rooms``, ``rooms-b``, ``rooms-c``.
+    """One scenario by name (``dynmap simulate --help`` lists them).
 
     Raises:
         ValueError: unknown name.
@@ -206,6 +208,8 @@ def make_scenario(
         )
     if name in {"rooms", "rooms-b", "rooms-c"}:
         return _rooms(name, duration, seed, kw)
+    if name == "patrol":
+        return _patrol(duration, rng, kw)
     raise ValueError(f"unknown scenario {name!r}")
 
 
@@ -276,6 +280,68 @@ def _rooms(name: str, duration: float | None, seed: int, kw: dict[str, Any]) -> 
     )
 
 
+#: the doors of the patrol scenario: name, ends, mean time closed, mean time open (s)
+PATROL_DOORS = (
+    ("door_a", (-2.5, 2.0), (-1.5, 2.0), 240.0, 120.0),
+    ("door_b", (1.5, 2.0), (2.5, 2.0), 600.0, 600.0),
+)
+#: the patrol robot's visits: one every PATROL_EVERY s (±20 %), PATROL_VISIT s long
+PATROL_EVERY = 90.0
+PATROL_VISIT = 4.0
+
+
+def _chain_toggles(mean_closed: float, mean_open: float, end: float, rng: np.random.Generator) -> tuple[float, ...]:
+    """Toggles of a door that is a two-state Markov chain: exponential stays, closed at the start."""
+    times: list[float] = []
+    t, closed = 0.0, True
+    while True:
+        t += float(rng.exponential(mean_closed if closed else mean_open))
+        if t >= end:
+            return tuple(times)
+        times.append(round(t, 3))
+        closed = not closed
+
+
+def _patrol(duration: float | None, rng: np.random.Generator, kw: dict[str, Any]) -> Scenario:
+    """The doors office watched by a patrolling robot: a few seconds every minute and a half, for hours.
+
+    Both doors are two-state chains with the rates of :data:`PATROL_DOORS`; a box in
+    the corridor is taken away while the robot is elsewhere, half way through.
+    """
+    d = duration or 6 * 3600.0
+    walls = [
+        ((-4.0, -2.0), (4.0, -2.0)),
+        ((-4.0, -2.0), (-4.0, 4.5)),
+        ((4.0, -2.0), (4.0, 4.5)),
+        ((-4.0, 4.5), (4.0, 4.5)),
+        ((0.0, 2.0), (0.0, 4.5)),
+        ((-4.0, 2.0), (-2.5, 2.0)),
+        ((-1.5, 2.0), (1.5, 2.0)),
+        ((2.5, 2.0), (4.0, 2.0)),
+    ]
+    doors = [Door(n, a, b, _chain_toggles(mc, mo, d, rng)) for n, a, b, mc, mo in PATROL_DOORS]
+    visits: list[tuple[float, float]] = []
+    t = 0.0
+    while t + PATROL_VISIT <= d:
+        visits.append((round(t, 3), round(t + PATROL_VISIT, 3)))
+        t += PATROL_EVERY * float(rng.uniform(0.8, 1.2))
+    # the box goes while the robot is away: half way between the visits around the middle
+    k = len(visits) // 2
+    gone = round((visits[k - 1][1] + visits[k][0]) / 2, 3)
+    boxes = [Box("box", 2.4, -1.0, 3.0, -0.4, vanish=gone)]
+    return Scenario(
+        "patrol",
+        World(walls=walls, doors=doors, boxes=boxes),
+        d,
+        pose=(0.0, -1.2, math.pi / 2),
+        visits=tuple(visits),
+        notes=f"the doors office seen {PATROL_VISIT:.0f} s every {PATROL_EVERY:.0f} s (±20 %) for {d / 3600:.1f} h; "
+        "doors are two-state chains (A: mean closed 240 s, open 120 s; B: 600 s, 600 s); "
+        f"a box taken away at t = {gone:.1f} s while the robot was away",
+        **kw,
+    )
+
+
 def ground_truth(sc: Scenario) -> dict[str, Any]:
     """What the simulator knows: geometry, toggle times and true mean intervals."""
     doors = []
@@ -334,4 +400,10 @@ def ground_truth(sc: Scenario) -> dict[str, Any]:
             for p in sc.world.people
         ],
         "slam_map": sc.slam_map,
+        **({"visits": [list(v) for v in sc.visits]} if sc.visits else {}),
+        **(
+            {"door_rates": {n: {"mean_closed_s": mc, "mean_open_s": mo} for n, _a, _b, mc, mo in PATROL_DOORS}}
+            if sc.name == "patrol"
+            else {}
+        ),
     }

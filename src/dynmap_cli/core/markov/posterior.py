@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 from scipy import stats as sps
 
 from dynmap_cli.core.markov.pairs import changed_pairs, pair_rates, pair_stats
@@ -42,7 +43,7 @@ def gamma_interval(
     return np.where(ok, _gamma_ppf(lo, a) * scale, np.nan), np.where(ok, _gamma_ppf(hi, a) * scale, np.nan)
 
 
-def mean_time_until_change(le: NDArray[np.float64], lx: NDArray[np.float64]) -> NDArray[np.float64]:
+def mean_time_until_change(le: NDArray[np.float64] | float, lx: NDArray[np.float64] | float) -> NDArray[np.float64]:
     """Long-run mean time between changes (s) of chains with rates ``le``, ``lx``: (λe + λx) / (2 λe λx)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.asarray((le + lx) / (2.0 * le * lx), dtype=np.float64)
@@ -70,6 +71,34 @@ def combined_estimates(
         prior_shape=PRIOR_SHAPE,
     )
     return idx, est
+
+
+def pooled_pair_rates(
+    layers: dict[str, NDArray[Any]], labels: NDArray[Any], idx: NDArray[Any], *, level: float = 0.9
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """Per labelled area: whether it saw a change across a gap, and its pooled estimates (as :func:`pair_rates`).
+
+    The statistics of an area's cells are summed (small-gap times and counts,
+    pair counts and gap sums) and estimated like one cell.
+    """
+
+    def total(a: NDArray[Any]) -> NDArray[np.float64]:
+        return np.asarray(ndimage.sum_labels(a.astype(np.float64), labels, idx), dtype=np.float64)
+
+    summed = {k: total(v) for k, v in layers.items() if k.startswith("pair_")}
+    has = total(changed_pairs(layers)) > 0
+    counts, gaps = pair_stats(summed)
+    est = pair_rates(
+        total(layers["n_entry"]),
+        total(layers["n_exit"]),
+        total(layers["t_free"]),
+        total(layers["t_occ"]),
+        counts,
+        gaps,
+        level=level,
+        prior_shape=PRIOR_SHAPE,
+    )
+    return has, est
 
 
 def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[str, NDArray[np.float32]]:
