@@ -243,9 +243,9 @@ def merge_maps(
         raise DynmapError("merge needs at least one map")
     check_output(Path(out), overwrite=overwrite, inputs=paths)
     with output_lock(Path(out)):
-        part = functools.reduce(
-            functools.partial(combine, allow_duplicates=allow_duplicates), (partial_from_map(p) for p in paths)
-        )
+        # in time order: the observation pairs that join sessions are then between neighbours (docs/markov.md)
+        parts = sorted((partial_from_map(p) for p in paths), key=lambda q: q.live.last_scan_ns or -1)
+        part = functools.reduce(functools.partial(combine, allow_duplicates=allow_duplicates), parts)
         return write_partial(
             part, out, min_events=min_events, area_size=area_size, overwrite=overwrite, started=started
         )

@@ -1,0 +1,169 @@
+"""Observation pairs across gaps (docs/markov.md, "Revisits"): the estimate, and merge, resume and split visits."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dynmap_cli.cli import main
+from dynmap_cli.core.markov.pairs import NB, add_pairs, gap_bin, pair_rates, pair_stats
+from dynmap_cli.core.merge import ADDITIVE
+from dynmap_cli.core.state import GAP_EDGES_S, HEAD_TAIL, LAYERS, PAIR_LAYERS
+from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.merge import merge_maps
+
+
+def _chain_pairs(le: float, lx: float, gap: float, n: int, seed: int) -> tuple[np.ndarray, int, int]:
+    """Pairs of states of a two-state chain sampled every ``gap`` s (exact transition law)."""
+    rng = np.random.default_rng(seed)
+    k = le + lx
+    pi = le / k
+    e = np.exp(-k * gap)
+    states = np.empty(n + 1, np.int64)
+    states[0] = 1
+    for i in range(n):
+        p_occ = pi + (states[i] - pi) * e
+        states[i + 1] = int(rng.random() < p_occ)
+    return states, int(np.sum(states[:-1] != states[1:])), n
+
+
+def test_gap_bins_have_their_lower_edges() -> None:
+    edges = np.asarray([round(e * 1e9) for e in GAP_EDGES_S], np.int64)
+    assert list(gap_bin(edges)) == list(range(NB))
+    assert list(gap_bin(edges[1:] - 1)) == list(range(NB - 1))
+    assert gap_bin(np.asarray([10**15], np.int64))[0] == NB - 1
+
+
+@pytest.mark.parametrize(("le", "lx", "gap"), [(1 / 120, 1 / 240, 90.0), (1 / 600, 1 / 600, 90.0), (0.01, 0.05, 30.0)])
+def test_rates_are_recovered_from_pairs_alone(le: float, lx: float, gap: float) -> None:
+    """Only revisits, no small-gap statistics: the rates come back within 15 %, inside their 90 % intervals."""
+    states, _changes, n = _chain_pairs(le, lx, gap, 4000, seed=3)
+    layers = {name: np.zeros(1, dtype) for name, (dtype, _fill) in PAIR_LAYERS.items()}
+    gaps = np.full(n, round(gap * 1e9), np.int64)
+    add_pairs(layers, np.zeros(n, np.int64), states[:-1], states[1:], gaps)
+    counts, mean_gap = pair_stats(layers)
+    assert counts.sum() == n
+    z = np.zeros(1)
+    est = pair_rates(z, z, z, z, counts, mean_gap)[0]
+    assert est[0] == pytest.approx(le, rel=0.15)
+    assert est[1] == pytest.approx(lx, rel=0.15)
+    assert est[2] < le < est[3]
+    assert est[4] < lx < est[5]
+
+
+def test_pairs_and_small_gap_statistics_combine() -> None:
+    """Watching continuously (n / T) and the pairs of the same chain agree: the joint estimate sits between."""
+    le, lx = 1 / 50, 1 / 100
+    states, _c, n = _chain_pairs(le, lx, 60.0, 3000, seed=5)
+    layers = {name: np.zeros(1, dtype) for name, (dtype, _fill) in PAIR_LAYERS.items()}
+    add_pairs(layers, np.zeros(n, np.int64), states[:-1], states[1:], np.full(n, 60 * 10**9, np.int64))
+    counts, mean_gap = pair_stats(layers)
+    one = np.ones(1)
+    # 40 entries in 2000 s free and 20 exits in 2000 s occupied: exactly the true rates
+    est = pair_rates(40 * one, 20 * one, 2000 * one, 2000 * one, counts, mean_gap)[0]
+    assert est[0] == pytest.approx(le, rel=0.15)
+    assert est[1] == pytest.approx(lx, rel=0.15)
+
+
+def test_pair_counts_saturate_instead_of_wrapping() -> None:
+    layers = {name: np.zeros(1, dtype) for name, (dtype, _fill) in PAIR_LAYERS.items()}
+    n = 70_000
+    add_pairs(layers, np.zeros(n, np.int64), np.zeros(n, np.int64), np.ones(n, np.int64), np.full(n, 20 * 10**9))
+    assert int(layers["pair_1_01"][0]) == np.iinfo(np.uint16).max
+    assert int(layers["pair_1_gap_ds"][0]) == 70_000 * 200
+
+
+@pytest.fixture(scope="module")
+def patrol(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """40 min of the patrol scenario as one ROS 1 bag and as one bag per visit, processed whole and in parts."""
+    root = tmp_path_factory.mktemp("patrol")
+    run = CliRunner()
+    for args in (
+        ["simulate", "patrol", "-o", str(root / "one.bag"), "--duration", "2400"],
+        ["simulate", "patrol", "-o", str(root / "visits"), "--duration", "2400", "--split-visits", "--format", "ros1"],
+    ):
+        res = run.invoke(main, args)
+        assert res.exit_code == 0, res.output
+    bags = sorted((root / "visits").glob("visit_*.bag"))
+    assert len(bags) > 20
+    out = {"bags": root / "visits"}
+    groups = {"A": bags[:8], "B": bags[8:17], "C": bags[17:]}
+    jobs: list[tuple[str, list[Path], list[str]]] = [("one", [root / "one.bag"], [])]
+    jobs += [(k, v, []) for k, v in groups.items()]
+    cut = "1200"
+    jobs += [("first", [root / "one.bag"], ["--end", cut])]
+    for name, logs, extra in jobs:
+        res = run.invoke(main, ["-q", "process", *map(str, logs), "-o", str(root / name), *extra])
+        assert res.exit_code == 0, res.output
+        out[name] = root / name / "map.yaml"
+    res = run.invoke(
+        main,
+        [
+            "-q",
+            "process",
+            str(root / "one.bag"),
+            "-o",
+            str(root / "resumed"),
+            "--import",
+            str(out["first"]),
+            "--start",
+            cut,
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    out["resumed"] = root / "resumed" / "map.yaml"
+    return out
+
+
+PAIRS = (*PAIR_LAYERS, *HEAD_TAIL)
+
+
+def _layers(path: Path) -> dict[str, np.ndarray]:
+    m = load_map(path)
+    assert m.state is not None
+    return m.state.layers
+
+
+def test_the_patrol_log_learns_from_pairs(patrol: dict[str, Path]) -> None:
+    lay = _layers(patrol["one"])
+    changed = sum(lay[f"pair_{b}_01"].sum() + lay[f"pair_{b}_10"].sum() for b in range(NB))
+    assert changed > 100  # the doors changed while the robot was away
+    assert all(lay[name].dtype == LAYERS[name][0] for name in PAIRS)
+
+
+def test_merged_visits_equal_one_log_of_the_same_visits(patrol: dict[str, Path], tmp_path: Path) -> None:
+    merge_maps([patrol["A"], patrol["B"], patrol["C"]], tmp_path / "M")
+    merged, one = _layers(tmp_path / "M" / "map.yaml"), _layers(patrol["one"])
+    for name in (*PAIRS, *ADDITIVE):
+        if np.issubdtype(one[name].dtype, np.floating):
+            np.testing.assert_allclose(merged[name], one[name], rtol=1e-9, atol=1e-6, err_msg=name)
+        else:
+            assert np.array_equal(merged[name], one[name]), name
+
+
+def test_merging_pairs_is_associative_and_commutative(patrol: dict[str, Path], tmp_path: Path) -> None:
+    a, b, c = patrol["A"], patrol["B"], patrol["C"]
+    merge_maps([a, b], tmp_path / "AB")
+    merge_maps([tmp_path / "AB" / "map.yaml", c], tmp_path / "AB_C")
+    merge_maps([b, c], tmp_path / "BC")
+    merge_maps([a, tmp_path / "BC" / "map.yaml"], tmp_path / "A_BC")
+    merge_maps([c, a, b], tmp_path / "CAB")
+    left, right, back = (_layers(tmp_path / n / "map.yaml") for n in ("AB_C", "A_BC", "CAB"))
+    for name in PAIRS:
+        assert np.array_equal(left[name], right[name]), name
+        assert np.array_equal(left[name], back[name]), name
+
+
+def test_import_resumes_the_pairs_exactly(patrol: dict[str, Path]) -> None:
+    resumed, one = _layers(patrol["resumed"]), _layers(patrol["one"])
+    for name in PAIRS:
+        assert np.array_equal(resumed[name], one[name]), name
+
+
+def test_split_visits_refuses_a_scenario_without_visits(tmp_path: Path) -> None:
+    res = CliRunner().invoke(main, ["simulate", "doors", "-o", str(tmp_path / "v"), "--split-visits"])
+    assert res.exit_code == 2
+    assert "has no visits" in res.output
