@@ -24,8 +24,11 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from benchmarks.scenarios import DATA, ROOT
+from dynmap_cli.batch import run_batch
 from dynmap_cli.config import build_config
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.pairs import NB, changed_pairs
+from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.process import process
 from dynmap_cli.replay import compose
@@ -173,9 +176,15 @@ def measure(out: Path, truth: dict[str, Any], estimator: str, scenario: str) -> 
         cells = leaf & ((side == 0) | np.isin(side, sides))
         moving |= _near(geo, [(d["a"], d["b"])], 0.3)
         if estimator == "markov":
-            n = (lay["n_entry"].astype(np.float64) + lay["n_exit"])[cells]
-            t = (lay["t_occ"] + lay["t_free"])[cells]
-            per_cell = np.where(n > 0, t / np.maximum(n, 1), np.nan)
+            n_all = lay["n_entry"].astype(np.float64) + lay["n_exit"]
+            t_all = lay["t_occ"] + lay["t_free"]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                mtc = np.where(n_all > 0, t_all / np.maximum(n_all, 1), np.nan)
+            # cells that saw changes across gaps: the estimate from both kinds of evidence (docs/markov.md)
+            idx, est_cells = combined_estimates(lay)
+            mtc.reshape(-1)[idx] = mean_time_until_change(est_cells[:, 0], est_cells[:, 1])
+            n = (n_all + changed_pairs(lay))[cells]
+            per_cell = mtc[cells]
             changes = float(np.median(n)) if n.size else 0.0
         else:
             per_cell = np.where(dyn[cells], o["dynamic"][cells] / 1000.0, np.nan)
@@ -319,12 +328,123 @@ def summary(results: dict[str, dict[str, Any]]) -> list[str]:
     return out
 
 
+#: the patrol scenario: name, duration (s); targets of docs/markov.md "Revisits"
+PATROL = ("patrol-6h", 6 * 3600.0)
+PATROL_TARGETS = {"rel_error": 0.15, "recall": 0.9, "visits": 30, "merge_diff": 0.02, "box": 0.8}
+PATROL_HEADING = "## Revisits: a patrolling robot"
+
+
+def _visits_seen(lay: dict[str, NDArray[Any]], cells: NDArray[np.bool_]) -> float:
+    """Median over ``cells`` of the visits in which the cell's state was confirmed (its pairs + 1)."""
+    total = sum(lay[f"pair_{b}_{d}"].astype(np.float64) for b in range(NB) for d in ("00", "01", "10", "11"))
+    seen = (total + (lay["m_tail_state"] >= 0))[cells]
+    return float(np.median(seen)) if seen.size else 0.0
+
+
+def patrol_results() -> dict[str, Any]:
+    """The patrol scenario as one log and as one log per visit (``batch --merge``), measured."""
+    name, duration = PATROL
+    log, visits = CACHE / f"{name}.bag", CACHE / f"{name}-visits"
+    truth_file = CACHE / f"{name}.bag.truth.json"
+    expected = json.loads(json.dumps(ground_truth(make_scenario("patrol", duration=duration))))
+    cached = json.loads(truth_file.read_text()) if truth_file.exists() and log.exists() else {}
+    if {k: v for k, v in cached.items() if k in expected} != expected or not visits.exists():
+        simulate_to("patrol", log, fmt="ros1", duration=duration, overwrite=True)
+        simulate_to("patrol", visits, fmt="ros1", duration=duration, overwrite=True, split_visits=True)
+    truth = json.loads(truth_file.read_text())
+    out: dict[str, Any] = {"truth": truth}
+    single = CACHE / f"{name}-markov"
+    r = process([log], single, build_config(estimator="markov"), overwrite=True).report
+    out["one log"] = measure(single, truth, "markov", "patrol")
+    out["one log"]["rtf"] = r["timing"]["realtime_factor"]
+    m = load_map(single / "map.yaml")
+    assert m.state is not None
+    for d, door in zip(out["one log"]["doors"], truth["doors"], strict=True):
+        a, b = _shrink(door["a"], door["b"], m.geometry.resolution)
+        leaf = _near(m.geometry, [(a, b)], m.geometry.resolution / 2 + 1e-9) & (m.state.layers["visits"] > 0)
+        d["visits_seen"] = _visits_seen(m.state.layers, leaf)
+    batch_out = CACHE / f"{name}-batch"
+    run_batch([str(visits)], batch_out, build_config(estimator="markov"), jobs=2, merge="fleet", overwrite=True)
+    out["batch --merge"] = measure(batch_out / "fleet", truth, "markov", "patrol")
+    out["visit_logs"] = len(truth.get("files", [])) or len(truth["visits"])
+    print(name, json.dumps({k: v for k, v in out.items() if k != "truth"})[:300], flush=True)
+    return out
+
+
+def patrol_lines(res: dict[str, Any]) -> list[str]:
+    """The patrol section of docs/accuracy.md, from :func:`patrol_results`."""
+    t = PATROL_TARGETS
+    truth = res["truth"]
+    lines = [
+        PATROL_HEADING,
+        "",
+        f"`dynmap simulate patrol --duration {PATROL[1]:.0f}`: {truth['notes']}. "
+        f"{len(truth['visits'])} visits, processed as one log and, written with `--split-visits` as "
+        f"{res['visit_logs']} logs (one per visit), with `batch --merge`. The estimate is the median over the "
+        'door cells of the mean time until change from both kinds of evidence (docs/markov.md, "Revisits"); '
+        "visits seen: the median over the door cells of the visits in which the cell's state was confirmed. "
+        f"Targets: for every door seen at >= {t['visits']} visits, relative error <= {100 * t['rel_error']:.0f}% "
+        f"and recall >= {t['recall']}; `batch --merge` within {100 * t['merge_diff']:.0f}% of the one log; box "
+        f"outline >= {t['box']} dynamic.",
+        "",
+        "| door | true interval (s) | true changes | run | visits seen | estimate (s) | rel. error | recall | "
+        "target met |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    one = {d["name"]: d for d in res["one log"]["doors"]}
+    for run in ("one log", "batch --merge"):
+        for d in res[run]["doors"]:
+            seen = one[d["name"]]["visits_seen"]
+            met = "-"
+            if seen >= t["visits"]:
+                ok = d["rel_error"] <= t["rel_error"] and d["recall"] >= t["recall"]
+                if run == "batch --merge":
+                    base = one[d["name"]]["estimate_s"]
+                    ok = ok and abs(d["estimate_s"] - base) <= t["merge_diff"] * base
+                met = "yes" if ok else "**no**"
+            lines.append(
+                f"| {d['name']} | {d['true_interval_s']:.2f} | {d['true_changes']} | {run} | {seen:.0f} | "
+                f"{_f(d['estimate_s'])} | {_f(d['rel_error'], True)} | {_f(d['recall'])} | {met} |"
+            )
+    lines += ["", "| run | object | cells | dynamic | target met | wall false positives | free space |"]
+    lines += ["|---|---|---|---|---|---|---|"]
+    for run in ("one log", "batch --merge"):
+        r = res[run]
+        for b in r["boxes"]:
+            met = "yes" if b["detected"] >= t["box"] else "**no**"
+            lines.append(
+                f"| {run} | {b['name']} outline | {b['cells']} | {_f(b['detected'], True)} | {met} | "
+                f"{_f(r['wall_fp'], True)} | {_f(r['free_fp'], True)} |"
+            )
+    return [*lines, ""]
+
+
+def write_patrol_only(docs: Path) -> None:
+    """Measure the patrol scenario and replace (or add) its section of docs/accuracy.md, nothing else."""
+    path = docs / "accuracy.md"
+    text = path.read_text(encoding="utf-8") if path.exists() else "# Accuracy against ground truth\n"
+    section = "\n".join(patrol_lines(patrol_results()))
+    start = text.find(PATROL_HEADING)
+    if start < 0:
+        marker = text.find("## What the numbers say")
+        start = end = marker if marker >= 0 else len(text)
+    else:
+        nxt = text.find("\n## ", start + len(PATROL_HEADING))
+        end = nxt + 1 if nxt >= 0 else len(text)
+    path.write_text(text[:start] + section + "\n" + text[end:], encoding="utf-8")
+    print(f"wrote the patrol section of {path}")
+
+
 def main() -> None:
     """Simulate, process, measure, write docs/accuracy.md."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    parser.add_argument("--patrol-only", action="store_true", help="only the patrol section of accuracy.md")
     args = parser.parse_args()
     CACHE.mkdir(parents=True, exist_ok=True)
+    if args.patrol_only:
+        write_patrol_only(args.docs)
+        return
     images = args.docs / "images"
     images.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, Any]] = {}
@@ -419,6 +539,7 @@ def main() -> None:
                 f"| `{name}` | {run} | {res['wall_cells']} | {_f(res['wall_fp'], True)} | {met} | "
                 f"{res['free_cells']} | {_f(res['free_fp'], True)} |"
             )
+    lines += ["", *patrol_lines(patrol_results())]
     lines += ["", "## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
     lines += [
         "## What the numbers say",
@@ -432,8 +553,7 @@ def main() -> None:
         "- The driving robot sees each door only part of the time; its estimates rest on the changes it saw "
         "(the table's observed changes) and on the time it watched.",
         "- A moved object changes once; with the default `--min-events 2` it is not dynamic, with "
-        "`--min-events 1` about a quarter of its outline is (the face the robot saw). A patrolling robot that "
-        "finds the crate gone on its next visit does not count a change: it did not see it happen.",
+        "`--min-events 1` about a quarter of its outline is (the face the robot saw).",
         "",
     ]
     (args.docs / "accuracy.md").write_text("\n".join(lines), encoding="utf-8")
