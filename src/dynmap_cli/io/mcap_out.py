@@ -35,6 +35,7 @@ from rosbags.typesys.store import Typestore
 from dynmap_cli import __version__
 from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
 
 FRAME_ID = "map"
 TOPIC_MAP = "/map"
@@ -159,6 +160,11 @@ def markov_fields(layers: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[np.fl
 
     out = {"lambda_e": ratio(ne, t_free), "lambda_x": ratio(nx, t_occ)}
     out["mean_time_until_change"] = ratio(t_occ + t_free, ne.astype(np.float64) + nx)
+    if "pair_0_00" in layers:  # cells that saw changes across gaps: the estimate from both kinds of evidence
+        idx, est = combined_estimates(dict(layers))
+        out["lambda_e"].reshape(-1)[idx] = est[:, 0]
+        out["lambda_x"].reshape(-1)[idx] = est[:, 1]
+        out["mean_time_until_change"].reshape(-1)[idx] = mean_time_until_change(est[:, 0], est[:, 1])
     le, lx = out["lambda_e"].astype(np.float64), out["lambda_x"].astype(np.float64)
     with np.errstate(invalid="ignore"):
         out["occupancy_long_run"] = ratio(le, le + lx)

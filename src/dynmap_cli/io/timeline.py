@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.state import MapState
+from dynmap_cli.core.state import PAIR_LAYERS, MapState
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mcap_out import (
     FRAME_ID,
@@ -56,7 +56,7 @@ LARGE_BYTES = 1 << 30
 
 
 #: the layers a frame reads, copied from the live state when the frame is taken
-SNAPSHOT = ("data", "dynamic", "t_occ", "t_free", "n_entry", "n_exit")
+SNAPSHOT = ("data", "dynamic", "t_occ", "t_free", "n_entry", "n_exit", *PAIR_LAYERS)
 #: poses are handed to the writer with each frame, or in batches of this many
 POSE_BATCH = 1000
 
