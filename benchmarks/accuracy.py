@@ -335,7 +335,7 @@ PATROL_HEADING = "## Revisits: a patrolling robot"
 
 
 def _visits_seen(lay: dict[str, NDArray[Any]], cells: NDArray[np.bool_]) -> float:
-    """Median over ``cells`` of the visits in which the cell's state was confirmed (its pairs + 1)."""
+    """Median over ``cells`` of the states confirmed after a gap (the cell's observation pairs + 1)."""
     total = sum(lay[f"pair_{b}_{d}"].astype(np.float64) for b in range(NB) for d in ("00", "01", "10", "11"))
     seen = (total + (lay["m_tail_state"] >= 0))[cells]
     return float(np.median(seen)) if seen.size else 0.0
@@ -382,7 +382,9 @@ def patrol_lines(res: dict[str, Any]) -> list[str]:
         f"{len(truth['visits'])} visits, processed as one log and, written with `--split-visits` as "
         f"{res['visit_logs']} logs (one per visit), with `batch --merge`. The estimate is the median over the "
         'door cells of the mean time until change from both kinds of evidence (docs/markov.md, "Revisits"); '
-        "visits seen: the median over the door cells of the visits in which the cell's state was confirmed. "
+        "visits seen: the median over the door cells of the states confirmed after a gap longer than `--max-gap` "
+        "(the cell's observation pairs + 1: one per visit that saw it, more when it was hidden for a moment "
+        "within a visit). "
         f"Targets: for every door seen at >= {t['visits']} visits, relative error <= {100 * t['rel_error']:.0f}% "
         f"and recall >= {t['recall']}; `batch --merge` within {100 * t['merge_diff']:.0f}% of the one log; box "
         f"outline >= {t['box']} dynamic.",

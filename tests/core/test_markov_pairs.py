@@ -167,3 +167,17 @@ def test_split_visits_refuses_a_scenario_without_visits(tmp_path: Path) -> None:
     res = CliRunner().invoke(main, ["simulate", "doors", "-o", str(tmp_path / "v"), "--split-visits"])
     assert res.exit_code == 2
     assert "has no visits" in res.output
+
+
+def test_a_statistics_file_from_before_the_pairs_reads_without_them(patrol: dict[str, Path], tmp_path: Path) -> None:
+    import shutil
+
+    src = patrol["one"].parent
+    dst = tmp_path / "old"
+    shutil.copytree(src, dst)
+    with np.load(src / "map.stats.npz") as z:
+        kept = {k: z[k] for k in z.files if not any(k == f"state_{n}" for n in PAIRS)}
+    np.savez_compressed(dst / "map.stats.npz", **kept)
+    lay = _layers(dst / "map.yaml")
+    for name in PAIRS:
+        assert (lay[name] == LAYERS[name][1]).all(), name
