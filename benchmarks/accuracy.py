@@ -541,8 +541,8 @@ def main() -> None:
                 f"| `{name}` | {run} | {res['wall_cells']} | {_f(res['wall_fp'], True)} | {met} | "
                 f"{res['free_cells']} | {_f(res['free_fp'], True)} |"
             )
-    lines += ["", *patrol_lines(patrol_results())]
     lines += ["", "## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
+    lines += patrol_lines(patrol_results())
     lines += [
         "## What the numbers say",
         "",
