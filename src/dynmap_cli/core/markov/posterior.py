@@ -17,6 +17,7 @@ from scipy import ndimage
 from scipy import stats as sps
 
 from dynmap_cli.core.markov.pairs import changed_pairs, pair_rates, pair_stats
+from dynmap_cli.core.state import PAIR_COUNTS
 
 #: Gamma prior shape for the rates (Jeffreys-like), prior rate 0
 PRIOR_SHAPE = 0.5
@@ -58,6 +59,8 @@ def combined_estimates(
     :func:`~dynmap_cli.core.markov.pairs.pair_rates` (λe, λx, then the intervals).
     Every other cell keeps the small-gap estimate n / T.
     """
+    if PAIR_COUNTS[0] not in layers:  # statistics without the pair layers (a subset of the layers)
+        return np.zeros(0, np.int64), np.zeros((0, 6), np.float64)
     idx = np.flatnonzero(changed_pairs(layers).reshape(-1) > 0)
     counts, gaps = pair_stats({k: v.reshape(-1)[idx] for k, v in layers.items() if k.startswith("pair_")})
     est = pair_rates(
@@ -85,6 +88,9 @@ def pooled_pair_rates(
     def total(a: NDArray[Any]) -> NDArray[np.float64]:
         return np.asarray(ndimage.sum_labels(a.astype(np.float64), labels, idx), dtype=np.float64)
 
+    n = len(idx)
+    if PAIR_COUNTS[0] not in layers:  # statistics without the pair layers (a subset of the layers)
+        return np.zeros(n, np.bool_), np.full((n, 6), np.nan)
     summed = {k: total(v) for k, v in layers.items() if k.startswith("pair_")}
     has = total(changed_pairs(layers)) > 0
     counts, gaps = pair_stats(summed)
