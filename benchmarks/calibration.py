@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 
 from benchmarks.scenarios import ROOT
+from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.process import process
 from dynmap_cli.sim import simulate_to
 
 CACHE = Path(__file__).resolve().parent / ".cache" / "calibration"

@@ -27,6 +27,7 @@ from scipy import ndimage
 
 from dynmap_cli.core.area_posterior import area_counts, rate_posterior, time_until_change
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.posterior import mean_time_until_change, pooled_pair_rates
 
 DOOR_OCCUPANCY = 0.2
 PATH_WAIT_S = 5.0
@@ -131,6 +132,7 @@ def find_areas(
         r_e = rate_posterior(counts.n_entry, counts.t_free)
         r_x = rate_posterior(counts.n_exit, counts.t_occ)
         r_all = rate_posterior(counts.changes, counts.observed_s)
+        across, pooled = pooled_pair_rates(layers, labels, idx)  # areas that saw changes across gaps
     occ_mean = ndimage.mean(np.clip(layers["data"].astype(np.float64), 0, 100) / 100.0, labels, idx)
     areas = []
     for k in range(n):
@@ -157,6 +159,11 @@ def find_areas(
             rate = (float(r_all[0][k]), float(r_all[1][k]), float(r_all[2][k]))
             cell_time = time_s
             time_s, interval = time_until_change(rate)
+            if across[k]:  # both kinds of evidence of the median cell; mean time until change is monotone
+                e, x, e_lo, e_hi, x_lo, x_hi = (float(v) for v in pooled[k])
+                le, lx = (e, e_lo, e_hi), (x, x_lo, x_hi)
+                time_s = float(mean_time_until_change(e, x))
+                interval = (float(mean_time_until_change(e_hi, x_hi)), float(mean_time_until_change(e_lo, x_lo)))
             occupancy = le[0] / (le[0] + lx[0]) if (le[0] + lx[0]) > 0 else math.nan
             wait = 1.0 / lx[0] if lx[0] > 0 else math.inf
             posterior = {
