@@ -26,6 +26,7 @@ from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
+from dynmap_cli.core.traffic import traffic_yaml
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
 from dynmap_cli.io.fingerprint import changed, input_fingerprints
 from dynmap_cli.io.mapfile import LoadedMap, load_map, load_state, save_state
@@ -484,6 +485,8 @@ def write_map_folder(
         arrays = dynamic_arrays(
             o["dynamic"], o["dynamic_trend"], o["dynamic_time"], with_trend=cfg.trend, with_time=cfg.time
         )
+        if cfg.estimator == "markov":  # the traffic layer: passes per observed hour (core/traffic.py)
+            arrays["dynamic_traffic"] = traffic_yaml(o)
         files = write_colour_map(
             tmp,
             result.geometry,

@@ -10,6 +10,11 @@ Class guess (thesis §4.1.3), on the pooled numbers of an area:
   blocked cell clears quickly (expected wait 1/λx at most 5 s): people passing;
 - *unclassified*: anything else.
 
+For the Markov estimator an area at least half of whose cells are walking-path
+cells of the traffic layer (core/traffic.py: brief passes of moving clusters
+over free cells) is a *walking path*, whatever the rules above say
+(:func:`walking_path_areas`).
+
 For the thesis estimator, which has no rates, π is the area's mean occupancy
 (0..1) and the wait is not known, so "walking path" needs only π below 0.2.
 """
@@ -26,9 +31,12 @@ from scipy import ndimage
 
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov import pooled_rates
+from dynmap_cli.core.traffic import walking_path
 
 DOOR_OCCUPANCY = 0.2
 PATH_WAIT_S = 5.0
+#: an area at least this share of whose cells are walking-path cells (traffic) is a walking path
+WALKING_SHARE = 0.5
 
 
 @dataclass
@@ -169,4 +177,22 @@ def find_areas(
                 kind=classify(changes, occupancy, wait),
             )
         )
+    if markov and "n_pass" in layers:
+        walking_path_areas(areas, labels, walking_path(layers, geometry.resolution))
     return areas, labels.astype(np.int32)
+
+
+def walking_path_areas(areas: list[Area], labels: NDArray[np.int32], walking: NDArray[np.bool_]) -> None:
+    """Class "walking path" for the areas at least half of whose cells are walking-path cells (traffic).
+
+    The traffic layer (core/traffic.py) sees the brief passes of people that the
+    Markov chain's hysteresis ignores; an area made of them is a walking path
+    whatever its few Markov changes say. The other areas keep their class.
+    """
+    if not areas:
+        return
+    n = len(areas)
+    share = ndimage.mean(walking.astype(np.float64), labels, np.arange(1, n + 1))
+    for a in areas:
+        if share[a.id - 1] >= WALKING_SHARE:
+            a.kind = "walking path"

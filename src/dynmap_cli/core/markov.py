@@ -44,6 +44,7 @@ from scipy import stats as sps
 from dynmap_cli.core.raycast import polygon_spans
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
+from dynmap_cli.core.traffic import TrafficCells, traffic_pass, walking_dynamic_ms, walking_path
 
 L_HIT = 0.9
 L_FREE = -0.5
@@ -457,6 +458,7 @@ class MarkovEstimator:
         self._near: NDArray[np.int32] = np.zeros(0, np.int32)
         self._far: NDArray[np.int32] = np.zeros(0, np.int32)
         self.event_log = EventLog()
+        self._traffic = TrafficCells()
 
     def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Evidence of one scan: filtered state, observed time and changes."""
@@ -504,6 +506,7 @@ class MarkovEstimator:
         if changed.size:
             lay["events"].reshape(-1)[changed] += 1
             self.event_log.add(state, stamp_ns, changed)
+        traffic_pass(self._traffic, state, scan, stamp_ns, round(self.p.max_gap * 1e9))
 
     def on_map(self, state: MapState, slam: NDArray[np.int8], stamp_ns: int) -> None:
         """Occupancy D follows the slam map where it is known (the imported map elsewhere)."""
@@ -523,6 +526,8 @@ class MarkovEstimator:
         with np.errstate(divide="ignore", invalid="ignore"):
             mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
         lay["dynamic"] = np.clip(mean_ms, 0, np.iinfo(np.uint32).max).astype(np.uint32)
+        walk = walking_path(lay, state.geometry.resolution)  # brief passes (traffic): dynamic where Markov is not
+        lay["dynamic"] = np.where(walk & (lay["dynamic"] == 0), walking_dynamic_ms(lay, walk), lay["dynamic"])
         flip = lay["m_last_flip_ns"]
         since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)
         lay["dynamic_time"] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)

@@ -30,9 +30,18 @@ from dynmap_cli.core.raycast import counting_map
 from dynmap_cli.core.state import LAYERS, MapState
 from dynmap_cli.errors import DynmapError
 
-ADDITIVE = ("visits", "hits", "ray_visits", "ray_hits", "t_occ", "t_free", "n_entry", "n_exit", "events")
+ADDITIVE = ("visits", "hits", "ray_visits", "ray_hits", "t_occ", "t_free", "n_entry", "n_exit", "events", "n_pass")
 #: per-cell filter state, taken from the session that observed the cell last
-LATEST = ("m_logodds", "m_state", "m_last_obs_ns", "m_last_flip_ns", "m_agree_ns", "m_contra_ns", "laser_prev")
+LATEST = (
+    "m_logodds",
+    "m_state",
+    "m_last_obs_ns",
+    "m_last_flip_ns",
+    "m_agree_ns",
+    "m_contra_ns",
+    "laser_prev",
+    "tr_start_ns",
+)
 
 
 def union_geometry(geos: Sequence[GridGeometry], *, what: Sequence[str] | None = None) -> GridGeometry:

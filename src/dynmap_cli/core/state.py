@@ -35,6 +35,9 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "t_free": (np.float64, 0),  # s observed while free
     "n_entry": (np.uint32, 0),  # free -> occupied changes
     "n_exit": (np.uint32, 0),  # occupied -> free changes
+    # traffic layer of the Markov estimator (core/traffic.py): brief passes over free cells
+    "n_pass": (np.uint32, 0),  # passes counted (additive)
+    "tr_start_ns": (np.int64, -1),  # when the open occupancy episode began, -1 none, -2 too long for a pass
 }
 
 

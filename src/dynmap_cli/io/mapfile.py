@@ -32,12 +32,13 @@ from dynmap_cli.bounds import (
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.state import LAYERS, MapState
+from dynmap_cli.core.traffic import traffic_layers
 from dynmap_cli.errors import MapFileError
 from dynmap_cli.io.images import decode_colour, read_image
 from dynmap_cli.io.npz_checks import check_event_count, check_event_values, check_members, check_rates
 
-ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time")
-_ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time):\s*\[(.*)\]\s*$")
+ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time", "dynamic_traffic")
+_ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time|dynamic_traffic):\s*\[(.*)\]\s*$")
 STATE_VERSION = 2
 #: A map's resolution must lie in this range (m); outside it the grid arithmetic is meaningless.
 MIN_RESOLUTION, MAX_RESOLUTION = 1e-4, 1e4
@@ -71,7 +72,7 @@ def check_npz(
         members = npz_members(path)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
         raise MapFileError(f"{path}: cannot read the map statistics ({_problem(err)})") from err
-    grid = {k: v for k, v in members.items() if k.startswith(("state_", "out_", "rate_"))}
+    grid = {k: v for k, v in members.items() if k.startswith(("state_", "out_", "rate_", "layer_"))}
     shapes = {shape for shape, _dtype in grid.values()}
     if any(len(shape) != 2 for shape in shapes):
         raise MapFileError(f"{path}: a grid layer is not two-dimensional")
@@ -348,6 +349,8 @@ def load_map(path: str | Path, *, use_stats: bool = True, max_cells: int = DEFAU
 
 
 OUTPUT_LAYERS = ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")
+#: layers added after STATE_VERSION was set: statistics written before them load with the layer empty
+_LATER_LAYERS = ("ray_visits", "ray_hits", "ray_clear", "ray_logodds", "n_pass", "tr_start_ns")
 
 
 def save_state(
@@ -367,6 +370,8 @@ def save_state(
     arrays: dict[str, Any] = {f"state_{k}": v for k, v in state.layers.items()}
     arrays.update({f"out_{k}": output.layers[k] for k in OUTPUT_LAYERS})
     arrays.update({f"rate_{k}": v for k, v in rate_layers(output.layers).items()})
+    if extra.get("estimator") == "markov":  # the traffic layer (core/traffic.py), grid fields of an export
+        arrays.update({f"layer_{k}": v for k, v in traffic_layers(output.layers, geo.resolution).items()})
     empty = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
     t, x, y = events if events is not None else empty
     arrays.update({"events_t": t, "events_x": x, "events_y": y})
@@ -425,7 +430,7 @@ def load_state(
             geo = GridGeometry(float(g[0]), float(g[1]), float(g[2]), int(g[3]), int(g[4]))
             layers = {}
             for name, (dtype, fill) in LAYERS.items():
-                if name in ("ray_visits", "ray_hits", "ray_clear", "ray_logodds") and f"state_{name}" not in z:
+                if name in _LATER_LAYERS and f"state_{name}" not in z:
                     layers[name] = np.full(geo.shape, fill, dtype=dtype)  # statistics written before these layers
                     continue
                 arr = z[f"state_{name}"]

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.traffic import passes_per_hour, walking_path
 from dynmap_cli.io.labels import LABEL_MAX, anchors, covered_cells, place_labels
 from dynmap_cli.io.picture import (
     change_cmap,
@@ -202,7 +203,7 @@ def make_figures(
     remove_time: int,
     start_ns: int | None,
 ) -> dict[str, Path]:
-    """Draw the five figures into ``folder``; returns their paths by name."""
+    """Draw the five figures (six with the Markov traffic layer) into ``folder``; returns their paths by name."""
     folder.mkdir(parents=True, exist_ok=True)
     out: dict[str, Path] = {}
     data = layers["data"]
@@ -222,6 +223,8 @@ def make_figures(
         t = layers["t_occ"] + layers["t_free"]
         with np.errstate(divide="ignore", invalid="ignore"):
             rate = np.where((dyn > 0) & (t > 0), n / np.where(t > 0, t, 1), np.nan)
+            # walking-path cells (traffic): changes at the pooled rate their ``dynamic`` holds
+            rate = np.where((dyn > 0) & ~(rate > 0), 1000.0 / np.maximum(dyn, 1), rate)
     else:  # thesis, or a map without statistics: one change per time until change
         with np.errstate(divide="ignore"):
             rate = np.where((dyn > 0) & (dyn <= remove_time), 1000.0 / np.maximum(dyn, 1), np.nan)
@@ -310,7 +313,47 @@ def make_figures(
     ax.set_title("Change events per area")
     out["area_events"] = folder / "area_events.png"
     _save(fig, out["area_events"])
+
+    # 6. traffic (Markov): passes per observed hour, the walking paths outlined
+    if stats and "n_pass" in layers:
+        out["traffic"] = folder / "traffic.png"
+        draw_traffic(out["traffic"], geo, layers, size)
     return out
+
+
+def draw_traffic(path: Path, geo: GridGeometry, layers: dict[str, NDArray[Any]], size: tuple[float, float]) -> None:
+    """Passes per observed hour (log colour scale) over the known cells, walking-path cells outlined."""
+    fig, ax = plt.subplots(figsize=size)
+    data = layers["data"]
+    ax.imshow(
+        _shrink(np.where(data >= 0, 0.85, 1.0), 1.0, "first"),
+        origin="lower",
+        extent=_extent(geo),
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+    )
+    rate = passes_per_hour(layers).astype(np.float64)
+    rate = _shrink(np.where(rate > 0, rate, np.nan), np.nan)
+    finite = rate[np.isfinite(rate)]
+    if finite.size:
+        lo, hi = float(finite.min()), float(finite.max())
+        im = ax.imshow(
+            rate,
+            origin="lower",
+            extent=_extent(geo),
+            cmap="plasma",
+            interpolation="nearest",
+            norm=LogNorm(vmin=lo, vmax=max(hi, lo * 1.0001)),
+        )
+        fig.colorbar(im, ax=ax, label="passes per observed hour (log scale)", shrink=0.8)
+    walk = _shrink(walking_path(layers, geo.resolution).astype(np.float64), 0.0)
+    if walk.any():
+        ax.contour(walk, levels=[0.5], origin="lower", extent=_extent(geo), colors="tab:cyan", linewidths=0.8)
+    ax.set_title("Traffic: brief passes over free cells, walking paths outlined")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    _save(fig, path)
 
 
 def _fmt(v: Any, digits: int = 2) -> str:
