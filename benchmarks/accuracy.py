@@ -25,6 +25,7 @@ from PIL import Image
 
 from benchmarks.scenarios import DATA, ROOT
 from dynmap_cli.config import build_config
+from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.process import process
@@ -36,6 +37,9 @@ from dynmap_cli.sim.world import Person, World, cast
 CACHE = Path(__file__).resolve().parent / ".cache" / "accuracy"
 REMOVE = 86_400_000
 TARGETS = {"rel_error": 0.10, "recall": 0.9, "wall_fp": 0.005}
+#: people's paths (Markov, with its traffic layer): share of the swept and of the seen path cells that are dynamic
+PATH_TARGETS = {"swept": 0.6, "seen": 0.9}
+PATH_SCENARIOS = ("walking-120s", "drive-3600s")
 
 #: name, scenario, duration (s), scan rate, what it exercises
 SCENARIOS = [
@@ -269,6 +273,8 @@ def leg_tracker(images: Path) -> list[str]:
         both = int((dyn & background).sum())
         share = _f(both / max(int(background.sum()), 1), True)
         rows.append(f"| {est} | {int(dyn.sum())} | {int(background.sum())} | {both} ({share}) |")
+        if est == "markov":
+            walking = _walking_areas(m)
         with Image.open(out / "map.png") as img:
             pictures.append(img.convert("RGB").copy())
     gap = 10
@@ -281,12 +287,49 @@ def leg_tracker(images: Path) -> list[str]:
     return [
         *rows,
         "",
+        *walking,
         "![leg_tracker stationary demo: Markov (left) and thesis (right)](images/leg_tracker_estimators.png)",
         "",
         "The sensor sits at the left edge, looking right (sensor frame, `--fixed-frame laser`); people walk "
         "between it and the room's back wall (black, right).",
         "",
     ]
+
+
+def _walking_areas(m: Any) -> list[str]:
+    """The walking-path areas of the Markov map of the leg_tracker demo: how many, and how much the largest holds."""
+    areas, _labels = find_areas(m.layers(), m.geometry, "markov", REMOVE)
+    walk = [a for a in areas if a.kind == "walking path"]
+    cells = sum(a.cells for a in walk)
+    big = [a for a in walk if a.area_m2 >= 0.25]
+    largest = max((a.cells for a in walk), default=0)
+    return [
+        "Walking-path areas of the Markov map (from its traffic layer, docs/markov.md):",
+        "",
+        "| walking-path areas | of them at least 0.25 m² | cells in all | largest area (cells) | "
+        "share of the walking-path cells in the largest |",
+        "|---|---|---|---|---|",
+        f"| {len(walk)} | {len(big)} | {cells} | {largest} | {_f(largest / max(cells, 1), True)} |",
+        "",
+    ]
+
+
+def path_targets(results: dict[str, dict[str, Any]]) -> list[str]:
+    """People's paths against their targets (Markov, default parameters), one row per person."""
+    rows = [
+        "| scenario | person | swept cells | dynamic | seen cells | dynamic | target met |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in PATH_SCENARIOS:
+        if name not in results:
+            continue
+        for p in results[name]["markov"]["paths"]:
+            ok = p["detected"] >= PATH_TARGETS["swept"] and p["detected_seen"] >= PATH_TARGETS["seen"]
+            rows.append(
+                f"| `{name}` | {p['name']} | {p['cells']} | {_f(p['detected'], True)} | {p['seen_cells']} | "
+                f"{_f(p['detected_seen'], True)} | {'yes' if ok else '**no**'} |"
+            )
+    return rows
 
 
 def summary(results: dict[str, dict[str, Any]]) -> list[str]:
@@ -316,6 +359,17 @@ def summary(results: dict[str, dict[str, Any]]) -> list[str]:
         f"(`{worst_fp[0]}`): target {'met' if worst_fp[1] <= TARGETS['wall_fp'] else 'NOT met'}; free space "
         f"away from moving things: {100 * max(r['markov']['free_fp'] for r in results.values()):.2f}%."
     )
+    paths = [(n, p) for n in PATH_SCENARIOS if n in results for p in results[n]["markov"]["paths"]]
+    if paths:
+        swept = min(paths, key=lambda np_: np_[1]["detected"])
+        seen = min(paths, key=lambda np_: np_[1]["detected_seen"])
+        ok = swept[1]["detected"] >= PATH_TARGETS["swept"] and seen[1]["detected_seen"] >= PATH_TARGETS["seen"]
+        out.append(
+            f"- People's paths (Markov with its traffic layer): the lowest swept-path recall is "
+            f"{swept[1]['detected']:.2f} ({swept[1]['name']} of `{swept[0]}`), the lowest seen-path recall "
+            f"{seen[1]['detected_seen']:.2f} ({seen[1]['name']} of `{seen[0]}`): targets "
+            f"{'met' if ok else 'NOT met'}."
+        )
     return out
 
 
@@ -405,6 +459,14 @@ def main() -> None:
                 for key, label, count in keys:
                     vals = [_f(runs[r][kind][i][key], True) for r in RUNS]
                     lines.append(f"| `{name}` | {obj['name']} | {label} {obj[count]} | {' | '.join(vals)} |")
+    lines += [
+        "",
+        f"Targets for people's paths (Markov, default parameters, on {', '.join(f'`{n}`' for n in PATH_SCENARIOS)}): "
+        f"swept-path recall >= {PATH_TARGETS['swept']}, seen-path recall >= {PATH_TARGETS['seen']}. Brief passes "
+        "of a leg are counted by the traffic layer (docs/markov.md); its walking-path cells are dynamic.",
+        "",
+        *path_targets(results),
+    ]
     lines += [
         "",
         "## False positives",

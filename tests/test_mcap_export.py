@@ -61,7 +61,7 @@ def _expected_fields(map_yaml: Path) -> dict[str, np.ndarray[Any, Any]]:
     assert m.output is not None
     with np.load(map_yaml.parent / "map.stats.npz") as z:
         rates = {k: z[f"rate_{k}"] for k in GRID_FIELDS[2:]}
-        extra = {k[6:]: z[k].astype(np.float32) for k in z.files if k.startswith("layer_")}
+        extra = {k[6:]: z[k].astype(np.float32) for k in sorted(z.files) if k.startswith("layer_")}  # by name
     data, dyn = m.output["data"], m.output["dynamic"]
     occ = np.where(data >= 0, data.astype(np.float32) / np.float32(100), np.nan).astype(np.float32)
     tuc = np.where(dyn > 0, dyn / 1000.0, np.nan).astype(np.float32)
@@ -199,7 +199,14 @@ def test_an_extra_layer_becomes_a_grid_field(runs: dict[str, Path], tmp_path: Pa
     np.savez_compressed(npz, **arrays, layer_traffic=traffic)
     export_mcap(folder / "map.yaml", tmp_path / "t.mcap")
     grid = next(m for t, _, _, m in _mcap_messages(tmp_path / "t.mcap") if t == "/dynmap/grid")
-    assert [f.name for f in grid.fields] == [*GRID_FIELDS, "traffic"]
+    # the Markov estimator's own traffic layer (core/traffic.py) comes first, then the added one, by name
+    assert [f.name for f in grid.fields] == [
+        *GRID_FIELDS,
+        "traffic",
+        "traffic_passes",
+        "traffic_per_hour",
+        "walking_path",
+    ]
     _check_grid(grid, folder / "map.yaml")
     np.savez_compressed(npz, **arrays, layer_traffic=np.zeros((2, 2), np.float32))
     result = CliRunner().invoke(main, ["export", str(folder / "map.yaml"), "-o", str(tmp_path / "u.mcap"), "--mcap"])
@@ -368,7 +375,8 @@ def test_the_map_fixed_frame_is_the_frame_of_every_message(tmp_path: Path) -> No
     assert int(report["time"]["duration_s"] // 2) <= len(grids) <= int(report["time"]["duration_s"] // 2) + 1
     assert tl["poses"] == report["scans"]["used"]
     assert tl["last_frame_cells"] == report["map"]["width"] * report["map"]["height"]
-    assert tl["last_frame_bytes_uncompressed"] == tl["last_frame_cells"] * (1 + 4 * len(GRID_FIELDS))
+    # the last frame also carries the three traffic fields of the Markov estimator (core/traffic.py)
+    assert tl["last_frame_bytes_uncompressed"] == tl["last_frame_cells"] * (1 + 4 * (len(GRID_FIELDS) + 3))
     assert f"timeline: {tl['frames']} frames, {tl['poses']} poses, {tl['file_bytes']} bytes" in res.output
     assert _frames_of(out / "timeline.mcap") == {"laser"}
     export_mcap(out / "map.yaml", tmp_path / "leg.mcap")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -129,7 +130,7 @@ def test_a_cluster_on_cells_held_occupied_is_not_moving() -> None:
     assert g.passes(10, 10) == 0
 
 
-def _layers(passes: NDArray[np.uint32], hits_share: float = 0.0) -> dict[str, NDArray[np.float64]]:
+def _layers(passes: NDArray[np.uint32], hits_share: float = 0.0) -> dict[str, NDArray[Any]]:
     visits = np.full(passes.shape, 100.0)
     return {
         "n_pass": passes,

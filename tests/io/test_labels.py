@@ -2,18 +2,47 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.state import MapState
 from dynmap_cli.io.labels import LABEL_MAX, box_cells, covered_cells, crosses, overlaps, place_labels
-from tests.io.pictures import check_labels
+from dynmap_cli.io.mapfile import save_state
+from dynmap_cli.io.outputs import write_colour_map
+from dynmap_cli.io.report import write_reports
+from tests.io.pictures import REMOVE, check_labels
 
 
 def test_labels_of_the_walking_sample(processed: dict[str, Path]) -> None:
     side = check_labels(processed["walking"])
-    assert side["areas"] > LABEL_MAX  # 64 small areas along the walked line
+    assert side["areas"] == 1  # the walked line is one walking path (the traffic layer), not 64 speckles
+    assert side["unlabelled"] == []
+
+
+def test_labels_when_there_are_more_areas_than_numbers(processed: dict[str, Path], tmp_path: Path) -> None:
+    folder = tmp_path / "many"
+    folder.mkdir()
+    geo = GridGeometry(0.05, 0.0, 0.0, 160, 120)
+    state = MapState.empty(geo)
+    data = np.zeros(geo.shape, np.int8)
+    data[0, :] = 100
+    dyn = np.zeros(geo.shape, np.uint32)
+    for i in range(30):  # 30 small areas along a line, as people's paths are for the thesis estimator
+        dyn[60 + i % 3, 5 + 5 * i : 7 + 5 * i] = 4000 + 100 * i
+    state.layers.update({"data": data, "dynamic": dyn, "events": 3 * (dyn > 0).astype(np.uint32)})
+    state.layers["visits"][:] = 10
+    extra = {"dynamic_estimator": "thesis", "dynamic_remove_time": REMOVE, "stats": "map.stats.npz"}
+    write_colour_map(folder, geo, data, {"dynamic": dyn}, dynamic_time_max=600_000, remove_time=REMOVE, extra=extra)
+    save_state(folder / "map.stats.npz", state, state, {"estimator": "thesis"})
+    report = json.loads((processed["walking"] / "report.json").read_text())
+    report["estimator"] = "thesis"
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
+    write_reports(folder, report, geo, state.layers, empty)
+    side = check_labels(folder)
+    assert side["areas"] == 30
     assert len(side["unlabelled"]) >= side["areas"] - LABEL_MAX
 
 

@@ -77,7 +77,11 @@ def check_npz(
     if any(len(shape) != 2 for shape in shapes):
         raise MapFileError(f"{path}: a grid layer is not two-dimensional")
     if len(shapes) > 1:
-        raise MapFileError(f"{path}: its layers have different shapes ({', '.join(map(str, sorted(shapes)[:4]))})")
+        odd = sorted(k for k, (shape, _d) in grid.items() if shape != grid.get("state_data", (None,))[0])[:3]
+        names = f"; {', '.join(repr(k.split('_', 1)[1]) for k in odd)} differ" if odd else ""
+        raise MapFileError(
+            f"{path}: its layers have different shapes ({', '.join(map(str, sorted(shapes)[:4]))}){names}"
+        )
     for shape in shapes:
         cells = shape[0] * shape[1]
         if cells > max_cells:

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.state import MapState
+from dynmap_cli.core.traffic import traffic_layers
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mcap_out import (
     FRAME_ID,
@@ -91,6 +92,7 @@ class Timeline:
         self.poses = 0
         self.frame_cells = 0
         self.frames_bytes = 0
+        self.frame_bytes = 0  # the latest frame, uncompressed
         #: the frame every message is in: the run's fixed frame once the replay has chosen it
         self.frame_id = FRAME_ID
         self._packer = GridPacker()
@@ -137,11 +139,14 @@ class Timeline:
         """
         lay = {k: state.layers[k].copy() if copy else state.layers[k] for k in SNAPSHOT}
         found = find_areas(state.layers, state.geometry, self._estimator, self._remove_time) if areas else None
+        if areas and self._estimator == "markov":  # the last frame is the map as written: its traffic layer too
+            lay.update({f"layer_{k}": v for k, v in traffic_layers(state.layers, state.geometry.resolution).items()})
         self._submit(_Job(self._pending, (stamp_ns, state.geometry, lay), found, self.frame_id))
         self._pending = []
         self.frames += 1
         self.frame_cells = state.geometry.cells
-        self.frames_bytes += state.geometry.cells * CELL_BYTES
+        self.frame_bytes = state.geometry.cells * (CELL_BYTES + 4 * (len(lay) - len(SNAPSHOT)))
+        self.frames_bytes += self.frame_bytes
 
     def finish(self, result: MapState, end_ns: int) -> None:
         """The last frame (the map as written, with its areas), then the summary; the file is complete.
@@ -172,7 +177,7 @@ class Timeline:
             "frames": self.frames,
             "poses": self.poses,
             "last_frame_cells": self.frame_cells,
-            "last_frame_bytes_uncompressed": self.frame_cells * CELL_BYTES,
+            "last_frame_bytes_uncompressed": self.frame_bytes,
             "frames_bytes_uncompressed": self.frames_bytes,
             "file_bytes": size,
         }
@@ -235,7 +240,8 @@ class Timeline:
                 self._nan = np.full(geo.shape, np.nan, np.float32)
                 self._nan.flags.writeable = False
             rates = dict.fromkeys(RATE_FIELDS, self._nan)
-        fields = grid_fields(lay["data"], lay["dynamic"], rates)
+        extra = {k[len("layer_") :]: v for k, v in sorted(lay.items()) if k.startswith("layer_")}
+        fields = grid_fields(lay["data"], lay["dynamic"], rates, extra)
         self._sink.write(TOPIC_GRID, stamp_ns, self._packer.pack(geo, 0.0, fields, stamp_ns, frame))
         if job.areas is not None:
             found, labels = job.areas
