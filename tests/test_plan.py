@@ -270,10 +270,15 @@ def test_plan_on_a_real_log(tmp_path: Path) -> None:
     process([bag], tmp_path / "leg", build_config(fixed_frame="laser"))
     y = tmp_path / "leg" / "map.yaml"
     plan = _plan_at(y, tmp_path / "p", "0.5,0.3", "3.5,0.5")
-    assert plan["crossings"], "the straight way crosses the area where people walked"
     assert all(g["class"] in {"walking path", "unclassified", "moved object", "door-like"} for g in plan["gates"])
+    # where people walked is one walking path (the traffic layer) that holds start and goal: the way runs
+    # inside it, slowed by its occupancy, and never enters it through a gate
+    walk = plan["gates"][0]
+    assert walk["class"] == "walking path"
+    assert walk["cells"] > 2000
+    assert walk["slowdown_factor"] > 1.0
     assert plan["expected_time_s"] >= plan["travel_time_s"]
-    assert plan["p_all_open"] < 1.0
+    assert plan["travel_time_s"] > plan["length_m"] / plan["speed_m_s"]  # the slowdown
 
 
 def _plan_at(y: Path, out: Path, start: str, goal: str) -> dict[str, Any]:
