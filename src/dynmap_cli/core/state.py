@@ -51,6 +51,9 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "m_head_state": (np.int8, -1),  # first confirmed state of the session (-1: none, or a tail from before)
     "m_head_ns": (np.int64, -1),  # when
     **PAIR_LAYERS,
+    # traffic layer of the Markov estimator (core/traffic.py): brief passes over free cells
+    "n_pass": (np.uint32, 0),  # passes counted (additive)
+    "tr_start_ns": (np.int64, -1),  # when the open occupancy episode began, -1 none, -2 too long for a pass
 }
 
 

@@ -35,8 +35,8 @@ from dynmap_cli.errors import MapFileError
 from dynmap_cli.io.images import decode_colour, read_image
 from dynmap_cli.io.npz_checks import check_event_count, check_event_values, check_members, check_rates
 
-ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time")
-_ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time):\s*\[(.*)\]\s*$")
+ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time", "dynamic_traffic")
+_ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time|dynamic_traffic):\s*\[(.*)\]\s*$")
 STATE_VERSION = 2
 #: A map's resolution must lie in this range (m); outside it the grid arithmetic is meaningless.
 MIN_RESOLUTION, MAX_RESOLUTION = 1e-4, 1e4
@@ -70,12 +70,16 @@ def check_npz(
         members = npz_members(path)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
         raise MapFileError(f"{path}: cannot read the map statistics ({_problem(err)})") from err
-    grid = {k: v for k, v in members.items() if k.startswith(("state_", "out_", "rate_"))}
+    grid = {k: v for k, v in members.items() if k.startswith(("state_", "out_", "rate_", "layer_"))}
     shapes = {shape for shape, _dtype in grid.values()}
     if any(len(shape) != 2 for shape in shapes):
         raise MapFileError(f"{path}: a grid layer is not two-dimensional")
     if len(shapes) > 1:
-        raise MapFileError(f"{path}: its layers have different shapes ({', '.join(map(str, sorted(shapes)[:4]))})")
+        odd = sorted(k for k, (shape, _d) in grid.items() if shape != grid.get("state_data", (None,))[0])[:3]
+        names = f"; {', '.join(repr(k.split('_', 1)[1]) for k in odd)} differ" if odd else ""
+        raise MapFileError(
+            f"{path}: its layers have different shapes ({', '.join(map(str, sorted(shapes)[:4]))}){names}"
+        )
     for shape in shapes:
         cells = shape[0] * shape[1]
         if cells > max_cells:
@@ -347,6 +351,17 @@ def load_map(path: str | Path, *, use_stats: bool = True, max_cells: int = DEFAU
 
 
 OUTPUT_LAYERS = ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")
+#: layers added after STATE_VERSION was set: statistics written before them load with the layer empty
+_LATER_LAYERS = (
+    "ray_visits",
+    "ray_hits",
+    "ray_clear",
+    "ray_logodds",
+    "n_pass",
+    "tr_start_ns",
+    *PAIR_LAYERS,
+    *HEAD_TAIL,
+)
 
 
 def save_state(
@@ -357,17 +372,20 @@ def save_state(
     *,
     events: tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]] | None = None,
     rates: dict[str, NDArray[Any]],
+    grid_layers: dict[str, NDArray[Any]] | None = None,
 ) -> None:
     """Every layer, lossless: the live state (for resume and merge), the output layers, the event log.
 
     The Markov rate layers ``rates`` (λe, λx with intervals, mean time until change, long-run
     occupancy, wait to clear: :func:`dynmap_cli.core.markov.rate_layers` of ``output``) are stored
-    too, as ``rate_*``.
+    too, as ``rate_*``; further grid fields of an export (the traffic layer,
+    :func:`dynmap_cli.core.traffic.traffic_layers`) as ``layer_*``.
     """
     geo = state.geometry
     arrays: dict[str, Any] = {f"state_{k}": v for k, v in state.layers.items()}
     arrays.update({f"out_{k}": output.layers[k] for k in OUTPUT_LAYERS})
     arrays.update({f"rate_{k}": v for k, v in rates.items()})
+    arrays.update({f"layer_{k}": v for k, v in (grid_layers or {}).items()})
     empty = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
     t, x, y = events if events is not None else empty
     arrays.update({"events_t": t, "events_x": x, "events_y": y})
@@ -426,11 +444,7 @@ def load_state(
             geo = GridGeometry(float(g[0]), float(g[1]), float(g[2]), int(g[3]), int(g[4]))
             layers = {}
             for name, (dtype, fill) in LAYERS.items():
-                if (
-                    name in ("ray_visits", "ray_hits", "ray_clear", "ray_logodds")
-                    or name in PAIR_LAYERS
-                    or name in HEAD_TAIL
-                ) and f"state_{name}" not in z:
+                if name in _LATER_LAYERS and f"state_{name}" not in z:
                     layers[name] = np.full(geo.shape, fill, dtype=dtype)  # statistics written before these layers
                     continue
                 arr = z[f"state_{name}"]

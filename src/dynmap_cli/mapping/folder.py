@@ -14,6 +14,7 @@ from dynmap_cli import __version__
 from dynmap_cli.config import write_config
 from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.occupancy import shown_occupancy
+from dynmap_cli.core.traffic import traffic_layers, traffic_yaml
 from dynmap_cli.io.mapfile import save_state
 from dynmap_cli.io.outdir import MANIFEST, atomic_folder
 from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
@@ -59,6 +60,8 @@ def write_map_folder(
         arrays = dynamic_arrays(
             o["dynamic"], o["dynamic_trend"], o["dynamic_time"], with_trend=cfg.trend, with_time=cfg.time
         )
+        if cfg.estimator == "markov":  # the traffic layer: passes per observed hour (core/traffic.py)
+            arrays["dynamic_traffic"] = traffic_yaml(o)
         files = write_colour_map(
             tmp,
             result.geometry,
@@ -76,6 +79,9 @@ def write_map_folder(
             {"dynmap_version": __version__, "estimator": cfg.estimator, "parameters": cfg.as_dict()},
             events=run.live_events,
             rates=rate_layers(result.layers),
+            grid_layers=traffic_layers(result.layers, result.geometry.resolution)
+            if cfg.estimator == "markov"
+            else None,
         )
         write_config(cfg, tmp / "config.yaml")
         files += ["map.stats.npz", "config.yaml"]

@@ -13,6 +13,7 @@ from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until
 from dynmap_cli.core.raycast import polygon_spans
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
+from dynmap_cli.core.traffic import TrafficCells, traffic_pass, walking_dynamic_ms, walking_path
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,7 @@ class MarkovEstimator:
         self._near: NDArray[np.int32] = np.zeros(0, np.int32)
         self._far: NDArray[np.int32] = np.zeros(0, np.int32)
         self.event_log = EventLog()
+        self._traffic = TrafficCells()
 
     def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Evidence of one scan: filtered state, observed time and changes."""
@@ -74,6 +76,7 @@ class MarkovEstimator:
         if changed.size:
             lay["events"].reshape(-1)[changed] += 1
             self.event_log.add(state, stamp_ns, changed)
+        traffic_pass(self._traffic, state, scan, stamp_ns, round(self.p.max_gap * 1e9))
 
     def on_map(self, state: MapState, slam: NDArray[np.int8], stamp_ns: int) -> None:
         """Occupancy D follows the slam map where it is known (the imported map elsewhere)."""
@@ -102,6 +105,8 @@ class MarkovEstimator:
         flat = mean_ms.reshape(-1)
         flat[idx] = np.where(dyn.reshape(-1)[idx], np.nan_to_num(both, nan=0.0, posinf=np.inf), 0)
         lay["dynamic"] = np.clip(mean_ms, 0, np.iinfo(np.uint32).max).astype(np.uint32)
+        walk = walking_path(lay, state.geometry.resolution)  # brief passes (traffic): dynamic where Markov is not
+        lay["dynamic"] = np.where(walk & (lay["dynamic"] == 0), walking_dynamic_ms(lay, walk), lay["dynamic"])
         flip = lay["m_last_flip_ns"]
         since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)
         lay["dynamic_time"] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)
