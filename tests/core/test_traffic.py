@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from dynmap_cli.merge import merge_maps
 from numpy.typing import NDArray
 
+from dynmap_cli.commands.merge import merge_maps
 from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import find_areas
