@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from PIL import Image
 from scipy import ndimage
 
-from benchmarks.reference_grid import RESOLUTION, ReferenceGrid, grid_for
+from benchmarks.reference_grid import MAX_RANGE, RESOLUTION, ReferenceGrid, grid_for, no_return_cap
 from dynmap_cli.bags import open_bag
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.replay import PosedScan, Replay
@@ -124,17 +124,18 @@ def posed_scans(log: Path) -> list[tuple[float, float, NDArray[np.float64], NDAr
 def reference(
     scans: list[tuple[float, float, NDArray[np.float64], NDArray[np.float32]]], x0: float, y0: float
 ) -> ReferenceGrid:
-    """The textbook grid of the scans on the lattice through (x0, y0)."""
+    """The textbook grid of the scans on the lattice through (x0, y0), without the log's no-return cap."""
+    cap = no_return_cap(np.concatenate([np.asarray(r, np.float64) for *_, r in scans])) if scans else None
     xs, ys = [], []
     for ox, oy, ang, r in scans:
         rr = np.asarray(r, np.float64)
-        ok = np.isfinite(rr) & (rr > 0) & (rr < 40.0)
+        ok = np.isfinite(rr) & (rr > 0) & (rr < MAX_RANGE) & (rr < (cap if cap is not None else np.inf))
         xs += [ox, *(ox + rr[ok] * np.cos(ang[ok])).tolist()[::7]]
         ys += [oy, *(oy + rr[ok] * np.sin(ang[ok])).tolist()[::7]]
         if ok.any():
             xs += [float((ox + rr[ok] * np.cos(ang[ok])).min()), float((ox + rr[ok] * np.cos(ang[ok])).max())]
             ys += [float((oy + rr[ok] * np.sin(ang[ok])).min()), float((oy + rr[ok] * np.sin(ang[ok])).max())]
-    grid = grid_for(np.asarray(xs), np.asarray(ys), x0, y0)
+    grid = grid_for(np.asarray(xs), np.asarray(ys), x0, y0, cap)
     for ox, oy, ang, r in scans:
         grid.add_scan(ox, oy, ang, r)
     return grid

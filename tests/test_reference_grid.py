@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from benchmarks.realmaps import common, compare
-from benchmarks.reference_grid import L_CLAMP, ReferenceGrid
+from benchmarks.reference_grid import L_CLAMP, ReferenceGrid, no_return_cap
 
 
 def _grid() -> ReferenceGrid:
@@ -62,3 +62,31 @@ def test_compare_counts_within_one_cell() -> None:
     a, b = common(ref, 0.0, 0.0, exp[:, 1:], 0.05, 0.0, 0.05)
     assert a.shape == (5, 5)
     assert (b[:, 0] == -1).all()
+
+
+def test_a_logs_no_return_cap_is_found_and_not_taken_as_a_hit() -> None:
+    rng = np.random.default_rng(1)
+    hits = rng.uniform(0.5, 20.0, 5000)
+    cap = np.full(300, 32.767)  # the no-return value of a 16-bit millimetre logger
+    cap[::2] -= 0.01  # written with jitter
+    ranges = np.concatenate([hits, cap, [30.2, 31.0]])  # and two real far hits below it
+    lo = no_return_cap(ranges)
+    assert lo is not None
+    assert 31.0 < lo < 32.757
+    g = ReferenceGrid(0.0, 0.0, np.zeros((3, 800), np.float64), resolution=0.05, cap=lo)
+    g.add_scan(0.025, 0.075, np.zeros(2), np.array([32.767, 31.0], np.float32))
+    row = g.logodds[1]
+    assert row[round(31.0 / 0.05)] == pytest.approx(0.85)  # the far hit below the cap is a hit
+    assert not (row[round(31.0 / 0.05) + 1 :] != 0).any()  # the capped beam gave nothing beyond it
+
+
+def test_far_hits_that_thin_out_are_no_cap() -> None:
+    rng = np.random.default_rng(2)
+    ranges = np.concatenate([rng.uniform(0.5, 20.0, 5000), rng.exponential(3.0, 500) + 20.0])
+    assert no_return_cap(ranges) is None
+    assert no_return_cap(np.array([math.nan, math.inf, 0.0])) is None
+    # two no-return values (81.91 m and 81.83 m in one log, 51.25 m and 50 m in another): the lowest is the cap
+    two = np.concatenate([rng.uniform(0.5, 20.0, 5000), np.full(200, 51.25), np.full(200, 50.0)])
+    lo = no_return_cap(two)
+    assert lo is not None
+    assert 49.0 < lo < 50.0

@@ -339,6 +339,7 @@ def _process(
             raise DynmapError(f"{bag.display}: no scan could be used ({reasons})")
         end_ns = stats.last_ns if replay.end_ns is None else min(stats.last_ns or 0, replay.end_ns)
         result = mapper.result(end_ns, share=True)
+        mapper.release()  # no scan follows: the outputs get the per-scan work arrays' memory
         if timeline is not None:
             timeline.finish(result, end_ns or 0)
         fmt, storage, paths = bag.format, bag.storage, [str(p) for p in bag.paths]

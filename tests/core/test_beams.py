@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 from dynmap_cli.bags import open_bag
 from dynmap_cli.bags.carmen import repeated_maximum
@@ -212,3 +213,40 @@ def test_nav_occupancy_rules() -> None:
     lo = np.array([0.0, 0.0, 0.85, -0.4, 0.0], np.float32)
     # never reached, cleared only, hit once (p 0.70; beams without a return do not lower it), passed once, even
     assert nav_occupancy(visits, clear, lo).tolist() == [-1, 0, 70, 40, 50]
+
+
+def test_the_markov_estimator_takes_the_rep117_evidence() -> None:
+    # one scan per 0.1 s from a still sensor: beams to the east hit a wall at 4 m, beams to the north
+    # are NaN, to the west below range_min, to the south +Inf (no return)
+    m = Mapper(MapperParams(resolution=0.1, no_return_range=3.0), MarkovEstimator(MarkovParams()))
+    angles = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    r = np.full(720, 0.01, np.float32)  # west
+    r[np.abs(angles) < math.pi / 4] = 4.0
+    r[(angles >= math.pi / 4) & (angles <= 3 * math.pi / 4)] = np.nan
+    r[(angles <= -math.pi / 4) & (angles >= -3 * math.pi / 4)] = np.inf
+    for k in range(5):
+        m.add_scan(k * 100_000_000, (0.05, 0.05), angles, r, 0.1, 30.0)
+    assert m.state is not None
+    g = m.state.geometry
+    seen = m.state.layers["m_last_obs_ns"] >= 0
+    occupied = m.state.layers["m_state"] == 1
+    iy, ix = np.nonzero(seen)
+    x, y = g.cell_center(ix, iy)
+    d, a = np.hypot(x - 0.05, y - 0.05), np.arctan2(y - 0.05, x - 0.05)
+    margin = 0.3  # half a beam spacing and a cell at the sector edges
+
+    def inside(lo: float, hi: float) -> NDArray[np.bool_]:
+        return np.asarray((a > lo + margin) & (a < hi - margin) & (d > 0.5))
+
+    assert not inside(math.pi / 4, 3 * math.pi / 4).any()  # NaN: no evidence
+    assert not (((a > 3 * math.pi / 4 + margin) | (a < -3 * math.pi / 4 - margin)) & (d > 0.5)).any()  # < range_min
+    south_seen = inside(-3 * math.pi / 4, -math.pi / 4)
+    assert south_seen.any()  # no return: free ...
+    assert d[south_seen].max() <= 3.0 + 0.15  # ... up to --no-return-range only
+    assert not occupied[iy[south_seen], ix[south_seen]].any()  # and never a hit
+    oy, ox = np.nonzero(occupied)
+    xo, yo = g.cell_center(ox, oy)
+    assert len(ox) > 10
+    assert np.all(np.abs(np.hypot(xo - 0.05, yo - 0.05) - 4.0) < 0.2)  # hits only at the wall's returns
+    east = np.abs(np.arctan2(yo - 0.05, xo - 0.05)) < math.pi / 4 + margin
+    assert east.all()

@@ -280,6 +280,20 @@ class Mapper:
         """Grow the grid to cover ``bounds`` and return its geometry."""
         return self._ensure(*bounds).geometry
 
+    def release(self) -> None:
+        """Free the per-scan work arrays (the stamp-coded maps, the ray marks, the estimator's own) after the last scan.
+
+        The live state keeps everything a resume or merge needs (``laser_prev`` is written back first);
+        a scan added later rebuilds them.
+        """
+        self.sync()
+        self._maps = None
+        self._last = None
+        self._ray_mark = np.zeros(0, np.int32)
+        release = getattr(self.estimator, "release", None)
+        if release is not None:
+            release()
+
     def result(self, t_ns: int | None = None, *, share: bool = False) -> MapState:
         """A copy of the state with a final merge of the counting map (the map as of ``t_ns``).
 

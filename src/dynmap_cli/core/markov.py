@@ -505,6 +505,11 @@ class MarkovEstimator:
             lay["events"].reshape(-1)[changed] += 1
             self.event_log.add(state, stamp_ns, changed)
 
+    def release(self) -> None:
+        """Free the per-scan work arrays (rebuilt by the next scan)."""
+        self._near = np.zeros(0, np.int32)
+        self._far = np.zeros(0, np.int32)
+
     def on_map(self, state: MapState, slam: NDArray[np.int8], stamp_ns: int) -> None:
         """Occupancy D follows the slam map where it is known (the imported map elsewhere)."""
         state.layers["data"] = np.where(slam >= 0, slam, state.layers["data"]).astype(np.int8)

@@ -29,6 +29,13 @@ def grey_of(data: NDArray[np.int8]) -> NDArray[np.int64]:
     return _half_up(np.asarray((100.0 - data.astype(np.float64)) * 255.0 / 100.0, dtype=np.float64))
 
 
+def grey_u8(data: NDArray[np.int8]) -> NDArray[np.uint8]:
+    """``clip(grey_of(data), 0, 255)`` as uint8, through a 256-entry table (one byte per cell of work)."""
+    levels = np.arange(-128, 128, dtype=np.int64).astype(np.int8)
+    lut = np.clip(grey_of(levels), 0, 255).astype(np.uint8)
+    return lut[data.astype(np.int16) + 128]
+
+
 def encode_colour(
     data: NDArray[np.int8], dynamic: NDArray[np.uint32], dynamic_time_max: int, remove_time: int
 ) -> NDArray[np.uint8]:

@@ -350,6 +350,28 @@ def load_map(path: str | Path, *, use_stats: bool = True, max_cells: int = DEFAU
 OUTPUT_LAYERS = ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")
 
 
+#: rows of the grid whose rate layers are computed at once (their float64 work arrays stay small)
+RATE_ROWS = 256
+
+
+def _rate_layers_by_rows(layers: dict[str, NDArray[Any]]) -> dict[str, NDArray[np.float32]]:
+    """:func:`~dynmap_cli.core.markov.rate_layers` of the whole grid, computed a block of rows at a time.
+
+    The layers are per cell, so the values are those of one call on the whole grid; only the
+    float32 results are whole-grid arrays.
+    """
+    keys = ("t_occ", "t_free", "n_entry", "n_exit")
+    height = layers["t_occ"].shape[0]
+    out: dict[str, NDArray[np.float32]] = {}
+    for r0 in range(0, max(height, 1), RATE_ROWS):
+        part = rate_layers({k: layers[k][r0 : r0 + RATE_ROWS] for k in keys})
+        for name, arr in part.items():
+            if name not in out:
+                out[name] = np.empty(layers["t_occ"].shape, np.float32)
+            out[name][r0 : r0 + RATE_ROWS] = arr
+    return out
+
+
 def save_state(
     path: Path,
     state: MapState,
@@ -366,7 +388,7 @@ def save_state(
     geo = state.geometry
     arrays: dict[str, Any] = {f"state_{k}": v for k, v in state.layers.items()}
     arrays.update({f"out_{k}": output.layers[k] for k in OUTPUT_LAYERS})
-    arrays.update({f"rate_{k}": v for k, v in rate_layers(output.layers).items()})
+    arrays.update({f"rate_{k}": v for k, v in _rate_layers_by_rows(output.layers).items()})
     empty = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
     t, x, y = events if events is not None else empty
     arrays.update({"events_t": t, "events_x": x, "events_y": y})

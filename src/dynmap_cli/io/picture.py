@@ -35,7 +35,7 @@ from PIL import Image
 
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.occupancy import fill_beam_gaps
-from dynmap_cli.io.images import UNKNOWN_RGB, grey_of
+from dynmap_cli.io.images import UNKNOWN_RGB, grey_u8
 
 CMAP_NAME = "YlOrRd"
 CMAP_RANGE = (0.3, 1.0)  # the palest yellows would vanish on free (white) cells
@@ -132,7 +132,7 @@ def picture_rgb(
     """
     occ = data if occupancy is None else fill_beam_gaps(occupancy, data)
     rgb = np.empty((*data.shape, 3), dtype=np.uint8)
-    rgb[...] = np.clip(grey_of(occ), 0, 255)[..., None].astype(np.uint8)
+    rgb[...] = grey_u8(occ)[..., None]
     rgb[occ < 0] = UNKNOWN_RGB
     dyn = dynamic_mask(data, dynamic, remove_time)
     if dyn.any():

@@ -123,7 +123,12 @@ def draw_map_areas(
     mask = dynamic_mask(data, dyn, remove_time)
     norm = time_norm(dyn[mask].astype(np.float64) / 1000.0, dynamic_time_max)
     fig, ax = plt.subplots(figsize=size)
-    ax.imshow(picture_rgb(data, dyn, norm, remove_time), origin="lower", extent=_extent(geo), interpolation="nearest")
+    rgb = picture_rgb(data, dyn, norm, remove_time)
+    k = -(-max(rgb.shape[:2]) // FIGURE_CELLS)
+    if k > 1:  # a large map: every k-th cell, as matplotlib's nearest resampling would show (without its copies)
+        rgb = np.ascontiguousarray(rgb[::k, ::k])
+    ax.imshow(rgb, origin="lower", extent=_extent(geo), interpolation="nearest")
+    del rgb
     bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), ax=ax, shrink=0.7, pad=0.02)
     ticks = time_ticks(norm)
     bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
