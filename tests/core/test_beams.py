@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+import dynmap_cli.core.mapper as mapper_module
 from dynmap_cli.bags import open_bag
 from dynmap_cli.bags.carmen import repeated_maximum
 from dynmap_cli.config import ThesisParams
@@ -250,3 +251,23 @@ def test_the_markov_estimator_takes_the_rep117_evidence() -> None:
     assert np.all(np.abs(np.hypot(xo - 0.05, yo - 0.05) - 4.0) < 0.2)  # hits only at the wall's returns
     east = np.abs(np.arctan2(yo - 0.05, xo - 0.05)) < math.pi / 4 + margin
     assert east.all()
+
+
+@pytest.mark.parametrize("estimator", ["markov", "thesis"])
+def test_restarting_the_tristate_codes_changes_no_layer(estimator: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(3)
+    angles = np.linspace(-1.5, 1.5, 91)
+    scans = [(k * 100_000_000, (0.1 * k, 0.05 * k), rng.uniform(1.0, 5.0, 91).astype(np.float32)) for k in range(12)]
+
+    def run() -> dict[str, NDArray[np.generic]]:
+        m = _mapper(estimator)
+        for t, pose, r in scans:
+            m.add_scan(t, pose, angles, r, 0.1, 10.0)
+        assert m.state is not None
+        return m.result(scans[-1][0]).layers
+
+    plain = run()
+    monkeypatch.setattr(mapper_module, "TRISTATE_CODE_MAX", 9)  # restart every few scans
+    restarted = run()
+    for k, v in plain.items():
+        np.testing.assert_array_equal(restarted[k], v, err_msg=k)

@@ -28,7 +28,7 @@ class Cell:
     def scan(self, hits: list[int], *, dt: float = 0.2, observed: bool = True) -> None:
         self.t += round(dt * S)
         self.code += 2
-        cur = np.full(W * H, self.code if observed else 0, np.int64)
+        cur = np.full(W * H, self.code if observed else 0, np.int32)
         cur[hits] = self.code + 1
         h = np.array(hits, np.int64)
         maps = LaserScanMaps(cur, 0, cur, self.code, h, h, SPANS if observed else np.zeros((0, 3), np.int64))

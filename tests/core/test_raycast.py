@@ -79,7 +79,7 @@ def test_scan_update_never_writes_outside_the_grid_and_counts_each_cell_once(
 def test_hit_inside_the_area_is_a_hit_not_free() -> None:
     px = np.array([0.5, 20.5, 20.5])
     py = np.array([5.5, 0.5, 20.5])
-    cur = np.zeros(W * H, np.int64)
+    cur = np.zeros(W * H, np.int32)
     visits = np.zeros(W * H, np.uint32)
     hits = np.zeros(W * H, np.uint32)
     spans = polygon_spans(px, py, W, H)

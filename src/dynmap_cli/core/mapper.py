@@ -32,6 +32,8 @@ from dynmap_cli.errors import DynmapError
 NS_PER_MS = 1_000_000
 #: the ray-traversal marks restart below this (int32)
 RAY_CODE_MAX = 2**31 - 8
+#: the stamp-coded tri-state maps (int32) are rebuilt from ``laser_prev`` before their code passes this
+TRISTATE_CODE_MAX = 2**31 - 8
 #: a gap between two scans longer than this (10 min) pauses the thesis clock (counted as a clock jump)
 CLOCK_JUMP_NS = 600 * 1_000_000_000
 
@@ -62,8 +64,8 @@ class Mapper:
     beam_stats: BeamStats = field(default_factory=BeamStats)
     final_events: list[Any] = field(default_factory=list)
     external_maps: int = 0
-    _maps: list[NDArray[np.int64]] | None = None
-    _last: tuple[NDArray[np.int64], int] | None = None
+    _maps: list[NDArray[np.int32]] | None = None
+    _last: tuple[NDArray[np.int32], int] | None = None
     _prev_hits: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     _ray_mark: NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, np.int32))
     _ray_code: int = 3
@@ -115,7 +117,7 @@ class Mapper:
         """(Re)build the two stamp-coded maps from ``laser_prev`` (a new, resumed or grown grid)."""
         code = 2
         prev = encode_tristate(state.layers["laser_prev"].reshape(-1), code)
-        self._maps = [prev, np.zeros(state.geometry.cells, np.int64)]
+        self._maps = [prev, np.zeros(state.geometry.cells, np.int32)]
         self._last = (prev, code)
         self._prev_hits = np.flatnonzero(prev == code + 1)
 
@@ -204,6 +206,12 @@ class Mapper:
         px = (np.concatenate([[ox], ex]) - geo.x0) / geo.resolution
         py = (np.concatenate([[oy], ey]) - geo.y0) / geo.resolution
         spans = polygon_spans(px, py, geo.width, geo.height)
+        if self._last is not None and self._last[1] + 2 > TRISTATE_CODE_MAX:
+            self.sync()  # the codes would pass int32: restart them from the latest map
+            self._maps = None
+            release = getattr(self.estimator, "release", None)
+            if release is not None:
+                release()  # its marks hold codes of the old maps
         if self._maps is None or self._last is None:
             self._tristate_maps(state)
         assert self._maps is not None

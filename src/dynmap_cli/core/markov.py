@@ -150,7 +150,7 @@ def _crossed(beams: NDArray[np.float64], dx: float, dy: float) -> bool:
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 def _observe_spans(
     spans: NDArray[np.int64],
-    cur: NDArray[np.int64],
+    cur: NDArray[np.int32],
     near: NDArray[np.int32],
     far: NDArray[np.int32],
     code: int,
@@ -255,7 +255,7 @@ def _observe_spans(
 @numba.njit(cache=True, nogil=True)
 def markov_scan(
     spans: NDArray[np.int64],
-    cur: NDArray[np.int64],
+    cur: NDArray[np.int32],
     code: int,
     cur_hits: NDArray[np.int64],
     near: NDArray[np.int32],

@@ -119,7 +119,7 @@ def scan_update(
     hit_y: NDArray[np.float64],
     width: int,
     height: int,
-    cur: NDArray[np.int64],
+    cur: NDArray[np.int32],
     code: int,
     visits: NDArray[np.uint32],
     hits: NDArray[np.uint32],
@@ -167,7 +167,7 @@ def scan_update(
     return out[:n]
 
 
-def decode_tristate(arr: NDArray[np.int64], code: int) -> NDArray[np.int8]:
+def decode_tristate(arr: NDArray[np.int32], code: int) -> NDArray[np.int8]:
     """The int8 tri-state map (-1 unobserved, 0 free, 1 hit) of the scan with ``code``."""
     out = np.full(arr.shape, -1, np.int8)
     out[arr == code] = 0
@@ -175,9 +175,9 @@ def decode_tristate(arr: NDArray[np.int64], code: int) -> NDArray[np.int8]:
     return out
 
 
-def encode_tristate(tri: NDArray[np.int8], code: int) -> NDArray[np.int64]:
-    """The stamp-coded map of an int8 tri-state map (inverse of :func:`decode_tristate`)."""
-    return np.where(tri == 0, code, np.where(tri == 1, code + 1, 0)).astype(np.int64)
+def encode_tristate(tri: NDArray[np.int8], code: int) -> NDArray[np.int32]:
+    """The stamp-coded map (int32, 4 bytes a cell) of an int8 tri-state map (inverse of :func:`decode_tristate`)."""
+    return np.where(tri == 0, code, np.where(tri == 1, code + 1, 0)).astype(np.int32)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -32,9 +32,9 @@ class LaserScanMaps:
     equals code + 1, unobserved otherwise.
     """
 
-    prev: NDArray[np.int64]
+    prev: NDArray[np.int32]
     prev_code: int
-    cur: NDArray[np.int64]
+    cur: NDArray[np.int32]
     cur_code: int
     prev_hits: NDArray[np.int64]
     cur_hits: NDArray[np.int64]
@@ -145,7 +145,7 @@ def area_ok_at(state: MapState, cells: NDArray[np.int64], area_size: int) -> NDA
 
 
 @numba.njit(cache=True, nogil=True)
-def _all_free(arr: NDArray[np.int64], code: int, c: int, width: int, height: int) -> bool:
+def _all_free(arr: NDArray[np.int32], code: int, c: int, width: int, height: int) -> bool:
     iy = c // width
     ix = c % width
     if iy < 1 or ix < 1 or iy >= height - 1 or ix >= width - 1:
@@ -160,9 +160,9 @@ def _all_free(arr: NDArray[np.int64], code: int, c: int, width: int, height: int
 
 @numba.njit(cache=True, nogil=True)
 def laser_events(
-    prev: NDArray[np.int64],
+    prev: NDArray[np.int32],
     prev_code: int,
-    cur: NDArray[np.int64],
+    cur: NDArray[np.int32],
     cur_code: int,
     prev_hits: NDArray[np.int64],
     cur_hits: NDArray[np.int64],
