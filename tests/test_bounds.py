@@ -28,6 +28,7 @@ from benchmarks.hostile import (
 )
 from click.testing import CliRunner
 
+from dynmap_cli.bounds import BYTES_PER_CELL
 from dynmap_cli.cli import main
 from tests.conftest import SAMPLES
 
@@ -206,8 +207,8 @@ def test_a_small_log_with_165_m_scans_is_refused_by_the_memory_budget(tmp_path: 
     log = robotlaser_log(tmp_path / "far.log", 165.0, 30)
     assert log.stat().st_size < 40_000
     out = tmp_path / "o"
-    err = assert_refused(log, "process", log, "-o", out, problem="more than the memory budget of 3,072 MB")
-    assert "340 bytes per cell" in err
+    err = assert_refused(log, "process", log, "-o", out, problem="MB (--max-memory, at most ulimit -v)")
+    assert f"{BYTES_PER_CELL['markov']} bytes per cell" in err
     assert not out.exists()
 
 

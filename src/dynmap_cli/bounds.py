@@ -30,8 +30,8 @@ DEFAULT_MAX_MEMORY_MB = 8192
 MAX_CELLS_LIMIT = 10**12
 MAX_MEMORY_LIMIT = 1 << 30
 #: Peak bytes per grid cell of ``dynmap process`` (``python -m benchmarks.cellcost``: the peak RSS of 4 M and
-#: 16 M cell runs, the difference over 12 M cells, measured 330 and 320, with a margin of 3 %).
-BYTES_PER_CELL = {"markov": 340, "thesis": 330}
+#: 16 M cell runs, the difference over 12 M cells, measured 201 and 205, with a margin of 3 %).
+BYTES_PER_CELL = {"markov": 207, "thesis": 212}
 #: A text log line longer than this is refused (a CARMEN line of 1081 beams is about 10 KB).
 MAX_LINE_CHARS = 1 << 20
 #: A ROS 1 chunk that decompresses to more than this is skipped (rosbag writes 768 KiB chunks).
@@ -73,7 +73,24 @@ def memory_budget_mb(max_memory_mb: int) -> int:
         return max_memory_mb
     if soft == resource.RLIM_INFINITY or soft <= 0:
         return max_memory_mb
-    return max(1, min(max_memory_mb, soft >> 20))
+    return max(1, min(max_memory_mb, (soft >> 20) - _address_space_mb() - AS_RESERVE_MB))
+
+
+#: address space (MB) kept free under ``ulimit -v`` for what is mapped after the grid is sized
+#: (the libraries of the outputs, thread stacks, compiled kernels)
+AS_RESERVE_MB = 512
+
+
+def _address_space_mb() -> int:
+    """The address space this process already maps (VmSize, MB); 0 where /proc is not there."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) >> 10
+    except (OSError, ValueError):  # pragma: no cover - not Linux
+        return 0
+    return 0  # pragma: no cover - every Linux status file has VmSize
 
 
 def require_regular_file(path: Path, what: str, error: type[DynmapError]) -> None:
