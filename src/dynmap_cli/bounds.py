@@ -84,7 +84,7 @@ AS_RESERVE_MB = 512
 def _address_space_mb() -> int:
     """The address space this process already maps (VmSize, MB); 0 where /proc is not there."""
     try:
-        with open("/proc/self/status", encoding="ascii") as f:
+        with Path("/proc/self/status").open(encoding="ascii") as f:
             for line in f:
                 if line.startswith("VmSize:"):
                     return int(line.split()[1]) >> 10
