@@ -39,7 +39,7 @@ class Grid:
         self.last_flip = np.full(W * H, -1, np.int64)
         self.tr_start = np.full(W * H, -1, np.int64)
         self.n_pass = np.zeros(W * H, np.uint32)
-        self.cur = np.zeros(W * H, np.int64)
+        self.cur = np.zeros(W * H, np.int32)
         self.open = np.zeros(0, np.int64)
         self.code = 2
 

@@ -41,9 +41,9 @@ class LaserScanMaps:
     equals code + 1, unobserved otherwise.
     """
 
-    prev: NDArray[np.int64]
+    prev: NDArray[np.int32]
     prev_code: int
-    cur: NDArray[np.int64]
+    cur: NDArray[np.int32]
     cur_code: int
     prev_hits: NDArray[np.int64]
     cur_hits: NDArray[np.int64]

@@ -82,7 +82,7 @@ def _touches_static(
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 def traffic_scan(
     open_cells: NDArray[np.int64],
-    cur: NDArray[np.int64],
+    cur: NDArray[np.int32],
     code: int,
     end_x: NDArray[np.float64],
     end_y: NDArray[np.float64],

@@ -254,6 +254,7 @@ class MappingRun:
         """The map as of the end of the processed time, its areas (and the timeline's last frame)."""
         cfg = self.cfg
         result = mapper.result(read.end_ns, share=True)
+        mapper.release()  # no scan follows: the outputs get the per-scan work arrays' memory
         analysis = Analysis.of(result.layers, result.geometry, cfg.estimator, cfg.thesis.dynamic_remove_time)
         if self.timeline is not None:
             self.timeline.finish(result, read.end_ns or 0, (list(analysis.areas), analysis.labels))

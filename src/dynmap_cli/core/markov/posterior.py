@@ -108,13 +108,34 @@ def pooled_pair_rates(
     return has, est
 
 
+#: rows of the grid whose rate layers are computed at once (their float64 work arrays stay small)
+RATE_ROWS = 256
+
+
 def rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[str, NDArray[np.float32]]:
     """The per-cell Markov layers, NaN where a cell has no observed time in a state.
 
     λe and λx (1/s) with their Gamma-posterior interval (``_lo``, ``_hi``), mean
     time until change (s), long-run occupancy, expected wait for a blocked cell to
-    clear (s).
+    clear (s).  Computed ``RATE_ROWS`` rows at a time: the values are per cell, so
+    they equal one call on the whole grid, and only the float32 results are
+    whole-grid arrays.
     """
+    shape = layers["t_occ"].shape
+    if len(shape) != 2 or shape[0] <= RATE_ROWS:
+        return _rate_layers(layers, level=level)
+    out: dict[str, NDArray[np.float32]] = {}
+    for r0 in range(0, shape[0], RATE_ROWS):
+        rows = {k: (v[r0 : r0 + RATE_ROWS] if v.shape == shape else v) for k, v in layers.items()}
+        for name, arr in _rate_layers(rows, level=level).items():
+            if name not in out:
+                out[name] = np.empty(shape, np.float32)
+            out[name][r0 : r0 + RATE_ROWS] = arr
+    return out
+
+
+def _rate_layers(layers: dict[str, NDArray[Any]], *, level: float = 0.9) -> dict[str, NDArray[np.float32]]:
+    """:func:`rate_layers` of one block of rows."""
     t_occ, t_free = layers["t_occ"], layers["t_free"]
     ne, nx = layers["n_entry"].astype(np.float64), layers["n_exit"].astype(np.float64)
     out: dict[str, NDArray[np.float32]] = {}
