@@ -340,6 +340,16 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
     help="Also write OUTPUT/timeline.mcap: the map every DURATION of log time (10s, 1.5min; at least 100ms) "
     "and the scan poses.",
 )
+@click.option(
+    "--poses",
+    type=click.Path(dir_okay=False, path_type=str),
+    default=None,
+    metavar="FILE",
+    help="Scan poses from this trajectory (TUM: timestamp tx ty tz qx qy qz qw), interpolated at the scans.",
+)
+@click.option(
+    "--refine-poses", is_flag=True, help="Correct small pose errors by matching each scan to the map so far."
+)
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
 def process(
@@ -351,6 +361,8 @@ def process(
     checkpoint_every: float | None,
     resume: bool,
     timeline: float | None,
+    poses: str | None,
+    refine_poses: bool,
     overwrite: bool,
     **opts: Any,
 ) -> None:
@@ -378,6 +390,8 @@ def process(
             checkpoint_every=checkpoint_every,
             resume=resume,
             timeline=timeline,
+            poses=poses,
+            refine_poses=refine_poses,
         )
     finally:
         bar.close()
@@ -690,6 +704,12 @@ def merge(
 @click.option(
     "--time-offset", type=float, default=0.0, show_default=True, help="Seconds added to the log's clock (sessions)."
 )
+@click.option(
+    "--pose-noise",
+    type=click.Choice(["amcl"]),
+    default=None,
+    help="map -> odom jitters and jumps as a particle-filter localiser's does (3 cm, 0.5 deg, 4 Hz).",
+)
 @click.option("--overwrite", is_flag=True, help="Replace an existing output.")
 def simulate(
     scenario: str,
@@ -700,6 +720,7 @@ def simulate(
     beams: int | None,
     seed: int,
     time_offset: float,
+    pose_noise: str | None,
     overwrite: bool,
 ) -> None:
     """Write a simulated log of a SCENARIO with its ground truth (OUTPUT.truth.json)."""
@@ -715,6 +736,7 @@ def simulate(
         seed=seed,
         overwrite=overwrite,
         time_offset=time_offset,
+        pose_noise=pose_noise,
     )
     click.echo(f"wrote {output} ({truth['scans']} scans, {truth['duration']:.1f} s) and {truth['truth_file']}")
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dynmap_cli import __version__
+from dynmap_cli import __version__, refine
 from dynmap_cli.bags import open_bag
 from dynmap_cli.bounds import BYTES_PER_CELL, memory_budget_mb
 from dynmap_cli.config import ProcessConfig, write_config
@@ -155,6 +155,8 @@ def process(
     checkpoint_every: float | None = None,
     resume: bool = False,
     timeline: float | None = None,
+    poses: str | None = None,
+    refine_poses: bool = False,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out``, holding the output's lock.
 
@@ -165,7 +167,7 @@ def process(
         DynmapError: see :func:`_process`; also an output over an input, or one another run is writing.
     """
     out = Path(out)
-    sources = [*inputs, *([import_map] if import_map is not None else [])]
+    sources = [*inputs, *([import_map] if import_map is not None else []), *([poses] if poses else [])]
     check_output(out, overwrite=overwrite, inputs=sources)
     check_not_input(Checkpoint(out).folder, sources)
     if checkpoint_every is not None:
@@ -185,6 +187,8 @@ def process(
             checkpoint_every=checkpoint_every,
             resume=resume,
             timeline=tl,
+            poses=poses,
+            refine_poses=refine_poses,
         )
 
 
@@ -200,6 +204,8 @@ def _process(
     checkpoint_every: float | None = None,
     resume: bool = False,
     timeline: Timeline | None = None,
+    poses: str | None = None,
+    refine_poses: bool = False,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out``.
 
@@ -213,6 +219,7 @@ def _process(
     started = time.perf_counter()
     out = Path(out)
     check_output(out, overwrite=overwrite)
+    trajectory = refine.trajectory(poses)
     ckpt = Checkpoint(out)
     resumed: dict[str, Any] | None = None
     if resume:
@@ -251,6 +258,7 @@ def _process(
         )
     )
     mapper = Mapper(params, estimator, state)
+    pose_refiner = refine.refiner(refine_poses, res)
     skip_to: int | None = None
     if resumed is not None:
         skip_to = int(resumed["stamp_ns"])
@@ -277,6 +285,7 @@ def _process(
             start_ns=None,
             end_ns=None,
             initial_pose=cfg.initial_pose,
+            trajectory=trajectory,
         )
         records = bag.records()
         first = next(records, None)
@@ -304,6 +313,7 @@ def _process(
             if isinstance(item, PosedScan):
                 if skip_to is not None and item.stamp <= skip_to:
                     continue  # mapped before the checkpoint; the replay still saw it (TF, odometry)
+                item = refine.refined(pose_refiner, item)
                 s = item.scan
                 mapper.add_scan(
                     item.stamp, (item.pose[0], item.pose[1]), item.beam_angles(), s.ranges, s.range_min, s.range_max
@@ -345,10 +355,12 @@ def _process(
         salvaged = bag.salvage
         scan_total = total
     wall = time.perf_counter() - started
+    pose_keys = refine.pose_report(replay, pose_refiner)
     report = _report(
         cfg, paths, fmt, storage, sel, replay, mapper, result, scan_total, grid_skips, loaded, log_start, end_ns, wall
     )
     report["salvage"] = salvaged
+    report.update(pose_keys)
     report["input_files"] = input_fingerprints(inputs)
     live = estimator.event_log.arrays()
     shown = estimator.event_log.arrays(mapper.final_events)

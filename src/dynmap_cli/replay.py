@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dynmap_cli.bounds import short
+from dynmap_cli.poses import OUTSIDE, Trajectory
 from dynmap_cli.records import Grid, Odometry, Pose2D, Record, Scan, Transform
 
 #: consecutive odometry poses farther apart than this, faster than ODOM_JUMP_SPEED, are counted as jumps
@@ -212,7 +213,7 @@ class ReplayStats:
 class Replay:
     """Gives scans their pose and passes them (and grids) on, in time order.
 
-    Pose sources, in order: TF from ``fixed_frame`` to the scan frame; else
+    Pose sources, in order: a ``trajectory`` (``--poses``) when given; TF from ``fixed_frame`` to the scan frame; else
     odometry plus ``laser_offset``; else the pose in the log (CARMEN).  A scan
     without a pose is skipped and counted by reason.  ``initial_pose`` (the pose
     of this log's fixed frame in an imported map) is applied to every pose.
@@ -228,7 +229,9 @@ class Replay:
         start_ns: int | None,
         end_ns: int | None,
         initial_pose: Pose | None,
+        trajectory: Trajectory | None = None,
     ) -> None:
+        self.trajectory = trajectory
         self.fixed_frame = fixed_frame
         self.tf = TfBuffer(tf_tolerance_ns)
         self.tolerance = tf_tolerance_ns
@@ -320,6 +323,10 @@ class Replay:
         fixed = self.fixed_frame
         if fixed is None:
             fixed = "map" if "map" in frames else "odom" if "odom" in frames else None
+        if self.trajectory is not None:
+            self.source = "poses"  # --poses: the trajectory's frame is the map frame
+            self.fixed_frame = self.fixed_frame or "map"
+            return
         if scan.pose is not None and self.fixed_frame is None:
             self.source = "log"  # CARMEN: the laser line's own (corrected) pose beats raw odometry
         elif fixed is not None and (fixed == scan.frame or self.tf.connected(fixed, scan.frame)):
@@ -348,7 +355,14 @@ class Replay:
             skipped[bad] += 1
             return None
         pose: Pose | None = None
-        if self.source == "tf":
+        if self.source == "poses":
+            assert self.trajectory is not None
+            pose = self.trajectory.at(t, self.tolerance)
+            if pose is None:
+                skipped[OUTSIDE] += 1
+                return None
+            pose = compose(pose, self.laser_offset)
+        elif self.source == "tf":
             assert self.fixed_frame is not None
             pose = self.tf.lookup(self.fixed_frame, scan.frame, t)
             if pose is None:

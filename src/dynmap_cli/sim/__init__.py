@@ -7,6 +7,7 @@ files come out byte for byte the same on every run.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -21,6 +22,7 @@ from numpy.typing import NDArray
 
 from dynmap_cli.io.single_file import check_simulated_output
 from dynmap_cli.replay import compose, inverse
+from dynmap_cli.sim.localisation import MODELS, NoisyLocaliser
 from dynmap_cli.sim.scenarios import Scenario, ground_truth, make_scenario
 from dynmap_cli.sim.world import cast
 from dynmap_cli.sim.writers import write_log
@@ -103,9 +105,14 @@ class _CountingMap:
         return p.astype(np.int8)
 
 
-def emit(sc: Scenario, *, seed: int = 0) -> Iterator[Emitted]:
-    """The messages of a scenario in time order (scans, odometry, TF, static TF, slam map)."""
+def emit(sc: Scenario, *, seed: int = 0, pose_noise: str | None = None) -> Iterator[Emitted]:
+    """The messages of a scenario in time order (scans, odometry, TF, static TF, slam map).
+
+    ``pose_noise`` (a name of :data:`dynmap_cli.sim.localisation.MODELS`): ``map -> odom`` carries the
+    errors of that localiser instead of the exact correction.
+    """
     rng = np.random.default_rng(seed + 1)
+    localiser = None if pose_noise is None else NoisyLocaliser(MODELS[pose_noise], sc.duration, seed)
     events: list[tuple[float, int, str]] = []
     n_scans = math.floor(sc.duration * sc.scan_rate)
     events += [(i / sc.scan_rate, 3, "scan") for i in range(n_scans)]
@@ -129,7 +136,8 @@ def emit(sc: Scenario, *, seed: int = 0) -> Iterator[Emitted]:
         if kind == "odom":
             yield Emitted(t, "/odom", "odom", {"pose": _r6(odom)})
         elif kind == "tf":
-            map_to_odom = compose(true, inverse(odom))
+            estimate = true if localiser is None else compose(true, localiser.at(t))
+            map_to_odom = compose(estimate, inverse(odom))
             yield Emitted(
                 t, "/tf", "tf", {"transforms": [("map", "odom", _r6(map_to_odom)), ("odom", "base_link", _r6(odom))]}
             )
@@ -182,10 +190,12 @@ def simulate_to(
     overwrite: bool = False,
     compression: str | None = None,
     time_offset: float = 0.0,
+    pose_noise: str | None = None,
 ) -> dict[str, Any]:
     """Simulate ``scenario`` into ``output`` and write ``<output>.truth.json`` beside it.
 
     ``time_offset`` (s) moves the log's clock: sessions of one place recorded one after the other.
+    ``pose_noise`` (``amcl``): the ``map -> odom`` correction jitters and jumps as a localiser's does.
 
     Raises:
         DynmapError: the output exists (without ``overwrite``) or cannot be written.
@@ -202,9 +212,11 @@ def simulate_to(
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=".dynmap-sim-") as tmp:
         target = Path(tmp) / out.name
         epoch = EPOCH_NS + round(time_offset * 1e9)
-        scans = write_log(emit(sc, seed=seed), target, fmt, epoch_ns=epoch, compression=compression)
+        scans = write_log(emit(sc, seed=seed, pose_noise=pose_noise), target, fmt, epoch_ns=epoch, compression=compression)
         target.rename(out)
     truth.update({"format": fmt, "file": out.name, "scans": scans, "epoch_ns": epoch, "seed": seed})
+    if pose_noise is not None:
+        truth["pose_noise"] = {"model": pose_noise, **dataclasses.asdict(MODELS[pose_noise])}
     truth_file = out.parent / (out.name + ".truth.json")
     truth_file.write_text(json.dumps(truth, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     truth["truth_file"] = str(truth_file)

@@ -1,0 +1,57 @@
+"""``--poses`` and ``--refine-poses`` between the replay and the mapper, and what the report says of them."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from dynmap_cli.core.registration import PoseRefiner, RefineParams
+from dynmap_cli.poses import OUTSIDE, Trajectory, read_tum
+from dynmap_cli.replay import PosedScan, Replay
+
+#: The note of a run whose poses come from odometry alone (no localiser, no SLAM), without --refine-poses.
+ODOMETRY_NOTE = (
+    "poses from odometry only (no map frame): drift may smear walls into dynamic cells; "
+    "try --refine-poses or --poses FILE"
+)
+
+
+def trajectory(path: str | None) -> Trajectory | None:
+    """The ``--poses`` trajectory, read before the log is opened.
+
+    Raises:
+        PosesError: see :func:`dynmap_cli.poses.read_tum`.
+    """
+    return None if path is None else read_tum(path)
+
+
+def refiner(enabled: bool, resolution: float) -> PoseRefiner | None:
+    """The matcher of ``--refine-poses`` (its grid at the map's resolution, kept within 2.5 to 10 cm)."""
+    return PoseRefiner(RefineParams(resolution=min(0.1, max(0.025, resolution)))) if enabled else None
+
+
+def refined(ref: PoseRefiner | None, item: PosedScan) -> PosedScan:
+    """The scan with its refined pose (the same scan without a refiner)."""
+    if ref is None:
+        return item
+    s = item.scan
+    local = s.angle_min + s.angle_increment * np.arange(s.beams, dtype=np.float64)
+    pose = ref.refine(item.pose, local, s.ranges, s.range_min, s.range_max)
+    return PosedScan(s, item.stamp, pose)
+
+
+def pose_report(replay: Replay, ref: PoseRefiner | None) -> dict[str, Any]:
+    """Report keys of ``--poses`` / ``--refine-poses``, and the odometry-only note (empty when none applies)."""
+    out: dict[str, Any] = {}
+    if replay.trajectory is not None:
+        out["poses"] = {**replay.trajectory.summary(), "scans_outside": replay.stats.skipped.get(OUTSIDE, 0)}
+    if ref is not None:
+        out["refine_poses"] = ref.corrections.summary()
+    odometry_only = replay.source == "odometry" or (replay.source == "tf" and replay.fixed_frame == "odom")
+    if ref is None and odometry_only:
+        replay.stats.notes[ODOMETRY_NOTE] = replay.stats.scans_used
+    return out
+
+
+__all__ = ["ODOMETRY_NOTE", "pose_report", "refined", "refiner", "trajectory"]
