@@ -347,9 +347,7 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
     metavar="FILE",
     help="Scan poses from this trajectory (TUM: timestamp tx ty tz qx qy qz qw), interpolated at the scans.",
 )
-@click.option(
-    "--refine-poses", is_flag=True, help="Correct small pose errors by matching each scan to the map so far."
-)
+@click.option("--refine-poses", is_flag=True, help="Correct small pose errors by matching each scan to the map so far.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
 def process(

@@ -112,8 +112,7 @@ def read_tum(path: str | Path) -> Trajectory:
                 parts = text.split()
                 if len(parts) != len(_FIELDS):
                     raise PosesError(
-                        f"{path}: line {lineno}: {len(parts)} values, a TUM row has 8 "
-                        "(timestamp tx ty tz qx qy qz qw)"
+                        f"{path}: line {lineno}: {len(parts)} values, a TUM row has 8 (timestamp tx ty tz qx qy qz qw)"
                     )
                 v = [_number(p, path, lineno, name) for p, name in zip(parts, _FIELDS, strict=True)]
                 norm = math.sqrt(v[4] ** 2 + v[5] ** 2 + v[6] ** 2 + v[7] ** 2)

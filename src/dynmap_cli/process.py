@@ -313,7 +313,7 @@ def _process(
             if isinstance(item, PosedScan):
                 if skip_to is not None and item.stamp <= skip_to:
                     continue  # mapped before the checkpoint; the replay still saw it (TF, odometry)
-                item = refine.refined(pose_refiner, item)
+                item = refine.refined(pose_refiner, item, replay)  # noqa: PLW2901 (the scan with its refined pose)
                 s = item.scan
                 mapper.add_scan(
                     item.stamp, (item.pose[0], item.pose[1]), item.beam_angles(), s.ranges, s.range_min, s.range_max

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -31,14 +32,24 @@ def refiner(enabled: bool, resolution: float) -> PoseRefiner | None:
     return PoseRefiner(RefineParams(resolution=min(0.1, max(0.025, resolution)))) if enabled else None
 
 
-def refined(ref: PoseRefiner | None, item: PosedScan) -> PosedScan:
-    """The scan with its refined pose (the same scan without a refiner)."""
+def refined(ref: PoseRefiner | None, item: PosedScan, replay: Replay) -> PosedScan:
+    """The scan with its refined pose (the same scan without a refiner).
+
+    Poses of a localiser or a SLAM map (unbiased, jittering) anchor the matcher's prior; poses from
+    odometry alone drift, and the prior follows the last correction instead.
+    """
     if ref is None:
         return item
+    if ref.scans == 0 and _odometry_only(replay):
+        ref.p = replace(ref.p, anchor="previous")
     s = item.scan
     local = s.angle_min + s.angle_increment * np.arange(s.beams, dtype=np.float64)
     pose = ref.refine(item.pose, local, s.ranges, s.range_min, s.range_max)
     return PosedScan(s, item.stamp, pose)
+
+
+def _odometry_only(replay: Replay) -> bool:
+    return replay.source == "odometry" or (replay.source == "tf" and replay.fixed_frame == "odom")
 
 
 def pose_report(replay: Replay, ref: PoseRefiner | None) -> dict[str, Any]:
@@ -47,9 +58,8 @@ def pose_report(replay: Replay, ref: PoseRefiner | None) -> dict[str, Any]:
     if replay.trajectory is not None:
         out["poses"] = {**replay.trajectory.summary(), "scans_outside": replay.stats.skipped.get(OUTSIDE, 0)}
     if ref is not None:
-        out["refine_poses"] = ref.corrections.summary()
-    odometry_only = replay.source == "odometry" or (replay.source == "tf" and replay.fixed_frame == "odom")
-    if ref is None and odometry_only:
+        out["refine_poses"] = {**ref.corrections.summary(), "prior": ref.p.anchor}
+    if ref is None and _odometry_only(replay):
         replay.stats.notes[ODOMETRY_NOTE] = replay.stats.scans_used
     return out
 

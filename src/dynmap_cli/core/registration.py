@@ -69,8 +69,8 @@ def _lookup(fld: NDArray[np.float32], gx: float, gy: float) -> float:
     """Bilinear value of a field at grid coordinates (cell centres at index + 0.5); 0 outside."""
     u = gx - 0.5
     v = gy - 0.5
-    i0 = int(math.floor(u))
-    j0 = int(math.floor(v))
+    i0 = math.floor(u)
+    j0 = math.floor(v)
     h, w = fld.shape
     if i0 < 0 or j0 < 0 or i0 + 1 >= w or j0 + 1 >= h:
         return 0.0
@@ -204,9 +204,9 @@ class HitMap:
 
     def _fit(self, xmin: float, ymin: float, xmax: float, ymax: float) -> None:
         h, w = self.counts.shape
-        if w and xmin >= self.x0 and ymin >= self.y0 and xmax < self.x0 + w * self.res:
-            if ymax < self.y0 + h * self.res:
-                return
+        inside = xmin >= self.x0 and ymin >= self.y0 and xmax < self.x0 + w * self.res
+        if w and inside and ymax < self.y0 + h * self.res:
+            return
         pad = 64 * self.res
         if w:
             xmin, ymin = min(xmin, self.x0), min(ymin, self.y0)

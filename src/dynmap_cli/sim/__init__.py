@@ -212,7 +212,8 @@ def simulate_to(
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=".dynmap-sim-") as tmp:
         target = Path(tmp) / out.name
         epoch = EPOCH_NS + round(time_offset * 1e9)
-        scans = write_log(emit(sc, seed=seed, pose_noise=pose_noise), target, fmt, epoch_ns=epoch, compression=compression)
+        messages = emit(sc, seed=seed, pose_noise=pose_noise)
+        scans = write_log(messages, target, fmt, epoch_ns=epoch, compression=compression)
         target.rename(out)
     truth.update({"format": fmt, "file": out.name, "scans": scans, "epoch_ns": epoch, "seed": seed})
     if pose_noise is not None:

@@ -1,0 +1,53 @@
+"""``--refine-poses`` through the command line, and the odometry-only note."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+from click.testing import CliRunner
+
+from dynmap_cli.cli import main
+from dynmap_cli.refine import ODOMETRY_NOTE
+from dynmap_cli.sim import simulate_to
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    log = tmp_path_factory.mktemp("noisy") / "drive.bag"
+    simulate_to("drive", log, duration=40.0, pose_noise="amcl")
+    return log
+
+
+def _run(log: Path, out: Path, *extra: str) -> dict[str, Any]:
+    res = CliRunner().invoke(main, ["process", str(log), "-o", str(out), *extra])
+    assert res.exit_code == 0, res.output
+    report: dict[str, Any] = json.loads((out / "report.json").read_text())
+    return report
+
+
+def test_refine_poses_reports_its_corrections(noisy: Path, tmp_path: Path) -> None:
+    plain = _run(noisy, tmp_path / "plain")
+    refined = _run(noisy, tmp_path / "refined", "--refine-poses")
+    assert "refine_poses" not in plain
+    c = refined["refine_poses"]
+    assert c["scans_refined"] + sum(c["scans_kept"].values()) == refined["scans"]["used"]
+    assert c["scans_refined"] > 0.9 * refined["scans"]["used"]
+    tr, rot = c["translation_m"], c["rotation_deg"]
+    # the localiser's errors are about 3 cm and 0.5 deg; the search reaches 0.2 m and 3 deg past the prediction
+    assert 0.003 < tr["median"] < 0.06
+    assert tr["median"] <= tr["p95"] <= tr["max"] < 0.4
+    assert 0.0 < rot["p95"] <= rot["max"] < 6.0
+    # fewer dynamic cells where the walls are: the wall stays where the map has it
+    assert refined["map"]["dynamic_cells"] < plain["map"]["dynamic_cells"]
+
+
+def test_odometry_only_gets_the_note(noisy: Path, tmp_path: Path) -> None:
+    r = _run(noisy, tmp_path / "odom", "--fixed-frame", "odom", "--end", "10")
+    assert r["notes"].get(ODOMETRY_NOTE) == r["scans"]["used"]
+    r = _run(noisy, tmp_path / "odom-refined", "--fixed-frame", "odom", "--end", "10", "--refine-poses")
+    assert ODOMETRY_NOTE not in r["notes"]
+    r = _run(noisy, tmp_path / "map", "--end", "10")
+    assert ODOMETRY_NOTE not in r["notes"]
