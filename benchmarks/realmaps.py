@@ -26,6 +26,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,7 +36,7 @@ from scipy import ndimage
 from benchmarks.reference_grid import RESOLUTION, ReferenceGrid, grid_for
 from dynmap_cli.bags import open_bag
 from dynmap_cli.io.mapfile import load_map
-from dynmap_cli.replay import PosedScan, Replay
+from dynmap_cli.replay import Pose, PosedScan, Replay
 
 ROOT = Path(__file__).resolve().parents[1]
 CARMEN = (ROOT / ".." / "shared" / "data" / "real" / "carmen").resolve()
@@ -118,6 +119,26 @@ def posed_scans(log: Path) -> list[tuple[float, float, NDArray[np.float64], NDAr
         for item in replay.feed(bag.records()):
             if isinstance(item, PosedScan):
                 out.append((item.pose[0], item.pose[1], item.beam_angles(), item.scan.ranges))
+    return out
+
+
+def posed_stamped_scans(log: Path, *, with_beams: bool = False) -> list[tuple[int, Pose, Any, Any]]:
+    """(stamp ns, sensor pose, world beam angles or None, ranges or None) of every posed scan of the log."""
+    out: list[tuple[int, Pose, Any, Any]] = []
+    with open_bag([log]) as bag:
+        replay = Replay(
+            fixed_frame=None,
+            tf_tolerance_ns=100_000_000,
+            laser_offset=(0.0, 0.0, 0.0),
+            clock="log",
+            start_ns=None,
+            end_ns=None,
+            initial_pose=None,
+        )
+        for item in replay.feed(bag.records()):
+            if isinstance(item, PosedScan):
+                beams = (item.beam_angles(), item.scan.ranges) if with_beams else (None, None)
+                out.append((item.stamp, item.pose, *beams))
     return out
 
 
@@ -273,7 +294,10 @@ def write_doc(results: list[Result], path: Path, failed: list[str] | None = None
     lines += ["", "Reference (left) and dynmap's export (right); black occupied, white free, grey unknown.", ""]
     for r in results:
         lines += [f"### {r.name}", "", f"![{r.name}: reference left, export right](images/realmap-{r.name}.png)", ""]
-    path.write_text("\n".join(lines), encoding="utf-8")
+    from benchmarks.realmaps_perturbed import kept_section
+
+    kept = kept_section(path)  # the section of --perturb stays as it was measured
+    path.write_text("\n".join([*lines, *kept, ""] if kept else lines), encoding="utf-8")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -282,7 +306,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("logs", nargs="*", type=Path, help="logs to measure (default: every CARMEN log)")
     ap.add_argument("--output", type=Path, default=ROOT / "docs" / "realmaps.md")
     ap.add_argument("--images", type=Path, default=ROOT / "docs" / "images")
+    ap.add_argument("--perturb", action="store_true", help="refinement on perturbed poses (its own section)")
     args = ap.parse_args(argv)
+    if args.perturb:
+        from benchmarks.realmaps_perturbed import LOGS, run
+
+        return run(args.logs or [CARMEN / f"{name}.log.gz" for name in LOGS], args.output)
     logs = args.logs or sorted(CARMEN.glob("*.log.gz"), key=lambda p: p.stat().st_size)  # small logs first
     results: list[Result] = []
     failed: list[str] = []
