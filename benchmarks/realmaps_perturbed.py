@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from benchmarks.realmaps import (
-    RESOLUTION,
     common,
     compare,
     posed_stamped_scans,
@@ -25,6 +24,7 @@ from benchmarks.realmaps import (
     run_child,
     trinary_of_export,
 )
+from benchmarks.reference_grid import RESOLUTION
 from dynmap_cli.poses import write_tum
 from dynmap_cli.replay import compose
 from dynmap_cli.sim.localisation import MODELS, NoisyLocaliser
