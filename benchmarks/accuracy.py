@@ -323,7 +323,13 @@ def main() -> None:
     """Simulate, process, measure, write docs/accuracy.md."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    parser.add_argument("--section", choices=["poses"], help="measure and rewrite only this section")
     args = parser.parse_args()
+    from benchmarks import accuracy_poses
+
+    if args.section == "poses":
+        accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
+        return
     CACHE.mkdir(parents=True, exist_ok=True)
     images = args.docs / "images"
     images.mkdir(parents=True, exist_ok=True)
@@ -437,6 +443,7 @@ def main() -> None:
         "",
     ]
     (args.docs / "accuracy.md").write_text("\n".join(lines), encoding="utf-8")
+    accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
     print(f"wrote {args.docs / 'accuracy.md'}")
     shutil.rmtree(CACHE / "tmp", ignore_errors=True)
 
