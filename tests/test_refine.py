@@ -51,3 +51,14 @@ def test_odometry_only_gets_the_note(noisy: Path, tmp_path: Path) -> None:
     assert ODOMETRY_NOTE not in r["notes"]
     r = _run(noisy, tmp_path / "map", "--end", "10")
     assert ODOMETRY_NOTE not in r["notes"]
+
+
+def test_refine_poses_refuses_checkpoints(noisy: Path, tmp_path: Path) -> None:
+    for extra in (["--checkpoint-every", "10s"], ["--resume"]):
+        res = CliRunner().invoke(main, ["process", str(noisy), "-o", str(tmp_path / "o"), "--refine-poses", *extra])
+        assert res.exit_code == 2, res.output
+        assert res.output.strip().splitlines() == [
+            "Error: --refine-poses cannot be combined with --checkpoint-every or --resume "
+            "(the matcher's map is not saved in the checkpoint)"
+        ]
+        assert not (tmp_path / "o").exists()

@@ -167,6 +167,7 @@ def process(
         DynmapError: see :func:`_process`; also an output over an input, or one another run is writing.
     """
     out = Path(out)
+    refine.check_options(refine_poses, checkpoint=checkpoint_every is not None, resume=resume)
     sources = [*inputs, *([import_map] if import_map is not None else []), *([poses] if poses else [])]
     check_output(out, overwrite=overwrite, inputs=sources)
     check_not_input(Checkpoint(out).folder, sources)

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from dynmap_cli.core.registration import PoseRefiner, RefineParams
+from dynmap_cli.errors import DynmapError
 from dynmap_cli.poses import OUTSIDE, Trajectory, read_tum
 from dynmap_cli.replay import PosedScan, Replay
 
@@ -16,6 +17,19 @@ ODOMETRY_NOTE = (
     "poses from odometry only (no map frame): drift may smear walls into dynamic cells; "
     "try --refine-poses or --poses FILE"
 )
+
+
+def check_options(refine_poses: bool, *, checkpoint: bool, resume: bool) -> None:
+    """Refuse what refinement cannot do: its map of hits is not part of a checkpoint.
+
+    Raises:
+        DynmapError: ``--refine-poses`` with ``--checkpoint-every`` or ``--resume``.
+    """
+    if refine_poses and (checkpoint or resume):
+        raise DynmapError(
+            "--refine-poses cannot be combined with --checkpoint-every or --resume "
+            "(the matcher's map is not saved in the checkpoint)"
+        )
 
 
 def trajectory(path: str | None) -> Trajectory | None:
@@ -64,4 +78,4 @@ def pose_report(replay: Replay, ref: PoseRefiner | None) -> dict[str, Any]:
     return out
 
 
-__all__ = ["ODOMETRY_NOTE", "pose_report", "refined", "refiner", "trajectory"]
+__all__ = ["ODOMETRY_NOTE", "check_options", "pose_report", "refined", "refiner", "trajectory"]
