@@ -53,6 +53,7 @@ class RefineParams:
     count_floor: float = 2.0  # hits of a wall cell (per cell along it) that make a full ridge at least
     min_match: float = 0.1  # mean likelihood of the points at the best pose (fine field)
     min_points: int = 20
+    min_gain: float = 0.05  # mean likelihood per point the best pose must gain over the prediction
     min_scans: int = 3  # scans in the map before the first one is matched
     field_every: int = 5  # scans between recomputed likelihood fields
     field_move: float = 0.5  # or when the sensor moved this far from where the field was made
@@ -396,8 +397,8 @@ class PoseRefiner:
         score = b[3]
         if score / n < p.min_match:
             return predicted, "too few points match the map"
-        if score <= base:
-            return predicted, None
+        if score <= base + p.min_gain * n:
+            return predicted, None  # no better than the prediction by more than sub-cell noise
         return (predicted[0] + dx, predicted[1] + dy, predicted[2] + dth), None
 
 
