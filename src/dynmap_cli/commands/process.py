@@ -22,6 +22,8 @@ def process(
     checkpoint_every: float | None = None,
     resume: bool = False,
     timeline: float | None = None,
+    poses: str | None = None,
+    refine_poses: bool = False,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out`` (see ``process_to_folder``).
 
@@ -39,6 +41,8 @@ def process(
         checkpoint_every=checkpoint_every,
         resume=resume,
         timeline=timeline,
+        poses=poses,
+        refine_poses=refine_poses,
     )
 
 

@@ -85,6 +85,7 @@ def build_report(r: RunResult) -> dict[str, Any]:
     }
     if r.command == "process":
         out["salvage"] = r.salvage
+        out.update(r.poses or {})
         out["input_files"] = r.input_files
     if r.resumed_from_s is not None:
         out["resumed_from_s"] = r.resumed_from_s

@@ -189,6 +189,7 @@ class RunResult:
     input_files: list[dict[str, Any]] | None = None
     resumed_from_s: float | None = None
     timeline: Mapping[str, Any] | None = None
+    poses: Mapping[str, Any] | None = None  # report sections of --poses / --refine-poses (``poses``, ``refine_poses``)
 
 
 __all__ = [

@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from dynmap_cli import refine
 from dynmap_cli.bags import Bag, open_bag
 from dynmap_cli.bounds import BYTES_PER_CELL, memory_budget_mb
 from dynmap_cli.config import ProcessConfig
@@ -28,6 +29,7 @@ from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.estimator import Estimator
 from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+from dynmap_cli.core.registration import PoseRefiner
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
@@ -105,6 +107,8 @@ class MappingRun:
         checkpoint_every: float | None = None,
         resume: bool = False,
         timeline: Timeline | None = None,
+        poses: str | None = None,
+        refine_poses: bool = False,
     ) -> None:
         self.inputs = list(inputs)
         self.cfg = cfg
@@ -115,6 +119,9 @@ class MappingRun:
         self.every_ns = round(checkpoint_every * NS) if checkpoint_every else None
         self.resume = resume
         self.timeline = timeline
+        self.trajectory = refine.trajectory(poses)
+        self.refine_poses = refine_poses
+        self.pose_refiner: PoseRefiner | None = None
 
     def run(self) -> RunResult:
         """All stages in order.
@@ -168,6 +175,7 @@ class MappingRun:
         )
         estimator = make_estimator(cfg)
         mapper = Mapper(params, estimator, state)
+        self.pose_refiner = refine.refiner(self.refine_poses, res)
         if resumed is not None:
             mapper.restore(resumed.beams, resumed.external_maps, resumed.events)
         return estimator, mapper
@@ -203,6 +211,7 @@ class MappingRun:
                 start_ns=None if cfg.start is None else log_start + round(cfg.start * NS),
                 end_ns=None if cfg.end is None else log_start + round(cfg.end * NS),
                 initial_pose=cfg.initial_pose,
+                trajectory=self.trajectory,
             )
             stop_after = None if replay.end_ns is None else replay.end_ns + tol_ns
             total = topics_info[sel.scan].count if sel.scan else None
@@ -212,6 +221,7 @@ class MappingRun:
                 if isinstance(item, PosedScan):
                     if skip_to is not None and item.stamp <= skip_to:
                         continue  # mapped before the checkpoint; the replay still saw it (TF, odometry)
+                    item = refine.refined(self.pose_refiner, item, replay)  # noqa: PLW2901 (the scan, its refined pose)
                     s = item.scan
                     mapper.add_scan(
                         item.stamp, (item.pose[0], item.pose[1]), item.beam_angles(), s.ranges, s.range_min, s.range_max
@@ -284,6 +294,7 @@ class MappingRun:
             shown = concat_events(loaded.events, shown)
         assert mapper.state is not None
         layers = result.layers
+        pose_keys = refine.pose_report(replay, self.pose_refiner)  # before the notes: it may add one
         notes = dict(st.notes)
         if mapper.clock_jumps:
             notes["clock jumps (gaps over 10 min between scans)"] = mapper.clock_jumps
@@ -330,6 +341,7 @@ class MappingRun:
             input_files=input_fingerprints(self.inputs),
             resumed_from_s=None if resumed is None else resumed.stamp_ns / NS,
             timeline=None if self.timeline is None else self.timeline.summary(),
+            poses=pose_keys or None,
         )
 
 
@@ -368,6 +380,8 @@ def process_to_folder(
     checkpoint_every: float | None = None,
     resume: bool = False,
     timeline: float | None = None,
+    poses: str | None = None,
+    refine_poses: bool = False,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out``, holding the output's lock.
 
@@ -380,7 +394,8 @@ def process_to_folder(
             input, one another run is writing, or one that cannot be written.
     """
     out = Path(out)
-    sources = [*inputs, *([import_map] if import_map is not None else [])]
+    refine.check_options(refine_poses, checkpoint=checkpoint_every is not None, resume=resume)
+    sources = [*inputs, *([import_map] if import_map is not None else []), *([poses] if poses else [])]
     check_output(out, overwrite=overwrite, inputs=sources)
     ckpt = Checkpoint(out)
     check_not_input(ckpt.folder, sources)
@@ -401,6 +416,8 @@ def process_to_folder(
             checkpoint_every=checkpoint_every,
             resume=resume,
             timeline=tl,
+            poses=poses,
+            refine_poses=refine_poses,
         ).run()
         moved = {TIMELINE_NAME: tl.path} if tl is not None else None
         result = write_map_folder(out, run, overwrite=overwrite, moved=moved)
