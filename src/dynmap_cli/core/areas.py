@@ -172,7 +172,8 @@ def find_areas(
                 le, lx = (e, e_lo, e_hi), (x, x_lo, x_hi)
                 time_s = float(mean_time_until_change(e, x))
                 interval = (float(mean_time_until_change(e_hi, x_hi)), float(mean_time_until_change(e_lo, x_lo)))
-            occupancy = le[0] / (le[0] + lx[0]) if (le[0] + lx[0]) > 0 else math.nan
+            if (le[0] + lx[0]) > 0:
+                occupancy = le[0] / (le[0] + lx[0])  # else (never seen occupied or free) the mean occupancy
             wait = 1.0 / lx[0] if lx[0] > 0 else math.inf
             posterior = {
                 "counts": "median cell",
@@ -204,21 +205,38 @@ def find_areas(
             )
         )
     if markov and "n_pass" in layers:
-        walking_path_areas(areas, labels, walking_path(layers, geometry.resolution))
+        walking_path_areas(areas, labels, walking_path(layers, geometry.resolution), layers)
     return areas, labels.astype(np.int32)
 
 
-def walking_path_areas(areas: list[Area], labels: NDArray[np.int32], walking: NDArray[np.bool_]) -> None:
+def walking_path_areas(
+    areas: list[Area], labels: NDArray[np.int32], walking: NDArray[np.bool_], layers: dict[str, NDArray[Any]]
+) -> None:
     """Class "walking path" for the areas at least half of whose cells are walking-path cells (traffic).
 
     The traffic layer (core/traffic.py) sees the brief passes of people that the
     Markov chain's hysteresis ignores; an area made of them is a walking path
-    whatever its few Markov changes say. The other areas keep their class.
+    whatever its few Markov changes say. The other areas keep their class.  Such an
+    area's posterior counts its median cell's changes with each pass as two (on and
+    off), in the median cell's observed time (docs/markov.md, "An area's posterior").
     """
     if not areas:
         return
     n = len(areas)
-    share = ndimage.mean(walking.astype(np.float64), labels, np.arange(1, n + 1))
+    idx = np.arange(1, n + 1)
+    share = ndimage.mean(walking.astype(np.float64), labels, idx)
+    passes = layers["n_entry"].astype(np.float64) + layers["n_exit"] + 2.0 * layers["n_pass"]
+    changes = np.asarray(ndimage.median(passes, labels, idx), np.float64).reshape(n)
+    observed = np.asarray(
+        ndimage.median(layers["t_occ"].astype(np.float64) + layers["t_free"], labels, idx), np.float64
+    ).reshape(n)
     for a in areas:
         if share[a.id - 1] >= WALKING_SHARE:
             a.kind = "walking path"
+            k = a.id - 1
+            med, lo, hi = rate_posterior(changes[k : k + 1], observed[k : k + 1])
+            a.time_until_change_s, a.time_until_change_interval_s = time_until_change(
+                (float(med[0]), float(lo[0]), float(hi[0]))
+            )
+            if a.posterior is not None:
+                a.posterior = {**a.posterior, "counts": "median cell, a pass as two changes", "changes": float(changes[k])}

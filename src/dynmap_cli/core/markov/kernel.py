@@ -302,7 +302,9 @@ def _observe_spans(
                     flipped = True
                 agree[c] = t
                 contra[c] = -1
-            if mstate[c] >= 0:
+            # the tail is a state the evidence holds at the clamp: a flip that a gap cuts short (one contrary
+            # reading of a wall cell before a person hides it) is no state to pair with what is seen after
+            if (mstate[c] == 1 and lo >= L_CLAMP) or (mstate[c] == 0 and lo <= -L_CLAMP):
                 cells.tail_state[c] = mstate[c]
                 cells.tail_t[c] = t
             if flipped:
