@@ -59,6 +59,18 @@ def test_interpolation_linear_and_short_way_round(tmp_path: Path) -> None:
     assert traj.at(round(9.5 * S), round(0.1 * S)) is None
 
 
+def test_no_pose_across_a_gap_of_the_trajectory(tmp_path: Path) -> None:
+    path = tmp_path / "gap.tum"
+    write_tum(path, [10 * S, 11 * S, 31 * S], [(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (21.0, 0.0, 0.0)])
+    traj = read_tum(path)
+    tol = round(0.1 * S)
+    assert traj.at(round(10.5 * S), tol) is not None  # rows 1 s apart: interpolated
+    assert traj.at(21 * S, tol) is None  # in the 20 s dropout: no straight line across it
+    assert traj.in_gap(21 * S, tol)
+    assert traj.at(round(11.05 * S), tol) is not None  # within the tolerance of a row
+    assert not traj.in_gap(round(11.05 * S), tol)
+
+
 @pytest.mark.parametrize(
     ("rows", "problem"),
     [
@@ -113,6 +125,7 @@ def test_process_with_poses_counts_scans_outside(drive: Path, tmp_path: Path) ->
     assert r["fixed_frame"] == "map"
     outside = r["scans"]["skipped"][OUTSIDE]
     assert r["poses"]["scans_outside"] == outside
+    assert r["poses"]["scans_in_gaps"] == 0
     assert r["poses"]["poses"] == len(ts)
     assert 45 <= outside <= 50  # scans after 15.1 s of a 5 Hz log
     assert r["scans"]["used"] + outside == r["scans"]["in_log"]

@@ -8,7 +8,9 @@ moves it from the robot to the sensor); the map is 2D, so ``tz`` and roll and
 pitch are ignored and the yaw is read from the quaternion.  Between two rows the
 position is interpolated linearly and the yaw along the shorter arc (the slerp
 of two rotations about the z axis); a scan more than ``--tf-tolerance`` before
-the first row or after the last is skipped and counted.
+the first row or after the last is skipped and counted, and so is a scan in a gap
+of more than ``MAX_GAP_S`` between two rows farther than ``--tf-tolerance`` from
+both (a straight line across a dropout of the SLAM is no pose).
 """
 
 from __future__ import annotations
@@ -27,6 +29,11 @@ MAX_POSE_ROWS = 10_000_000
 QUATERNION_NORM_TOLERANCE = 0.01
 #: The reason a scan outside the trajectory is skipped, as counted in report.json.
 OUTSIDE = "outside the --poses trajectory (more than --tf-tolerance before its first or after its last pose)"
+
+#: The reason a scan in a gap of the trajectory is skipped.
+IN_GAP = "in a gap of more than 1 s of the --poses trajectory (more than --tf-tolerance from both rows)"
+#: Rows farther apart than this (s) are not interpolated between (beyond --tf-tolerance of each).
+MAX_GAP_S = 1.0
 
 Pose = tuple[float, float, float]
 
@@ -56,12 +63,22 @@ class Trajectory:
             return self.poses[i]
         if 0 < i < n:
             t0, t1 = self.stamps[i - 1], self.stamps[i]
+            if self.in_gap(t, tolerance):
+                return None
             p0, p1 = self.poses[i - 1], self.poses[i]
             f = (t - t0) / (t1 - t0)
             dyaw = math.atan2(math.sin(p1[2] - p0[2]), math.cos(p1[2] - p0[2]))
             return (p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1]), p0[2] + f * dyaw)
         j = 0 if i == 0 else n - 1
         return self.poses[j] if abs(self.stamps[j] - t) <= tolerance else None
+
+    def in_gap(self, t: int, tolerance: int) -> bool:
+        """Whether ``t`` lies between two rows more than ``MAX_GAP_S`` apart, farther than ``tolerance`` from both."""
+        i = bisect.bisect_left(self.stamps, t)
+        if not 0 < i < len(self.stamps):
+            return False
+        t0, t1 = self.stamps[i - 1], self.stamps[i]
+        return t1 - t0 > MAX_GAP_S * 1e9 and min(t - t0, t1 - t) > tolerance
 
     def summary(self) -> dict[str, object]:
         """What the report says about the trajectory."""
@@ -150,4 +167,14 @@ def write_tum(path: str | Path, stamps_ns: list[int], poses: list[Pose]) -> None
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-__all__ = ["MAX_POSE_ROWS", "OUTSIDE", "PosesError", "Trajectory", "read_tum", "write_tum", "yaw_of"]
+__all__ = [
+    "IN_GAP",
+    "MAX_GAP_S",
+    "MAX_POSE_ROWS",
+    "OUTSIDE",
+    "PosesError",
+    "Trajectory",
+    "read_tum",
+    "write_tum",
+    "yaw_of",
+]

@@ -9,7 +9,7 @@ import numpy as np
 
 from dynmap_cli.core.registration import PoseRefiner, RefineParams
 from dynmap_cli.errors import DynmapError
-from dynmap_cli.poses import OUTSIDE, Trajectory, read_tum
+from dynmap_cli.poses import IN_GAP, OUTSIDE, Trajectory, read_tum
 from dynmap_cli.replay import PosedScan, Replay
 
 #: The note of a run whose poses come from odometry alone (no localiser, no SLAM), without --refine-poses.
@@ -70,7 +70,11 @@ def pose_report(replay: Replay, ref: PoseRefiner | None) -> dict[str, Any]:
     """Report keys of ``--poses`` / ``--refine-poses``, and the odometry-only note (empty when none applies)."""
     out: dict[str, Any] = {}
     if replay.trajectory is not None:
-        out["poses"] = {**replay.trajectory.summary(), "scans_outside": replay.stats.skipped.get(OUTSIDE, 0)}
+        out["poses"] = {
+            **replay.trajectory.summary(),
+            "scans_outside": replay.stats.skipped.get(OUTSIDE, 0),
+            "scans_in_gaps": replay.stats.skipped.get(IN_GAP, 0),
+        }
     if ref is not None:
         out["refine_poses"] = {**ref.corrections.summary(), "prior": ref.p.anchor}
     if ref is None and _odometry_only(replay):

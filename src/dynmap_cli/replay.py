@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dynmap_cli.bounds import short
-from dynmap_cli.poses import OUTSIDE, Trajectory
+from dynmap_cli.poses import IN_GAP, OUTSIDE, Trajectory
 from dynmap_cli.records import Grid, Odometry, Pose2D, Record, Scan, Transform
 
 #: consecutive odometry poses farther apart than this, faster than ODOM_JUMP_SPEED, are counted as jumps
@@ -381,7 +381,7 @@ class Replay:
             assert self.trajectory is not None
             pose = self.trajectory.at(t, self.tolerance)
             if pose is None:
-                skipped[OUTSIDE] += 1
+                skipped[IN_GAP if self.trajectory.in_gap(t, self.tolerance) else OUTSIDE] += 1
                 return None
             pose = compose(pose, self.laser_offset)
         elif self.source == "tf":

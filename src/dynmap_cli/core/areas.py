@@ -239,4 +239,8 @@ def walking_path_areas(
                 (float(med[0]), float(lo[0]), float(hi[0]))
             )
             if a.posterior is not None:
-                a.posterior = {**a.posterior, "counts": "median cell, a pass as two changes", "changes": float(changes[k])}
+                a.posterior = {
+                    **a.posterior,
+                    "counts": "median cell, a pass as two changes",
+                    "changes": float(changes[k]),
+                }
