@@ -160,7 +160,7 @@ def test_garbled_and_inconsistent_npz(small_map: Path, tmp_path: Path) -> None:
     npz.write_bytes(good[:100] + bytes(range(256)) * 4 + good[1200:])
     one_line_error(["areas", path], npz, "cannot read the map statistics")
     npz.write_bytes(b"not a zip at all")
-    one_line_error(["areas", path], npz, "cannot read the map statistics")
+    one_line_error(["areas", path], npz, "cannot read the map statistics (not a zip archive: damaged or cut off)")
     orig = tmp_path / "orig.npz"
     orig.write_bytes(good)
     _npz_with(orig, npz, timing=np.zeros(3, np.int64))

@@ -206,3 +206,13 @@ def test_pose_source_rule() -> None:
     assert pick("world", set(), never) == ("tf", "world")
     assert pick(None, set(), never, odom=False) == ("none", None)
     assert pick(None, {"odom"}, always, s=dataclasses.replace(scan, pose=Pose2D(1.0, 2.0, 0.0))) == ("log", "odom")
+
+
+def test_unreadable_statistics_and_images_give_the_plain_reason(tmp_path: Path) -> None:
+    from dynmap_cli.io.images import _text
+    from dynmap_cli.io.mapfile import _problem
+
+    err = PermissionError(13, "Permission denied", str(tmp_path / "map.stats.npz"))
+    assert _problem(err) == "Permission denied"
+    assert _text(err) == "Permission denied"
+    assert "Errno" not in _problem(OSError(5, "Input/output error"))

@@ -59,7 +59,7 @@ def _stats_arrays(loaded: LoadedMap) -> tuple[dict[str, NDArray[np.float32]] | N
             rates = {k: z[f"rate_{k}"] for k in RATE_KEYS} if all(f"rate_{k}" in keys for k in RATE_KEYS) else None
             extra = {k[len(EXTRA_PREFIX) :]: z[k] for k in sorted(keys) if k.startswith(EXTRA_PREFIX)}
     except (OSError, KeyError, ValueError, EOFError) as err:
-        raise DynmapError(f"{npz}: cannot read the map statistics ({type(err).__name__}: {err})") from err
+        raise DynmapError(f"{npz}: cannot read the map statistics ({reason(err)})") from err
     for name, arr in extra.items():
         if arr.shape != loaded.geometry.shape:
             raise DynmapError(f"{npz}: layer {name!r} has shape {arr.shape}, the map {loaded.geometry.shape}")

@@ -100,6 +100,8 @@ def png_bytes(pixels: NDArray[np.uint8]) -> bytes:
 
 def _text(err: BaseException) -> str:
     """The message of ``err`` as clean text (Pillow gives some as bytes: ``b'Token too long ...'``)."""
+    if isinstance(err, OSError) and err.strerror:
+        return err.strerror  # "Permission denied", without "[Errno 13]" and the path
     arg = err.args[0] if len(err.args) == 1 else None
     if isinstance(arg, bytes):
         return arg.decode("ascii", errors="replace")

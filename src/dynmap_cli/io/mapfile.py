@@ -31,7 +31,7 @@ from dynmap_cli.bounds import (
 )
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.state import HEAD_TAIL, LAYERS, PAIR_LAYERS, MapState
-from dynmap_cli.errors import MapFileError
+from dynmap_cli.errors import MapFileError, reason
 from dynmap_cli.io.images import decode_colour, read_image
 from dynmap_cli.io.npz_checks import check_event_count, check_event_values, check_members, check_rates
 
@@ -49,6 +49,11 @@ MAX_NPZ_EXTRA_BYTES = 1 << 30
 
 
 def _problem(err: BaseException) -> str:
+    """A plain reason: an OSError's own text ("Permission denied"), else the exception's kind and text."""
+    if isinstance(err, OSError) and err.strerror:
+        return cut(reason(err))
+    if isinstance(err, zipfile.BadZipFile):
+        return "not a zip archive: damaged or cut off"
     return cut(f"{type(err).__name__}: {err}")
 
 
