@@ -209,12 +209,12 @@ def test_plan_png_gate_labels_do_not_overlap(
         return placed
 
     monkeypatch.setattr("dynmap_cli.commands.plan.write_plan_png", spy)
-    y = processed["walking"] / "map.yaml"
-    args = ["plan", str(y), "--start", "-2.5,-1.0", "--goal", "2.5,-1.0", "-o", str(tmp_path / "w")]
+    y = processed["doors"] / "map.yaml"  # from one room to the other: through door A, the corridor, door B
+    args = ["plan", str(y), "--start", "-2.0,2.8", "--goal", "2.0,2.8", "--allow-unknown", "-o", str(tmp_path / "w")]
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     (placed,) = boxes
-    assert len(placed) >= 3
+    assert len(placed) >= 2
     for i, a in enumerate(placed):
         for b in placed[i + 1 :]:
             assert not overlaps(a.box, b.box), (a, b)
