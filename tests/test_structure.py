@@ -216,3 +216,19 @@ def test_unreadable_statistics_and_images_give_the_plain_reason(tmp_path: Path) 
     assert _problem(err) == "Permission denied"
     assert _text(err) == "Permission denied"
     assert "Errno" not in _problem(OSError(5, "Input/output error"))
+
+
+def test_a_signal_inside_a_kernel_is_reported_as_the_signal() -> None:
+    from dynmap_cli.cli import _signal_in
+    from dynmap_cli.errors import Terminated
+
+    try:
+        try:
+            raise Terminated
+        except Terminated as inner:
+            raise SystemError(
+                "CPUDispatcher(<function markov_scan>) returned a result with an exception set"
+            ) from inner
+    except SystemError as err:
+        assert _signal_in(err) == "terminated by SIGTERM"
+    assert _signal_in(ValueError("x")) is None

@@ -61,6 +61,10 @@ class DynmapGroup(click.Group):
             click.echo("Error: terminated by SIGTERM; no partial output is left", err=True)
             ctx.exit(143)
         except Exception as err:
+            signalled = _signal_in(err)
+            if signalled is not None:  # a signal inside a numba kernel comes out as a SystemError
+                click.echo(f"Error: {signalled}; no partial output is left", err=True)
+                ctx.exit(143 if "SIGTERM" in signalled else 130)
             if ctx.obj and ctx.obj.get("debug"):
                 raise
             message = " ".join(f"{type(err).__name__}: {err}".split())
@@ -73,6 +77,20 @@ class DynmapGroup(click.Group):
 
 def _terminate(signum: int, frame: object) -> None:
     raise Terminated
+
+
+def _signal_in(err: BaseException) -> str | None:
+    """ "terminated by SIGTERM" / "interrupted" when ``err`` was caused by one (numba wraps it in a SystemError)."""
+    seen: set[int] = set()
+    cur: BaseException | None = err
+    while cur is not None and id(cur) not in seen:
+        seen.add(id(cur))
+        if isinstance(cur, Terminated):
+            return "terminated by SIGTERM"
+        if isinstance(cur, KeyboardInterrupt):
+            return "interrupted"
+        cur = cur.__cause__ or cur.__context__
+    return None
 
 
 def topic_options(func: F) -> F:
