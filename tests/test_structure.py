@@ -232,3 +232,18 @@ def test_a_signal_inside_a_kernel_is_reported_as_the_signal() -> None:
     except SystemError as err:
         assert _signal_in(err) == "terminated by SIGTERM"
     assert _signal_in(ValueError("x")) is None
+
+
+def test_areas_of_a_map_without_statistics_warn(processed: dict[str, Path], tmp_path: Path) -> None:
+    import shutil
+
+    from click.testing import CliRunner
+
+    from dynmap_cli.cli import main
+
+    folder = tmp_path / "nostats"
+    shutil.copytree(processed["doors"], folder)
+    (folder / "map.stats.npz").unlink()
+    res = CliRunner().invoke(main, ["areas", str(folder / "map.yaml")])
+    assert res.exit_code == 0, res.output
+    assert "no statistics file (map.stats.npz)" in res.output

@@ -13,6 +13,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import click
@@ -75,12 +76,21 @@ class DynmapGroup(click.Group):
                 signal.signal(signal.SIGTERM, previous)
 
 
+def _no_statistics(map_yaml: str) -> None:
+    """Say that a map without its statistics gives only what its image and YAML hold."""
+    click.echo(
+        f"Warning: {map_yaml}: no statistics file (map.stats.npz) beside it: areas from the image and YAML "
+        "only (no rates, intervals or changes; estimator as the YAML says)",
+        err=True,
+    )
+
+
 def _terminate(signum: int, frame: object) -> None:
     raise Terminated
 
 
 def _signal_in(err: BaseException) -> str | None:
-    """ "terminated by SIGTERM" / "interrupted" when ``err`` was caused by one (numba wraps it in a SystemError)."""
+    """The signal (SIGTERM or SIGINT) that caused ``err``, if any: numba wraps it in a SystemError."""
     seen: set[int] = set()
     cur: BaseException | None = err
     while cur is not None and id(cur) not in seen:
@@ -568,6 +578,8 @@ def report(map_yaml: str, output: str | None) -> None:
     """Regenerate report.md, report.html, report.json and figures/ of MAP_YAML."""
     from dynmap_cli.commands.reports import regenerate_report
 
+    if not (Path(map_yaml).parent / "map.stats.npz").is_file():
+        _no_statistics(map_yaml)
     for f in regenerate_report(map_yaml, output):
         click.echo(str(f))
 
@@ -586,7 +598,9 @@ def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
     from dynmap_cli.commands.reports import map_areas
     from dynmap_cli.io.report import areas_table
 
-    _m, found = map_areas(map_yaml, max_cells=max_cells)
+    m, found = map_areas(map_yaml, max_cells=max_cells)
+    if m.state is None:
+        _no_statistics(map_yaml)
     rows = [a.as_dict() for a in found]
     if as_json:
         click.echo(json.dumps(rows, indent=2))
