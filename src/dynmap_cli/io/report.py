@@ -407,7 +407,8 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
     b = r["beams"]
     lines += [
         f"- beams: {b['beams']}, with a hit: {b['hits']}, NaN: {b['nan']}, inf: {b['inf']}, "
-        f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}",
+        f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}"
+        + (f", no return (free space only, REP 117): {b['no_return']}" if "no_return" in b else ""),
         f"- messages read: {', '.join(f'{k} {v}' for k, v in sorted(r['messages'].items()))}",
     ]
     if r["tf_problems"]:
