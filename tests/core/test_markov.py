@@ -21,7 +21,7 @@ class Cell:
 
     def __init__(self, max_gap: float = 1.0) -> None:
         self.state = MapState.empty(GridGeometry(0.05, 0.0, 0.0, W, H))
-        self.est = MarkovEstimator(MarkovParams(max_gap=max_gap))
+        self.est = MarkovEstimator(MarkovParams(max_gap_ns=round(max_gap * 1e9)))
         self.code = 2
         self.t = 0
 

@@ -69,7 +69,12 @@ def make_estimator(cfg: ProcessConfig) -> ThesisEstimator | MarkovEstimator:
     """The estimator ``cfg`` names, with its parameters."""
     if cfg.estimator == "thesis":
         return ThesisEstimator(cfg.thesis)
-    return MarkovEstimator(MarkovParams(max_gap=cfg.max_gap, min_events=cfg.min_events, area_size=cfg.markov_area_size))
+    return MarkovEstimator(markov_params(cfg))
+
+
+def markov_params(cfg: ProcessConfig) -> MarkovParams:
+    """The Markov estimator's parameters of ``cfg`` (``max_gap`` from seconds to nanoseconds)."""
+    return MarkovParams(max_gap_ns=round(cfg.max_gap * 1e9), min_events=cfg.min_events, area_size=cfg.markov_area_size)
 
 
 @dataclass

@@ -12,7 +12,7 @@ import numpy as np
 
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.core.areas import dynamic_cells
-from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+from dynmap_cli.core.markov import MarkovEstimator
 from dynmap_cli.core.merge import merge_states
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, MapFileError
@@ -31,6 +31,7 @@ from dynmap_cli.mapping.result import (
     TimeSpan,
     Timing,
 )
+from dynmap_cli.mapping.run import markov_params
 
 NS = 1_000_000_000
 
@@ -150,8 +151,7 @@ def finish(
         end=None,
     )
     result = part.live.copy()
-    params = MarkovParams(max_gap=cfg.max_gap, min_events=cfg.min_events, area_size=cfg.markov_area_size)
-    MarkovEstimator(params).finalize(result, part.live.last_scan_ns or 0)
+    MarkovEstimator(markov_params(cfg)).finalize(result, part.live.last_scan_ns or 0)
     return result, cfg
 
 

@@ -18,9 +18,14 @@ from dynmap_cli.core.traffic import TrafficCells, traffic_pass, walking_dynamic_
 
 @dataclass(frozen=True)
 class MarkovParams:
-    """Parameters of the Markov estimator."""
+    """Parameters of the Markov estimator.
 
-    max_gap: float = 1.0
+    ``max_gap_ns``: the longest gap between two observations of a cell that still
+    counts as watched time, in the integer nanoseconds of the replay clock (the
+    configuration's ``max_gap`` seconds are converted where the run starts).
+    """
+
+    max_gap_ns: int = 1_000_000_000
     min_events: int = 2
     area_size: int = 3
 
@@ -62,7 +67,7 @@ class MarkovEstimator:
             w,
             h,
             stamp_ns,
-            round(self.p.max_gap * 1e9),
+            self.p.max_gap_ns,
             cells_of(lay),
             ex,
             ey,
@@ -76,7 +81,7 @@ class MarkovEstimator:
         if changed.size:
             lay["events"].reshape(-1)[changed] += 1
             self.event_log.add(state, stamp_ns, changed)
-        traffic_pass(self._traffic, state, scan, stamp_ns, round(self.p.max_gap * 1e9))
+        traffic_pass(self._traffic, state, scan, stamp_ns, self.p.max_gap_ns)
 
     def release(self) -> None:
         """Free the per-scan work arrays (rebuilt by the next scan)."""
