@@ -222,7 +222,7 @@ class _FullDisk(io.BytesIO):
 
 def test_timeline_writer_errors_reach_the_replay(tmp_path: Path) -> None:
     s = _random_state(2, 200, 200)
-    tl = Timeline(tmp_path / "t.mcap", _FullDisk(20_000), 1.0, "markov", 86_400_000)
+    tl = Timeline(tmp_path / "t.mcap", _FullDisk(20_000), 1.0)
 
     def run() -> None:
         for k in range(200):
@@ -240,7 +240,7 @@ def test_timeline_writer_errors_reach_the_replay(tmp_path: Path) -> None:
 def test_timeline_frames_in_bag_time(tmp_path: Path) -> None:
     s = _random_state(6)
     path = tmp_path / "t.mcap"
-    tl = Timeline(path, path.open("wb"), 2.5, "markov", 86_400_000)
+    tl = Timeline(path, path.open("wb"), 2.5)
     for k in range(101):  # 10 s at 10 Hz
         tl.scan(10**9 + k * 10**8, (0.01 * k, 0.0, 0.0), s)
     tl.finish(s, 11 * 10**9, find_areas(s.layers, s.geometry, "markov", 86_400_000))
@@ -254,7 +254,7 @@ def test_timeline_summary_counts_frames_and_warns_when_large(tmp_path: Path, mon
 
     s = _random_state(6)
     path = tmp_path / "t.mcap"
-    tl = Timeline(path, path.open("wb"), 1.0, "markov", 86_400_000)
+    tl = Timeline(path, path.open("wb"), 1.0)
     for k in range(31):  # 3 s at 10 Hz: frames at 1, 2, 3 s, then the end
         tl.scan(k * 10**8, (0.0, 0.0, 0.0), s, "laser")
     tl.finish(s, 3 * 10**9, find_areas(s.layers, s.geometry, "markov", 86_400_000))

@@ -93,6 +93,21 @@ class EventLog:
             x, y = geo.cell_center(ix, iy)
             self.parts.append((stamp_ns, x.astype(np.float32), y.astype(np.float32)))
 
+    def prepend(self, parts: list[tuple[int, NDArray[np.float32], NDArray[np.float32]]]) -> None:
+        """Put ``parts`` (stamp ns, x, y) recorded before, such as a resumed run's, ahead of this log's."""
+        self.parts[:0] = parts
+
+    def grouped(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]:
+        """(stamps, sizes, x, y): one stamp and event count per recorded group, then every event's place.
+
+        What a checkpoint stores to give the same groups back (:meth:`prepend`).
+        """
+        t = np.array([p[0] for p in self.parts], np.int64)
+        sizes = np.array([p[1].size for p in self.parts], np.int64)
+        x = np.concatenate([p[1] for p in self.parts]) if self.parts else np.zeros(0, np.float32)
+        y = np.concatenate([p[2] for p in self.parts]) if self.parts else np.zeros(0, np.float32)
+        return t, sizes, x, y
+
     def arrays(
         self, extra: list[tuple[int, NDArray[np.float32], NDArray[np.float32]]] | None = None
     ) -> tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]]:

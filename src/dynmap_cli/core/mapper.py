@@ -74,7 +74,7 @@ class Mapper:
         """Continue a run interrupted at a checkpoint: its beam counts, slam maps used and change events."""
         self.beam_stats = beams
         self.external_maps = external_maps
-        self.estimator.event_log.parts[:0] = events
+        self.estimator.event_log.prepend(events)
 
     # -- grid ---------------------------------------------------------------------------------
     def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:

@@ -27,7 +27,6 @@ from numpy.typing import NDArray
 from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.state import PAIR_LAYERS, MapState
-from dynmap_cli.core.traffic import traffic_layers
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mcap_out import (
     FRAME_ID,
@@ -79,14 +78,12 @@ class Timeline:
     flat; a frame is a copy of the few layers it shows, taken at its scan.
     """
 
-    def __init__(self, path: Path, stream: IO[bytes], every_s: float, estimator: str, remove_time: int) -> None:
+    def __init__(self, path: Path, stream: IO[bytes], every_s: float) -> None:
         self.path = path
         self._stream = stream
         self._sink = McapSink(stream)
         self.every_ns = max(1, round(every_s * NS))
         self._next: int | None = None
-        self._estimator = estimator
-        self._remove_time = remove_time
         self.every_s = every_s
         self.frames = 0
         self.poses = 0
@@ -135,11 +132,14 @@ class Timeline:
         state: MapState,
         *,
         areas: tuple[list[Area], NDArray[np.int32]] | None = None,
+        grid_layers: dict[str, NDArray[Any]] | None = None,
         copy: bool = True,
     ) -> None:
         """``/map`` and ``/dynmap/grid`` of ``state`` at ``stamp_ns`` (and ``/dynmap/areas`` when given).
 
         ``areas``: the areas of ``state`` and their label image (found by the caller).
+
+        ``grid_layers``: more ``/dynmap/grid`` layers (``layer_<name>``), computed by the caller.
 
         ``copy``: take a copy of the layers (the live state goes on changing); not needed for a final state.
 
@@ -147,8 +147,8 @@ class Timeline:
             DynmapError: the file cannot be written (no space...).
         """
         lay = {k: state.layers[k].copy() if copy else state.layers[k] for k in SNAPSHOT}
-        if areas and self._estimator == "markov":  # the last frame is the map as written: its traffic layer too
-            lay.update({f"layer_{k}": v for k, v in traffic_layers(state.layers, state.geometry.resolution).items()})
+        if grid_layers:
+            lay.update({f"layer_{k}": v for k, v in grid_layers.items()})
         self._submit(_Job(self._pending, (stamp_ns, state.geometry, lay), areas, self.frame_id))
         self._pending = []
         self.frames += 1
@@ -156,16 +156,23 @@ class Timeline:
         self.frame_bytes = state.geometry.cells * (CELL_BYTES + 4 * (len(lay) - len(SNAPSHOT)))
         self.frames_bytes += self.frame_bytes
 
-    def finish(self, result: MapState, end_ns: int, areas: tuple[list[Area], NDArray[np.int32]]) -> None:
+    def finish(
+        self,
+        result: MapState,
+        end_ns: int,
+        areas: tuple[list[Area], NDArray[np.int32]],
+        grid_layers: dict[str, NDArray[Any]] | None = None,
+    ) -> None:
         """The last frame (the map as written, with its ``areas``), then the summary; the file is complete.
 
-        ``areas``: the areas of ``result`` and their label image (found by the caller).
+        ``areas``: the areas of ``result`` and their label image (found by the caller);
+        ``grid_layers``: the map's extra grid layers as ``map.stats.npz`` stores them (the traffic layers).
 
         Raises:
             DynmapError: the file cannot be written (no space...).
         """
         stamp = max(end_ns, result.last_scan_ns or end_ns)
-        self.frame(stamp, result, areas=areas, copy=False)
+        self.frame(stamp, result, areas=areas, grid_layers=grid_layers, copy=False)
         self._submit(None)
         self._thread.join()
         self._raise()
@@ -259,7 +266,7 @@ class Timeline:
 
 
 @contextmanager
-def timeline_file(out: Path, every_s: float | None, estimator: str, remove_time: int) -> Iterator[Timeline | None]:
+def timeline_file(out: Path, every_s: float | None) -> Iterator[Timeline | None]:
     """A :class:`Timeline` for the run into ``out`` (None without ``every_s``).
 
     The temporary file is removed when the block ends, unless it was moved into
@@ -284,7 +291,7 @@ def timeline_file(out: Path, every_s: float | None, estimator: str, remove_time:
     stream = os.fdopen(fd, "wb")
     timeline = None
     try:
-        timeline = Timeline(path, stream, every_s, estimator, remove_time)
+        timeline = Timeline(path, stream, every_s)
         yield timeline
     finally:
         if timeline is not None:

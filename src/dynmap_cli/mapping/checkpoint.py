@@ -7,7 +7,6 @@ import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,6 +14,7 @@ from numpy.typing import NDArray
 from dynmap_cli import __version__
 from dynmap_cli.config import ProcessConfig
 from dynmap_cli.core.beams import BeamStats
+from dynmap_cli.core.estimator import EventLog
 from dynmap_cli.core.mapper import Mapper
 from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.state import MapState
@@ -42,7 +42,7 @@ class Checkpoint:
         self.folder = out.with_name(out.name + ".checkpoint")
 
     def save(
-        self, inputs: Sequence[str | Path], cfg: ProcessConfig, mapper: Mapper, parts: list[Any], stamp_ns: int
+        self, inputs: Sequence[str | Path], cfg: ProcessConfig, mapper: Mapper, events: EventLog, stamp_ns: int
     ) -> None:
         """Write the checkpoint atomically (a new folder renamed over the old one).
 
@@ -51,10 +51,7 @@ class Checkpoint:
         """
         assert mapper.state is not None
         mapper.sync()
-        t = np.array([p[0] for p in parts], np.int64)
-        sizes = np.array([p[1].size for p in parts], np.int64)
-        x = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.float32)
-        y = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0, np.float32)
+        t, sizes, x, y = events.grouped()
         meta = {
             "dynmap_version": __version__,
             "inputs": [str(Path(p).resolve()) for p in inputs],

@@ -32,6 +32,7 @@ from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.registration import PoseRefiner
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
+from dynmap_cli.core.traffic import traffic_layers
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError
 from dynmap_cli.io.fingerprint import input_fingerprints
 from dynmap_cli.io.mapfile import LoadedMap, load_map
@@ -237,7 +238,7 @@ class MappingRun:
                         if next_ckpt is None:
                             next_ckpt = item.stamp + self.every_ns
                         elif item.stamp >= next_ckpt:
-                            self.checkpoint.save(self.inputs, cfg, mapper, estimator.event_log.parts, item.stamp)
+                            self.checkpoint.save(self.inputs, cfg, mapper, estimator.event_log, item.stamp)
                             next_ckpt = item.stamp + self.every_ns
                 else:
                     stamp, grid = item
@@ -272,7 +273,8 @@ class MappingRun:
         mapper.release()  # no scan follows: the outputs get the per-scan work arrays' memory
         analysis = Analysis.of(result.layers, result.geometry, cfg.estimator, cfg.thesis.dynamic_remove_time)
         if self.timeline is not None:
-            self.timeline.finish(result, read.end_ns or 0, (list(analysis.areas), analysis.labels))
+            traffic = traffic_layers(result.layers, result.geometry.resolution) if cfg.estimator == "markov" else None
+            self.timeline.finish(result, read.end_ns or 0, (list(analysis.areas), analysis.labels), traffic)
         return result, analysis
 
     def result(
@@ -408,7 +410,7 @@ def process_to_folder(
         check_output(ckpt.folder, overwrite=True, inputs=sources)
     with (
         output_lock(out),
-        timeline_file(out, timeline, cfg.estimator, cfg.thesis.dynamic_remove_time) as tl,
+        timeline_file(out, timeline) as tl,
     ):
         check_output(out, overwrite=overwrite)
         run = MappingRun(
