@@ -86,6 +86,21 @@ def test_no_command_imports_another_command() -> None:
     assert not bad, "\n".join(bad)
 
 
+#: numeric and image libraries: the work of a stage, never of a command module
+STAGE_LIBRARIES = ("numpy", "scipy", "numba", "PIL", "matplotlib")
+
+
+def test_command_modules_hold_no_stage_logic() -> None:
+    """A command module computes nothing itself: it imports no numeric or image library."""
+    bad = [
+        f"{p.relative_to(PKG)} imports {name}"
+        for p in _modules("commands")
+        for name in sorted(imports_of(p))
+        if _hits(name, STAGE_LIBRARIES)
+    ]
+    assert not bad, "\n".join(bad)
+
+
 def test_no_command_module_outside_commands() -> None:
     """The old top-level command modules are gone: the layout shows where commands live."""
     for name in ("process", "merge", "batch", "diff", "export", "export_mcap", "plan", "info", "reports"):

@@ -208,7 +208,7 @@ def test_plan_png_gate_labels_do_not_overlap(
         boxes.append(placed)
         return placed
 
-    monkeypatch.setattr("dynmap_cli.commands.plan.write_plan_png", spy)
+    monkeypatch.setattr("dynmap_cli.mapping.plan.write_plan_png", spy)
     y = processed["walking"] / "map.yaml"
     args = ["plan", str(y), "--start", "-2.5,-1.0", "--goal", "2.5,-1.0", "-o", str(tmp_path / "w")]
     result = CliRunner().invoke(main, args)
