@@ -18,6 +18,7 @@ from dynmap_cli.io.outdir import add_to_manifest, apply_umask, map_files, output
 from dynmap_cli.io.report import write_reports
 from dynmap_cli.mapping.report import build_report
 from dynmap_cli.mapping.result import Analysis, MapSummary, RunResult, no_events
+from dynmap_cli.mapping.stored import rebuilt_report
 
 
 def map_areas(map_yaml: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[LoadedMap, list[Area]]:
@@ -70,9 +71,10 @@ def regenerate_report(map_yaml: str | Path, out: str | Path | None = None) -> li
     analysis = _analysis(m)
     if previous.exists():
         try:
-            report = json.loads(previous.read_text(encoding="utf-8"))
+            stored = json.loads(previous.read_text(encoding="utf-8"))
         except (OSError, ValueError) as err:
             raise DynmapError(f"{previous}: cannot read the earlier report ({reason(err)})") from err
+        report = rebuilt_report(m, analysis, stored, source=str(previous))
     else:
         report = build_report(_minimal_result(m, analysis))
     events = m.events
