@@ -208,7 +208,7 @@ def test_plan_png_gate_labels_do_not_overlap(
         boxes.append(placed)
         return placed
 
-    monkeypatch.setattr("dynmap_cli.commands.plan.write_plan_png", spy)
+    monkeypatch.setattr("dynmap_cli.mapping.plan.write_plan_png", spy)
     y = processed["doors"] / "map.yaml"  # from one room to the other: through door A, the corridor, door B
     args = ["plan", str(y), "--start", "-2.0,2.8", "--goal", "2.0,2.8", "--allow-unknown", "-o", str(tmp_path / "w")]
     result = CliRunner().invoke(main, args)
