@@ -3,7 +3,8 @@
 Class guess (thesis §4.1.3), on the numbers of an area (for the Markov estimator its
 posterior, :mod:`dynmap_cli.core.area_posterior`):
 
-- *moved object*: its cells changed once (median changes per cell below 2): a box
+- *moved object*: its cells changed once (median changes per cell below 2, counting the
+  changes seen within small gaps and those seen across gaps, docs/markov.md "Revisits"): a box
   taken away or put down;
 - *door-like*: it changes often (median at least 2) and is often occupied
   (long-run occupancy π at least 0.2);
@@ -32,7 +33,9 @@ from scipy import ndimage
 
 from dynmap_cli.core.area_posterior import area_counts, rate_posterior, time_until_change
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.pairs import changed_pairs
 from dynmap_cli.core.markov.posterior import mean_time_until_change, pooled_pair_rates
+from dynmap_cli.core.state import PAIR_COUNTS
 from dynmap_cli.core.traffic import walking_path
 
 DOOR_OCCUPANCY = 0.2
@@ -132,7 +135,9 @@ def find_areas(
     events = layers["events"].astype(np.float64)
     dyn_s = layers["dynamic"].astype(np.float64) / 1000.0
     sums = {k: ndimage.sum_labels(events, labels, idx) for k in ("events",)}
-    med_changes = ndimage.median(events, labels, idx)
+    # a cell's changes: those seen within small gaps and those seen across gaps (docs/markov.md, "Revisits")
+    across_changes = changed_pairs(layers) if PAIR_COUNTS[0] in layers else np.zeros_like(events)
+    med_changes = ndimage.median(events + across_changes, labels, idx)
     med_time = ndimage.median(dyn_s, labels, idx)
     markov = estimator == "markov" and "t_occ" in layers
     if markov:
@@ -141,6 +146,7 @@ def find_areas(
         r_x = rate_posterior(counts.n_exit, counts.t_occ)
         r_all = rate_posterior(counts.changes, counts.observed_s)
         across, pooled = pooled_pair_rates(layers, labels, idx)  # areas that saw changes across gaps
+        pair_n, pair_changed = area_pair_counts(layers, labels, idx)
     occ_mean = ndimage.mean(np.clip(layers["data"].astype(np.float64), 0, 100) / 100.0, labels, idx)
     areas = []
     for k in range(n):
@@ -168,8 +174,8 @@ def find_areas(
             cell_time = time_s
             time_s, interval = time_until_change(rate)
             if across[k]:  # both kinds of evidence of the median cell; mean time until change is monotone
-                e, x, e_lo, e_hi, x_lo, x_hi = (float(v) for v in pooled[k])
-                le, lx = (e, e_lo, e_hi), (x, x_lo, x_hi)
+                _, _, e_lo, e_hi, x_lo, x_hi, e, x, wait_post = (float(v) for v in pooled[k])
+                le, lx = (e, e_lo, e_hi), (x, x_lo, x_hi)  # the posterior medians inside their intervals
                 time_s = float(mean_time_until_change(e, x))
                 interval = (float(mean_time_until_change(e_hi, x_hi)), float(mean_time_until_change(e_lo, x_lo)))
             if (le[0] + lx[0]) > 0:
@@ -184,6 +190,14 @@ def find_areas(
                 "n_exit": float(counts.n_exit[k]),
                 "t_occ_s": float(counts.t_occ[k]),
             }
+            if across[k]:
+                posterior = {
+                    **posterior,
+                    "counts": "median cell, small gaps and pairs across gaps",
+                    "pairs": float(pair_n[k]),
+                    "changed_pairs": float(pair_changed[k]),
+                    "expected_wait_s": wait_post,
+                }
         changes = float(med_changes[k])
         areas.append(
             Area(
@@ -207,6 +221,21 @@ def find_areas(
     if markov and "n_pass" in layers:
         walking_path_areas(areas, labels, walking_path(layers, geometry.resolution), layers)
     return areas, labels.astype(np.int32)
+
+
+def area_pair_counts(
+    layers: dict[str, NDArray[Any]], labels: NDArray[Any], idx: NDArray[Any]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per area, its median cell's observation pairs across gaps and those of them that changed (0 without pairs)."""
+    n = len(idx)
+    if PAIR_COUNTS[0] not in layers:
+        return np.zeros(n), np.zeros(n)
+    total = np.zeros(layers[PAIR_COUNTS[0]].shape, np.float64)
+    for name in PAIR_COUNTS:
+        total += layers[name]
+    med_all = np.asarray(ndimage.median(total, labels, idx), np.float64).reshape(n)
+    med_changed = np.asarray(ndimage.median(changed_pairs(layers), labels, idx), np.float64).reshape(n)
+    return med_all, med_changed
 
 
 def walking_path_areas(
@@ -239,4 +268,8 @@ def walking_path_areas(
                 (float(med[0]), float(lo[0]), float(hi[0]))
             )
             if a.posterior is not None:
-                a.posterior = {**a.posterior, "counts": "median cell, a pass as two changes", "changes": float(changes[k])}
+                a.posterior = {
+                    **a.posterior,
+                    "counts": "median cell, a pass as two changes",
+                    "changes": float(changes[k]),
+                }
