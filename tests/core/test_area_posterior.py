@@ -13,7 +13,9 @@ from numpy.typing import NDArray
 from dynmap_cli.core.area_posterior import area_counts, rate_posterior
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.posterior import mean_time_until_change
 from dynmap_cli.core.plan import crossing, gate_from_area
+from dynmap_cli.core.state import GAP_EDGES_S, PAIR_COUNTS, PAIR_GAPS
 
 GEO = GridGeometry(0.05, 0.0, 0.0, 12, 10)
 
@@ -132,3 +134,130 @@ def test_a_gate_with_4_exits_pays_more_wait_than_one_with_400() -> None:
     assert math.isclose(g_few.rates.expected_wait, 200.0 / 3.5)
     assert math.isclose(g_many.rates.expected_wait, 20_000.0 / 399.5)
     assert crossing(g_few, 0.0).delay > crossing(g_many, 0.0).delay
+
+
+def _with_pairs(
+    layers: dict[str, NDArray[Any]], counts: NDArray[Any], gap_s: NDArray[Any], b: NDArray[Any]
+) -> dict[str, NDArray[Any]]:
+    """``layers`` plus pair statistics: per cell ``counts`` (..., 4) as (00, 01, 10, 11) in gap bin ``b``."""
+    shape = layers["t_occ"].shape
+    out = dict(layers)
+    for name in PAIR_COUNTS:
+        out[name] = np.zeros(shape, np.uint16)
+    for name in PAIR_GAPS:
+        out[name] = np.zeros(shape, np.uint32)
+    for k in range(len(GAP_EDGES_S)):
+        sel = b == k
+        for j in range(4):
+            out[PAIR_COUNTS[k * 4 + j]][sel] = counts[..., j][sel]
+        out[PAIR_GAPS[k]][sel] = np.round(counts.sum(-1)[sel] * gap_s[sel] * 10).astype(np.uint32)
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    mask=st.lists(st.booleans(), min_size=120, max_size=120),
+    ne=st.lists(st.integers(0, 6), min_size=120, max_size=120),
+    tf=st.lists(st.one_of(st.just(0.0), st.floats(0.01, 500.0)), min_size=120, max_size=120),
+    to=st.lists(st.one_of(st.just(0.0), st.floats(0.01, 500.0)), min_size=120, max_size=120),
+    pairs=st.lists(st.tuples(*[st.integers(0, 30)] * 4), min_size=120, max_size=120),
+    gap=st.lists(st.floats(10.0, 5000.0), min_size=120, max_size=120),
+)
+def test_no_area_with_pairs_reports_a_point_outside_its_interval(
+    mask: list[bool],
+    ne: list[int],
+    tf: list[float],
+    to: list[float],
+    pairs: list[tuple[int, int, int, int]],
+    gap: list[float],
+) -> None:
+    """Random maps with changes across gaps: the points (posterior medians) lie inside their intervals."""
+
+    def grid(v: list[Any]) -> NDArray[Any]:
+        return np.array(v).reshape(GEO.shape)
+
+    gaps = grid(gap)
+    bins = np.searchsorted(np.asarray(GAP_EDGES_S), gaps, side="right") - 1
+    counts = np.array(pairs).reshape((*GEO.shape, 4))
+    layers = _with_pairs(_layers(grid(mask).astype(bool), grid(ne), grid(ne), grid(tf), grid(to)), counts, gaps, bins)
+    areas, _ = find_areas(layers, GEO, "markov", 86_400_000)
+    for a in areas:
+        iv = a.time_until_change_interval_s
+        if iv is None:
+            assert math.isnan(a.time_until_change_s)
+        else:
+            assert iv[0] <= a.time_until_change_s <= iv[1]
+        for rate in (a.lambda_e, a.lambda_x):
+            assert rate is not None
+            if math.isfinite(rate[0]):
+                assert rate[1] <= rate[0] <= rate[2]
+        p = a.posterior
+        assert p is not None
+        if "pairs" in p:  # the pair counts that drive the estimate are shown
+            assert p["changed_pairs"] > 0
+            assert p["pairs"] >= p["changed_pairs"]
+            assert a.time_until_change_s == mean_time_until_change(a.lambda_e[0], a.lambda_x[0])  # type: ignore[index]
+
+
+def _door_seen_across_gaps(cells: int = 20) -> Area:
+    """A door whose cells saw no change within small gaps but 4 of its 10 revisits (180 s apart) changed."""
+    geo = GridGeometry(0.05, 0.0, 0.0, cells + 2, 3)
+    dyn = np.zeros(geo.shape, bool)
+    dyn[1, 1 : cells + 1] = True
+    zero = np.zeros(geo.shape, np.int64)
+    tf = np.where(dyn, 30.0, 0.0)
+    layers = _layers(dyn, zero, zero, tf, tf.copy())
+    counts = np.zeros((*geo.shape, 4), np.int64)
+    counts[dyn] = (3, 2, 2, 3)
+    gaps = np.full(geo.shape, 180.0)
+    layers = _with_pairs(layers, counts, gaps, np.searchsorted(np.asarray(GAP_EDGES_S), gaps, side="right") - 1)
+    areas, _ = find_areas(layers, geo, "markov", 86_400_000)
+    assert len(areas) == 1
+    return areas[0]
+
+
+def test_a_door_seen_changing_across_gaps_is_door_like_not_a_moved_object() -> None:
+    a = _door_seen_across_gaps()
+    assert a.events == 0
+    assert a.changes_per_cell == 4.0  # the changes seen across gaps count
+    assert a.kind == "door-like"
+    p = a.posterior
+    assert p is not None
+    assert p["changes"] == 0.0
+    assert (p["pairs"], p["changed_pairs"]) == (10.0, 4.0)
+    assert p["counts"] == "median cell, small gaps and pairs across gaps"
+
+
+def test_the_gate_of_a_door_seen_across_gaps_takes_the_area_rates() -> None:
+    """``plan`` uses the rates ``areas`` reports: the pooled pair estimate, its interval and E[1/λx]."""
+    a = _door_seen_across_gaps()
+    p = a.posterior
+    assert p is not None
+    assert a.lambda_e is not None
+    assert a.lambda_x is not None
+    g = gate_from_area(a, (p["n_entry"], p["t_free_s"], p["n_exit"], p["t_occ_s"]))
+    assert g.rates.lambda_e == a.lambda_e[0] > 0
+    assert g.rates.lambda_x == a.lambda_x[0] > 0
+    assert g.rates_interval == ((a.lambda_e[1], a.lambda_e[2]), (a.lambda_x[1], a.lambda_x[2]))
+    assert g.rates.expected_wait == p["expected_wait_s"]
+    # E[1/λx] of the posterior exceeds 1 / (its median λx)'s lower bound 1 / λx_hi, and is finite
+    assert 1.0 / a.lambda_x[2] < g.rates.expected_wait < math.inf
+    assert 0.0 < g.rates.occupancy < 1.0
+    assert crossing(g, 0.0).p_blocked > 0.0
+
+
+def test_a_gate_never_seen_entered_has_the_prior_entry_rate() -> None:
+    """No entry in T s free: λe is the prior's 0.5 / T, so the gate is not certain to be open."""
+    geo = GridGeometry(0.05, 0.0, 0.0, 6, 3)
+    dyn = np.zeros(geo.shape, bool)
+    dyn[1, 1:5] = True
+    ne = np.zeros(geo.shape, np.int64)
+    nx = np.where(dyn, 1, 0)
+    areas, _ = find_areas(
+        _layers(dyn, ne, nx, np.where(dyn, 200.0, 0.0), np.where(dyn, 20.0, 0.0)), geo, "markov", 86_400_000
+    )
+    p = areas[0].posterior
+    assert p is not None
+    g = gate_from_area(areas[0], (p["n_entry"], p["t_free_s"], p["n_exit"], p["t_occ_s"]))
+    assert math.isclose(g.rates.lambda_e, 0.5 / 200.0)
+    assert math.isclose(g.rates.lambda_x, 1.0 / 20.0)

@@ -382,16 +382,26 @@ def search(
 def gate_from_area(area: Any, counts: tuple[float, float, float, float] | None = None) -> Gate:
     """A gate from a :class:`dynmap_cli.core.areas.Area` and its per-cell statistics.
 
-    ``counts``: (n_entry, t_free, n_exit, t_occ) of the area divided by its cells (Markov
-    maps): λe, λx with their 90 % Gamma-posterior intervals and the posterior wait.
+    ``counts``: (n_entry, t_free, n_exit, t_occ) of the area's median cell (Markov
+    maps): λe, λx with their 90 % Gamma-posterior intervals and the posterior wait; λe is
+    ``PRIOR_SHAPE`` / t_free where no entry was seen.  An area that saw changes across gaps
+    (its posterior holds ``expected_wait_s``) takes the area's own pooled estimates instead.
     Without (thesis maps): π = the area's mean occupancy, the wait = its time until change.
     """
+    post = getattr(area, "posterior", None) or {}
+    if area.lambda_e is not None and area.lambda_x is not None and "expected_wait_s" in post:
+        # changes seen across gaps: the area's pooled estimate from both kinds of evidence, as ``dynmap areas``
+        # reports it (posterior medians, their intervals, E[1/λx] of that posterior)
+        (le, e_lo, e_hi), (lx, x_lo, x_hi) = area.lambda_e, area.lambda_x
+        rates = Rates(le, lx, post["n_exit"], post["t_occ_s"], wait_s=float(post["expected_wait_s"]))
+        return Gate(area.id, area.kind, area.cells, rates, ((e_lo, e_hi), (x_lo, x_hi)))
     if counts is not None and area.lambda_e is not None:
         ne, t_free, nx, t_occ = counts
         e = pooled_rate(ne, t_free)
         x = pooled_rate(nx, t_occ)
-        le = e[0] if math.isfinite(e[0]) else 0.0
         lx = x[0] if math.isfinite(x[0]) else 0.0
+        # no entry seen in t_free s: the prior's PRIOR_SHAPE / t_free, not 0 (a gate seen open is not never blocked)
+        le = e[0] if math.isfinite(e[0]) and e[0] > 0 else (PRIOR_SHAPE / t_free if t_free > 0 and lx > 0 else 0.0)
         return Gate(area.id, area.kind, area.cells, Rates(le, lx, nx, t_occ), ((e[1], e[2]), (x[1], x[2])))
     pi = float(area.mean_occupancy) if area.mean_occupancy is not None else 0.0
     pi = min(max(pi, 0.0), 1.0)
