@@ -261,3 +261,12 @@ def test_a_gate_never_seen_entered_has_the_prior_entry_rate() -> None:
     g = gate_from_area(areas[0], (p["n_entry"], p["t_free_s"], p["n_exit"], p["t_occ_s"]))
     assert math.isclose(g.rates.lambda_e, 0.5 / 200.0)
     assert math.isclose(g.rates.lambda_x, 1.0 / 20.0)
+
+
+def test_the_report_table_shows_the_pairs_that_drive_the_estimate() -> None:
+    from dynmap_cli.io.report import areas_table
+
+    row = areas_table([_door_seen_across_gaps().as_dict()])[2]
+    assert "0.0 / 60.0; 4.0 of 10.0 pairs across gaps changed" in row
+    plain = areas_table([_door(4, 300.0).as_dict()])[2]
+    assert "| 4.0 / 300.0 |" in plain

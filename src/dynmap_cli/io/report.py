@@ -363,6 +363,8 @@ def areas_table(areas: list[dict[str, Any]]) -> list[str]:
         iv = a["time_until_change_interval_s"]
         post = a.get("posterior")
         counts = "-" if post is None else f"{_fmt(post['changes'], 1)} / {_fmt(post['observed_s'], 1)}"
+        if post is not None and "pairs" in post:  # changes seen across gaps drive the estimate
+            counts += f"; {_fmt(post['changed_pairs'], 1)} of {_fmt(post['pairs'], 1)} pairs across gaps changed"
         rows.append(
             f"| {a['id']} | {a['kind']} | {a['cells']} | {_fmt(a['area_m2'], 3)} | "
             f"({a['centroid'][0]:.2f}, {a['centroid'][1]:.2f}) | {_fmt(a['time_until_change_s'])} | "
