@@ -219,3 +219,28 @@ def test_the_walking_sample_is_one_walking_path_area(tmp_path: Path) -> None:
     with np.load(tmp_path / "t" / "map.stats.npz") as z:
         assert not any(k.startswith("layer_") for k in z.files)  # the thesis estimator has no traffic layer
         assert int(z["state_n_pass"].sum()) == 0
+
+
+def test_a_walking_path_is_blocked_by_its_passes_for_plan_and_nav2(tmp_path: Path) -> None:
+    """λe = the median cell's passes per observed second, λx = 1 / PASS_MAX_S; gates and masks use them."""
+    from dynmap_cli.core.costmap_filters import filter_masks
+    from dynmap_cli.gates import map_gates
+
+    process([SAMPLES / "walking"], tmp_path / "w", build_config())
+    m = load_map(tmp_path / "w" / "map.yaml")
+    gates, labels, areas = map_gates(m)
+    walk = next(a for a in areas if a.kind == "walking path")
+    p = walk.posterior
+    assert p is not None
+    assert p["passes"] > 0
+    assert walk.lambda_e is not None
+    assert walk.lambda_e[1] <= walk.lambda_e[0] <= walk.lambda_e[2]
+    assert walk.lambda_e[0] == pytest.approx(p["passes"] / p["passes_observed_s"], rel=0.2)
+    assert walk.lambda_x == (1.0 / PASS_MAX_S,) * 3
+    g = next(g for g in gates if g.id == walk.id)
+    assert g.rates.lambda_e == walk.lambda_e[0]
+    assert g.rates.expected_wait == PASS_MAX_S
+    assert 0.0 < g.rates.occupancy < 0.5
+    speed, keepout = filter_masks(labels, gates, m.geometry.resolution)
+    assert (speed[labels == walk.id] > 0).all()  # the robot slows down on the walkway
+    assert not keepout[labels == walk.id].any()

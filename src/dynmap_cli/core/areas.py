@@ -36,7 +36,7 @@ from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov.pairs import changed_pairs
 from dynmap_cli.core.markov.posterior import mean_time_until_change, pooled_pair_rates
 from dynmap_cli.core.state import PAIR_COUNTS
-from dynmap_cli.core.traffic import walking_path
+from dynmap_cli.core.traffic import PASS_MAX_S, walking_path
 
 DOOR_OCCUPANCY = 0.2
 PATH_WAIT_S = 5.0
@@ -174,7 +174,7 @@ def find_areas(
             cell_time = time_s
             time_s, interval = time_until_change(rate)
             if across[k]:  # both kinds of evidence of the median cell; mean time until change is monotone
-                _, _, e_lo, e_hi, x_lo, x_hi, e, x, wait_post = (float(v) for v in pooled[k])
+                _, _, e_lo, e_hi, x_lo, x_hi, e, x, wait_post, wait_plugin = (float(v) for v in pooled[k])
                 le, lx = (e, e_lo, e_hi), (x, x_lo, x_hi)  # the posterior medians inside their intervals
                 time_s = float(mean_time_until_change(e, x))
                 interval = (float(mean_time_until_change(e_hi, x_hi)), float(mean_time_until_change(e_lo, x_lo)))
@@ -197,6 +197,7 @@ def find_areas(
                     "pairs": float(pair_n[k]),
                     "changed_pairs": float(pair_changed[k]),
                     "expected_wait_s": wait_post,
+                    "wait_1_over_mean_rate_s": wait_plugin,
                 }
         changes = float(med_changes[k])
         areas.append(
@@ -247,7 +248,11 @@ def walking_path_areas(
     Markov chain's hysteresis ignores; an area made of them is a walking path
     whatever its few Markov changes say. The other areas keep their class.  Such an
     area's posterior counts its median cell's changes with each pass as two (on and
-    off), in the median cell's observed time (docs/markov.md, "An area's posterior").
+    off), in the median cell's observed time (docs/markov.md, "An area's posterior").  Its rates
+    are those of its passes: λe the passes per observed second of the median cell among those
+    that saw a pass (Gamma posterior median and interval), λx the bound 1 / ``PASS_MAX_S`` (a
+    pass lasts at most that long), and its occupancy λe / (λe + λx); the planner and the nav2
+    masks use them.
     """
     if not areas:
         return
@@ -259,6 +264,13 @@ def walking_path_areas(
     observed = np.asarray(
         ndimage.median(layers["t_occ"].astype(np.float64) + layers["t_free"], labels, idx), np.float64
     ).reshape(n)
+    # the passes of the cells that saw one: the closing and growth of the path (traffic) add cells
+    # where the laser never sees the legs, which would make the median cell one without passes
+    seen = np.where(layers["n_pass"] > 0, labels, 0)
+    n_pass = np.asarray(ndimage.median(layers["n_pass"].astype(np.float64), seen, idx), np.float64).reshape(n)
+    t_seen = np.asarray(
+        ndimage.median(layers["t_occ"].astype(np.float64) + layers["t_free"], seen, idx), np.float64
+    ).reshape(n)
     for a in areas:
         if share[a.id - 1] >= WALKING_SHARE:
             a.kind = "walking path"
@@ -267,9 +279,23 @@ def walking_path_areas(
             a.time_until_change_s, a.time_until_change_interval_s = time_until_change(
                 (float(med[0]), float(lo[0]), float(hi[0]))
             )
+            # the gate rates (plan, nav2 masks) come from the passes: a pass is an arrival, λe the median
+            # cell's passes per observed second (posterior median and interval); a pass lasts at most
+            # PASS_MAX_S (traffic), so λx is the bound 1 / PASS_MAX_S and E[1/λx] at most PASS_MAX_S
+            if math.isfinite(n_pass[k]):
+                e_med, e_lo, e_hi = rate_posterior(n_pass[k : k + 1], t_seen[k : k + 1])
+            else:  # no cell saw a pass
+                e_med, e_lo, e_hi = rate_posterior(np.zeros(1), observed[k : k + 1])
+            le = (float(e_med[0]), float(e_lo[0]), float(e_hi[0]))
+            if math.isfinite(le[0]):
+                a.lambda_e, a.lambda_x = le, (1.0 / PASS_MAX_S,) * 3
+                a.mean_occupancy = le[0] / (le[0] + 1.0 / PASS_MAX_S)
             if a.posterior is not None:
                 a.posterior = {
                     **a.posterior,
                     "counts": "median cell, a pass as two changes",
                     "changes": float(changes[k]),
+                    "passes": float(n_pass[k]) if math.isfinite(n_pass[k]) else 0.0,
+                    "passes_observed_s": float(t_seen[k]) if math.isfinite(t_seen[k]) else float(observed[k]),
+                    "expected_wait_s": PASS_MAX_S,
                 }

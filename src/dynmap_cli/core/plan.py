@@ -64,6 +64,8 @@ class Rates:
     n_exit: float = math.nan
     t_occ: float = math.nan
     wait_s: float | None = None
+    #: when set, 1 / E[λx] itself (an area estimated with its pairs across gaps)
+    plugin_wait_s: float | None = None
 
     @property
     def occupancy(self) -> float:
@@ -84,6 +86,8 @@ class Rates:
     @property
     def plugin_wait(self) -> float:
         """1 / E[λx] in s, for comparison with :attr:`expected_wait`."""
+        if self.plugin_wait_s is not None:
+            return self.plugin_wait_s
         if self.wait_s is not None:
             return self.wait_s
         shape = self.n_exit + PRIOR_SHAPE
@@ -393,7 +397,15 @@ def gate_from_area(area: Any, counts: tuple[float, float, float, float] | None =
         # changes seen across gaps: the area's pooled estimate from both kinds of evidence, as ``dynmap areas``
         # reports it (posterior medians, their intervals, E[1/λx] of that posterior)
         (le, e_lo, e_hi), (lx, x_lo, x_hi) = area.lambda_e, area.lambda_x
-        rates = Rates(le, lx, post["n_exit"], post["t_occ_s"], wait_s=float(post["expected_wait_s"]))
+        plugin = post.get("wait_1_over_mean_rate_s")
+        rates = Rates(
+            le,
+            lx,
+            post["n_exit"],
+            post["t_occ_s"],
+            wait_s=float(post["expected_wait_s"]),
+            plugin_wait_s=None if plugin is None else float(plugin),
+        )
         return Gate(area.id, area.kind, area.cells, rates, ((e_lo, e_hi), (x_lo, x_hi)))
     if counts is not None and area.lambda_e is not None:
         ne, t_free, nx, t_occ = counts

@@ -174,7 +174,7 @@ def _pair_rates(
     n = ne.shape[0]
     g = grid.shape[0]
     logg = np.log(grid)
-    out = np.empty((n, 9), np.float64)
+    out = np.empty((n, 10), np.float64)
     ll = np.empty((g, g), np.float64)
     for c in range(n):
         best = -np.inf
@@ -220,6 +220,7 @@ def _pair_rates(
         out[c, 7] = _cdf_quantile(wx, logg, 0.5)
         # E[1/λx] on the grid posterior (the expected wait for a blocked cell to clear)
         out[c, 8] = (wx / grid).sum() / wx.sum()
+        out[c, 9] = 1.0 / ((wx * grid).sum() / wx.sum())  # 1 / E[λx], for comparison
     return out
 
 
@@ -238,9 +239,9 @@ def pair_rates(
 
     Inputs of N cells (or of N areas, each the sum of its cells' statistics):
     ``ne``, ``nx``, ``t_free``, ``t_occ`` shape (N,), ``counts`` (N, NB, 4),
-    ``mean_gap`` (N, NB) from :func:`pair_stats`.  Returns shape (N, 9): λe, λx,
-    λe_lo, λe_hi, λx_lo, λx_hi, then the posterior medians of λe and λx and the
-    posterior mean of 1/λx (s); the posterior is computed on :data:`GRID` with
+    ``mean_gap`` (N, NB) from :func:`pair_stats`.  Returns shape (N, 10): λe, λx,
+    λe_lo, λe_hi, λx_lo, λx_hi, then the posterior medians of λe and λx, the
+    posterior mean of 1/λx (s) and 1 / (posterior mean of λx) (s); the posterior is computed on :data:`GRID` with
     the Gamma(``prior_shape``, 0) prior of each rate.
     """
     lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
