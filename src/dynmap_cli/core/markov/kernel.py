@@ -184,44 +184,6 @@ def _crossed(beams: NDArray[np.float64], dx: float, dy: float) -> bool:
     return False
 
 
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _displaced(
-    tail: NDArray[np.int8],
-    cur: NDArray[np.int32],
-    near: NDArray[np.int32],
-    code: int,
-    ix: int,
-    iy: int,
-    width: int,
-    height: int,
-    before: int,
-    after: int,
-) -> bool:
-    """Whether a change of cell (ix, iy) across a gap is a surface seen one cell off (a pose error).
-
-    Occupied before and free now: a neighbour (8-neighbourhood) is hit or on the surface in this
-    scan.  Free before and occupied now: a neighbour was occupied before the gap.  Either way the
-    surface is still there, one cell over, which a pose error of a cell explains; the pair is
-    not counted.  The cells inside a door leaf or a box face have no such neighbour.
-    """
-    if before == after:
-        return False
-    for dy in range(-1, 2):
-        y = iy + dy
-        if y < 0 or y >= height:
-            continue
-        for dx in range(-1, 2):
-            x = ix + dx
-            if (dx == 0 and dy == 0) or x < 0 or x >= width:
-                continue
-            k = y * width + x
-            if before == 1 and (cur[k] == code + 1 or near[k] == code):
-                return True
-            if before == 0 and tail[k] == 1:
-                return True
-    return False
-
-
 @numba.njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
 def _observe_spans(
     spans: NDArray[np.int64],
@@ -318,9 +280,7 @@ def _observe_spans(
                     # the first state confirmed after a gap: with the confirmed state last seen before it, a
                     # pair of observations however far apart (the small-gap statistics do not see it)
                     if cells.tail_state[c] >= 0:
-                        if t > cells.tail_t[c] and not _displaced(
-                            cells.tail_state, cur, near, code, ix, iy, width, height, cells.tail_state[c], mstate[c]
-                        ):
+                        if t > cells.tail_t[c]:
                             pairs[m, 0] = c
                             pairs[m, 1] = cells.tail_state[c]
                             pairs[m, 2] = mstate[c]
