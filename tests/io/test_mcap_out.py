@@ -266,9 +266,8 @@ def test_timeline_summary_counts_frames_and_warns_when_large(tmp_path: Path, mon
         "frames": 4,
         "poses": 31,
         "last_frame_cells": cells,
-        # the last frame is the map as written: with the three traffic fields of the Markov estimator
-        "last_frame_bytes_uncompressed": cells * (25 + 3 * 4),
-        "frames_bytes_uncompressed": 3 * cells * 25 + cells * (25 + 3 * 4),
+        "last_frame_bytes_uncompressed": cells * 25,
+        "frames_bytes_uncompressed": 4 * cells * 25,
         "file_bytes": path.stat().st_size,
     }
     monkeypatch.setattr(timeline, "LARGE_BYTES", 4 * cells * 25 - 1)
