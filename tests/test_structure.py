@@ -247,3 +247,20 @@ def test_areas_of_a_map_without_statistics_warn(processed: dict[str, Path], tmp_
     res = CliRunner().invoke(main, ["areas", str(folder / "map.yaml")])
     assert res.exit_code == 0, res.output
     assert "no statistics file (map.stats.npz)" in res.output
+
+
+def test_a_swallowed_stop_signal_still_stops_the_run() -> None:
+    import pytest
+
+    from dynmap_cli.errors import PENDING_SIGNAL, Terminated, check_signal
+
+    check_signal()  # nothing pending
+    PENDING_SIGNAL.append("SIGINT")
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            check_signal()
+        PENDING_SIGNAL[:] = ["SIGTERM"]
+        with pytest.raises(Terminated):
+            check_signal()
+    finally:
+        PENDING_SIGNAL.clear()

@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 import click
 
 from dynmap_cli import __version__
-from dynmap_cli.errors import DynmapError, Terminated
+from dynmap_cli.errors import PENDING_SIGNAL, DynmapError, Terminated
 
 EXIT_ERROR = 2
 F = TypeVar("F", bound=Callable[..., Any])
@@ -42,9 +42,11 @@ class DynmapGroup(click.Group):
 
     def invoke(self, ctx: click.Context) -> Any:
         """Run the command; report library errors on one line; SIGINT and SIGTERM end it cleanly."""
-        previous = None
+        previous = previous_int = None
         if threading.current_thread() is threading.main_thread():
+            PENDING_SIGNAL.clear()
             previous = signal.signal(signal.SIGTERM, _terminate)
+            previous_int = signal.signal(signal.SIGINT, _interrupt)
         try:
             return super().invoke(ctx)
         except DynmapError as err:
@@ -74,6 +76,7 @@ class DynmapGroup(click.Group):
         finally:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
+                signal.signal(signal.SIGINT, previous_int)
 
 
 def _no_statistics(map_yaml: str) -> None:
@@ -86,7 +89,13 @@ def _no_statistics(map_yaml: str) -> None:
 
 
 def _terminate(signum: int, frame: object) -> None:
+    PENDING_SIGNAL.append("SIGTERM")
     raise Terminated
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    PENDING_SIGNAL.append("SIGINT")
+    raise KeyboardInterrupt
 
 
 def _signal_in(err: BaseException) -> str | None:

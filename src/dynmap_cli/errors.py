@@ -40,3 +40,22 @@ def reason(err: BaseException) -> str:
 
 class Terminated(BaseException):
     """SIGTERM arrived: unwind (removing temporary output) and exit with 143."""
+
+
+#: The signal that asked the run to stop ("SIGTERM" or "SIGINT"), set by the CLI's handlers.  The handler
+#: also raises at once; the run checks this between records too, so that a raise lost in a finalizer or
+#: a library's cleanup still stops it before anything is written.
+PENDING_SIGNAL: list[str] = []
+
+
+def check_signal() -> None:
+    """Raise :class:`Terminated` or :class:`KeyboardInterrupt` if a stop signal arrived.
+
+    Raises:
+        Terminated: SIGTERM arrived.
+        KeyboardInterrupt: SIGINT arrived.
+    """
+    if PENDING_SIGNAL:
+        if PENDING_SIGNAL[0] == "SIGTERM":
+            raise Terminated
+        raise KeyboardInterrupt

@@ -15,6 +15,7 @@ from dynmap_cli.config import write_config
 from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.traffic import traffic_layers, traffic_yaml
+from dynmap_cli.errors import check_signal
 from dynmap_cli.io.mapfile import save_state
 from dynmap_cli.io.outdir import MANIFEST, atomic_folder
 from dynmap_cli.io.outputs import dynamic_arrays, write_colour_map
@@ -92,6 +93,7 @@ def write_map_folder(
         write_reports(
             tmp, report, result.geometry, result.layers, run.shown_events, run.analysis.areas, run.analysis.labels
         )
+        check_signal()  # stopped while writing: the temporary folder goes, the old output stays
     return ProcessResult(out, report, run)
 
 

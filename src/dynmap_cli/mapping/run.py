@@ -33,7 +33,7 @@ from dynmap_cli.core.registration import PoseRefiner
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
 from dynmap_cli.core.traffic import traffic_layers
-from dynmap_cli.errors import DynmapError, MapFileError, TopicError
+from dynmap_cli.errors import DynmapError, MapFileError, TopicError, check_signal
 from dynmap_cli.io.fingerprint import input_fingerprints
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.outdir import check_not_input, check_output, output_lock
@@ -222,6 +222,7 @@ class MappingRun:
             stop_after = None if replay.end_ns is None else replay.end_ns + tol_ns
             total = topics_info[sel.scan].count if sel.scan else None
             for item in replay.feed(_until(first, records, stop_after, cfg.clock)):
+                check_signal()  # a stop signal whose exception a library's cleanup swallowed
                 if self.progress is not None:
                     self.progress(replay.stats.records.get("Scan", 0), total)
                 if isinstance(item, PosedScan):
