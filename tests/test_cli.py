@@ -67,7 +67,7 @@ def test_info_json_is_one_object() -> None:
     edges = {(e["parent"], e["child"]): e for e in data["tf_tree"]}
     assert edges["base_link", "laser"]["static"] is True
     assert edges["map", "odom"]["static"] is False
-    assert data["scans"][0]["beams"] == 181
+    assert data["scans"][0]["beams"] == 541  # the samples' 0.5 degree laser (sim: SAMPLE_BEAMS)
     assert data["warnings"] == []
 
 

@@ -51,7 +51,8 @@ def test_doors_become_dynamic_and_walls_do_not(processed: dict[str, Path], run: 
     medians = {}
     for door in truth["doors"]:
         vals = _dyn(dyn, _cells_along(m.geometry, door["a"], door["b"]))
-        assert vals.size >= 10, door["name"]
+        # the leaf is one cell thick (it runs through the middle of a row of cells): 40% of its cells dynamic
+        assert vals.size >= 0.4 * math.dist(door["a"], door["b"]) / m.geometry.resolution, door["name"]
         medians[door["name"]] = float(np.median(vals))
     # thesis experiment 4: the more often toggled door gets the lower time until change
     assert medians["door_a"] < medians["door_b"]
@@ -104,11 +105,14 @@ def test_walls_are_occupied_and_free_space_is_free(processed: dict[str, Path], r
     assert m.output is not None
     data = m.output["data"]
     geo = m.geometry
-    # the bottom corridor wall lies on y = -2.0, a cell boundary: hits fall on both sides of it
-    iy = int((-2.0 + 1e-6 - geo.y0) // geo.resolution)
+    # the bottom corridor wall: centre line y = -2.0 moved by wall_shift, its inner face half a thickness above,
+    # in the middle of a row of cells (sim/scenarios.py: solid)
+    truth = _truth("doors.mcap.truth.json")
+    face = -2.0 + truth["wall_shift"] + truth["wall_thickness"] / 2
+    iy = int((face - geo.y0) // geo.resolution)
     cols = [int((x - geo.x0) // geo.resolution) for x in np.arange(-3.5, -1.5, geo.resolution)]
-    occ = np.maximum(data[iy - 1, cols], data[iy, cols])
-    assert np.mean(occ >= 50) >= 0.5
-    assert (data[iy - 2, cols] == -1).all()  # nothing is seen through the wall
+    assert np.mean(data[iy, cols] >= 50) >= 0.75
+    assert (data[iy - 1, cols] == -1).all()  # nothing is seen inside or through the wall
+    assert (data[iy - 2, cols] == -1).all()
     free = _cells_along(geo, [-3.0, 0.0], [3.0, 0.0], pad=2)
     assert all(0 <= data[c] <= 19 for c in free)

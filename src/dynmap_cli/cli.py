@@ -765,6 +765,11 @@ def merge(
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing output.")
 @click.option("--split-visits", is_flag=True, help="OUTPUT is a folder with one log per visit of the robot (patrol).")
+@click.option(
+    "--solid-walls",
+    is_flag=True,
+    help="Walls 0.1 m thick and the world moved 0.025 m off the cell boundaries, as in the bundled samples.",
+)
 def simulate(
     scenario: str,
     output: str,
@@ -777,6 +782,7 @@ def simulate(
     pose_noise: str | None,
     overwrite: bool,
     split_visits: bool,
+    solid_walls: bool,
 ) -> None:
     """Write a simulated log of a SCENARIO with its ground truth (OUTPUT.truth.json)."""
     from dynmap_cli.sim import simulate_to
@@ -793,6 +799,7 @@ def simulate(
         time_offset=time_offset,
         split_visits=split_visits,
         pose_noise=pose_noise,
+        solid_walls=solid_walls,
     )
     click.echo(f"wrote {output} ({truth['scans']} scans, {truth['duration']:.1f} s) and {truth['truth_file']}")
 

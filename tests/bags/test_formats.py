@@ -33,8 +33,10 @@ FORMATS = [
     ("ros1", "bz2", "ros1", "bag"),
     ("ros1", "lz4", "ros1", "bag"),
     ("ros2-mcap", None, "ros2", "mcap"),
+    ("ros2-mcap", "zstd", "ros2", "mcap"),
     ("ros2-sqlite3", None, "ros2", "sqlite3"),
     ("mcap", None, "ros2", "mcap"),
+    ("mcap", "zstd", "ros2", "mcap"),
 ]
 
 

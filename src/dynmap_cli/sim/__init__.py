@@ -39,6 +39,10 @@ SAMPLES: tuple[tuple[str, str, str], ...] = (
     ("walking", "walking", "ros2-mcap"),
     ("doors.mcap", "doors", "mcap"),
 )
+#: beams of the samples' laser: 0.5 degree over its 270 degrees (a SICK LMS1xx, the thesis' laser). A
+#: standing robot sees a wall only where its beams end; at 1.5 degree (the scenarios' default) the
+#: beams end 10 cm apart on a wall 4 m away, two cells of 0.05 m, and the wall reads as dotted.
+SAMPLE_BEAMS = 541
 
 
 @dataclass(frozen=True)
@@ -199,8 +203,12 @@ def simulate_to(
     time_offset: float = 0.0,
     split_visits: bool = False,
     pose_noise: str | None = None,
+    solid_walls: bool = False,
 ) -> dict[str, Any]:
     """Simulate ``scenario`` into ``output`` and write ``<output>.truth.json`` beside it.
+
+    ``solid_walls``: walls with a thickness, off the cell boundaries (:func:`~dynmap_cli.sim.scenarios.solid`;
+    the bundled samples have them).
 
     ``split_visits``: ``output`` is a folder with one log per visit of the robot
     (``visit_000.mcap``, ... in ``fmt``, default mcap), the same messages as the
@@ -218,7 +226,9 @@ def simulate_to(
     check_simulated_output(out, overwrite=overwrite)
     if out.exists():
         shutil.rmtree(out) if out.is_dir() else out.unlink()
-    sc = make_scenario(scenario, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed)
+    sc = make_scenario(
+        scenario, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed, solid_walls=solid_walls
+    )
     truth = ground_truth(sc)
     if split_visits:
         return _write_visits(
@@ -291,10 +301,24 @@ def _write_visits(
 
 
 def write_samples(folder: str | Path) -> list[Path]:
-    """(Re)write the bundled sample logs into ``folder``."""
+    """(Re)write the bundled sample logs into ``folder``.
+
+    The samples are recorded as a building and an indoor laser give them (:data:`SAMPLE_BEAMS`,
+    ``solid_walls``), so that a wall reads as a line in their maps; the MCAP samples have zstd
+    chunks, which keeps each file under 2 MiB. ``make accuracy`` measures the scenarios as
+    ``make_scenario`` builds them by default.
+    """
     out = []
     for name, scenario, fmt in SAMPLES:
         path = Path(folder) / name
-        simulate_to(scenario, path, fmt=fmt, overwrite=True)
+        simulate_to(
+            scenario,
+            path,
+            fmt=fmt,
+            overwrite=True,
+            beams=SAMPLE_BEAMS,
+            solid_walls=True,
+            compression="zstd" if fmt in {"mcap", "ros2-mcap"} else None,
+        )
         out.append(path)
     return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -84,12 +85,79 @@ def make_scenario(
     scan_rate: float | None = None,
     beams: int | None = None,
     seed: int = 0,
+    solid_walls: bool = False,
 ) -> Scenario:
     """One scenario by name (``dynmap simulate --help`` lists them).
+
+    ``solid_walls``: the walls of the scenarios drawn with line walls on round coordinates
+    (``box-removed``, ``box-placed``, ``walking``, ``doors``, ``doors-markov``, ``patrol``)
+    become :data:`WALL_THICKNESS` thick and the whole world moves by :data:`WALL_SHIFT`
+    (:func:`solid`); ``drive`` and the ``rooms`` have solid walls already.
 
     Raises:
         ValueError: unknown name.
     """
+    sc = _make_scenario(name, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed)
+    return solid(sc) if solid_walls and name not in SOLID_ALREADY else sc
+
+
+#: scenarios whose walls are solid and off the cell boundaries as built
+SOLID_ALREADY = frozenset({"drive", "rooms", "rooms-b", "rooms-c"})
+#: the thickness (m) of :func:`solid` walls: a light interior wall
+WALL_THICKNESS = 0.10
+#: how far (m) :func:`solid` moves a world: half a cell of 0.05 m, a quarter of 0.1 m
+WALL_SHIFT = 0.025
+
+
+def solid(sc: Scenario) -> Scenario:
+    """The scenario with walls as real walls are: ``WALL_THICKNESS`` thick, their faces off the cell boundaries.
+
+    A line wall on round coordinates lies on a cell boundary of a 0.05 m or 0.1 m grid:
+    its hits fall alternately into the cells on either side (range noise), and the wall
+    reads as a dotted line, which buildings do not give. Here each wall becomes the four
+    faces of its rectangle (:func:`~dynmap_cli.sim.world.thick_wall`) and everything in the
+    world (walls, doors, boxes, people, the robot) moves by ``WALL_SHIFT`` in x and y, so a
+    wall's centre line, a door leaf (in the middle of its wall) and, with a thickness of
+    two cells, both faces of a wall run through the middle of the cells of a 0.05 m grid.
+    The doors, boxes and people keep their shape; the ground truth is the moved geometry.
+    """
+    o = WALL_SHIFT
+
+    def sh(p: Point) -> Point:
+        return (round(p[0] + o, 9), round(p[1] + o, 9))
+
+    w = sc.world
+    world = World(
+        walls=[face for a, b in w.walls for face in thick_wall(sh(a), sh(b), WALL_THICKNESS)],
+        doors=[dataclasses.replace(d, a=sh(d.a), b=sh(d.b)) for d in w.doors],
+        boxes=[
+            dataclasses.replace(
+                b, x0=round(b.x0 + o, 9), y0=round(b.y0 + o, 9), x1=round(b.x1 + o, 9), y1=round(b.y1 + o, 9)
+            )
+            for b in w.boxes
+        ],
+        people=[dataclasses.replace(p, path=tuple(sh(q) for q in p.path)) for p in w.people],
+    )
+    x, y, yaw = sc.pose
+    return dataclasses.replace(
+        sc,
+        world=world,
+        pose=(round(x + o, 9), round(y + o, 9), yaw),
+        path=tuple(sh(q) for q in sc.path),
+        notes=f"{sc.notes}; walls {WALL_THICKNESS:g} m thick, the world moved by {o:g} m off the cell boundaries",
+        extra={**sc.extra, "wall_thickness": WALL_THICKNESS, "wall_shift": o},
+    )
+
+
+def _make_scenario(
+    name: str,
+    *,
+    duration: float | None,
+    scan_rate: float | None,
+    beams: int | None,
+    seed: int,
+) -> Scenario:
+    """:func:`make_scenario` without ``solid_walls``."""
     rng = np.random.default_rng(seed)
     walls = room(-4.0, -3.0, 4.0, 3.0)
     kw: dict[str, Any] = {}
@@ -443,6 +511,7 @@ def ground_truth(sc: Scenario) -> dict[str, Any]:
             for p in sc.world.people
         ],
         "slam_map": sc.slam_map,
+        **{k: sc.extra[k] for k in ("wall_thickness", "wall_shift") if k in sc.extra},
         **({"visits": [list(v) for v in sc.visits]} if sc.visits else {}),
         **(
             {"door_rates": {n: {"mean_closed_s": mc, "mean_open_s": mo} for n, _a, _b, mc, mo in PATROL_DOORS}}

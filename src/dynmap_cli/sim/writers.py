@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -131,13 +131,14 @@ def write_log(
 ) -> int:
     """Write emitted messages to ``path`` in ``fmt``; returns the number of scans.
 
-    ``fmt``: ``ros1`` (``compression`` none, bz2 or lz4), ``ros2-mcap``,
-    ``ros2-sqlite3`` or ``mcap`` (a bare ros2-profile MCAP file).  ``chunk_bytes``: ROS 1 chunk
-    size (rosbags' default, 1 MiB, when None).
+    ``fmt``: ``ros1`` (``compression`` none, bz2 or lz4), ``ros2-mcap`` or ``mcap`` (a bare
+    ros2-profile MCAP file; ``compression`` none or zstd: zstd chunks, rosbag2's storage
+    compression), ``ros2-sqlite3``.  ``chunk_bytes``: ROS 1 chunk size (rosbags' default,
+    1 MiB, when None).
     """
     if fmt == "mcap":
         folder = path.parent / (path.name + ".d")
-        n = write_log(messages, folder, "ros2-mcap", epoch_ns=epoch_ns)
+        n = write_log(messages, folder, "ros2-mcap", epoch_ns=epoch_ns, compression=compression)
         (folder / f"{folder.name}.mcap").rename(path)
         shutil.rmtree(folder)
         return n
@@ -160,6 +161,10 @@ def write_log(
     elif fmt in {"ros2-mcap", "ros2-sqlite3"}:
         plugin = StoragePlugin.MCAP if fmt == "ros2-mcap" else StoragePlugin.SQLITE3
         writer = Writer2(path, version=9, storage_plugin=plugin)
+        if compression:
+            if compression != "zstd" or fmt != "ros2-mcap":
+                raise DynmapError(f"{fmt} logs are written without {compression} compression")
+            writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     else:
         raise DynmapError(f"unknown output format {fmt!r}")
     with writer:
