@@ -20,9 +20,10 @@ from dynmap_cli.commands.process import process
 from dynmap_cli.commands.reports import map_areas
 from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import classify
+from dynmap_cli.io.labels import overlaps
 from dynmap_cli.progress import Progress
 from tests.conftest import shared_path
-from tests.io.pictures import bar_luminance, check_labels, colour_bar_runs
+from tests.io.pictures import bar_luminance, check_labels, colour_bar_runs, drawn_labels, hidden_dynamic_cells
 
 
 def run(*args: str) -> tuple[int, str, str]:
@@ -188,25 +189,36 @@ def test_report_html_in_a_real_browser(processed: dict[str, Path], tmp_path: Pat
     assert reds > 50  # the dynamic doors and the event marks were drawn
 
 
-def _screenshot(page: Path, tmp_path: Path) -> NDArray[np.uint8]:
+def _screenshot(page: Path, tmp_path: Path) -> tuple[NDArray[np.uint8], tuple[float, float, float, float]]:
+    """A screenshot of ``page`` and where it shows the map_areas figure (left, top, width, height)."""
     assert CHROMIUM is not None
-    shot = tmp_path / "shot.png"
-    subprocess.run(
-        [
-            CHROMIUM,
-            *FLAGS,
-            f"--user-data-dir={tmp_path / 'profile'}",
-            "--virtual-time-budget=10000",
-            "--window-size=1280,3000",
-            f"--screenshot={shot}",
-            page.as_uri(),
-        ],
-        capture_output=True,
-        timeout=120,
-        check=True,
+    probe = (
+        "<script>window.addEventListener('load', () => { const i = [...document.images]"
+        ".find(x => x.alt.startsWith('Map with')); const r = i.getBoundingClientRect();"
+        " document.body.setAttribute('data-map', [r.left, r.top, r.width, r.height].join(','));"
+        " });</script></body>"
     )
+    probed = tmp_path / "probed.html"
+    probed.write_text(page.read_text().replace("</body>", probe))
+    common = [
+        CHROMIUM,
+        *FLAGS,
+        f"--user-data-dir={tmp_path / 'profile'}",
+        "--virtual-time-budget=10000",
+        "--window-size=1280,3000",
+        "--force-device-scale-factor=1",
+        "--hide-scrollbars",
+    ]
+    dom = subprocess.run(
+        [*common, "--dump-dom", probed.as_uri()], capture_output=True, text=True, timeout=120, check=True
+    ).stdout
+    found = re.search(r'data-map="([-0-9.,]+)"', dom)
+    assert found is not None, "the map_areas figure is not on the page"
+    left, top, width, height = (float(v) for v in found.group(1).split(","))
+    shot = tmp_path / "shot.png"
+    subprocess.run([*common, f"--screenshot={shot}", page.as_uri()], capture_output=True, timeout=120, check=True)
     with Image.open(shot) as img:
-        return np.asarray(img.convert("RGB"))
+        return np.asarray(img.convert("RGB")), (left, top, width, height)
 
 
 @pytest.mark.slow
@@ -221,9 +233,20 @@ def test_report_html_labels_and_colour_bar_in_a_browser(log: str, processed: dic
         bag = shared_path("real", "bags", "leg_tracker", "demos__demo_stationary_simple_environment.bag")
         folder = tmp_path / "leg"
         process([bag], folder, build_config(fixed_frame="laser"))
-    side = check_labels(folder)  # no label box overlaps another; labels cover < 10% of the dynamic cells
-    assert side["areas"] >= 1  # more areas than numbers: tests/io/test_labels.py
-    pixels = _screenshot(folder / "report.html", tmp_path)
+    side = check_labels(folder)  # the sidecar agrees with the map: only the largest numbered, ids, leaders
+    assert side["labels"]
+    pixels, rect = _screenshot(folder / "report.html", tmp_path)
+    # the label boxes as the browser drew them (each one found on the page where the sidecar says)
+    boxes = drawn_labels(pixels, rect, folder)
+    assert len(boxes) == len(side["labels"])
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1 :]:
+            assert not overlaps(a, b), (a, b)
+    # the dynamic cells the page does not show (under a box or a leader line), and those under a box
+    hidden, under, total = hidden_dynamic_cells(pixels, rect, folder)
+    assert total == side["dynamic_cells"]
+    assert under < 0.1 * total
+    assert hidden < 0.1 * total
     runs = colour_bar_runs(pixels)
     assert runs, "no colour bar of time until change on the page"
     lum = bar_luminance(pixels, runs[0])

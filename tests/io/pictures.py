@@ -86,3 +86,74 @@ def check_labels(folder: Path) -> dict[str, Any]:
         c = np.floor((lab.anchor[0] - m.geometry.x0) / m.geometry.resolution).astype(int)
         assert mask[r, c]  # the leader points at a dynamic cell of the area
     return side
+
+
+def drawn_labels(
+    pixels: NDArray[np.uint8], image_rect: tuple[float, float, float, float], folder: Path
+) -> list[tuple[float, float, float, float]]:
+    """The label boxes of ``map_areas.png`` as a browser drew them, checked against the picture.
+
+    ``image_rect`` is where the page shows the figure (left, top, width, height in screenshot
+    pixels). Each box the sidecar names must be drawn there: a dark frame (at least 80% of its
+    edge) around a white inside (at least half; the rest is the number). Returns the boxes in
+    screenshot pixels (x0, y0, x1, y1).
+    """
+    side = json.loads((folder / "figures" / "map_areas.json").read_text())
+    left, top, width, height = image_rect
+    sx, sy = width / side["image_px"][0], height / side["image_px"][1]
+    lum = luminance(pixels[..., :3].astype(np.float64) / 255.0)
+    boxes = []
+    for lab in side["labels"]:
+        x0, y0, x1, y1 = lab["box_px"]
+        box = (left + x0 * sx, top + y0 * sy, left + x1 * sx, top + y1 * sy)
+        c0, r0, c1, r1 = (round(v) for v in box)
+        assert 0 <= c0 < c1 < pixels.shape[1], (lab, box)
+        assert 0 <= r0 < r1 < pixels.shape[0], (lab, box)
+
+        def edge_dark(line: NDArray[np.float64]) -> float:
+            return float(np.mean(line.min(axis=0) < 0.45))  # across a band of 5 pixels (rounding, antialiasing)
+
+        edges = [
+            edge_dark(lum[r0 - 2 : r0 + 3, c0 + 3 : c1 - 2]),
+            edge_dark(lum[r1 - 2 : r1 + 3, c0 + 3 : c1 - 2]),
+            edge_dark(lum[r0 + 3 : r1 - 2, c0 - 2 : c0 + 3].T),
+            edge_dark(lum[r0 + 3 : r1 - 2, c1 - 2 : c1 + 3].T),
+        ]
+        assert min(edges) >= 0.8, (lab["id"], edges)
+        inside = pixels[r0 + 3 : r1 - 2, c0 + 3 : c1 - 2, :3]
+        assert np.mean(np.all(inside >= 235, axis=2)) >= 0.5, lab["id"]
+        boxes.append(box)
+    return boxes
+
+
+def hidden_dynamic_cells(
+    pixels: NDArray[np.uint8], image_rect: tuple[float, float, float, float], folder: Path
+) -> tuple[int, int, int]:
+    """How many dynamic cells the browser's ``map_areas.png`` does not show in a colour of the colour map.
+
+    Looks at the pixel at the centre of every dynamic cell of the map (where the page
+    shows it); a cell under a label box or a leader line is hidden. Returns (hidden, under
+    a drawn label box, dynamic cells).
+    """
+    side = json.loads((folder / "figures" / "map_areas.json").read_text())
+    m = load_map(folder / "map.yaml")
+    assert m.output is not None
+    mask = dynamic_mask(m.output["data"], m.output["dynamic"], REMOVE)
+    left, top, width, height = image_rect
+    sx, sy = width / side["image_px"][0], height / side["image_px"][1]
+    ax0, ay0, ax1, ay1 = side["axes_px"]
+    mx0, my0, mx1, my1 = side["axes_m"]
+    rows, cols = np.nonzero(mask)
+    geo = m.geometry
+    xm = geo.x0 + (cols + 0.5) * geo.resolution
+    ym = geo.y0 + (rows + 0.5) * geo.resolution
+    px = left + (ax0 + (xm - mx0) / (mx1 - mx0) * (ax1 - ax0)) * sx
+    py = top + (ay1 - (ym - my0) / (my1 - my0) * (ay1 - ay0)) * sy
+    seen = pixels[np.floor(py).astype(int), np.floor(px).astype(int), :3].astype(np.float64)
+    lut = np.floor(change_cmap()(np.linspace(0.0, 1.0, 256))[:, :3] * 255.0 + 0.5)
+    near = ((seen[:, None, :] - lut[None, :, :]) ** 2).sum(axis=2).min(axis=1) <= 6.0**2 * 3
+    boxes = drawn_labels(pixels, image_rect, folder)
+    under = np.zeros(rows.size, dtype=bool)
+    for x0, y0, x1, y1 in boxes:
+        under |= (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
+    return int((~near).sum()), int(under.sum()), int(rows.size)

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+import pytest
+from PIL import Image
 
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.grid import GridGeometry
@@ -14,7 +17,7 @@ from dynmap_cli.io.labels import LABEL_MAX, box_cells, covered_cells, crosses, o
 from dynmap_cli.io.mapfile import save_state
 from dynmap_cli.io.outputs import write_colour_map
 from dynmap_cli.io.report import write_reports
-from tests.io.pictures import REMOVE, check_labels
+from tests.io.pictures import REMOVE, check_labels, drawn_labels, hidden_dynamic_cells
 
 
 def test_labels_of_the_walking_sample(processed: dict[str, Path]) -> None:
@@ -52,6 +55,41 @@ def test_labels_of_the_doors(processed: dict[str, Path]) -> None:
     side = check_labels(processed["doors"])
     assert len(side["labels"]) == 2
     assert side["dynamic_cells_under_labels"] == 0
+
+
+def test_drawn_labels_are_found_and_the_checks_can_fail(processed: dict[str, Path], tmp_path: Path) -> None:
+    """The checks of the browser test, on map_areas.png itself (the page shows it unscaled)."""
+    folder = tmp_path / "doors"
+    shutil.copytree(processed["doors"], folder)
+    with Image.open(folder / "figures" / "map_areas.png") as img:
+        pixels = np.asarray(img.convert("RGB"))
+    rect = (0.0, 0.0, float(pixels.shape[1]), float(pixels.shape[0]))
+    side = json.loads((folder / "figures" / "map_areas.json").read_text())
+    assert side["image_px"] == [pixels.shape[1], pixels.shape[0]]
+    boxes = drawn_labels(pixels, rect, folder)
+    assert len(boxes) == 2
+    assert not overlaps(boxes[0], boxes[1])
+    hidden, under, total = hidden_dynamic_cells(pixels, rect, folder)
+    assert total == side["dynamic_cells"] > 0
+    assert under == 0
+    assert hidden < 0.1 * total
+    # a box the sidecar names where the figure has none is found missing
+    moved = json.loads(json.dumps(side))
+    moved["labels"][0]["box_px"] = [v + (40 if i % 2 == 0 else 0) for i, v in enumerate(moved["labels"][0]["box_px"])]
+    (folder / "figures" / "map_areas.json").write_text(json.dumps(moved))
+    with pytest.raises(AssertionError):
+        drawn_labels(pixels, rect, folder)
+    (folder / "figures" / "map_areas.json").write_text(json.dumps(side))
+    # dynamic cells painted over (as a label over its area would) are counted as hidden
+    x0, y0, x1, y1 = (round(v) for v in side["axes_px"])
+    covered = pixels.copy()
+    covered[y0:y1, x0:x1] = 255
+    with pytest.raises(AssertionError):  # the label boxes are gone with them
+        hidden_dynamic_cells(covered, rect, folder)
+    covered = pixels.copy()
+    warm = (covered[..., 0] > 150) & (covered[..., 2] < 120)
+    covered[warm] = 255  # the colour bar and the dynamic cells, not the boxes
+    assert hidden_dynamic_cells(covered, rect, folder)[0] == total
 
 
 def test_place_labels_keeps_boxes_apart_and_off_the_cells() -> None:

@@ -21,6 +21,7 @@ from matplotlib.cm import ScalarMappable
 from matplotlib.colors import LogNorm
 from matplotlib.font_manager import FontProperties
 from numpy.typing import NDArray
+from PIL import Image
 
 from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
@@ -83,8 +84,13 @@ def _shrink(a: NDArray[Any], fill: float, how: str = "max") -> NDArray[Any]:
     return np.asarray(blocks.max(axis=(1, 3)))
 
 
+#: the figures' resolution and the margin kept around their tight box (matplotlib's default pad)
+SAVE_DPI = 110
+SAVE_PAD_INCHES = 0.1
+
+
 def _save(fig: Any, path: Path) -> None:
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=SAVE_DPI, bbox_inches="tight", pad_inches=SAVE_PAD_INCHES)
     pyplot().close(fig)
 
 
@@ -145,9 +151,10 @@ def draw_map_areas(
     radius = {a.id: 0.5 * math.hypot(a.bbox[2] - a.bbox[0], a.bbox[3] - a.bbox[1]) for a in numbered}
     xl, yl = ax.get_xlim(), ax.get_ylim()
     placed = place_labels(geo, mask, points, sizes, radius, (xl[0], yl[0], xl[1], yl[1]))
+    drawn = []
     for lab in placed:
         cx, cy = (lab.box[0] + lab.box[2]) / 2, (lab.box[1] + lab.box[3]) / 2
-        ax.annotate(
+        note = ax.annotate(
             str(lab.id),
             lab.anchor,
             xytext=(cx, cy),
@@ -161,14 +168,34 @@ def draw_map_areas(
             if lab.leader
             else None,
         )
+        drawn.append(note)
     ax.set_xlim(xl)
     ax.set_ylim(yl)
+    # where the boxes and the map are in the PNG: drawn at the PNG's resolution and cut to the tight box, as
+    # savefig does it
+    fig.set_dpi(SAVE_DPI)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    tight = fig.get_tightbbox(renderer).padded(SAVE_PAD_INCHES)
+
+    def png_box(extent: Any) -> list[float]:
+        (x0, y0), (x1, y1) = extent.get_points() / fig.dpi
+        return [round(v * SAVE_DPI, 1) for v in (x0 - tight.x0, tight.y1 - y1, x1 - tight.x0, tight.y1 - y0)]
+
+    boxes_px = [png_box(note.get_bbox_patch().get_window_extent(renderer)) for note in drawn]
+    axes_px = png_box(ax.get_window_extent(renderer))
     _save(fig, path)
+    with Image.open(path) as img:
+        image = img.size
+    labels_out = [{**lab.as_dict(), "box_px": b} for lab, b in zip(placed, boxes_px, strict=True)]
     sidecar = {
         "figure": path.name,
         "label_max": LABEL_MAX,
         "areas": len(areas),
-        "labels": [lab.as_dict() for lab in placed],
+        "image_px": list(image),
+        "axes_px": axes_px,
+        "axes_m": [round(v, 4) for v in (xl[0], yl[0], xl[1], yl[1])],
+        "labels": labels_out,
         "unlabelled": [a.id for a in areas if a.id not in {lab.id for lab in placed}],
         "dynamic_cells": int(mask.sum()),
         "dynamic_cells_under_labels": covered_cells(mask, geo, [lab.box for lab in placed]),
