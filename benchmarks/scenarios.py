@@ -23,6 +23,7 @@ from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.io.picture import cell_scale
+from dynmap_cli.sim import SAMPLES as SAMPLE_LIST
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_bags"
@@ -47,9 +48,24 @@ def dynamic_values(dyn: np.ndarray, cells: set[tuple[int, int]]) -> np.ndarray:
     return vals[(vals > 0) & (vals <= REMOVE)]
 
 
+#: the largest picture committed to docs/images; a larger one is copied at half size, then a quarter, ...
+DOC_IMAGE_BYTES = 300_000
+
+
 def picture(src: Path, dst: Path) -> None:
-    """A picture of a run for the docs, copied as dynmap wrote it (``map.png``, ``figures/map_areas.png``)."""
+    """A picture of a run for the docs (``map.png``, ``figures/map_areas.png``): as dynmap wrote it, when small.
+
+    A picture over :data:`DOC_IMAGE_BYTES` is copied at half its size (Lanczos), then a
+    quarter, until it is small enough; dynmap's own output keeps every cell.
+    """
     shutil.copyfile(src, dst)
+    with Image.open(src) as img:
+        full = img.convert("RGB")
+    factor = 2
+    while dst.stat().st_size > DOC_IMAGE_BYTES and factor <= 16:
+        small = full.resize((full.width // factor, full.height // factor), Image.Resampling.LANCZOS)
+        small.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(dst, format="PNG", optimize=True)
+        factor *= 2
 
 
 def nav2_picture(out: Path, dst: Path) -> None:
@@ -58,6 +74,25 @@ def nav2_picture(out: Path, dst: Path) -> None:
     s = cell_scale(load_map(out / "nav2" / "map.yaml").geometry)  # as many pixels a cell as map.png
     with Image.open(out / "nav2" / "map.pgm") as img:
         img.resize((img.width * s, img.height * s), Image.Resampling.NEAREST).save(dst, format="PNG", optimize=True)
+    if dst.stat().st_size > DOC_IMAGE_BYTES:
+        picture(dst, dst)
+
+
+def sample_recording() -> str:
+    """How the samples were recorded, from their ground truth."""
+    truths = [json.loads((SAMPLES / f"{name}.truth.json").read_text()) for name, _s, _f in SAMPLE_LIST]
+    beams = sorted({t["beams"] for t in truths})
+    fov = sorted({round(math.degrees(t["fov_rad"])) for t in truths})
+    step = sorted({round(math.degrees(t["fov_rad"]) / (t["beams"] - 1), 2) for t in truths})
+    walls = sorted({t.get("wall_thickness", 0.0) for t in truths})
+    shift = sorted({t.get("wall_shift", 0.0) for t in truths})
+    return (
+        f"The samples are recorded by a standing robot's laser of {', '.join(map(str, beams))} beams over "
+        f"{', '.join(map(str, fov))} degrees ({', '.join(f'{v:g}' for v in step)} degree apart), in rooms whose "
+        f"walls are {', '.join(f'{v:g}' for v in walls)} m thick, moved {', '.join(f'{v:g}' for v in shift)} m "
+        "off the round coordinates (`dynmap simulate SCENARIO --beams 541 --solid-walls`; "
+        "[pictures.md](pictures.md) says why)."
+    )
 
 
 def sample_rows(work: Path, images: Path) -> list[str]:
@@ -118,8 +153,8 @@ def sample_rows(work: Path, images: Path) -> list[str]:
 def real_rows(work: Path, images: Path) -> list[str]:
     """The real logs used in the tests, with their pictures."""
     rows = [
-        "| log | options | scans used | map | dynamic cells | dynamic areas | real-time factor |",
-        "|---|---|---|---|---|---|---|",
+        "| log | options | scans used | map | dynamic cells | dynamic areas | map.png | real-time factor |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     runs: list[tuple[str, Path, dict[str, Any]]] = [
         ("intel", DATA / "real" / "carmen" / "intel-corrected.log.gz", {"max_urange": 20.0}),
@@ -131,7 +166,7 @@ def real_rows(work: Path, images: Path) -> list[str]:
     ]
     for name, path, opts in runs:
         if not path.exists():
-            rows.append(f"| {name} | - | skipped: {path} is absent | | | | |")
+            rows.append(f"| {name} | - | skipped: {path} is absent | | | | | |")
             continue
         out = work / name
         r = process([path], out, build_config(**opts)).report
@@ -140,11 +175,13 @@ def real_rows(work: Path, images: Path) -> list[str]:
         picture(out / "figures" / "map_areas.png", images / f"{name}_areas.png")
         nav2_picture(out, images / f"{name}_nav2.png")
         m = r["map"]
+        with Image.open(out / "map.png") as img:
+            png = f"{img.width} x {img.height} px, {(out / 'map.png').stat().st_size / 1000:.0f} kB"
         flags = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in opts.items())
         rows.append(
             f"| `{path.name}` | `{flags}` | {r['scans']['used']} of {r['scans']['in_log']} | "
             f"{m['width']} x {m['height']} at {m['resolution']} m, {m['known_cells']} known, "
-            f"{m['occupied_cells']} occupied | {m['dynamic_cells']} | {len(areas)} | "
+            f"{m['occupied_cells']} occupied | {m['dynamic_cells']} | {len(areas)} | {png} | "
             f"{r['timing']['realtime_factor']}x |"
         )
     return rows
@@ -168,6 +205,8 @@ def main() -> None:
             "",
             "## Samples against their ground truth",
             "",
+            sample_recording(),
+            "",
             *sample_rows(work, images),
             "",
             "The bundled doors sample is 3 minutes long: door_b changes 9 times, and its estimate carries the "
@@ -185,7 +224,8 @@ def main() -> None:
             "Each log as dynmap draws it: `map.png` (occupancy, unknown, and the time until change of the "
             "dynamic cells on the colour bar), `figures/map_areas.png` (the 20 largest dynamic areas numbered "
             "as in the report's table, the others drawn without a number) and the nav2 / map_server export "
-            "(`dynmap export --grey`: trinary PGM, black occupied, white free, grey unknown).",
+            "(`dynmap export --grey`: trinary PGM, black occupied, white free, grey unknown). The copies here "
+            f"are dynmap's own pictures, at half size or less where one is over {DOC_IMAGE_BYTES // 1000} kB.",
             "",
             "| log | map.png | figures/map_areas.png | nav2 export (map.pgm) |",
             "|---|---|---|---|",
