@@ -86,3 +86,34 @@ def test_driving_scenario_odometry_drifts() -> None:
 def test_unknown_scenario() -> None:
     with pytest.raises(ValueError, match="unknown scenario"):
         make_scenario("nope")
+
+
+def test_solid_walls_are_thick_and_run_through_the_middle_of_cells() -> None:
+    from dynmap_cli.sim.scenarios import WALL_SHIFT, WALL_THICKNESS, ground_truth
+
+    line = make_scenario("doors", duration=10.0)
+    sc = make_scenario("doors", duration=10.0, solid_walls=True)
+    assert len(sc.world.walls) == 4 * len(line.world.walls)  # each wall the four faces of its rectangle
+    coords = [v for a, b in sc.world.walls for v in (*a, *b)]
+    coords += [v for d in sc.world.doors for v in (*d.a, *d.b)]
+    # faces, ends and door leaves in the middle of the cells of a 0.05 m grid, none on a boundary
+    np.testing.assert_allclose(np.mod(np.array(coords) / 0.05, 1.0), 0.5, atol=1e-6)
+    assert sc.pose[0] == pytest.approx(line.pose[0] + WALL_SHIFT)
+    assert [d.toggles for d in sc.world.doors] == [d.toggles for d in line.world.doors]
+    # a beam from the room's middle straight up ends on the inner face of the corridor wall (y = 2.0 moved)
+    up = cast(sc.world, 0.0, (WALL_SHIFT, WALL_SHIFT), np.array([math.pi / 2]), 10.0)[0]
+    assert up == pytest.approx(2.0 - WALL_THICKNESS / 2)
+    truth = ground_truth(sc)
+    assert (truth["wall_thickness"], truth["wall_shift"]) == (WALL_THICKNESS, WALL_SHIFT)
+    assert "wall_thickness" not in ground_truth(line)
+    assert make_scenario("drive", duration=10.0, solid_walls=True) == make_scenario("drive", duration=10.0)
+
+
+def test_samples_are_recorded_with_solid_walls_and_a_fine_laser() -> None:
+    from dynmap_cli.sim import SAMPLE_BEAMS
+
+    for name, _scenario, _fmt in SAMPLE_LIST:
+        truth = json.loads((SAMPLES / (name + ".truth.json")).read_text())
+        assert truth["beams"] == SAMPLE_BEAMS
+        assert math.degrees(truth["fov_rad"]) / (truth["beams"] - 1) == pytest.approx(0.5)
+        assert truth["wall_thickness"] > 0
