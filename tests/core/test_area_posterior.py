@@ -13,7 +13,6 @@ from numpy.typing import NDArray
 from dynmap_cli.core.area_posterior import area_counts, rate_posterior
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.markov.posterior import mean_time_until_change
 from dynmap_cli.core.plan import crossing, gate_from_area
 from dynmap_cli.core.state import GAP_EDGES_S, PAIR_COUNTS, PAIR_GAPS
 
@@ -196,7 +195,7 @@ def test_no_area_with_pairs_reports_a_point_outside_its_interval(
         if "pairs" in p:  # the pair counts that drive the estimate are shown
             assert p["changed_pairs"] > 0
             assert p["pairs"] >= p["changed_pairs"]
-            assert a.time_until_change_s == mean_time_until_change(a.lambda_e[0], a.lambda_x[0])  # type: ignore[index]
+            assert 0.0 < a.time_until_change_s < math.inf  # the posterior median of the mean time until change
 
 
 def _door_seen_across_gaps(cells: int = 20) -> Area:

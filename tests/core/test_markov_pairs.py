@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from scipy import stats
 
 from dynmap_cli.cli import main
 from dynmap_cli.commands.merge import merge_maps
@@ -66,6 +67,31 @@ def test_pairs_and_small_gap_statistics_combine() -> None:
     est = pair_rates(40 * one, 20 * one, 2000 * one, 2000 * one, counts, mean_gap)[0]
     assert est[0] == pytest.approx(le, rel=0.15)
     assert est[1] == pytest.approx(lx, rel=0.15)
+
+
+@pytest.mark.parametrize(("n", "t"), [(4, 100.0), (21, 450.0), (60, 1200.0), (200, 4000.0)])
+def test_the_grid_posterior_without_pairs_is_the_gamma_posterior(n: int, t: float) -> None:
+    """No pair: the grid's medians and 90 % intervals are those of Gamma(n + 1/2, T), within 1 %.
+
+    The coarse grid alone (a factor 1.25 a step) put the median of 200 changes 5.6 % high and its
+    interval at 0.82-1.19 of the exact median instead of 0.89-1.12.
+    """
+    one = np.ones(1)
+    counts, mean_gap = np.zeros((1, NB, 4)), np.zeros((1, NB))
+    est = pair_rates(n * one, 2 * n * one, t * one, t * one, counts, mean_gap)[0]
+    for k, (med, lo, hi) in enumerate(((est[6], est[2], est[3]), (est[7], est[4], est[5]))):
+        g = stats.gamma((k + 1) * n + 0.5, scale=1.0 / t)
+        assert med == pytest.approx(g.ppf(0.5), rel=0.01)
+        assert lo == pytest.approx(g.ppf(0.05), rel=0.01)
+        assert hi == pytest.approx(g.ppf(0.95), rel=0.01)
+    # the mean time until change (λe + λx) / (2 λe λx): its own posterior median and interval
+    rng = np.random.default_rng(0)
+    le = rng.gamma(n + 0.5, 1.0 / t, 200_000)
+    lx = rng.gamma(2 * n + 0.5, 1.0 / t, 200_000)
+    f = (le + lx) / (2 * le * lx)
+    assert est[11] < est[10] < est[12]
+    for col, q in ((10, 0.5), (11, 0.05), (12, 0.95)):
+        assert est[col] == pytest.approx(np.quantile(f, q), rel=0.015)
 
 
 def test_pair_counts_saturate_instead_of_wrapping() -> None:

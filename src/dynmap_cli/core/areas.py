@@ -34,7 +34,7 @@ from scipy import ndimage
 from dynmap_cli.core.area_posterior import area_counts, rate_posterior, time_until_change
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov.pairs import changed_pairs
-from dynmap_cli.core.markov.posterior import mean_time_until_change, pooled_pair_rates
+from dynmap_cli.core.markov.posterior import pooled_pair_rates
 from dynmap_cli.core.state import PAIR_COUNTS
 from dynmap_cli.core.traffic import PASS_MAX_S, walking_path
 
@@ -173,11 +173,13 @@ def find_areas(
             rate = (float(r_all[0][k]), float(r_all[1][k]), float(r_all[2][k]))
             cell_time = time_s
             time_s, interval = time_until_change(rate)
-            if across[k]:  # both kinds of evidence of the median cell; mean time until change is monotone
-                _, _, e_lo, e_hi, x_lo, x_hi, e, x, wait_post, wait_plugin = (float(v) for v in pooled[k])
+            if across[k]:  # both kinds of evidence of the median cell: the posterior on the rate grid
+                _, _, e_lo, e_hi, x_lo, x_hi, e, x, wait_post, wait_plugin, t_med, t_lo, t_hi = (
+                    float(v) for v in pooled[k]
+                )
                 le, lx = (e, e_lo, e_hi), (x, x_lo, x_hi)  # the posterior medians inside their intervals
-                time_s = float(mean_time_until_change(e, x))
-                interval = (float(mean_time_until_change(e_hi, x_hi)), float(mean_time_until_change(e_lo, x_lo)))
+                # the mean time until change's own posterior median and central interval
+                time_s, interval = t_med, (t_lo, t_hi)
             if (le[0] + lx[0]) > 0:
                 occupancy = le[0] / (le[0] + lx[0])  # else (never seen occupied or free) the mean occupancy
             wait = 1.0 / lx[0] if lx[0] > 0 else math.inf

@@ -158,6 +158,36 @@ def _cdf_quantile(w: NDArray[np.float64], logg: NDArray[np.float64], q: float) -
     return math.exp(logg[-1])
 
 
+#: points per rate of the fine posterior grid (at least, at most), and the log-posterior span (below its
+#: top) it covers
+FINE = (31, 61)
+POST_SPAN = 20.0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _fine_axis(lo: float, hi: float, coarse: float) -> NDArray[np.float64]:
+    """The fine grid of one rate over [lo, hi] (log): a third of a coarse step, FINE points at least and most."""
+    n = min(max(math.ceil((hi - lo) / (coarse / 3.0)) + 1, FINE[0]), FINE[1])
+    return np.linspace(lo, hi, n)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _weighted_quantile(v: NDArray[np.float64], w: NDArray[np.float64], q: float) -> float:
+    """The q-quantile of values ``v`` (sorted) with weights ``w``: each weight centred on its value, linear between."""
+    total = w.sum()
+    acc = 0.0
+    prev_c, prev_v = 0.0, v[0]
+    for k in range(v.shape[0]):
+        mid = (acc + 0.5 * w[k]) / total
+        if mid >= q:
+            if k == 0 or mid <= prev_c:
+                return float(v[k])
+            return float(prev_v + (q - prev_c) / (mid - prev_c) * (v[k] - prev_v))
+        prev_c, prev_v = mid, v[k]
+        acc += w[k]
+    return float(v[-1])
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _pair_rates(
     ne: NDArray[np.float64],
@@ -174,7 +204,7 @@ def _pair_rates(
     n = ne.shape[0]
     g = grid.shape[0]
     logg = np.log(grid)
-    out = np.empty((n, 10), np.float64)
+    out = np.empty((n, 13), np.float64)
     ll = np.empty((g, g), np.float64)
     for c in range(n):
         best = -np.inf
@@ -203,24 +233,60 @@ def _pair_rates(
             x, y, best = bx, by, bv
         out[c, 0] = math.exp(x)
         out[c, 1] = math.exp(y)
-        # the posterior on the grid: prior λ^(shape - 1) per rate, λ the Jacobian of the log grid
-        we = np.zeros(g)
-        wx = np.zeros(g)
-        top = ll.max()
+        # the posterior: prior λ^(shape - 1) per rate, λ the Jacobian of the log grid.  The coarse
+        # grid (a factor 1.25 a step) only locates it: a rate seen to change 50 times has a posterior
+        # about one step wide, whose quantiles a step apart would be off by up to half a step.  The
+        # posterior is therefore evaluated again on a fine grid (a third of a coarse step, FINE points
+        # per rate at least and most) over the coarse points within
+        # POST_SPAN log units of its top, one coarse step beyond on each side.
+        top = -np.inf
         for i in range(g):
             for j in range(g):
-                w = math.exp(ll[i, j] - top + prior_shape * (logg[i] + logg[j]))
+                ll[i, j] += prior_shape * (logg[i] + logg[j])
+                top = max(top, ll[i, j])
+        i0, i1, j0, j1 = g - 1, 0, g - 1, 0
+        for i in range(g):
+            for j in range(g):
+                if ll[i, j] >= top - POST_SPAN:
+                    i0, i1, j0, j1 = min(i0, i), max(i1, i), min(j0, j), max(j1, j)
+        coarse = logg[1] - logg[0]
+        ue = _fine_axis(max(logg[i0] - coarse, logg[0]), min(logg[i1] + coarse, logg[-1]), coarse)
+        ux = _fine_axis(max(logg[j0] - coarse, logg[0]), min(logg[j1] + coarse, logg[-1]), coarse)
+        fe, fx = ue.shape[0], ux.shape[0]
+        lf = np.empty((fe, fx), np.float64)
+        topf = -np.inf
+        for i in range(fe):
+            for j in range(fx):
+                v = _loglik(math.exp(ue[i]), math.exp(ux[j]), ne[c], nx[c], tf[c], to[c], cnt[c], gap[c])
+                lf[i, j] = v + prior_shape * (ue[i] + ux[j])
+                topf = max(topf, lf[i, j])
+        we = np.zeros(fe)
+        wx = np.zeros(fx)
+        wf = np.empty(fe * fx, np.float64)
+        tf_ = np.empty(fe * fx, np.float64)
+        for i in range(fe):
+            for j in range(fx):
+                w = math.exp(lf[i, j] - topf)
                 we[i] += w
                 wx[j] += w
-        out[c, 2] = _cdf_quantile(we, logg, qlo)
-        out[c, 3] = _cdf_quantile(we, logg, qhi)
-        out[c, 4] = _cdf_quantile(wx, logg, qlo)
-        out[c, 5] = _cdf_quantile(wx, logg, qhi)
-        out[c, 6] = _cdf_quantile(we, logg, 0.5)
-        out[c, 7] = _cdf_quantile(wx, logg, 0.5)
-        # E[1/λx] on the grid posterior (the expected wait for a blocked cell to clear)
-        out[c, 8] = (wx / grid).sum() / wx.sum()
-        out[c, 9] = 1.0 / ((wx * grid).sum() / wx.sum())  # 1 / E[λx], for comparison
+                le_, lx_ = math.exp(ue[i]), math.exp(ux[j])
+                wf[i * fx + j] = w
+                tf_[i * fx + j] = (le_ + lx_) / (2.0 * le_ * lx_)  # the mean time until change
+        out[c, 2] = _cdf_quantile(we, ue, qlo)
+        out[c, 3] = _cdf_quantile(we, ue, qhi)
+        out[c, 4] = _cdf_quantile(wx, ux, qlo)
+        out[c, 5] = _cdf_quantile(wx, ux, qhi)
+        out[c, 6] = _cdf_quantile(we, ue, 0.5)
+        out[c, 7] = _cdf_quantile(wx, ux, 0.5)
+        # E[1/λx] on the posterior (the expected wait for a blocked cell to clear)
+        gx = np.exp(ux)
+        out[c, 8] = (wx / gx).sum() / wx.sum()
+        out[c, 9] = 1.0 / ((wx * gx).sum() / wx.sum())  # 1 / E[λx], for comparison
+        # the posterior of the mean time until change itself: its median and central interval
+        order = np.argsort(tf_)
+        out[c, 10] = _weighted_quantile(tf_[order], wf[order], 0.5)
+        out[c, 11] = _weighted_quantile(tf_[order], wf[order], qlo)
+        out[c, 12] = _weighted_quantile(tf_[order], wf[order], qhi)
     return out
 
 
@@ -239,10 +305,13 @@ def pair_rates(
 
     Inputs of N cells (or of N areas, each the sum of its cells' statistics):
     ``ne``, ``nx``, ``t_free``, ``t_occ`` shape (N,), ``counts`` (N, NB, 4),
-    ``mean_gap`` (N, NB) from :func:`pair_stats`.  Returns shape (N, 10): λe, λx,
+    ``mean_gap`` (N, NB) from :func:`pair_stats`.  Returns shape (N, 13): λe, λx,
     λe_lo, λe_hi, λx_lo, λx_hi, then the posterior medians of λe and λx, the
-    posterior mean of 1/λx (s) and 1 / (posterior mean of λx) (s); the posterior is computed on :data:`GRID` with
-    the Gamma(``prior_shape``, 0) prior of each rate.
+    posterior mean of 1/λx (s), 1 / (posterior mean of λx) (s), and the posterior median,
+    low and high quantile of the mean time until change (λe + λx) / (2 λe λx) (s).  The
+    maximum is found on :data:`GRID` and refined; the posterior, with the Gamma(``prior_shape``, 0)
+    prior of each rate, is located on :data:`GRID` and evaluated on a finer grid over its
+    support (:data:`FINE` points per rate).
     """
     lo, hi = (1 - level) / 2, 1 - (1 - level) / 2
     f = np.ascontiguousarray

@@ -60,7 +60,7 @@ def combined_estimates(
     Every other cell keeps the small-gap estimate n / T.
     """
     if PAIR_COUNTS[0] not in layers:  # statistics without the pair layers (a subset of the layers)
-        return np.zeros(0, np.int64), np.zeros((0, 10), np.float64)
+        return np.zeros(0, np.int64), np.zeros((0, 13), np.float64)
     idx = np.flatnonzero(changed_pairs(layers).reshape(-1) > 0)
     counts, gaps = pair_stats({k: v.reshape(-1)[idx] for k, v in layers.items() if k.startswith("pair_")})
     est = pair_rates(
@@ -91,7 +91,7 @@ def pooled_pair_rates(
 
     n = len(idx)
     if PAIR_COUNTS[0] not in layers:  # statistics without the pair layers (a subset of the layers)
-        return np.zeros(n, np.bool_), np.full((n, 10), np.nan)
+        return np.zeros(n, np.bool_), np.full((n, 13), np.nan)
     summed = {k: total(v) for k, v in layers.items() if k.startswith("pair_")}
     has = total(changed_pairs(layers)) > 0
     counts, gaps = pair_stats(summed)
