@@ -612,7 +612,7 @@ def main() -> None:
                 f"| `{name}` | {run} | {res['wall_cells']} | {_f(res['wall_fp'], True)} | {met} | "
                 f"{res['free_cells']} | {_f(res['free_fp'], True)} |"
             )
-    lines += ["", *calibration.section(calibration.run())]
+    lines += ["", *calibration.section(calibration.run(), real=calibration.real_lines(calibration.real_areas()))]
     lines += ["## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
     lines += patrol_lines(patrol_results())
     lines += [

@@ -4,10 +4,17 @@ Every case is a door scenario simulated over :data:`SEEDS` seeds and processed w
 default (Markov) estimator.  For each door the area that holds most of the door leaf's cells
 is its area; the door is *covered* when its true mean time between changes lies inside the
 area's 90% interval of the time until change.  The true time is the chain's mean for the
-Markov doors of ``doors-markov`` and the realised mean interval of the log for the other
-scenarios.  Also reported: the mean relative interval width (high - low) / truth, so that
-coverage is not bought with uselessly wide intervals, and the same for the few-change doors
-(2-6 changes seen by the area).
+Markov doors of ``doors-markov`` and ``patrol`` and the realised mean interval of the log for
+the other scenarios.  Also reported: the mean relative interval width (high - low) / truth, so
+that coverage is not bought with uselessly wide intervals, and the same for the few-change
+doors (2-6 changes seen by the area: within small gaps and across them).
+
+The patrol cases are the revisits: one log of the patrolling robot, and the same visits
+written as one log per visit (``dynmap simulate patrol --split-visits``), each processed
+alone and merged in time order as ``dynmap merge`` does (:func:`dynmap_cli.mapping.sessions.combine`
+and :func:`~dynmap_cli.mapping.sessions.finish`, in memory: the per-visit map folders with their
+figures would cost more than the mapping).  The section also shows the intervals of the areas
+of a real log, the leg_tracker stationary demo.
 
 ``make accuracy`` writes the section with the rest of docs/accuracy.md;
 ``python -m benchmarks.calibration`` runs only the sweep and replaces only this section.
@@ -17,6 +24,7 @@ Runs go through a process pool of :data:`JOBS` workers.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import shutil
@@ -27,14 +35,18 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.scenarios import ROOT
+from benchmarks.scenarios import DATA, ROOT
 from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.io.mapfile import load_map
+from dynmap_cli.mapping.checkpoint import Checkpoint
+from dynmap_cli.mapping.run import MappingRun
+from dynmap_cli.mapping.sessions import Partial, combine, finish
 from dynmap_cli.sim import simulate_to
 
 CACHE = Path(__file__).resolve().parent / ".cache" / "calibration"
+ROWS = CACHE / "rows"
 SEEDS = 20
 JOBS = 2
 LEVEL_TARGET = (0.85, 0.95)
@@ -42,30 +54,78 @@ FEW_TARGET = 0.80
 FEW = (2, 6)
 HEADER = "## Calibration of the 90% intervals"
 
-#: case, scenario, duration (s), scan rate (1/s), what
-CASES = [
-    ("doors-markov-120s", "doors-markov", 120.0, 5.0, "Markov doors (20 s, 60 s), a short run: few changes"),
-    ("doors-markov-300s", "doors-markov", 300.0, 5.0, "Markov doors (20 s, 60 s)"),
-    ("doors-markov-1200s", "doors-markov", 1200.0, 5.0, "Markov doors (20 s, 60 s), a long run"),
-    ("doors-60s", "doors", 60.0, 5.0, "the doors sample's office (about 6 s and 18 s, ±20%), a short run"),
-    ("doors-180s", "doors", 180.0, 5.0, "the doors sample's office (about 6 s and 18 s, ±20%)"),
-    ("rooms-600s", "rooms", 600.0, 2.0, "thesis Figure 4.6 seen from room A (doors 120 s and 30 s, ±20%)"),
+#: case, scenario, duration (s), scan rate (1/s; None: the scenario's), what, runs ("one log" or "visits merged")
+CASES: list[tuple[str, str, float, float | None, str, str]] = [
+    ("doors-markov-120s", "doors-markov", 120.0, 5.0, "Markov doors (20 s, 60 s), a short run: few changes", "one log"),
+    ("doors-markov-300s", "doors-markov", 300.0, 5.0, "Markov doors (20 s, 60 s)", "one log"),
+    ("doors-markov-1200s", "doors-markov", 1200.0, 5.0, "Markov doors (20 s, 60 s), a long run", "one log"),
+    (
+        "doors-60s",
+        "doors",
+        60.0,
+        5.0,
+        "the doors sample's office (about 6 s and 18 s, ±20%), a short run",
+        "one log",
+    ),
+    ("doors-180s", "doors", 180.0, 5.0, "the doors sample's office (about 6 s and 18 s, ±20%)", "one log"),
+    (
+        "rooms-600s",
+        "rooms",
+        600.0,
+        2.0,
+        "thesis Figure 4.6 seen from room A (doors 120 s and 30 s, ±20%)",
+        "one log",
+    ),
+    (
+        "patrol-1h",
+        "patrol",
+        3600.0,
+        None,
+        "patrol: Markov doors (180 s, 600 s) seen 4 s every 90 s, one log",
+        "one log",
+    ),
+    (
+        "patrol-1h-visits",
+        "patrol",
+        3600.0,
+        None,
+        "the same patrol as one log per visit, merged",
+        "visits merged",
+    ),
 ]
+#: the real log whose areas' intervals the section shows
+REAL_LOG = DATA / "real" / "bags" / "leg_tracker" / "demos__demo_stationary_simple_environment.bag"
 
 
-def _one(job: tuple[str, str, float, float, int]) -> list[dict[str, Any]]:
+def _merged_visits(folder: Path, tmp: Path) -> tuple[dict[str, Any], Any]:
+    """The visit logs in ``folder``, each mapped alone, merged in time order as ``dynmap merge`` does."""
+    cfg = build_config(estimator="markov")
+    parts = []
+    for log in sorted(p for p in folder.iterdir() if p.suffix == ".bag"):
+        r = MappingRun([log], cfg, checkpoint=Checkpoint(tmp / "ckpt")).run()
+        assert r.live is not None
+        source = {"path": str(log), "parameters": cfg.as_dict(), "report": {}, "keys": [str(log)]}
+        parts.append(Partial(r.live, r.live_events, [source]))
+    parts.sort(key=lambda q: q.live.last_scan_ns or -1)
+    merged, _cfg = finish(functools.reduce(combine, parts))
+    return dict(merged.layers), merged.geometry
+
+
+def _one(job: tuple[str, str, float, float | None, str, int]) -> list[dict[str, Any]]:
     """Simulate and process one (case, seed); one row per door."""
-    case, scenario, duration, rate, seed = job
+    case, scenario, duration, rate, runs, seed = job
     with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
-        log = Path(tmp) / "run.bag"
-        simulate_to(scenario, log, fmt="ros1", duration=duration, scan_rate=rate, seed=seed)
+        log = Path(tmp) / ("visits" if runs == "visits merged" else "run.bag")
+        split = runs == "visits merged"
+        simulate_to(scenario, log, fmt="ros1", duration=duration, scan_rate=rate, seed=seed, split_visits=split)
         truth = json.loads(Path(f"{log}.truth.json").read_text())
-        out = Path(tmp) / "out"
-        process([log], out, build_config(estimator="markov"))
-        m = load_map(out / "map.yaml")
-        lay = m.layers()
-        areas, labels = find_areas(lay, m.geometry, m.made_by, 86_400_000)
-        geo = m.geometry
+        if split:
+            lay, geo = _merged_visits(log, Path(tmp))
+        else:  # what `dynmap process` maps, without writing the folder and its figures
+            r = MappingRun([log], build_config(estimator="markov"), checkpoint=Checkpoint(Path(tmp) / "ckpt")).run()
+            assert r.state is not None
+            lay, geo = dict(r.state.layers), r.state.geometry
+        areas, labels = find_areas(lay, geo, "markov", 86_400_000)
         xs = geo.x0 + (np.arange(geo.width) + 0.5) * geo.resolution
         ys = geo.y0 + (np.arange(geo.height) + 0.5) * geo.resolution
         gx, gy = np.meshgrid(xs, ys)
@@ -79,14 +139,22 @@ def _one(job: tuple[str, str, float, float, int]) -> list[dict[str, Any]]:
             if not ((lay["t_occ"] + lay["t_free"])[leaf] > 0).any():
                 continue  # a door the robot never sees (rooms: the door between B and C)
             ids, counts = np.unique(labels[leaf & (labels > 0)], return_counts=True)
-            row: dict[str, Any] = {"case": case, "seed": seed, "door": d["name"], "true_s": true, "found": False}
+            row: dict[str, Any] = {
+                "case": case,
+                "seed": seed,
+                "door": d["name"],
+                "true_s": true,
+                "true_changes": d["changes"],
+                "found": False,
+            }
             if ids.size and true:
                 a = areas[int(ids[np.argmax(counts)]) - 1]
                 iv = a.time_until_change_interval_s
                 if iv is not None and a.posterior is not None:
                     row.update(
                         found=True,
-                        changes=a.posterior["changes"],
+                        # the changes the area saw: within small gaps and across gaps (changed pairs)
+                        changes=a.posterior["changes"] + a.posterior.get("changed_pairs", 0.0),
                         point_s=a.time_until_change_s,
                         low_s=iv[0],
                         high_s=iv[1],
@@ -94,15 +162,32 @@ def _one(job: tuple[str, str, float, float, int]) -> list[dict[str, Any]]:
                         rel_width=(iv[1] - iv[0]) / true,
                     )
             rows.append(row)
-        return rows
+    done = ROWS / f"{case}_{seed}.json"
+    done.with_suffix(".tmp").write_text(json.dumps(rows))
+    done.with_suffix(".tmp").replace(done)
+    return rows
 
 
-def run(seeds: int = SEEDS, jobs: int = JOBS) -> list[dict[str, Any]]:
-    """Every case over ``seeds`` seeds; one row per (case, seed, door)."""
-    CACHE.mkdir(parents=True, exist_ok=True)
-    todo = [(c, s, d, r, seed) for c, s, d, r, _w in CASES for seed in range(seeds)]
+def run(seeds: int = SEEDS, jobs: int = JOBS, *, resume: bool = False) -> list[dict[str, Any]]:
+    """Every case over ``seeds`` seeds; one row per (case, seed, door).
+
+    Each (case, seed) keeps its rows in ``ROWS`` when it finishes; ``resume`` reuses those of
+    an interrupted sweep of the same code, otherwise they are cleared first.  The long runs go last.
+    """
+    if not resume:
+        shutil.rmtree(ROWS, ignore_errors=True)
+    ROWS.mkdir(parents=True, exist_ok=True)
+    todo = [(c, s, d, r, runs, seed) for c, s, d, r, _w, runs in CASES for seed in range(seeds)]
+    todo.sort(key=lambda j: j[2] * (1.0 if j[3] is None else j[3]))  # scans to map
+    left = [j for j in todo if not (ROWS / f"{j[0]}_{j[5]}.json").exists()]
     with ProcessPoolExecutor(jobs) as pool:
-        rows = [row for part in pool.map(_one, todo) for row in part]
+        list(pool.map(_one, left))
+    order = {c: k for k, (c, *_rest) in enumerate(CASES)}
+    rows = [
+        row
+        for j in sorted(todo, key=lambda j: (order[j[0]], j[5]))
+        for row in json.loads((ROWS / f"{j[0]}_{j[5]}.json").read_text())
+    ]
     (CACHE / "results.json").write_text(json.dumps(rows, indent=1))
     return rows
 
@@ -126,8 +211,24 @@ def _x(v: float) -> str:
     return "-" if not math.isfinite(v) else f"{v:.2f}"
 
 
-def section(rows: list[dict[str, Any]], seeds: int = SEEDS) -> list[str]:
-    """The Markdown section of docs/accuracy.md."""
+def _median(rows: list[dict[str, Any]], key: str) -> float:
+    vals = [float(r[key]) for r in rows if r.get(key) is not None]
+    return float(np.median(vals)) if vals else math.nan
+
+
+def _same_as_one_log(rows: list[dict[str, Any]]) -> tuple[int, int]:
+    """(equal, compared): door runs of the merged visits whose interval equals the one log's (same seed and door)."""
+    one = {(r["seed"], r["door"]): r for r in rows if r["case"] == "patrol-1h" and r["found"]}
+    merged = [r for r in rows if r["case"] == "patrol-1h-visits" and r["found"] and (r["seed"], r["door"]) in one]
+
+    def same(a: dict[str, Any], b: dict[str, Any]) -> bool:
+        return all(math.isclose(a[k], b[k], rel_tol=1e-9) for k in ("point_s", "low_s", "high_s"))
+
+    return sum(same(r, one[(r["seed"], r["door"])]) for r in merged), len(merged)
+
+
+def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | None = None) -> list[str]:
+    """The Markdown section of docs/accuracy.md; ``real``: the lines of :func:`real_lines`."""
     found = [r for r in rows if r["found"]]
     few = [r for r in found if FEW[0] <= r["changes"] <= FEW[1]]
     lines = [
@@ -136,17 +237,21 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS) -> list[str]:
         f"Written by `benchmarks/calibration.py` (part of `make accuracy`). Each case is simulated with {seeds} "
         "seeds by `dynmap simulate` and processed with the default (Markov) estimator. A door's area is the "
         "dynamic area holding most of its leaf's cells; the door is covered when its true mean time between "
-        "changes lies inside the area's 90% interval of the time until change (the Markov doors' chain mean; "
-        "the realised mean interval for the other scenarios). Width: (high - low) / truth. Few changes: the "
-        f"area counted {FEW[0]}-{FEW[1]} changes. The area's posterior counts its median cell's changes and "
-        "observed time (docs/markov.md).",
+        "changes lies inside the area's 90% interval of the time until change (the chain's mean for the Markov "
+        "doors of `doors-markov` and `patrol`; the realised mean interval for the other scenarios). Width: "
+        "(high - low) / truth. Area changes: the changes the area's median cell saw within small gaps plus "
+        f"those it saw across gaps (changed observation pairs); few changes: {FEW[0]}-{FEW[1]} of them. True "
+        "changes: the door's changes in the log. Point / truth: the area's time until change over the true "
+        "time (median over the seeds). The area's posterior counts its median cell's changes and observed "
+        "time (docs/markov.md). `patrol-1h-visits` is the log of `patrol-1h` written as one log per visit "
+        "(`--split-visits`), each visit mapped alone and the maps merged in time order as `dynmap merge` does.",
         "",
-        "| case | what | door | found / runs | area changes (median, range) | covered | mean width "
-        "| few changes: doors | covered | mean width |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| case | what | door | found / runs | area changes (median, range) | true changes (median) "
+        "| point / truth (median) | covered | mean width | few changes: doors | covered | mean width |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    what = {c: w for c, _s, _d, _r, w in CASES}
-    for case, *_ in CASES:
+    what = {c: w for c, _s, _d, _r, w, _runs in CASES}
+    for case in [c for c, *_ in CASES] + sorted({r["case"] for r in rows} - set(what)):
         for door in sorted({r["door"] for r in rows if r["case"] == case}):
             mine = [r for r in rows if r["case"] == case and r["door"] == door]
             hit = [r for r in mine if r["found"]]
@@ -154,14 +259,20 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS) -> list[str]:
             fcov, fwidth, fn = _share([r for r in hit if FEW[0] <= r["changes"] <= FEW[1]])
             ch = [r["changes"] for r in hit]
             span = f"{np.median(ch):.0f} ({min(ch):.0f}-{max(ch):.0f})" if ch else "-"
+            ratio = [r["point_s"] / r["true_s"] for r in hit if r.get("point_s") is not None]
+            true_n = _median(mine, "true_changes")
             lines.append(
-                f"| `{case}` | {what[case]} | {door} | {len(hit)} / {len(mine)} | {span} | {_pct(cov)} | "
+                f"| `{case}` | {what.get(case, '')} | {door} | {len(hit)} / {len(mine)} | {span} | "
+                f"{'-' if math.isnan(true_n) else f'{true_n:.0f}'} | "
+                f"{_x(float(np.median(ratio))) if ratio else '-'} | {_pct(cov)} | "
                 f"{_x(width)} | {fn} | {_pct(fcov)} | {_x(fwidth)} |"
             )
     cov, width, n = _share(found)
     fcov, fwidth, fn = _share(few)
-    markov = [r for r in found if r["case"].startswith("doors-markov")]
+    markov = [r for r in found if r["case"].startswith(("doors-markov", "patrol"))]
     mcov, mwidth, mn = _share(markov)
+    near = [r for r in found if not r["case"].startswith(("doors-markov", "patrol"))]
+    ncov, _nwidth, nn = _share(near)
     ok_all = LEVEL_TARGET[0] <= cov <= LEVEL_TARGET[1]
     ok_few = fcov >= FEW_TARGET
     lines += [
@@ -171,14 +282,90 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS) -> list[str]:
         f"{len(rows) - n} door runs without an area.",
         f"- Few changes ({FEW[0]}-{FEW[1]} seen): {_pct(fcov)} of {fn} covered (target at least "
         f"{_pct(FEW_TARGET)}: {'met' if ok_few else 'NOT met'}), mean width {_x(fwidth)}.",
-        f"- Markov doors only (the model the interval assumes): {_pct(mcov)} of {mn} covered, mean width "
-        f"{_x(mwidth)}. The other doors change nearly periodically (±20%), so their counts vary less than a "
-        "Markov chain's and their intervals cover more often than 90%.",
-        "- Not in the sweep: the `drive` scenario (one run is an hour of a driving robot) and a patrol "
-        "scenario (none in this version of `dynmap simulate`).",
+        f"- Markov-chain doors only (`doors-markov` and `patrol`, the model the interval assumes): {_pct(mcov)} "
+        f"of {mn} covered, mean width {_x(mwidth)}. The other doors change nearly periodically (±20%): "
+        f"{_pct(ncov)} of {nn} covered. Their counts vary less than a Markov chain's, so an interval made for "
+        "a chain covers them more often than 90%.",
+    ]
+    equal, compared = _same_as_one_log(rows)
+    if compared:
+        lines.append(
+            f"- Merged visits against the one log (`patrol-1h-visits` against `patrol-1h`, same seed and door): "
+            f"{equal} of {compared} door runs have the same point and interval."
+        )
+    lines += [
+        "- Not in the sweep: the `drive` scenario (one run is an hour of a driving robot; its doors are "
+        "scored in the sections above).",
         "",
     ]
-    return lines
+    return lines + (real or [])
+
+
+def real_areas(log: Path = REAL_LOG) -> list[dict[str, Any]] | None:
+    """The areas (as ``dynmap areas --json`` lists them) of the real log, or None when it is absent."""
+    if not log.exists():
+        return None
+    with tempfile.TemporaryDirectory(dir=CACHE) as tmp:
+        out = Path(tmp) / "out"
+        process([log], out, build_config(estimator="markov", fixed_frame="laser"))
+        m = load_map(out / "map.yaml")
+        areas, _labels = find_areas(m.layers(), m.geometry, "markov", 86_400_000)
+    return [a.as_dict() for a in areas]
+
+
+def real_lines(areas: list[dict[str, Any]] | None, log: Path = REAL_LOG) -> list[str]:
+    """What the intervals look like on a real log: every area's point against its own interval."""
+    head = ["### The intervals on a real log", ""]
+    if areas is None:
+        return [*head, f"The leg_tracker demo is absent ({log}); not run.", ""]
+    with_iv = [a for a in areas if a.get("time_until_change_interval_s")]
+    inside = [
+        a
+        for a in with_iv
+        if a["time_until_change_interval_s"][0] <= a["time_until_change_s"] <= a["time_until_change_interval_s"][1]
+    ]
+    rates_inside = sum(
+        all(r is None or not math.isfinite(r[0]) or r[1] <= r[0] <= r[2] for r in (a["lambda_e"], a["lambda_x"]))
+        for a in areas
+    )
+    lines = [
+        *head,
+        f"`dynmap process` of `{log.name}` (leg_tracker, `--fixed-frame laser`; people walking in front of a "
+        f"standing laser): {len(areas)} dynamic areas, {len(with_iv)} with an interval of the time until change. "
+        f"{len(inside)} of {len(with_iv)} points lie inside their own interval, and {rates_inside} of "
+        f"{len(areas)} areas have λe and λx inside theirs (`tests/test_area_posterior_real.py` checks both). "
+        "Width: (high - low) / point.",
+        "",
+        "| class | areas | counts | area changes (median) | observed s (median) | time until change s "
+        "(median) | width (median, range) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for kind in sorted({a["kind"] for a in with_iv}):
+        mine = [a for a in with_iv if a["kind"] == kind]
+        w = [
+            (a["time_until_change_interval_s"][1] - a["time_until_change_interval_s"][0]) / a["time_until_change_s"]
+            for a in mine
+        ]
+        counts = sorted({a["posterior"]["counts"] for a in mine if a.get("posterior")})
+        ch = [a["posterior"]["changes"] for a in mine if a.get("posterior")]
+        obs = [a["posterior"]["observed_s"] for a in mine if a.get("posterior")]
+        t = [a["time_until_change_s"] for a in mine]
+        lines.append(
+            f"| {kind} | {len(mine)} | {'; '.join(counts)} | {np.median(ch):.0f} | {np.median(obs):.1f} | "
+            f"{np.median(t):.2f} | {np.median(w):.2f} ({min(w):.2f}-{max(w):.2f}) |"
+        )
+    big = max(areas, key=lambda a: a["cells"])
+    iv = big.get("time_until_change_interval_s")
+    if iv:
+        p = big.get("posterior") or {}
+        lines += [
+            "",
+            f"The largest area ({big['cells']} cells, {big['kind']}): time until change "
+            f"{big['time_until_change_s']:.2f} s, 90% interval {iv[0]:.2f}-{iv[1]:.2f} s, from "
+            f"{p.get('changes', math.nan):.0f} changes in {p.get('observed_s', math.nan):.1f} s observed "
+            f"({p.get('counts', '')}).",
+        ]
+    return [*lines, ""]
 
 
 def splice(doc: Path, lines: list[str]) -> None:
@@ -198,9 +385,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
     parser.add_argument("--seeds", type=int, default=SEEDS)
+    parser.add_argument(
+        "--rows",
+        type=Path,
+        help="write the section from the rows (results.json) of an earlier sweep instead of running it",
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="reuse the finished runs of an interrupted sweep of the same code"
+    )
     args = parser.parse_args()
-    rows = run(args.seeds)
-    splice(args.docs / "accuracy.md", section(rows, args.seeds))
+    rows = json.loads(args.rows.read_text()) if args.rows else run(args.seeds, resume=args.resume)
+    splice(args.docs / "accuracy.md", section(rows, args.seeds, real_lines(real_areas())))
     print(f"wrote the calibration section of {args.docs / 'accuracy.md'}")
     shutil.rmtree(CACHE / "tmp", ignore_errors=True)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynmap_cli.sim.scenarios import MARKOV_DOORS, ground_truth, make_scenario
+from dynmap_cli.sim.scenarios import MARKOV_DOORS, PATROL_DOORS, ground_truth, make_scenario
 
 
 def test_markov_doors_have_exponential_dwells_with_the_stated_means() -> None:
@@ -28,3 +28,12 @@ def test_the_seed_draws_other_toggles_and_the_doors_scenario_is_unchanged() -> N
     assert a != b
     doors = ground_truth(make_scenario("doors", duration=180.0))["doors"]
     assert all("model_mean_interval_s" not in d for d in doors)
+
+
+def test_the_patrol_doors_state_their_chain_mean() -> None:
+    """The patrol's doors are chains too: the truth gives the mean time between changes the intervals are scored on."""
+    truth = ground_truth(make_scenario("patrol", duration=200_000.0, seed=3))
+    for d, (name, _a, _b, mean_closed, mean_open) in zip(truth["doors"], PATROL_DOORS, strict=True):
+        assert d["name"] == name
+        assert d["model_mean_interval_s"] == (mean_closed + mean_open) / 2
+        assert abs(d["true_mean_interval_s"] / d["model_mean_interval_s"] - 1) < 0.1

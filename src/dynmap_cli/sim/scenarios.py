@@ -360,7 +360,11 @@ def _patrol(duration: float | None, rng: np.random.Generator, kw: dict[str, Any]
         ((-1.5, 2.0), (1.5, 2.0)),
         ((2.5, 2.0), (4.0, 2.0)),
     ]
-    doors = [Door(n, a, b, _chain_toggles(mc, mo, d, rng)) for n, a, b, mc, mo in PATROL_DOORS]
+    # the chain's mean time between changes is the mean of its two mean stays
+    doors = [
+        Door(n, a, b, _chain_toggles(mc, mo, d, rng), model_mean_interval=(mc + mo) / 2)
+        for n, a, b, mc, mo in PATROL_DOORS
+    ]
     visits: list[tuple[float, float]] = []
     t = 0.0
     while t + PATROL_VISIT <= d:
