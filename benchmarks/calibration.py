@@ -241,14 +241,16 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
         "doors of `doors-markov` and `patrol`; the realised mean interval for the other scenarios). Width: "
         "(high - low) / truth. Area changes: the changes the area's median cell saw within small gaps plus "
         f"those it saw across gaps (changed observation pairs); few changes: {FEW[0]}-{FEW[1]} of them. True "
-        "changes: the door's changes in the log. Point / truth: the area's time until change over the true "
-        "time (median over the seeds). The area's posterior counts its median cell's changes and observed "
-        "time (docs/markov.md). `patrol-1h-visits` is the log of `patrol-1h` written as one log per visit "
-        "(`--split-visits`), each visit mapped alone and the maps merged in time order as `dynmap merge` does.",
+        "changes: the door's changes in the log; area / true changes: their ratio per run. Point / truth: the "
+        "area's time until change over the true time (median over the seeds). The area's posterior counts its "
+        "median cell's changes and observed time (docs/markov.md). `patrol-1h-visits` is the log of "
+        "`patrol-1h` written as one log per visit (`--split-visits`), each visit mapped alone and the maps "
+        "merged in time order as `dynmap merge` does.",
         "",
         "| case | what | door | found / runs | area changes (median, range) | true changes (median) "
-        "| point / truth (median) | covered | mean width | few changes: doors | covered | mean width |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| area / true changes (median) | point / truth (median) | covered | mean width | few changes: doors "
+        "| covered | mean width |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     what = {c: w for c, _s, _d, _r, w, _runs in CASES}
     for case in [c for c, *_ in CASES] + sorted({r["case"] for r in rows} - set(what)):
@@ -261,9 +263,11 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
             span = f"{np.median(ch):.0f} ({min(ch):.0f}-{max(ch):.0f})" if ch else "-"
             ratio = [r["point_s"] / r["true_s"] for r in hit if r.get("point_s") is not None]
             true_n = _median(mine, "true_changes")
+            seen = [r["changes"] / r["true_changes"] for r in hit if r.get("true_changes")]
             lines.append(
                 f"| `{case}` | {what.get(case, '')} | {door} | {len(hit)} / {len(mine)} | {span} | "
                 f"{'-' if math.isnan(true_n) else f'{true_n:.0f}'} | "
+                f"{_x(float(np.median(seen))) if seen else '-'} | "
                 f"{_x(float(np.median(ratio))) if ratio else '-'} | {_pct(cov)} | "
                 f"{_x(width)} | {fn} | {_pct(fcov)} | {_x(fwidth)} |"
             )
