@@ -38,6 +38,7 @@ import numpy as np
 from benchmarks.scenarios import DATA, ROOT
 from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
+from dynmap_cli.core.area_posterior import rate_posterior, time_until_change
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.mapping.checkpoint import Checkpoint
@@ -227,6 +228,23 @@ def _same_as_one_log(rows: list[dict[str, Any]]) -> tuple[int, int]:
     return sum(same(r, one[(r["seed"], r["door"])]) for r in merged), len(merged)
 
 
+def _oracle(rows: list[dict[str, Any]]) -> float:
+    """Coverage of the interval an observer of every change would give: Gamma(n + 1/2, T), n the door's true changes.
+
+    T is the case's duration.  Where the areas cover about as often as this, the estimator loses
+    nothing to what it cannot see, and a shortfall from 90% is the chance of these seeds' chains.
+    """
+    duration = {c: d for c, _s, d, *_rest in CASES}
+    hits = []
+    for r in rows:
+        if r.get("true_changes") is None or r["case"] not in duration:
+            continue
+        med, lo, hi = rate_posterior(np.array([float(r["true_changes"])]), np.array([duration[r["case"]]]))
+        _t, iv = time_until_change((float(med[0]), float(lo[0]), float(hi[0])))
+        hits.append(iv is not None and iv[0] <= r["true_s"] <= iv[1])
+    return sum(hits) / len(hits) if hits else math.nan
+
+
 def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | None = None) -> list[str]:
     """The Markdown section of docs/accuracy.md; ``real``: the lines of :func:`real_lines`."""
     found = [r for r in rows if r["found"]]
@@ -242,15 +260,18 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
         "(high - low) / truth. Area changes: the changes the area's median cell saw within small gaps plus "
         f"those it saw across gaps (changed observation pairs); few changes: {FEW[0]}-{FEW[1]} of them. True "
         "changes: the door's changes in the log; area / true changes: their ratio per run. Point / truth: the "
-        "area's time until change over the true time (median over the seeds). The area's posterior counts its "
+        "area's time until change over the true time (median over the seeds). Oracle covered: how often the "
+        "interval of an observer of every change covers (Gamma(n + 1/2, T) with n the door's true changes and T "
+        "the log's duration): where the areas cover as often, they lose nothing to what the laser cannot see, "
+        "and a shortfall from 90% is the chance of these seeds' chains. The area's posterior counts its "
         "median cell's changes and observed time (docs/markov.md). `patrol-1h-visits` is the log of "
         "`patrol-1h` written as one log per visit (`--split-visits`), each visit mapped alone and the maps "
         "merged in time order as `dynmap merge` does.",
         "",
         "| case | what | door | found / runs | area changes (median, range) | true changes (median) "
-        "| area / true changes (median) | point / truth (median) | covered | mean width | few changes: doors "
-        "| covered | mean width |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| area / true changes (median) | point / truth (median) | covered | oracle covered | mean width "
+        "| few changes: doors | covered | mean width |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     what = {c: w for c, _s, _d, _r, w, _runs in CASES}
     for case in [c for c, *_ in CASES] + sorted({r["case"] for r in rows} - set(what)):
@@ -268,7 +289,7 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
                 f"| `{case}` | {what.get(case, '')} | {door} | {len(hit)} / {len(mine)} | {span} | "
                 f"{'-' if math.isnan(true_n) else f'{true_n:.0f}'} | "
                 f"{_x(float(np.median(seen))) if seen else '-'} | "
-                f"{_x(float(np.median(ratio))) if ratio else '-'} | {_pct(cov)} | "
+                f"{_x(float(np.median(ratio))) if ratio else '-'} | {_pct(cov)} | {_pct(_oracle(hit))} | "
                 f"{_x(width)} | {fn} | {_pct(fcov)} | {_x(fwidth)} |"
             )
     cov, width, n = _share(found)
