@@ -21,6 +21,9 @@ import click
 from dynmap_cli import __version__
 from dynmap_cli.errors import PENDING_SIGNAL, DynmapError, Terminated
 
+#: the names of core.timeofday.PROFILES (not imported here: the command line starts without numpy)
+TIME_PROFILES = ("none", "day-parts", "hours", "weekday-hours")
+
 EXIT_ERROR = 2
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -243,6 +246,19 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
         type=click.IntRange(min=1),
         default=None,
         help="Markov: changes a cell needs to be dynamic (default 2).",
+    ),
+    click.option(
+        "--time-profile",
+        type=click.Choice(list(TIME_PROFILES)),
+        default=None,
+        help="Markov: also keep the statistics per slot of local time: day-parts (4), hours (24), "
+        "weekday-hours (48: Monday-Friday and weekend hours); default none (docs/markov.md).",
+    ),
+    click.option(
+        "--timezone",
+        metavar="TZ",
+        default=None,
+        help="IANA time zone of the time profile's local time (default UTC; written in the map).",
     ),
     click.option(
         "--markov-area-size",
@@ -620,6 +636,33 @@ def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
 
 
 @main.command()
+@click.argument("map_yaml", type=click.Path(path_type=str))
+@click.option(
+    "--at", "at", required=True, metavar="TIME", help="ISO 8601 time: 2027-01-11T03:00 (local), or with +01:00 / Z."
+)
+@click.option(
+    "--timezone", metavar="TZ", default=None, help="IANA time zone of a TIME without offset (default: the map's)."
+)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=str), help="Output folder.")
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
+def predict(map_yaml: str, at: str, timezone: str | None, output: str, overwrite: bool) -> None:
+    """The map of MAP_YAML predicted for the time TIME (a map made with --time-profile).
+
+    Writes map.yaml + map.pgm (map_server), dynmap/ (dynmap's colour map of that time), layers.npz
+    (occupancy, lambda_e, lambda_x, mean_time_until_change) and predict.json.
+    """
+    from dynmap_cli.commands.predict import predict_map
+
+    result = predict_map(map_yaml, at, output, timezone=timezone, overwrite=overwrite)
+    s = result.summary
+    if not (click.get_current_context().obj or {}).get("quiet"):
+        click.echo(f"{s['at']} ({s['time_profile']} slot {s['slot']}, {len(s['areas'])} dynamic areas)", err=True)
+        for note in s["notes"]:
+            click.echo(f"note: {note}", err=True)
+    click.echo(str(result.out / "map.yaml"))
+
+
+@main.command()
 @click.argument("map_a", metavar="OLD", type=click.Path(path_type=str))
 @click.argument("map_b", metavar="NEW", type=click.Path(path_type=str))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout instead of the summary.")
@@ -693,6 +736,13 @@ def diff(
 @click.option("--markov-area-size", type=click.IntRange(min=1), default=None, help="Side of the area rule's square.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @click.option("--allow-duplicates", is_flag=True, help="Merge a session given twice (its counts then add twice).")
+@click.option(
+    "--time-profile",
+    type=click.Choice(list(TIME_PROFILES)),
+    default=None,
+    help="Refuse maps of another time profile (default: the maps' own, which must agree).",
+)
+@click.option("--timezone", metavar="TZ", default=None, help="Refuse maps of another time zone of the profile.")
 def merge(
     maps: tuple[str, ...],
     output: str,
@@ -700,6 +750,8 @@ def merge(
     markov_area_size: int | None,
     overwrite: bool,
     allow_duplicates: bool,
+    time_profile: str | None,
+    timezone: str | None,
 ) -> None:
     """Fuse MAPS (map.yaml written by dynmap process, same fixed frame) by adding their statistics.
 
@@ -714,6 +766,8 @@ def merge(
         area_size=markov_area_size,
         overwrite=overwrite,
         allow_duplicates=allow_duplicates,
+        time_profile=time_profile,
+        timezone=timezone,
     )
     m = result.run.summary
     if not (click.get_current_context().obj or {}).get("quiet"):
@@ -739,6 +793,7 @@ def merge(
             "rooms-b",
             "rooms-c",
             "patrol",
+            "office-days",
         ]
     ),
 )
@@ -765,6 +820,9 @@ def merge(
 )
 @click.option("--overwrite", is_flag=True, help="Replace an existing output.")
 @click.option("--split-visits", is_flag=True, help="OUTPUT is a folder with one log per visit of the robot (patrol).")
+@click.option(
+    "--split-days", is_flag=True, help="OUTPUT is a folder with one log per day of visits (patrol, office-days)."
+)
 def simulate(
     scenario: str,
     output: str,
@@ -777,6 +835,7 @@ def simulate(
     pose_noise: str | None,
     overwrite: bool,
     split_visits: bool,
+    split_days: bool,
 ) -> None:
     """Write a simulated log of a SCENARIO with its ground truth (OUTPUT.truth.json)."""
     from dynmap_cli.sim import simulate_to
@@ -793,6 +852,7 @@ def simulate(
         time_offset=time_offset,
         split_visits=split_visits,
         pose_noise=pose_noise,
+        split_days=split_days,
     )
     click.echo(f"wrote {output} ({truth['scans']} scans, {truth['duration']:.1f} s) and {truth['truth_file']}")
 

@@ -25,7 +25,9 @@ from dynmap_cli.bounds import (
     yaml_problem,
 )
 from dynmap_cli.core.estimator import ThesisParams
-from dynmap_cli.errors import ConfigError, reason
+from dynmap_cli.core.timeofday import PROFILES
+from dynmap_cli.errors import ConfigError, DynmapError, reason
+from dynmap_cli.localtime import zone
 
 #: Largest coordinate of ``--extent`` (m), the bound of a map's origin.
 MAX_EXTENT = 1e9
@@ -61,10 +63,15 @@ class ProcessConfig:
     trend: bool = False
     time: bool = False
     thesis: ThesisParams = field(default_factory=ThesisParams)
+    #: the statistics also per slot of local time (core/timeofday.py); ``none``: not
+    time_profile: str = "none"
+    timezone: str = "UTC"
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain data for ``config.yaml`` and the report."""
+        """Plain data for ``config.yaml`` and the report (without a time profile: as before there was one)."""
         out = dataclasses.asdict(self)
+        if self.time_profile == "none" and self.timezone == "UTC":
+            del out["time_profile"], out["timezone"]
         for key, value in list(out.items()):
             if isinstance(value, tuple):
                 out[key] = list(value)
@@ -76,7 +83,7 @@ _TOP_KEYS = {f.name for f in fields(ProcessConfig)} - {"thesis"}
 _TUPLES = {"laser_offset": 3, "extent": 4, "initial_pose": 3}
 
 
-_STRINGS = ("estimator", "clock", "fixed_frame", "scan_topic", "odom_topic", "map_topic")
+_STRINGS = ("estimator", "clock", "fixed_frame", "scan_topic", "odom_topic", "map_topic", "time_profile", "timezone")
 
 
 def _check(cfg: ProcessConfig) -> ProcessConfig:
@@ -129,6 +136,14 @@ def _check(cfg: ProcessConfig) -> ProcessConfig:
         problems.append(f"map_update_interval must be positive, not {short(cfg.map_update_interval)}")
     if cfg.tf_tolerance < 0:
         problems.append(f"tf_tolerance must not be negative, not {short(cfg.tf_tolerance)}")
+    if cfg.time_profile not in PROFILES:
+        problems.append(f"time_profile must be one of {', '.join(PROFILES)}, not {short(cfg.time_profile)}")
+    elif cfg.time_profile != "none" and cfg.estimator != "markov":
+        problems.append("time_profile needs the Markov estimator (--estimator markov)")
+    try:
+        zone(cfg.timezone)
+    except DynmapError:
+        problems.append(f"timezone {short(cfg.timezone)} is not an IANA time zone (such as UTC or Europe/Berlin)")
     if cfg.clock not in {"log", "header"}:
         problems.append(f"clock must be 'log' or 'header', not {short(cfg.clock)}")
     if not 1 <= cfg.max_cells <= MAX_CELLS_LIMIT:

@@ -36,8 +36,11 @@ from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov.pairs import changed_pairs
 from dynmap_cli.core.markov.posterior import mean_time_until_change, pooled_pair_rates
 from dynmap_cli.core.state import PAIR_COUNTS
+from dynmap_cli.core.timeofday import area_profile
 from dynmap_cli.core.traffic import PASS_MAX_S, walking_path
 
+#: the largest areas that get a time-of-day profile (per-slot estimates and a periodic model each)
+TIME_OF_DAY_AREAS = 50
 DOOR_OCCUPANCY = 0.2
 PATH_WAIT_S = 5.0
 #: an area at least this share of whose cells are walking-path cells (traffic) is a walking path
@@ -66,10 +69,14 @@ class Area:
     posterior: dict[str, Any] | None = None
     #: median over the area's cells of each cell's own time until change (s), a per-cell figure
     cell_time_until_change_median_s: float | None = None
+    #: with a time profile (core/timeofday.py): occupancy and rates per slot, and the periodic model
+    time_of_day: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-ready, NaN as None."""
+        """JSON-ready, NaN as None (``time_of_day`` only when the map has a time profile)."""
         d = asdict(self)
+        if d["time_of_day"] is None:
+            del d["time_of_day"]
 
         def clean(v: Any) -> Any:
             if isinstance(v, float) and not math.isfinite(v):
@@ -105,7 +112,12 @@ def classify(changes_per_cell: float, occupancy: float | None, wait_s: float | N
 
 
 def find_areas(
-    layers: dict[str, NDArray[Any]], geometry: GridGeometry, estimator: str, remove_time: int
+    layers: dict[str, NDArray[Any]],
+    geometry: GridGeometry,
+    estimator: str,
+    remove_time: int,
+    *,
+    time_profile: str = "none",
 ) -> tuple[list[Area], NDArray[np.int32]]:
     """Dynamic areas, largest first, and the label image (0 = none, else the area id).
 
@@ -115,6 +127,8 @@ def find_areas(
         geometry: the grid.
         estimator: ``markov`` or ``thesis``.
         remove_time: ``dynamic_remove_time`` (thesis).
+        time_profile: the profile of the map's per-slot layers; the :data:`TIME_OF_DAY_AREAS`
+            largest areas then get their ``time_of_day``.
     """
     mask = dynamic_cells(layers, estimator, remove_time)
     labels, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
@@ -221,6 +235,15 @@ def find_areas(
         )
     if markov and "n_pass" in layers:
         walking_path_areas(areas, labels, walking_path(layers, geometry.resolution), layers)
+    if markov and time_profile != "none":
+        flat = labels.reshape(-1)
+        cells_of = np.argsort(flat, kind="stable")
+        bounds = np.searchsorted(flat[cells_of], np.arange(n + 2))
+        for a in areas[:TIME_OF_DAY_AREAS]:
+            if a.lambda_e is None or a.lambda_x is None:
+                continue
+            cells = cells_of[bounds[a.id] : bounds[a.id + 1]]
+            a.time_of_day = area_profile(layers, cells, time_profile, a.lambda_e[0], a.lambda_x[0]).as_dict()
     return areas, labels.astype(np.int32)
 
 

@@ -30,7 +30,8 @@ from dynmap_cli.core.grid import GridGeometry, place
 from dynmap_cli.core.markov.pairs import merge_pairs
 from dynmap_cli.core.occupancy import L_CLAMP
 from dynmap_cli.core.raycast import counting_map
-from dynmap_cli.core.state import LAYERS, MapState
+from dynmap_cli.core.state import LAYERS, SLOT_PREFIX, MapState
+from dynmap_cli.core.timeofday import SlotClock, add_slot_pairs, slot_layer_specs
 from dynmap_cli.errors import DynmapError
 
 ADDITIVE = ("visits", "hits", "ray_visits", "ray_hits", "t_occ", "t_free", "n_entry", "n_exit", "events", "n_pass")
@@ -74,22 +75,45 @@ def union_geometry(geos: Sequence[GridGeometry], *, what: Sequence[str] | None =
     return GridGeometry(res, x0, y0, round((x1 - x0) / res), round((y1 - y0) / res))
 
 
+def layer_fill(name: str) -> float:
+    """The value of a cell never observed in layer ``name`` (per-slot statistics: 0)."""
+    return 0 if name.startswith(SLOT_PREFIX) else LAYERS[name][1]
+
+
 def _latest_key(layers: dict[str, NDArray[Any]]) -> NDArray[np.float64]:
     """A total order on a session's filter state per cell: time last observed, then the values."""
     return np.asarray(layers["m_last_obs_ns"], dtype=np.float64)
 
 
-def merge_states(states: Sequence[MapState], *, what: Sequence[str] | None = None) -> MapState:
+def merge_states(
+    states: Sequence[MapState], *, what: Sequence[str] | None = None, clock: SlotClock | None = None
+) -> MapState:
     """The merged live state of several sessions (see the module docstring).
 
+    With a time profile, the per-slot statistics add too, and the pairs that join
+    sessions go to the slot of their gap's midpoint under ``clock`` (of the sessions'
+    profile and time zone).
+
     Raises:
-        DynmapError: the grids do not share a resolution and a cell lattice.
+        DynmapError: the grids do not share a resolution and a cell lattice, or the sessions'
+            time profiles or time zones differ.
     """
     if not states:
         raise DynmapError("nothing to merge")
+    names = list(what) if what is not None else [f"map {i + 1}" for i in range(len(states))]
+    profile = (states[0].time_profile, states[0].timezone)
+    for s, name in zip(states[1:], names[1:], strict=True):
+        if (s.time_profile, s.timezone) != profile:
+            raise DynmapError(
+                f"{name}: time profile {s.time_profile} ({s.timezone}) differs from {profile[0]} ({profile[1]}) "
+                f"of {names[0]}; their per-slot statistics do not add up"
+            )
+    if profile[0] != "none" and (clock is None or (clock.profile, clock.timezone) != profile):
+        raise DynmapError(f"merging maps of time profile {profile[0]} needs its slot clock")
     geo = union_geometry([s.geometry for s in states], what=what)
     out = MapState.empty(geo)
-    placed = [{k: place(v, s.geometry, geo, LAYERS[k][1]) for k, v in s.layers.items()} for s in states]
+    out.time_profile, out.timezone = profile
+    placed = [{k: place(v, s.geometry, geo, layer_fill(k)) for k, v in s.layers.items()} for s in states]
     for k in ADDITIVE:
         dtype: Any = LAYERS[k][0]
         total: NDArray[Any] = np.zeros(geo.shape, np.float64 if np.issubdtype(dtype, np.floating) else np.uint64)
@@ -117,7 +141,12 @@ def merge_states(states: Sequence[MapState], *, what: Sequence[str] | None = Non
     for k in LATEST:
         stack = np.stack([p[k] for p in placed])
         out.layers[k] = stack[best, rows, cols]
-    merge_pairs(placed, out.layers)  # observation pairs across gaps, with the pair that joins two sessions
+    joins = merge_pairs(placed, out.layers)  # observation pairs across gaps, with the pair that joins two sessions
+    if profile[0] != "none" and clock is not None:
+        for k in slot_layer_specs(profile[0]):
+            tot = sum(p[k].astype(np.int64) for p in placed)
+            out.layers[k] = np.minimum(tot, np.iinfo(placed[0][k].dtype).max).astype(placed[0][k].dtype)
+        add_slot_pairs(out.layers, clock, *joins)
     # occupancy: the summed counting map; elsewhere the most occupied value an input knows
     counted = np.empty(geo.shape, np.int8)
     counting_map(out.layers["visits"].reshape(-1), out.layers["hits"].reshape(-1), counted.reshape(-1))

@@ -57,6 +57,9 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
 }
 
 
+#: the name prefix of the per-slot statistics of a time-of-day profile (core/timeofday.py), all filled with 0
+SLOT_PREFIX = "tod_"
+
 #: the ends of what a session saw of each cell (written before them: all -1)
 HEAD_TAIL = ("m_tail_state", "m_tail_ns", "m_head_state", "m_head_ns")
 
@@ -82,6 +85,9 @@ class MapState:
     scans: int = 0
     merges: int = 0
     polygon: NDArray[np.float64] = field(default_factory=lambda: np.zeros((2, 0)))
+    #: the time-of-day profile of the per-slot layers (``tod_*``, core/timeofday.py) and its time zone
+    time_profile: str = "none"
+    timezone: str = "UTC"
 
     @classmethod
     def empty(cls, geometry: GridGeometry) -> MapState:
@@ -99,6 +105,8 @@ class MapState:
         """Re-embed every layer into a larger ``geometry`` (this grid's cell (0, 0) lands at (dx, dy))."""
         for name, (_dtype, fill) in LAYERS.items():
             self.layers[name] = embed(self.layers[name], geometry, dx, dy, fill)
+        for name in [k for k in self.layers if k.startswith(SLOT_PREFIX)]:  # per-slot statistics: 0 when new
+            self.layers[name] = embed(self.layers[name], geometry, dx, dy, 0)
         self.geometry = geometry
 
     def copy(self, only: tuple[str, ...] | None = None) -> MapState:
@@ -112,6 +120,8 @@ class MapState:
             self.scans,
             self.merges,
             self.polygon.copy(),
+            self.time_profile,
+            self.timezone,
         )
 
     def known(self) -> NDArray[np.bool_]:

@@ -30,7 +30,8 @@ from dynmap_cli.bounds import (
     yaml_problem,
 )
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.state import HEAD_TAIL, LAYERS, PAIR_LAYERS, MapState
+from dynmap_cli.core.state import HEAD_TAIL, LAYERS, PAIR_LAYERS, SLOT_PREFIX, MapState
+from dynmap_cli.core.timeofday import PROFILES, slot_layer_specs
 from dynmap_cli.errors import MapFileError, reason
 from dynmap_cli.io.images import decode_colour, read_image
 from dynmap_cli.io.npz_checks import check_event_count, check_event_values, check_members, check_rates
@@ -394,6 +395,8 @@ def save_state(
     empty = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
     t, x, y = events if events is not None else empty
     arrays.update({"events_t": t, "events_x": x, "events_y": y})
+    if state.time_profile != "none":  # the per-slot layers (state_tod_*) are of this profile and time zone
+        arrays["time_profile"] = np.array([state.time_profile, state.timezone])
     np.savez_compressed(
         path,
         version=np.int64(STATE_VERSION),
@@ -476,6 +479,7 @@ def load_state(
             if len(t) != len(_TIMING):
                 raise MapFileError(f"{path}: 'timing' has {len(t)} values, not {len(_TIMING)}")
             polygon = z["polygon"].astype(np.float64)
+            profile, timezone = _slot_layers(path, z, layers, geo.shape)
     except MapFileError:
         raise
     except (OSError, KeyError, ValueError, EOFError, TypeError, IndexError, zipfile.BadZipFile, zlib.error) as err:
@@ -491,5 +495,38 @@ def load_state(
         scans=t[3],
         merges=t[4],
         polygon=polygon,
+        time_profile=profile,
+        timezone=timezone,
     )
     return state, output
+
+
+def _slot_layers(path: Path, z: Any, layers: dict[str, NDArray[Any]], shape: tuple[int, ...]) -> tuple[str, str]:
+    """The time profile of a statistics file and its per-slot layers (into ``layers``); ("none", "UTC") if none.
+
+    Raises:
+        MapFileError: an unknown profile, or a per-slot layer missing or of another shape or type.
+    """
+    if "time_profile" not in z:
+        if any(k.startswith(f"state_{SLOT_PREFIX}") for k in z.files):
+            raise MapFileError(f"{path}: per-slot layers without a 'time_profile'")
+        return "none", "UTC"
+    tp = z["time_profile"]
+    if tp.shape != (2,) or tp.dtype.kind != "U" or str(tp[0]) not in PROFILES or str(tp[0]) == "none":
+        raise MapFileError(f"{path}: 'time_profile' is not a known profile and a time zone")
+    profile, timezone = str(tp[0]), str(tp[1])
+    specs = slot_layer_specs(profile)
+    for name, (dtype, _fill) in specs.items():
+        key = f"state_{name}"
+        if key not in z:
+            raise MapFileError(f"{path}: layer {name!r} of --time-profile {profile} is missing")
+        arr = z[key]
+        if arr.shape != shape or arr.dtype != dtype:
+            raise MapFileError(
+                f"{path}: layer {name!r} has shape {arr.shape} {arr.dtype}, expected {shape} {np.dtype(dtype)}"
+            )
+        layers[name] = arr.copy()
+    extra = [k for k in z.files if k.startswith(f"state_{SLOT_PREFIX}") and k[6:] not in specs]
+    if extra:
+        raise MapFileError(f"{path}: layer {extra[0][6:]!r} is not one of --time-profile {profile}")
+    return profile, timezone

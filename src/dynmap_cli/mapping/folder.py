@@ -55,6 +55,8 @@ def write_map_folder(
         "dynamic_remove_time": t.dynamic_remove_time,
         "stats": "map.stats.npz",
     }
+    if run.live.time_profile != "none":  # the per-slot statistics' profile and local time (docs/markov.md)
+        extra.update({"time_profile": run.live.time_profile, "timezone": run.live.timezone})
     report = build_report(run)
     with atomic_folder(out, overwrite=overwrite) as tmp:
         o = result.layers

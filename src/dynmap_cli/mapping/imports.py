@@ -46,7 +46,7 @@ def state_from_import(loaded: LoadedMap, resolution: float | None, *, resample: 
         geo = src
         for name, arr in state.layers.items():
             layers[name], geo = resample_nearest(arr, src, resolution)
-        fresh = MapState(geo, layers, merges=state.merges)
+        fresh = MapState(geo, layers, merges=state.merges, time_profile=state.time_profile, timezone=state.timezone)
         fresh.layers["visits"][:] = 0
         fresh.layers["hits"][:] = 0
         fresh.layers["laser_prev"][:] = -1

@@ -141,9 +141,17 @@ class Analysis:
     labels: NDArray[np.int32]
 
     @classmethod
-    def of(cls, layers: dict[str, NDArray[Any]], geo: GridGeometry, estimator: str, remove_time: int) -> Analysis:
+    def of(
+        cls,
+        layers: dict[str, NDArray[Any]],
+        geo: GridGeometry,
+        estimator: str,
+        remove_time: int,
+        *,
+        time_profile: str = "none",
+    ) -> Analysis:
         """Areas of the output layers (:func:`~dynmap_cli.core.areas.find_areas`)."""
-        areas, labels = find_areas(layers, geo, estimator, remove_time)
+        areas, labels = find_areas(layers, geo, estimator, remove_time, time_profile=time_profile)
         return cls(tuple(areas), labels)
 
 

@@ -32,12 +32,14 @@ from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.registration import PoseRefiner
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
+from dynmap_cli.core.timeofday import BYTES_PER_SLOT, n_slots
 from dynmap_cli.core.traffic import traffic_layers
 from dynmap_cli.errors import DynmapError, MapFileError, TopicError, check_signal
 from dynmap_cli.io.fingerprint import input_fingerprints
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.outdir import check_not_input, check_output, output_lock
 from dynmap_cli.io.timeline import TIMELINE_NAME, Timeline, timeline_file
+from dynmap_cli.localtime import LocalClock
 from dynmap_cli.mapping.checkpoint import Checkpoint, Resumed
 from dynmap_cli.mapping.folder import ProcessResult, write_map_folder
 from dynmap_cli.mapping.imports import grid_bounds, grid_problem, regrid, state_from_import
@@ -70,7 +72,17 @@ def make_estimator(cfg: ProcessConfig) -> ThesisEstimator | MarkovEstimator:
     """The estimator ``cfg`` names, with its parameters."""
     if cfg.estimator == "thesis":
         return ThesisEstimator(cfg.thesis)
-    return MarkovEstimator(markov_params(cfg))
+    return MarkovEstimator(markov_params(cfg), slot_clock(cfg))
+
+
+def cell_bytes(cfg: ProcessConfig) -> int:
+    """Bytes a cell of the live state takes: the estimator's layers and the time profile's per-slot statistics."""
+    return BYTES_PER_CELL[cfg.estimator] + n_slots(cfg.time_profile) * BYTES_PER_SLOT
+
+
+def slot_clock(cfg: ProcessConfig) -> LocalClock | None:
+    """The slot clock of ``cfg``'s time profile (None without one)."""
+    return None if cfg.time_profile == "none" else LocalClock(cfg.time_profile, cfg.timezone)
 
 
 def markov_params(cfg: ProcessConfig) -> MarkovParams:
@@ -155,8 +167,20 @@ class MappingRun:
             return None, None, None
         loaded = load_map(self.import_map, max_cells=cfg.max_cells)
         state = state_from_import(loaded, cfg.resolution, resample=cfg.resample)
+        if (state.time_profile, state.timezone) != (cfg.time_profile, cfg.timezone) and (
+            state.time_profile != "none" or cfg.time_profile != "none"
+        ):
+            theirs = (
+                "no time profile"
+                if state.time_profile == "none"
+                else f"--time-profile {state.time_profile} --timezone {state.timezone}"
+            )
+            raise MapFileError(
+                f"{self.import_map}: made with {theirs}; its statistics continue only with the same "
+                f"--time-profile and --timezone (this run: {cfg.time_profile}, {cfg.timezone})"
+            )
         try:
-            state.geometry.check(cfg.max_cells, (memory_budget_mb(cfg.max_memory), BYTES_PER_CELL[cfg.estimator]))
+            state.geometry.check(cfg.max_cells, (memory_budget_mb(cfg.max_memory), cell_bytes(cfg)))
         except DynmapError as err:
             raise MapFileError(f"{self.import_map}: {err}") from err
         return state, loaded, None
@@ -176,7 +200,7 @@ class MappingRun:
             extent=cfg.extent if state is None else None,
             max_cells=cfg.max_cells,
             own_slam_map=cfg.map_topic is None,
-            memory=(memory_budget_mb(cfg.max_memory), BYTES_PER_CELL[cfg.estimator]),
+            memory=(memory_budget_mb(cfg.max_memory), cell_bytes(cfg)),
             source=", ".join(str(p) for p in self.inputs),
         )
         estimator = make_estimator(cfg)
@@ -272,7 +296,13 @@ class MappingRun:
         cfg = self.cfg
         result = mapper.result(read.end_ns, share=True)
         mapper.release()  # no scan follows: the outputs get the per-scan work arrays' memory
-        analysis = Analysis.of(result.layers, result.geometry, cfg.estimator, cfg.thesis.dynamic_remove_time)
+        analysis = Analysis.of(
+            result.layers,
+            result.geometry,
+            cfg.estimator,
+            cfg.thesis.dynamic_remove_time,
+            time_profile=result.time_profile,
+        )
         if self.timeline is not None:
             traffic = traffic_layers(result.layers, result.geometry.resolution) if cfg.estimator == "markov" else None
             self.timeline.finish(result, read.end_ns or 0, (list(analysis.areas), analysis.labels), traffic)

@@ -19,6 +19,7 @@ from dynmap_cli.errors import DynmapError, MapFileError
 from dynmap_cli.io.fingerprint import content_key, file_fingerprint
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.report import read_report
+from dynmap_cli.localtime import LocalClock
 from dynmap_cli.mapping.folder import ProcessResult, write_map_folder
 from dynmap_cli.mapping.result import (
     Analysis,
@@ -103,6 +104,21 @@ def session_keys(m: LoadedMap, report: dict[str, Any]) -> list[str]:
     return [content_key([file_fingerprint(stats)])]
 
 
+def check_profile(part: Partial, profile: str | None, timezone: str | None) -> None:
+    """Refuse sessions whose time profile or time zone is not the one asked for (``merge --time-profile``).
+
+    Raises:
+        DynmapError: naming the first map of another profile.
+    """
+    live = part.live
+    if (profile is not None and live.time_profile != profile) or (timezone is not None and live.timezone != timezone):
+        asked = " ".join(f"--{k} {v}" for k, v in (("time-profile", profile), ("timezone", timezone)) if v is not None)
+        raise DynmapError(
+            f"{part.sources[0]['path']}: made with time profile {live.time_profile} ({live.timezone}), not "
+            f"{asked}; its per-slot statistics cannot be made into those"
+        )
+
+
 def combine(a: Partial, b: Partial, *, allow_duplicates: bool = False) -> Partial:
     """``a`` and ``b`` merged (associative and commutative up to the order of ``sources``).
 
@@ -117,7 +133,9 @@ def combine(a: Partial, b: Partial, *, allow_duplicates: bool = False) -> Partia
                 f"{src['path']}: processed with --max-gap {src['parameters']['max_gap']}, "
                 f"{a.sources[0]['path']} with {gap_a}; their observed times do not add up"
             )
-    live = merge_states([a.live, b.live], what=[a.sources[0]["path"], b.sources[0]["path"]])
+    tp = a.live.time_profile
+    clock = LocalClock(tp, a.live.timezone) if tp != "none" else None
+    live = merge_states([a.live, b.live], what=[a.sources[0]["path"], b.sources[0]["path"]], clock=clock)
     if not allow_duplicates:
         seen = {k: src["path"] for src in a.sources for k in src.get("keys", [])}
         for src in b.sources:
@@ -195,7 +213,7 @@ def merged_result(part: Partial, live: MapState, result: MapState, cfg: ProcessC
         summary=MapSummary.of(
             result.geometry, layers["data"], dynamic_cells(layers, "markov", remove), int(layers["events"].sum())
         ),
-        analysis=Analysis.of(layers, result.geometry, "markov", remove),
+        analysis=Analysis.of(layers, result.geometry, "markov", remove, time_profile=result.time_profile),
         sessions=tuple(sessions),
         scans=ScanCounts(None, used, {}),
         maps=MapInputs(0, {}, result.merges),
@@ -231,6 +249,7 @@ def write_partial(
 
 __all__ = [
     "Partial",
+    "check_profile",
     "combine",
     "finish",
     "load_session",

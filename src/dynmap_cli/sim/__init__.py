@@ -12,7 +12,7 @@ import json
 import math
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -116,12 +116,26 @@ def emit(sc: Scenario, *, seed: int = 0, pose_noise: str | None = None) -> Itera
     localiser = None if pose_noise is None else NoisyLocaliser(MODELS[pose_noise], sc.duration, seed)
     events: list[tuple[float, int, str]] = []
     n_scans = math.floor(sc.duration * sc.scan_rate)
-    events += [(i / sc.scan_rate, 3, "scan") for i in range(n_scans)]
-    events += [(i / sc.odom_rate, 1, "odom") for i in range(int(sc.duration * sc.odom_rate))]
-    events += [(i / sc.tf_rate, 2, "tf") for i in range(int(sc.duration * sc.tf_rate))]
+    # each stream: its instants t(i), i < count (scans, odometry, TF, slam maps)
+    streams: list[tuple[Callable[[int], float], float, int, int, str]] = [
+        (lambda i: i / sc.scan_rate, sc.scan_rate, n_scans, 3, "scan"),
+        (lambda i: i / sc.odom_rate, sc.odom_rate, int(sc.duration * sc.odom_rate), 1, "odom"),
+        (lambda i: i / sc.tf_rate, sc.tf_rate, int(sc.duration * sc.tf_rate), 2, "tf"),
+    ]
     if sc.slam_map:
-        events += [((i + 1) * sc.slam_map_interval, 4, "map") for i in range(int(sc.duration / sc.slam_map_interval))]
-    if sc.visits:  # the robot watches the place only during its visits
+        iv = sc.slam_map_interval
+        streams.append((lambda i: (i + 1) * iv, 1.0 / iv, int(sc.duration / iv), 4, "map"))
+    for at, rate, count, prio, kind in streams:
+        if not sc.visits:
+            events += [(at(i), prio, kind) for i in range(count)]
+            continue
+        # the robot watches the place only during its visits: only the instants near them are made
+        for v0, v1 in sc.visits:
+            lo = max(math.floor(v0 * rate) - 2, 0)
+            hi = min(math.ceil(v1 * rate) + 2, count)
+            events += [(at(i), prio, kind) for i in range(lo, hi) if v0 <= at(i) < v1]
+    if sc.visits:
+        events = sorted(set(events))
         starts = np.asarray([v[0] for v in sc.visits])
         k = np.searchsorted(starts, [e[0] for e in events], side="right") - 1
         ends = np.asarray([v[1] for v in sc.visits])
@@ -199,12 +213,16 @@ def simulate_to(
     time_offset: float = 0.0,
     split_visits: bool = False,
     pose_noise: str | None = None,
+    split_days: bool = False,
 ) -> dict[str, Any]:
     """Simulate ``scenario`` into ``output`` and write ``<output>.truth.json`` beside it.
 
     ``split_visits``: ``output`` is a folder with one log per visit of the robot
     (``visit_000.mcap``, ... in ``fmt``, default mcap), the same messages as the
     single log, each starting with the static transforms.
+
+    ``split_days``: the same, one log per day of the scenario's clock (``day_000.mcap``, ...): the visits
+    whose start falls in that day.
 
     ``time_offset`` (s) moves the log's clock: sessions of one place recorded one after the other.
     ``pose_noise`` (``amcl``): the ``map -> odom`` correction jitters and jumps as a localiser's does.
@@ -220,7 +238,9 @@ def simulate_to(
         shutil.rmtree(out) if out.is_dir() else out.unlink()
     sc = make_scenario(scenario, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed)
     truth = ground_truth(sc)
-    if split_visits:
+    if split_visits or split_days:
+        if split_visits and split_days:
+            raise DynmapError(f"{out}: --split-visits and --split-days write different folders; give one of them")
         return _write_visits(
             sc,
             out,
@@ -228,11 +248,12 @@ def simulate_to(
             fmt="mcap" if fmt == "ros2-mcap" and not out.suffix else fmt,
             seed=seed,
             time_offset=time_offset,
+            per_day=split_days,
         )
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=".dynmap-sim-") as tmp:
         target = Path(tmp) / out.name
-        epoch = EPOCH_NS + round(time_offset * 1e9)
+        epoch = EPOCH_NS + round((time_offset + sc.clock_offset) * 1e9)
         messages = emit(sc, seed=seed, pose_noise=pose_noise)
         scans = write_log(messages, target, fmt, epoch_ns=epoch, compression=compression)
         target.rename(out)
@@ -265,21 +286,31 @@ def visit_streams(sc: Scenario, *, seed: int = 0) -> Iterator[list[Emitted]]:
 
 
 def _write_visits(
-    sc: Scenario, out: Path, truth: dict[str, Any], *, fmt: str, seed: int, time_offset: float
+    sc: Scenario, out: Path, truth: dict[str, Any], *, fmt: str, seed: int, time_offset: float, per_day: bool = False
 ) -> dict[str, Any]:
     """One log per visit into the folder ``out`` (see :func:`simulate_to`)."""
     if not sc.visits:
-        raise DynmapError(f"{out}: scenario {sc.name!r} has no visits to split; --split-visits is for 'patrol'")
+        raise DynmapError(
+            f"{out}: scenario {sc.name!r} has no visits to split; --split-visits and --split-days are for "
+            "'patrol' and 'office-days'"
+        )
     suffix = {"ros1": ".bag", "mcap": ".mcap"}.get(fmt, "")
     out.parent.mkdir(parents=True, exist_ok=True)
-    epoch = EPOCH_NS + round(time_offset * 1e9)
+    epoch = EPOCH_NS + round((time_offset + sc.clock_offset) * 1e9)
     scans = 0
     files = []
     with tempfile.TemporaryDirectory(dir=out.parent, prefix=".dynmap-sim-") as tmp:
         folder = Path(tmp) / out.name
         folder.mkdir()
-        for i, msgs in enumerate(visit_streams(sc, seed=seed)):
-            name = f"visit_{i:03d}{suffix}"
+        if per_day:
+            days: dict[int, list[Emitted]] = {}
+            for msgs in visit_streams(sc, seed=seed):
+                day = days.setdefault(int(msgs[0].t // 86400.0), [])
+                day.extend(msgs if not day else msgs[1:])  # one static transform at the day's start
+            groups = [(f"day_{d:03d}{suffix}", m) for d, m in sorted(days.items())]
+        else:
+            groups = [(f"visit_{i:03d}{suffix}", m) for i, m in enumerate(visit_streams(sc, seed=seed))]
+        for name, msgs in groups:
             scans += write_log(iter(msgs), folder / name, fmt, epoch_ns=epoch)
             files.append(name)
         folder.rename(out)

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dynmap_cli.sim.world import Box, Door, Person, Point, World, room, thick_wall
 
@@ -43,6 +44,8 @@ class Scenario:
     extra: dict[str, Any] = field(default_factory=dict)
     #: when the robot watches the place, (start, end) s in time order; empty: the whole log
     visits: tuple[tuple[float, float], ...] = ()
+    #: seconds added to the simulator's epoch (a scenario whose t = 0 is a given local time)
+    clock_offset: float = 0.0
 
     def robot_pose(self, t: float) -> tuple[float, float, float]:
         """True pose of ``base_link`` in ``map`` at time ``t``."""
@@ -212,6 +215,8 @@ def make_scenario(
         return _rooms(name, duration, seed, kw)
     if name == "patrol":
         return _patrol(duration, rng, kw)
+    if name == "office-days":
+        return _office_days(duration, rng, kw)
     raise ValueError(f"unknown scenario {name!r}")
 
 
@@ -383,6 +388,123 @@ def _patrol(duration: float | None, rng: np.random.Generator, kw: dict[str, Any]
     )
 
 
+#: office-days: the time zone of its local time, and t = 0 (Monday 2023-11-20 00:00 there) after the epoch
+OFFICE_TIMEZONE = "Europe/Berlin"
+OFFICE_CLOCK_OFFSET = 434_800.0
+#: the visits: one every OFFICE_EVERY s, OFFICE_VISIT s long, for OFFICE_DAYS days
+OFFICE_EVERY = 600.0
+OFFICE_VISIT = 4.0
+OFFICE_DAYS = 4
+#: the office-hours door: closed at night, opened at 08:00 and closed at 18:00 (each ± OFFICE_JITTER_S,
+#: uniform); in between a two-state chain (mean closed, mean open, s), open when the day starts
+OFFICE_OPEN_H, OFFICE_CLOSE_H, OFFICE_JITTER_S = 8.0, 18.0, 1200.0
+OFFICE_DAY_CHAIN = (720.0, 2880.0)
+#: the other door: a stationary two-state chain all day (mean closed, mean open, s)
+OFFICE_STATIONARY = (1800.0, 1800.0)
+OFFICE_DOORS = (("door_office", (-2.5, 2.0), (-1.5, 2.0)), ("door_chain", (1.5, 2.0), (2.5, 2.0)))
+
+
+def _office_door(days: int, rng: np.random.Generator) -> tuple[float, ...]:
+    """Toggles of the office-hours door over ``days`` days (closed at the start, at midnight)."""
+    times: list[float] = []
+    for day in range(days):
+        base = day * 86400.0
+        opens = base + OFFICE_OPEN_H * 3600 + float(rng.uniform(-OFFICE_JITTER_S, OFFICE_JITTER_S))
+        closes = base + OFFICE_CLOSE_H * 3600 + float(rng.uniform(-OFFICE_JITTER_S, OFFICE_JITTER_S))
+        times.append(round(opens, 3))
+        t, closed = opens, False
+        while True:
+            t += float(rng.exponential(OFFICE_DAY_CHAIN[0] if closed else OFFICE_DAY_CHAIN[1]))
+            if t >= closes:
+                break
+            times.append(round(t, 3))
+            closed = not closed
+        if not closed:
+            times.append(round(closes, 3))
+    return tuple(times)
+
+
+def _hour_shares(door_toggles: tuple[float, ...], end: float) -> NDArray[np.float64]:
+    """The share of each hour of [0, end) a door (closed at 0) is closed, shape (hours,)."""
+    edges = np.asarray([0.0, *[t for t in door_toggles if 0 < t < end], end])
+    closed = np.arange(len(edges) - 1) % 2 == 0
+    cum = np.concatenate([[0.0], np.cumsum(np.where(closed, np.diff(edges), 0.0))])
+    hours = np.arange(round(end / 3600.0) + 1) * 3600.0
+    at = np.interp(hours, edges, cum)
+    return np.asarray(np.diff(at) / np.diff(hours), np.float64)
+
+
+def office_hour_truth(days: int = 2000, seed: int = 12345) -> dict[str, list[float]]:
+    """The doors' expected occupancy (closed share) in each local hour, from ``days`` days of their models."""
+    rng = np.random.default_rng(seed)
+    end = days * 86400.0
+    office = _office_door(days, rng)
+    chain = _chain_toggles(*OFFICE_STATIONARY, end, rng)
+    return {
+        name: [round(float(v), 4) for v in _hour_shares(tog, end).reshape(days, 24).mean(axis=0)]
+        for name, tog in (("door_office", office), ("door_chain", chain))
+    }
+
+
+def _office_days(duration: float | None, rng: np.random.Generator, kw: dict[str, Any]) -> Scenario:
+    """A standing robot sees the doors office for a few seconds every ten minutes, for days.
+
+    ``door_office`` follows office hours (closed at night, mostly open by day), ``door_chain`` is a
+    stationary two-state chain; the log's t = 0 is Monday 00:00 in :data:`OFFICE_TIMEZONE`.
+    """
+    d = duration or OFFICE_DAYS * 86400.0
+    days = math.ceil(d / 86400.0)
+    walls = [
+        ((-4.0, -2.0), (4.0, -2.0)),
+        ((-4.0, -2.0), (-4.0, 4.5)),
+        ((4.0, -2.0), (4.0, 4.5)),
+        ((-4.0, 4.5), (4.0, 4.5)),
+        ((0.0, 2.0), (0.0, 4.5)),
+        ((-4.0, 2.0), (-2.5, 2.0)),
+        ((-1.5, 2.0), (1.5, 2.0)),
+        ((2.5, 2.0), (4.0, 2.0)),
+    ]
+    office = _office_door(days, rng)
+    chain = _chain_toggles(*OFFICE_STATIONARY, d, rng)
+    doors = [
+        Door(OFFICE_DOORS[0][0], OFFICE_DOORS[0][1], OFFICE_DOORS[0][2], tuple(t for t in office if t < d)),
+        Door(OFFICE_DOORS[1][0], OFFICE_DOORS[1][1], OFFICE_DOORS[1][2], chain),
+    ]
+    visit = kw.pop("visit", OFFICE_VISIT)
+    visits = tuple((round(t, 3), round(t + visit, 3)) for t in np.arange(0.0, d - visit + 1e-9, OFFICE_EVERY))
+    return Scenario(
+        "office-days",
+        World(walls=walls, doors=doors),
+        d,
+        pose=(0.0, -1.2, math.pi / 2),
+        visits=visits,
+        clock_offset=OFFICE_CLOCK_OFFSET,
+        notes=f"the doors office seen {visit:.0f} s every {OFFICE_EVERY:.0f} s for {d / 86400:.1f} days from "
+        f"Monday 00:00 {OFFICE_TIMEZONE}; door_office closed at night, opened about 08:00 and closed about 18:00, "
+        f"by day a chain (mean closed {OFFICE_DAY_CHAIN[0]:.0f} s, open {OFFICE_DAY_CHAIN[1]:.0f} s); door_chain "
+        f"a stationary chain (mean closed {OFFICE_STATIONARY[0]:.0f} s, open {OFFICE_STATIONARY[1]:.0f} s)",
+        **kw,
+    )
+
+
+def _hourly(sc: Scenario) -> dict[str, Any]:
+    """Ground truth per local hour of the office-days scenario: the models' expectation and these days' share."""
+    model = office_hour_truth()
+    hours = math.floor(sc.duration / 3600.0)
+    seen: dict[str, list[float | None]] = {}
+    for door in sc.world.doors:
+        share = _hour_shares(door.toggles, hours * 3600.0)
+        seen[door.name] = [round(float(share[h::24].mean()), 4) if share[h::24].size else None for h in range(24)]
+    return {
+        "timezone": OFFICE_TIMEZONE,
+        "start_local": "2023-11-20T00:00:00+01:00",
+        "occupancy_per_hour": model,
+        "occupancy_per_hour_these_days": seen,
+        "note": "occupancy = share of the hour a door is closed; per_hour: the doors' models over 2000 days, "
+        "these_days: the simulated days",
+    }
+
+
 def ground_truth(sc: Scenario) -> dict[str, Any]:
     """What the simulator knows: geometry, toggle times and true mean intervals."""
     doors = []
@@ -449,4 +571,5 @@ def ground_truth(sc: Scenario) -> dict[str, Any]:
             if sc.name == "patrol"
             else {}
         ),
+        **({"hourly": _hourly(sc)} if sc.name == "office-days" else {}),
     }

@@ -13,6 +13,7 @@ from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until
 from dynmap_cli.core.raycast import polygon_spans
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
+from dynmap_cli.core.timeofday import SlotClock, add_changes, add_slot_pairs, add_time, ensure_layers
 from dynmap_cli.core.traffic import TrafficCells, traffic_pass, walking_dynamic_ms, walking_path
 
 
@@ -35,8 +36,10 @@ class MarkovEstimator:
 
     name = "markov"
 
-    def __init__(self, params: MarkovParams) -> None:
+    def __init__(self, params: MarkovParams, clock: SlotClock | None = None) -> None:
         self.p = params
+        #: with a time-of-day profile: the slot of each scan's time (the statistics are also kept per slot)
+        self.clock = clock
         self._near: NDArray[np.int32] = np.zeros(0, np.int32)
         self._far: NDArray[np.int32] = np.zeros(0, np.int32)
         self.event_log = EventLog()
@@ -57,6 +60,7 @@ class MarkovEstimator:
         if scan.end_x is not None and scan.end_y is not None and scan.end_x.size > 1:
             px, py = shadow_polygon(scan.origin, scan.end_x, scan.end_y)
             spans = polygon_spans(px, py, w, h)
+        before = self._slot_window(state, spans, scan.cur_hits) if self.clock is not None else None
         changed, pairs = markov_scan(
             spans,
             scan.cur,
@@ -78,10 +82,66 @@ class MarkovEstimator:
         )
         if pairs.size:
             add_pairs(lay, pairs[:, 0], pairs[:, 1], pairs[:, 2], pairs[:, 3])
+        if before is not None:
+            self._add_slots(state, before, stamp_ns, changed, pairs)
         if changed.size:
             lay["events"].reshape(-1)[changed] += 1
             self.event_log.add(state, stamp_ns, changed)
         traffic_pass(self._traffic, state, scan, stamp_ns, self.p.max_gap_ns)
+
+    def _slot_window(
+        self, state: MapState, spans: NDArray[np.int64], hits: NDArray[np.int64]
+    ) -> tuple[tuple[slice, slice], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]] | None:
+        """The rows and columns a scan can touch, with their observed times and last observation before it."""
+        assert self.clock is not None
+        lay = state.layers
+        if state.time_profile != self.clock.profile or state.timezone != self.clock.timezone:
+            state.time_profile, state.timezone = self.clock.profile, self.clock.timezone
+        ensure_layers(lay, self.clock.profile, state.geometry.shape)
+        w = state.geometry.width
+        rows = [spans[:, 0]] if spans.size else []
+        cols_lo = [spans[:, 1]] if spans.size else []
+        cols_hi = [spans[:, 2]] if spans.size else []
+        if hits.size:
+            rows.append(hits // w)
+            cols_lo.append(hits % w)
+            cols_hi.append(hits % w + 1)
+        if not rows:
+            return None
+        r = np.concatenate(rows)
+        win = (
+            slice(int(r.min()), int(r.max()) + 1),
+            slice(int(np.concatenate(cols_lo).min()), int(np.concatenate(cols_hi).max())),
+        )
+        return win, lay["t_occ"][win].copy(), lay["t_free"][win].copy(), lay["m_last_obs_ns"][win].copy()
+
+    def _add_slots(
+        self,
+        state: MapState,
+        before: tuple[tuple[slice, slice], NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]],
+        stamp_ns: int,
+        changed: NDArray[np.int64],
+        pairs: NDArray[np.int64],
+    ) -> None:
+        """This scan's observed time, changes and pairs into the slots (the same additions as the whole day's)."""
+        assert self.clock is not None
+        lay = state.layers
+        win, occ0, free0, last0 = before
+        slot = int(self.clock.slots(np.asarray([stamp_ns], np.int64))[0])
+        w = state.geometry.width
+        rr, cc = np.indices(occ0.shape)
+        flat = (rr + win[0].start) * w + (cc + win[1].start)
+        # the kernel adds (t - last observation) to t_occ or t_free: the cells whose time grew, in integer ms
+        ms = np.floor((stamp_ns - last0) / 1e6 + 0.5).astype(np.int64)
+        occ = lay["t_occ"][win] > occ0
+        free = lay["t_free"][win] > free0
+        add_time(lay, slot, flat[occ], flat[free], np.concatenate([ms[occ], ms[free]]))
+        if changed.size:
+            add_changes(lay, slot, changed, lay["m_state"].reshape(-1)[changed] == 1)
+        if pairs.size:
+            add_slot_pairs(
+                lay, self.clock, pairs[:, 0], pairs[:, 1], pairs[:, 2], pairs[:, 3], np.full(len(pairs), stamp_ns)
+            )
 
     def release(self) -> None:
         """Free the per-scan work arrays (rebuilt by the next scan)."""

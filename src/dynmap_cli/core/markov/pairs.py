@@ -63,7 +63,9 @@ def add_pairs(
         flat[u] = np.minimum(flat[u].astype(np.int64) + tot, _U32).astype(np.uint32)
 
 
-def merge_pairs(placed: Sequence[dict[str, NDArray[Any]]], out: dict[str, NDArray[Any]]) -> None:
+def merge_pairs(
+    placed: Sequence[dict[str, NDArray[Any]]], out: dict[str, NDArray[Any]]
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """The pair statistics of merged sessions, into ``out`` (layers of the union grid).
 
     Counts add (saturating); per cell, the sessions that saw it are ordered by
@@ -73,7 +75,10 @@ def merge_pairs(placed: Sequence[dict[str, NDArray[Any]]], out: dict[str, NDArra
     earliest head, the merged tail the latest tail.  Sums and this chaining do
     not depend on the order or grouping of the merges for sessions that follow
     each other in time.
+
+    Returns the pairs that join sessions: flat cell, state before, state after, gap (ns), when the pair ends (ns).
     """
+    joins: list[tuple[NDArray[np.int64], ...]] = []
     for name in PAIR_COUNTS:
         tot = sum(p[name].astype(np.int64) for p in placed)
         out[name] = np.minimum(tot, _U16).astype(np.uint16)
@@ -94,12 +99,18 @@ def merge_pairs(placed: Sequence[dict[str, NDArray[Any]]], out: dict[str, NDArra
         c = np.flatnonzero(ok)
         a, b = a[c], b[c]
         add_pairs(out, c, ts[a, c].astype(np.int64), hs[b, c].astype(np.int64), ht[b, c] - tt[a, c])
+        joins.append((c, ts[a, c].astype(np.int64), hs[b, c].astype(np.int64), ht[b, c] - tt[a, c], ht[b, c]))
     first = order[0]
     out["m_head_state"] = hs[first, cols].reshape(shape)
     out["m_head_ns"] = ht[first, cols].reshape(shape)
     last = np.argmax(np.where(ts >= 0, tt, -2), axis=0)
     out["m_tail_state"] = ts[last, cols].reshape(shape)
     out["m_tail_ns"] = tt[last, cols].reshape(shape)
+    if not joins:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, empty, empty, empty
+    c_, d_, s_, g_, e_ = (np.concatenate([j[i] for j in joins]).astype(np.int64) for i in range(5))
+    return c_, d_, s_, g_, e_
 
 
 def pair_stats(layers: dict[str, NDArray[Any]]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -1,0 +1,539 @@
+"""Time-of-day profiles: the Markov statistics per slot of local time, pooled, and a periodic model.
+
+Thesis §4.3.2 ("Considering the daytime or date"): separate occupancy and
+change rates for the times of the day and for weekdays and weekends
+(docs/markov.md, "Time of day").
+
+A *profile* cuts the week (local time) into slots:
+
+========================  =====  ==========================================================
+profile                   slots  names
+========================  =====  ==========================================================
+``none``                  0      (the default: no per-slot statistics)
+``day-parts``             4      ``night`` 00-06, ``morning`` 06-12, ``afternoon`` 12-18,
+                                 ``evening`` 18-24
+``hours``                 24     ``00`` ... ``23`` (the hour of the day)
+``weekday-hours``         48     ``weekday 00`` ... ``weekday 23`` (Monday to Friday),
+                                 ``weekend 00`` ... ``weekend 23``
+========================  =====  ==========================================================
+
+Per slot and cell the additive statistics (:data:`SLOT_STATS`, 24 bytes a slot):
+ms observed occupied and free, the small-gap entries and exits, and the
+observation pairs across gaps from state d to state s with the sum of their gaps.
+They add like the whole-day statistics, so merging and resuming stay exact.
+
+Nothing here reads a clock or a time zone: the slot of an instant comes from a
+:class:`SlotClock` the caller builds (``dynmap_cli.localtime``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+#: the profiles: name -> slot of (weekday 0 = Monday, hour 0..23)
+_SLOT_OF: dict[str, Callable[[int, int], int]] = {
+    "day-parts": lambda wd, h: h // 6,
+    "hours": lambda wd, h: h,
+    "weekday-hours": lambda wd, h: (0 if wd < 5 else 24) + h,
+}
+PROFILES = ("none", *_SLOT_OF)
+_DAY_PARTS = ("night", "morning", "afternoon", "evening")
+
+#: per slot: statistic -> dtype (the layer ``tod_{slot:03d}_{stat}``)
+SLOT_STATS: dict[str, type[np.generic]] = {
+    "occ_ms": np.uint32,  # ms observed occupied (small gaps, as t_occ)
+    "free_ms": np.uint32,  # ms observed free
+    "entry": np.uint16,  # small-gap changes free -> occupied
+    "exit": np.uint16,  # small-gap changes occupied -> free
+    "p00": np.uint16,  # pairs across gaps (at the gap's midpoint): free then free
+    "p01": np.uint16,
+    "p10": np.uint16,
+    "p11": np.uint16,
+    "gap_ds": np.uint32,  # sum of those pairs' gaps, 0.1 s
+}
+BYTES_PER_SLOT = sum(np.dtype(t).itemsize for t in SLOT_STATS.values())
+#: prefix of the per-slot layers in a map's state
+PREFIX = "tod_"
+#: pseudo-count of the pooling prior: a slot counts as this many looks at the whole-day occupancy
+PRIOR_LOOKS = 4.0
+#: Gamma prior of a slot's total rate κ: this many pseudo-changes at the whole-day κ
+PRIOR_CHANGES = 2.0
+#: harmonics tried by the periodic model (at most; fewer when the profile has few slots)
+MAX_HARMONICS = 4
+#: the periodic model's occupancy is kept within these bounds (a probability, never certain)
+P_MIN, P_MAX = 0.02, 0.98
+#: the grid of κ (1/s) for a slot's rate posterior
+KAPPA_GRID = np.geomspace(1e-7, 10.0, 90)
+HOUR_S = 3600.0
+WEEK_H = 168
+
+
+def n_slots(profile: str) -> int:
+    """Slots of ``profile`` (0 for ``none``).
+
+    Raises:
+        ValueError: an unknown profile.
+    """
+    if profile == "none":
+        return 0
+    if profile not in _SLOT_OF:
+        raise ValueError(f"unknown time profile {profile!r} (one of {', '.join(PROFILES)})")
+    return max(_SLOT_OF[profile](wd, h) for wd in range(7) for h in range(24)) + 1
+
+
+def slot_names(profile: str) -> list[str]:
+    """The slots' names, in slot order."""
+    if profile == "day-parts":
+        return list(_DAY_PARTS)
+    if profile == "hours":
+        return [f"{h:02d}" for h in range(24)]
+    if profile == "weekday-hours":
+        return [f"{d} {h:02d}" for d in ("weekday", "weekend") for h in range(24)]
+    return []
+
+
+def week_slots(profile: str) -> NDArray[np.int64]:
+    """The slot of each hour of the week (168 entries, Monday 00-01 first)."""
+    f = _SLOT_OF[profile]
+    return np.asarray([f(wd, h) for wd in range(7) for h in range(24)], np.int64)
+
+
+def slot_of(profile: str, weekday: int, hour: int) -> int:
+    """The slot of a local weekday (0 = Monday) and hour."""
+    return _SLOT_OF[profile](weekday, hour)
+
+
+def layer_name(slot: int, stat: str) -> str:
+    """The name of one per-slot layer."""
+    return f"{PREFIX}{slot:03d}_{stat}"
+
+
+def slot_layer_specs(profile: str) -> dict[str, tuple[type[np.generic], float]]:
+    """Every per-slot layer of ``profile``: dtype and fill (0)."""
+    return {layer_name(s, k): (t, 0) for s in range(n_slots(profile)) for k, t in SLOT_STATS.items()}
+
+
+def is_slot_layer(name: str) -> bool:
+    """Whether ``name`` is a per-slot layer."""
+    return name.startswith(PREFIX)
+
+
+class SlotClock(Protocol):
+    """The slot of instants (ns since the epoch) under a profile and a time zone."""
+
+    profile: str
+    timezone: str
+
+    @property
+    def n_slots(self) -> int:
+        """Slots of the profile."""
+
+    def slots(self, ns: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The slot of each instant."""
+
+    def hour_of_week(self, ns: int) -> float:
+        """Local hours since Monday 00:00 of the instant's week (0 <= h < 168)."""
+
+
+def ensure_layers(layers: dict[str, NDArray[Any]], profile: str, shape: tuple[int, int]) -> None:
+    """Add the per-slot layers of ``profile`` (zero) where ``layers`` lacks them."""
+    for name, (dtype, fill) in slot_layer_specs(profile).items():
+        if name not in layers:
+            layers[name] = np.full(shape, fill, dtype=dtype)
+
+
+def _add_saturating(flat: NDArray[Any], cells: NDArray[np.int64], values: NDArray[np.int64]) -> None:
+    """``flat[cells] += values`` within the dtype's range (``cells`` may repeat)."""
+    if cells.size == 0:
+        return
+    u, inv = np.unique(cells, return_inverse=True)
+    tot = np.bincount(inv, weights=values.astype(np.float64)).astype(np.int64)
+    top = np.iinfo(flat.dtype).max
+    flat[u] = np.minimum(flat[u].astype(np.int64) + tot, top).astype(flat.dtype)
+
+
+def add_time(
+    layers: dict[str, NDArray[Any]], slot: int, occ: NDArray[np.int64], free: NDArray[np.int64], ms: NDArray[np.int64]
+) -> None:
+    """Observed ms of cells (flat indices) in slot ``slot``: ``occ`` cells were occupied, ``free`` free."""
+    _add_saturating(layers[layer_name(slot, "occ_ms")].reshape(-1), occ, ms[: occ.size])
+    _add_saturating(layers[layer_name(slot, "free_ms")].reshape(-1), free, ms[occ.size :])
+
+
+def add_changes(layers: dict[str, NDArray[Any]], slot: int, cells: NDArray[np.int64], entry: NDArray[np.bool_]) -> None:
+    """Small-gap changes of ``cells`` in ``slot`` (``entry``: free -> occupied, else occupied -> free)."""
+    one = np.ones(cells.size, np.int64)
+    _add_saturating(layers[layer_name(slot, "entry")].reshape(-1), cells[entry], one[entry])
+    _add_saturating(layers[layer_name(slot, "exit")].reshape(-1), cells[~entry], one[~entry])
+
+
+def add_slot_pairs(
+    layers: dict[str, NDArray[Any]],
+    clock: SlotClock,
+    cell: NDArray[np.int64],
+    before: NDArray[np.int64],
+    after: NDArray[np.int64],
+    gap_ns: NDArray[np.int64],
+    end_ns: NDArray[np.int64],
+) -> None:
+    """Observation pairs across gaps into the slot of each gap's midpoint (the pair ends at ``end_ns``)."""
+    if cell.size == 0:
+        return
+    slots = clock.slots(end_ns - gap_ns // 2)
+    ds = (gap_ns + 50_000_000) // 100_000_000
+    for s in np.unique(slots):
+        sel = slots == s
+        for d in (0, 1):
+            for a in (0, 1):
+                k = sel & (before == d) & (after == a)
+                _add_saturating(
+                    layers[layer_name(int(s), f"p{d}{a}")].reshape(-1), cell[k], np.ones(int(k.sum()), np.int64)
+                )
+        _add_saturating(layers[layer_name(int(s), "gap_ds")].reshape(-1), cell[sel], ds[sel])
+
+
+def slot_stats(
+    layers: dict[str, NDArray[Any]], profile: str, cells: NDArray[np.int64]
+) -> dict[str, NDArray[np.float64]]:
+    """The per-slot statistics of ``cells`` (flat indices), each of shape (len(cells), slots), as floats."""
+    s = n_slots(profile)
+    return {
+        k: np.stack([layers[layer_name(i, k)].reshape(-1)[cells].astype(np.float64) for i in range(s)], axis=-1)
+        for k in SLOT_STATS
+    }
+
+
+def median_cell(stats: dict[str, NDArray[np.float64]]) -> dict[str, NDArray[np.float64]]:
+    """An area's per-slot statistics: per slot, the median over its cells of each one (docs/markov.md)."""
+    return {k: np.median(v, axis=0)[None, :] for k, v in stats.items()}
+
+
+# --------------------------------------------------------------------------- pooling
+
+
+@dataclass(frozen=True)
+class SlotEstimates:
+    """Per slot, arrays of shape (n, slots): looks, occupied looks, occupancy with its 90% interval, κ, rates."""
+
+    looks: NDArray[np.float64]
+    occupied: NDArray[np.float64]
+    occupancy: NDArray[np.float64]
+    occupancy_lo: NDArray[np.float64]
+    occupancy_hi: NDArray[np.float64]
+    kappa: NDArray[np.float64]
+    lambda_e: NDArray[np.float64]
+    lambda_x: NDArray[np.float64]
+    observed_s: NDArray[np.float64]
+    changes: NDArray[np.float64]
+
+
+def looks(
+    st: dict[str, NDArray[np.float64]], kappa_day: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Independent looks at the state per slot, and how many of them saw it occupied.
+
+    A pair across a gap is one look; watching for T seconds a chain of total
+    rate κ gives κT more (its correlation time is 1/κ), at least one where the
+    slot was watched at all.  The occupied share of the looks is the slot's
+    observed occupied time share.
+    """
+    t = (st["occ_ms"] + st["free_ms"]) / 1000.0
+    pairs = st["p00"] + st["p01"] + st["p10"] + st["p11"]
+    watched = np.where(t > 0, np.maximum(kappa_day[:, None] * t, 1.0), 0.0)
+    n = pairs + watched
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share_t = np.where(t > 0, st["occ_ms"] / 1000.0 / np.where(t > 0, t, 1.0), 0.0)
+    occ_pairs = st["p01"] + st["p11"]  # the state each pair saw at its end
+    k = occ_pairs + watched * share_t
+    return n, k
+
+
+def pooled(
+    st: dict[str, NDArray[np.float64]], occupancy_day: NDArray[np.float64], kappa_day: NDArray[np.float64]
+) -> SlotEstimates:
+    """Per-slot occupancy and rates, each slot borrowing strength from the whole day (docs/markov.md).
+
+    Occupancy: Beta(k + A·π̄, n − k + A·(1 − π̄)), A = :data:`PRIOR_LOOKS`, π̄ the
+    whole-day occupancy; the point is its mean, the interval its 5% and 95%
+    quantiles.  A slot without data is the whole-day value.  Total rate κ of the
+    slot: the posterior median on :data:`KAPPA_GRID` of the slot's small-gap
+    changes and pairs (λe = π κ, λx = (1 − π) κ at the slot's π), with a
+    Gamma prior of :data:`PRIOR_CHANGES` pseudo-changes at the whole-day κ̄.
+    """
+    from scipy import stats as sps  # noqa: PLC0415 (scipy only where slots are estimated, not at start-up)
+
+    pi_d = np.clip(np.nan_to_num(occupancy_day, nan=0.5), P_MIN, P_MAX)[:, None]
+    kd = np.where(np.isfinite(kappa_day) & (kappa_day > 0), kappa_day, 1e-4)
+    n, k = looks(st, kd)
+    a = k + PRIOR_LOOKS * pi_d
+    b = n - k + PRIOR_LOOKS * (1 - pi_d)
+    occ = a / (a + b)
+    lo = sps.beta.ppf(0.05, a, b)
+    hi = sps.beta.ppf(0.95, a, b)
+    kappa = slot_kappa(st, np.clip(occ, P_MIN, P_MAX), kd)
+    t = (st["occ_ms"] + st["free_ms"]) / 1000.0
+    changes = st["entry"] + st["exit"] + st["p01"] + st["p10"]
+    return SlotEstimates(n, k, occ, lo, hi, kappa, occ * kappa, (1 - occ) * kappa, t, changes)
+
+
+def slot_kappa(
+    st: dict[str, NDArray[np.float64]], pi: NDArray[np.float64], kappa_day: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The posterior median of each slot's κ (see :func:`pooled`), shape (n, slots)."""
+    g = KAPPA_GRID[None, None, :]
+    p = pi[..., None]
+    t_occ = st["occ_ms"][..., None] / 1000.0
+    t_free = st["free_ms"][..., None] / 1000.0
+    npairs = st["p00"] + st["p01"] + st["p10"] + st["p11"]
+    gap = np.where(npairs > 0, st["gap_ds"] * 0.1 / np.maximum(npairs, 1), 0.0)[..., None]
+    e = -np.expm1(-g * gap)
+    p01 = np.clip(p * e, 1e-300, 1.0)
+    p10 = np.clip((1 - p) * e, 1e-300, 1.0)
+    ll = (
+        st["entry"][..., None] * np.log(p * g)
+        - p * g * t_free
+        + st["exit"][..., None] * np.log((1 - p) * g)
+        - (1 - p) * g * t_occ
+        + st["p00"][..., None] * np.log(np.clip(1 - p01, 1e-300, 1))
+        + st["p01"][..., None] * np.log(p01)
+        + st["p10"][..., None] * np.log(p10)
+        + st["p11"][..., None] * np.log(np.clip(1 - p10, 1e-300, 1))
+    )
+    # Gamma(A, A / κ̄) prior, on the log grid (Jacobian κ)
+    rate = PRIOR_CHANGES / kappa_day[:, None, None]
+    ll = ll + PRIOR_CHANGES * np.log(g) - rate * g
+    w = np.exp(ll - ll.max(axis=-1, keepdims=True))
+    cdf = np.cumsum(w, axis=-1)
+    idx = np.argmax(cdf >= 0.5 * cdf[..., -1:], axis=-1)
+    return np.asarray(KAPPA_GRID[idx], np.float64)
+
+
+# --------------------------------------------------------------------------- periodic model
+
+
+@dataclass(frozen=True)
+class PeriodicModel:
+    """Occupancy as a mean plus a few harmonics of the day and the week (FreMEn-like).
+
+    ``periods_h``: the periods of the chosen harmonics (h), strongest first;
+    ``coef``: mean, then (cos, sin) per harmonic, of local hours since Monday 00:00.
+    ``heldout``: the leave-one-slot-out log-likelihood of each number of harmonics tried.
+    """
+
+    periods_h: tuple[float, ...]
+    coef: tuple[float, ...]
+    heldout: tuple[float, ...]
+
+    @property
+    def harmonics(self) -> int:
+        """The number of harmonics chosen."""
+        return len(self.periods_h)
+
+    def at(self, hour_of_week: float | NDArray[np.float64]) -> NDArray[np.float64]:
+        """The model's occupancy at local hours since Monday 00:00 (within :data:`P_MIN`..:data:`P_MAX`)."""
+        h = np.asarray(hour_of_week, np.float64)
+        v = np.full(h.shape, self.coef[0])
+        for i, p in enumerate(self.periods_h):
+            w = 2 * math.pi / p
+            v = v + self.coef[1 + 2 * i] * np.cos(w * h) + self.coef[2 + 2 * i] * np.sin(w * h)
+        return np.clip(v, P_MIN, P_MAX)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data for the report."""
+        amps = [math.hypot(self.coef[1 + 2 * i], self.coef[2 + 2 * i]) for i in range(self.harmonics)]
+        return {
+            "harmonics": self.harmonics,
+            "mean": round(self.coef[0], 4),
+            "periods_h": [round(p, 3) for p in self.periods_h],
+            "amplitudes": [round(a, 4) for a in amps],
+            "heldout_loglik": [round(v, 3) for v in self.heldout],
+        }
+
+
+def candidate_periods(profile: str) -> list[float]:
+    """The periods (h) a profile's slots can tell apart: the day's harmonics, and the week's with weekdays."""
+    daily = [24.0 / k for k in range(1, 7)]
+    if profile == "weekday-hours":
+        return [168.0, 84.0, 56.0, *daily]
+    return daily
+
+
+def _basis(profile: str, periods: list[float]) -> NDArray[np.float64]:
+    """Per slot, the mean over its hours of the week of 1, cos and sin of each period: (slots, 1 + 2·len)."""
+    ws = week_slots(profile)
+    hours = np.arange(WEEK_H) + 0.5
+    cols = [np.ones(WEEK_H)]
+    for p in periods:
+        cols += [np.cos(2 * math.pi * hours / p), np.sin(2 * math.pi * hours / p)]
+    full = np.stack(cols, axis=1)
+    s = n_slots(profile)
+    out = np.zeros((s, full.shape[1]))
+    for i in range(s):
+        out[i] = full[ws == i].mean(axis=0)
+    return out
+
+
+def _fit(x: NDArray[np.float64], y: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Weighted least squares (a small ridge keeps it defined)."""
+    xw = x * w[:, None]
+    a = x.T @ xw + 1e-9 * np.eye(x.shape[1])
+    return np.asarray(np.linalg.solve(a, xw.T @ y), np.float64)
+
+
+def _order(basis: NDArray[np.float64], y: NDArray[np.float64], w: NDArray[np.float64], m: int) -> list[int]:
+    """The candidate harmonics by strength: amplitude of each one fitted alone beside the mean."""
+    amps = []
+    for j in range(m):
+        x = basis[:, [0, 1 + 2 * j, 2 + 2 * j]]
+        if np.linalg.matrix_rank(x * np.sqrt(w)[:, None]) < 3:
+            amps.append(-1.0)
+            continue
+        c = _fit(x, y, w)
+        amps.append(math.hypot(c[1], c[2]))
+    order = sorted(range(m), key=lambda j: -amps[j])
+    return [j for j in order if amps[j] >= 0]
+
+
+def _columns(chosen: list[int]) -> list[int]:
+    return [0, *[c for j in chosen for c in (1 + 2 * j, 2 + 2 * j)]]
+
+
+def fit_periodic(profile: str, est: SlotEstimates, row: int = 0) -> PeriodicModel:
+    """The periodic model of one area (row ``row`` of ``est``), the number of harmonics by held-out likelihood.
+
+    The pooled slot occupancies are fitted by weighted least squares (weights: the
+    slot's looks plus the prior's); the candidate harmonics are ranked by their
+    amplitude fitted alone; for m = 0 .. :data:`MAX_HARMONICS` strongest the
+    model is fitted without each slot in turn and scored on that slot's looks
+    (binomial log-likelihood of its occupied looks); the m with the best total wins.
+    Per-date statistics are not kept (the slots are of local time, summed over
+    days), so the held-out unit is the slot.
+    """
+    periods = candidate_periods(profile)
+    basis = _basis(profile, periods)
+    y = est.occupancy[row]
+    n = est.looks[row]
+    k = est.occupied[row]
+    w = n + PRIOR_LOOKS
+    data = np.flatnonzero(n > 0)
+    max_m = min(MAX_HARMONICS, max((len(data) - 2) // 2, 0), len(periods))
+    scores: list[float] = []
+    for m in range(max_m + 1):
+        total = 0.0
+        for s in data:
+            keep = np.ones(len(y), bool)
+            keep[s] = False
+            chosen = _order(basis[keep], y[keep], w[keep], len(periods))[:m]
+            cols = _columns(chosen)
+            c = _fit(basis[keep][:, cols], y[keep], w[keep])
+            p = float(np.clip(basis[s, cols] @ c, P_MIN, P_MAX))
+            total += k[s] * math.log(p) + (n[s] - k[s]) * math.log(1 - p)
+        scores.append(total)
+    best = int(np.argmax(scores)) if scores else 0
+    chosen = _order(basis, y, w, len(periods))[:best]
+    c = _fit(basis[:, _columns(chosen)], y, w)
+    return PeriodicModel(tuple(periods[j] for j in chosen), tuple(float(v) for v in c), tuple(scores))
+
+
+def relax(
+    periodic: NDArray[np.float64], last: NDArray[np.float64], kappa: NDArray[np.float64], dt_s: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Occupancy ``dt_s`` after a cell was last seen in state ``last`` (1, 0; NaN unknown): p + (δ − p)·e^(−κΔ)."""
+    decay = np.exp(-np.maximum(kappa, 0) * np.maximum(dt_s, 0))
+    out = periodic + (np.nan_to_num(last, nan=0.0) - periodic) * decay
+    return np.asarray(np.where(np.isnan(last) | (dt_s < 0), periodic, out), np.float64)
+
+
+__all__ = [
+    "BYTES_PER_SLOT",
+    "MAX_HARMONICS",
+    "PRIOR_CHANGES",
+    "PRIOR_LOOKS",
+    "PROFILES",
+    "SLOT_STATS",
+    "PeriodicModel",
+    "SlotClock",
+    "SlotEstimates",
+    "add_changes",
+    "add_slot_pairs",
+    "add_time",
+    "candidate_periods",
+    "ensure_layers",
+    "fit_periodic",
+    "is_slot_layer",
+    "layer_name",
+    "median_cell",
+    "n_slots",
+    "pooled",
+    "relax",
+    "slot_layer_specs",
+    "slot_names",
+    "slot_of",
+    "slot_stats",
+    "week_slots",
+]
+
+
+# --------------------------------------------------------------------------- areas
+
+
+@dataclass(frozen=True)
+class AreaProfile:
+    """One area's time of day: its per-slot estimates (one row) and its periodic model."""
+
+    profile: str
+    est: SlotEstimates
+    model: PeriodicModel
+    occupancy_day: float
+    kappa_day: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data for ``areas --json`` and the report: per slot occupancy, its interval, rates and looks."""
+        e = self.est
+
+        def r(v: float, nd: int = 4) -> float | None:
+            return round(float(v), nd) if math.isfinite(v) else None
+
+        slots = [
+            {
+                "slot": name,
+                "occupancy": r(e.occupancy[0, i]),
+                "occupancy_interval": [r(e.occupancy_lo[0, i]), r(e.occupancy_hi[0, i])],
+                "lambda_e": r(e.lambda_e[0, i], 8),
+                "lambda_x": r(e.lambda_x[0, i], 8),
+                "looks": r(e.looks[0, i], 2),
+                "observed_s": r(e.observed_s[0, i], 2),
+                "changes": r(e.changes[0, i], 1),
+            }
+            for i, name in enumerate(slot_names(self.profile))
+        ]
+        return {
+            "profile": self.profile,
+            "whole_day": {"occupancy": r(self.occupancy_day), "kappa": r(self.kappa_day, 8)},
+            "pooling": {"prior_looks": PRIOR_LOOKS, "prior_changes": PRIOR_CHANGES},
+            "periodic": self.model.as_dict(),
+            "slots": slots,
+        }
+
+
+def area_profile(
+    layers: dict[str, NDArray[Any]], cells: NDArray[np.int64], profile: str, lambda_e: float, lambda_x: float
+) -> AreaProfile:
+    """The per-slot estimates of an area (flat ``cells``, its median cell) pooled toward its whole-day rates."""
+    st = median_cell(slot_stats(layers, profile, cells))
+    kappa = lambda_e + lambda_x if math.isfinite(lambda_e + lambda_x) and lambda_e + lambda_x > 0 else math.nan
+    pi = lambda_e / kappa if math.isfinite(kappa) else math.nan
+    if not math.isfinite(pi):  # no whole-day rates: the slots' own occupied share of time
+        t = st["occ_ms"].sum() + st["free_ms"].sum()
+        pi = float(st["occ_ms"].sum() / t) if t > 0 else 0.5
+    est = pooled(st, np.asarray([pi]), np.asarray([kappa]))
+    return AreaProfile(profile, est, fit_periodic(profile, est), float(pi), float(kappa))
+
+
+__all__ += ["AreaProfile", "area_profile"]
