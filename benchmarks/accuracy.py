@@ -499,12 +499,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
     parser.add_argument("--patrol-only", action="store_true", help="only the patrol section of accuracy.md")
-    parser.add_argument("--section", choices=["poses"], help="measure and rewrite only this section")
+    parser.add_argument("--section", choices=["poses", "time-of-day"], help="measure and rewrite only this section")
     args = parser.parse_args()
-    from benchmarks import accuracy_poses
+    from benchmarks import accuracy_poses, accuracy_tod
 
     if args.section == "poses":
         accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
+        return
+    if args.section == "time-of-day":
+        accuracy_tod.splice(args.docs / "accuracy.md", accuracy_tod.section(accuracy_tod.run()))
         return
     CACHE.mkdir(parents=True, exist_ok=True)
     if args.patrol_only:
@@ -632,6 +635,7 @@ def main() -> None:
     ]
     (args.docs / "accuracy.md").write_text("\n".join(lines), encoding="utf-8")
     accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
+    accuracy_tod.splice(args.docs / "accuracy.md", accuracy_tod.section(accuracy_tod.run()))
     print(f"wrote {args.docs / 'accuracy.md'}")
     shutil.rmtree(CACHE / "tmp", ignore_errors=True)
 

@@ -65,7 +65,7 @@ PRIOR_LOOKS = 4.0
 #: Gamma prior of a slot's total rate κ: this many pseudo-changes at the whole-day κ
 PRIOR_CHANGES = 2.0
 #: harmonics tried by the periodic model (at most; fewer when the profile has few slots)
-MAX_HARMONICS = 4
+MAX_HARMONICS = 6
 #: the periodic model's occupancy is kept within these bounds (a probability, never certain)
 P_MIN, P_MAX = 0.02, 0.98
 #: the grid of κ (1/s) for a slot's rate posterior
@@ -350,8 +350,10 @@ class PeriodicModel:
         return {
             "harmonics": self.harmonics,
             "mean": round(self.coef[0], 4),
-            "periods_h": [round(p, 3) for p in self.periods_h],
+            "periods_h": [round(p, 6) for p in self.periods_h],
             "amplitudes": [round(a, 4) for a in amps],
+            "coef": [round(c, 6) for c in self.coef],
+            "bounds": [P_MIN, P_MAX],
             "heldout_loglik": [round(v, 3) for v in self.heldout],
         }
 
@@ -409,11 +411,12 @@ def fit_periodic(profile: str, est: SlotEstimates, row: int = 0) -> PeriodicMode
 
     The pooled slot occupancies are fitted by weighted least squares (weights: the
     slot's looks plus the prior's); the candidate harmonics are ranked by their
-    amplitude fitted alone; for m = 0 .. :data:`MAX_HARMONICS` strongest the
-    model is fitted without each slot in turn and scored on that slot's looks
-    (binomial log-likelihood of its occupied looks); the m with the best total wins.
-    Per-date statistics are not kept (the slots are of local time, summed over
-    days), so the held-out unit is the slot.
+    amplitude fitted alone (on evenly spread slots: the amplitude spectrum).  For
+    m = 0 .. :data:`MAX_HARMONICS` strongest, each look is held out in turn: the
+    model is fitted without it (its slot's pooled occupancy and weight recomputed)
+    and scored by the log-probability of what it saw; the m with the best total
+    wins.  Per-date statistics are not kept (the slots are of local time, summed
+    over days), so the held-out unit is the look, the finest a day is made of.
     """
     periods = candidate_periods(profile)
     basis = _basis(profile, periods)
@@ -421,22 +424,32 @@ def fit_periodic(profile: str, est: SlotEstimates, row: int = 0) -> PeriodicMode
     n = est.looks[row]
     k = est.occupied[row]
     w = n + PRIOR_LOOKS
+    # the prior's centre of each slot: the pooled value with the slot's own looks taken out
+    with np.errstate(invalid="ignore", divide="ignore"):
+        prior = np.where(n > 0, (y * w - k) / PRIOR_LOOKS, y)
     data = np.flatnonzero(n > 0)
     max_m = min(MAX_HARMONICS, max((len(data) - 2) // 2, 0), len(periods))
+    order = _order(basis, y, w, len(periods))
     scores: list[float] = []
     for m in range(max_m + 1):
+        cols = _columns(order[:m])
+        x = basis[:, cols]
         total = 0.0
         for s in data:
-            keep = np.ones(len(y), bool)
-            keep[s] = False
-            chosen = _order(basis[keep], y[keep], w[keep], len(periods))[:m]
-            cols = _columns(chosen)
-            c = _fit(basis[keep][:, cols], y[keep], w[keep])
-            p = float(np.clip(basis[s, cols] @ c, P_MIN, P_MAX))
-            total += k[s] * math.log(p) + (n[s] - k[s]) * math.log(1 - p)
+            for occupied, count in ((True, k[s]), (False, n[s] - k[s])):
+                if count <= 1e-9:
+                    continue
+                k2 = k[s] - (1.0 if occupied else 0.0) * min(1.0, count)
+                n2 = n[s] - min(1.0, count)
+                yy, ww = y.copy(), w.copy()
+                ww[s] = n2 + PRIOR_LOOKS
+                yy[s] = (k2 + PRIOR_LOOKS * prior[s]) / ww[s]
+                c = _fit(x, yy, ww)
+                p = float(np.clip(x[s] @ c, P_MIN, P_MAX))
+                total += count * math.log(p if occupied else 1 - p)
         scores.append(total)
     best = int(np.argmax(scores)) if scores else 0
-    chosen = _order(basis, y, w, len(periods))[:best]
+    chosen = order[:best]
     c = _fit(basis[:, _columns(chosen)], y, w)
     return PeriodicModel(tuple(periods[j] for j in chosen), tuple(float(v) for v in c), tuple(scores))
 

@@ -36,6 +36,7 @@ from dynmap_cli.io.picture import (
     time_norm,
     time_ticks,
 )
+from dynmap_cli.io.tod_figure import draw_time_of_day
 
 MAX_AREA_PLOTS = 12
 LABEL_FONT = 8
@@ -306,6 +307,9 @@ def make_figures(
     if stats and "n_pass" in layers:
         out["traffic"] = folder / "traffic.png"
         draw_traffic(out["traffic"], geo, layers, size)
+    # 7. with a time profile: occupancy of the largest areas against the local hour (io/tod_figure.py)
+    if draw_time_of_day(folder / "time_of_day.png", areas):
+        out["time_of_day"] = folder / "time_of_day.png"
     return out
 
 
