@@ -13,6 +13,8 @@ from dynmap_cli.errors import DynmapError
 
 #: every UTC offset of the time zone database is a multiple of 15 minutes, and so is every transition
 _BIN_NS = 900 * 1_000_000_000
+#: the ordinal parity of 1970-01-01 (day 0 of the epoch's day numbers is even)
+_EVEN = dt.date(1970, 1, 1).toordinal() % 2
 
 
 def zone(name: str) -> zoneinfo.ZoneInfo:
@@ -41,7 +43,7 @@ class LocalClock:
         self.timezone = timezone
         self.tz = zone(timezone)
         self._n = n_slots(profile)
-        self._cache: dict[int, int] = {}
+        self._cache: dict[int, tuple[int, bool]] = {}
 
     @property
     def n_slots(self) -> int:
@@ -52,20 +54,30 @@ class LocalClock:
         """The local time of an instant."""
         return dt.datetime.fromtimestamp(ns / 1e9, dt.UTC).astimezone(self.tz)
 
-    def slot(self, ns: int) -> int:
-        """The slot of one instant."""
+    def _lookup(self, ns: int) -> tuple[int, bool]:
+        """The slot of one instant and whether its local date is even (days since 1970-01-01)."""
         b = ns // _BIN_NS
         s = self._cache.get(b)
         if s is None:
             t = self.local(b * _BIN_NS)
-            s = slot_of(self.profile, t.weekday(), t.hour)
+            s = (slot_of(self.profile, t.weekday(), t.hour), t.date().toordinal() % 2 == _EVEN)
             self._cache[b] = s
         return s
+
+    def slot(self, ns: int) -> int:
+        """The slot of one instant."""
+        return self._lookup(ns)[0]
 
     def slots(self, ns: NDArray[np.int64]) -> NDArray[np.int64]:
         """The slot of each instant."""
         bins, inv = np.unique(np.asarray(ns, np.int64) // _BIN_NS, return_inverse=True)
-        vals = np.asarray([self.slot(int(b) * _BIN_NS) for b in bins], np.int64)
+        vals = np.asarray([self._lookup(int(b) * _BIN_NS)[0] for b in bins], np.int64)
+        return vals[inv.reshape(-1)].reshape(np.shape(ns))
+
+    def even_days(self, ns: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """Whether each instant's local date has an even day number (the held-out fold by day)."""
+        bins, inv = np.unique(np.asarray(ns, np.int64) // _BIN_NS, return_inverse=True)
+        vals = np.asarray([self._lookup(int(b) * _BIN_NS)[1] for b in bins], np.bool_)
         return vals[inv.reshape(-1)].reshape(np.shape(ns))
 
     def hour_of_week(self, ns: int) -> float:

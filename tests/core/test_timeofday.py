@@ -16,6 +16,7 @@ from dynmap_cli.core.state import MapState
 from dynmap_cli.core.timeofday import (
     BYTES_PER_SLOT,
     PROFILES,
+    Fold,
     SLOT_STATS,
     add_slot_pairs,
     ensure_layers,
@@ -41,7 +42,7 @@ def test_profiles_slots_and_names() -> None:
     ws = week_slots("weekday-hours")
     assert ws[4 * 24 + 9] == 9  # Friday 09
     assert ws[5 * 24 + 9] == 33  # Saturday 09
-    assert BYTES_PER_SLOT == 24
+    assert BYTES_PER_SLOT == 40
     assert len(slot_layer_specs("hours")) == 24 * len(SLOT_STATS)
     with pytest.raises(ValueError, match="unknown time profile"):
         n_slots("minutes")
@@ -86,7 +87,9 @@ def test_periodic_model_finds_a_daily_pattern_and_not_in_a_flat_one() -> None:
         [(0, 0, 0, n) if c else (int(0.8 * n), int(0.2 * n), 0, 0) for c in closed],
     )
     est = pooled(office, np.asarray([0.6]), np.asarray([1e-3]))
-    model = fit_periodic("hours", est)
+    # two folds of days with the same pattern: half of the looks each
+    half = Fold(est.looks[0] / 2, est.occupied[0] / 2)
+    model = fit_periodic("hours", est, (half, half), 0.6)
     assert model.harmonics >= 2
     assert model.at(np.asarray([3.5]))[0] > 0.8
     assert model.at(np.asarray([12.5]))[0] < 0.4
@@ -95,7 +98,11 @@ def test_periodic_model_finds_a_daily_pattern_and_not_in_a_flat_one() -> None:
     halves = [(int(n - v) // 2, int(n - v) - int(n - v) // 2, int(v) // 2, int(v) - int(v) // 2) for v in k]
     flat = _stats([2.0] * 24, [2.0] * 24, halves)
     est = pooled(flat, np.asarray([0.5]), np.asarray([1e-3]))
-    assert fit_periodic("hours", est).harmonics == 0
+    # the other days' looks: independent draws of the same flat occupancy
+    other = rng.binomial(n, 0.5, 24).astype(np.float64)
+    folds = (Fold(est.looks[0], est.occupied[0]), Fold(np.full(24, float(n)), other))
+    assert fit_periodic("hours", est, folds, 0.5).harmonics == 0
+    assert fit_periodic("hours", est, None, 0.5).harmonics == 0  # one day: nothing to hold out, flat
 
 
 def test_relax_goes_from_the_last_state_to_the_model() -> None:
@@ -150,6 +157,8 @@ def test_per_slot_statistics_merge_exactly_in_any_order(seed: int, order: list[i
             slot = int(clock.slots(np.asarray([end - gap // 2]))[0])
             d, x = int(a.layers["m_tail_state"].reshape(-1)[cell]), int(b.layers["m_head_state"].reshape(-1)[cell])
             extra[layer_name(slot, f"p{d}{x}")][cell] += 1
+            if clock.even_days(np.asarray([end - gap // 2]))[0]:
+                extra[layer_name(slot, f"e_p{d}{x}")][cell] += 1
             extra[layer_name(slot, "gap_ds")][cell] += (gap + 50_000_000) // 100_000_000
     want = {k: v + extra[k].reshape(geo.shape) for k, v in want.items()}
     for k, v in want.items():
@@ -190,4 +199,7 @@ def test_add_slot_pairs_uses_the_midpoint() -> None:
     assert lay[layer_name(0, "p01")].reshape(-1)[0] == 1
     assert lay[layer_name(4, "p11")].reshape(-1)[1] == 1
     assert lay[layer_name(0, "gap_ds")].reshape(-1)[0] == 72_000
-    assert math.isclose(sum(int(v.sum()) for k, v in lay.items() if k.endswith(("p01", "p11"))), 2)
+    whole = [v for k, v in lay.items() if k.endswith(("_p01", "_p11")) and "_e_" not in k]
+    assert math.isclose(sum(int(v.sum()) for v in whole), 2)
+    # 2023-11-15 is day 19 676 since 1970-01-01: an even date, so both pairs are in the even-date fold too
+    assert sum(int(v.sum()) for k, v in lay.items() if k.endswith(("e_p01", "e_p11"))) == 2

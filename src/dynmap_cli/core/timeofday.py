@@ -17,9 +17,11 @@ profile                   slots  names
                                  ``weekend 00`` ... ``weekend 23``
 ========================  =====  ==========================================================
 
-Per slot and cell the additive statistics (:data:`SLOT_STATS`, 24 bytes a slot):
-ms observed occupied and free, the small-gap entries and exits, and the
-observation pairs across gaps from state d to state s with the sum of their gaps.
+Per slot and cell the additive statistics (:data:`SLOT_STATS`, 40 bytes a slot):
+ms observed occupied and free, the small-gap entries and exits, the
+observation pairs across gaps from state d to state s with the sum of their gaps,
+and the occupancy statistics once more for the even local dates only (the fold by
+day that chooses the periodic model's harmonics).
 They add like the whole-day statistics, so merging and resuming stay exact.
 
 Nothing here reads a clock or a time zone: the slot of an instant comes from a
@@ -56,7 +58,16 @@ SLOT_STATS: dict[str, type[np.generic]] = {
     "p10": np.uint16,
     "p11": np.uint16,
     "gap_ds": np.uint32,  # sum of those pairs' gaps, 0.1 s
+    # the same occupancy statistics of the even local dates only (day number even): the held-out fold by day
+    "e_occ_ms": np.uint32,
+    "e_free_ms": np.uint32,
+    "e_p00": np.uint16,
+    "e_p01": np.uint16,
+    "e_p10": np.uint16,
+    "e_p11": np.uint16,
 }
+#: the statistics of the even-date fold and the whole statistic each is part of
+FOLD_STATS = {f"e_{k}": k for k in ("occ_ms", "free_ms", "p00", "p01", "p10", "p11")}
 BYTES_PER_SLOT = sum(np.dtype(t).itemsize for t in SLOT_STATS.values())
 #: prefix of the per-slot layers in a map's state
 PREFIX = "tod_"
@@ -137,6 +148,9 @@ class SlotClock(Protocol):
     def slots(self, ns: NDArray[np.int64]) -> NDArray[np.int64]:
         """The slot of each instant."""
 
+    def even_days(self, ns: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """Whether each instant's local date has an even day number (days since 1970-01-01)."""
+
     def hour_of_week(self, ns: int) -> float:
         """Local hours since Monday 00:00 of the instant's week (0 <= h < 168)."""
 
@@ -159,11 +173,18 @@ def _add_saturating(flat: NDArray[Any], cells: NDArray[np.int64], values: NDArra
 
 
 def add_time(
-    layers: dict[str, NDArray[Any]], slot: int, occ: NDArray[np.int64], free: NDArray[np.int64], ms: NDArray[np.int64]
+    layers: dict[str, NDArray[Any]],
+    slot: int,
+    occ: NDArray[np.int64],
+    free: NDArray[np.int64],
+    ms: NDArray[np.int64],
+    *,
+    even: bool,
 ) -> None:
     """Observed ms of cells (flat indices) in slot ``slot``: ``occ`` cells were occupied, ``free`` free."""
-    _add_saturating(layers[layer_name(slot, "occ_ms")].reshape(-1), occ, ms[: occ.size])
-    _add_saturating(layers[layer_name(slot, "free_ms")].reshape(-1), free, ms[occ.size :])
+    for prefix in ("", "e_") if even else ("",):
+        _add_saturating(layers[layer_name(slot, f"{prefix}occ_ms")].reshape(-1), occ, ms[: occ.size])
+        _add_saturating(layers[layer_name(slot, f"{prefix}free_ms")].reshape(-1), free, ms[occ.size :])
 
 
 def add_changes(layers: dict[str, NDArray[Any]], slot: int, cells: NDArray[np.int64], entry: NDArray[np.bool_]) -> None:
@@ -185,16 +206,19 @@ def add_slot_pairs(
     """Observation pairs across gaps into the slot of each gap's midpoint (the pair ends at ``end_ns``)."""
     if cell.size == 0:
         return
-    slots = clock.slots(end_ns - gap_ns // 2)
+    mid = end_ns - gap_ns // 2
+    slots = clock.slots(mid)
+    even = clock.even_days(mid)
     ds = (gap_ns + 50_000_000) // 100_000_000
     for s in np.unique(slots):
         sel = slots == s
         for d in (0, 1):
             for a in (0, 1):
                 k = sel & (before == d) & (after == a)
-                _add_saturating(
-                    layers[layer_name(int(s), f"p{d}{a}")].reshape(-1), cell[k], np.ones(int(k.sum()), np.int64)
-                )
+                ke = k & even  # the even-date fold
+                for name, chosen in ((f"p{d}{a}", k), (f"e_p{d}{a}", ke)):
+                    flat = layers[layer_name(int(s), name)].reshape(-1)
+                    _add_saturating(flat, cell[chosen], np.ones(int(chosen.sum()), np.int64))
         _add_saturating(layers[layer_name(int(s), "gap_ds")].reshape(-1), cell[sel], ds[sel])
 
 
@@ -323,7 +347,7 @@ class PeriodicModel:
 
     ``periods_h``: the periods of the chosen harmonics (h), strongest first;
     ``coef``: mean, then (cos, sin) per harmonic, of local hours since Monday 00:00.
-    ``heldout``: the leave-one-slot-out log-likelihood of each number of harmonics tried.
+    ``heldout``: the log-likelihood of the odd dates fitted on the even ones and back, per number of harmonics.
     """
 
     periods_h: tuple[float, ...]
@@ -406,50 +430,67 @@ def _columns(chosen: list[int]) -> list[int]:
     return [0, *[c for j in chosen for c in (1 + 2 * j, 2 + 2 * j)]]
 
 
-def fit_periodic(profile: str, est: SlotEstimates, row: int = 0) -> PeriodicModel:
-    """The periodic model of one area (row ``row`` of ``est``), the number of harmonics by held-out likelihood.
+@dataclass(frozen=True)
+class Fold:
+    """The looks of one fold of days per slot (shape (slots,)): all, and those that saw the cell occupied."""
+
+    looks: NDArray[np.float64]
+    occupied: NDArray[np.float64]
+
+    def pooled(self, occupancy_day: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The fold's pooled slot occupancy and its weight (looks plus the prior's), as :func:`pooled`."""
+        pi = min(max(occupancy_day, P_MIN), P_MAX)
+        w = self.looks + PRIOR_LOOKS
+        return (self.occupied + PRIOR_LOOKS * pi) / w, w
+
+
+def folds_by_day(cells_stats: dict[str, NDArray[np.float64]], kappa_day: float) -> tuple[Fold, Fold]:
+    """The even-date and odd-date folds of an area (per-cell statistics, its median cell per fold)."""
+    even = median_cell({k: cells_stats[e] for e, k in FOLD_STATS.items()})
+    odd = median_cell({k: cells_stats[k] - cells_stats[e] for e, k in FOLD_STATS.items()})
+    kd = np.asarray([kappa_day if math.isfinite(kappa_day) and kappa_day > 0 else 1e-4])
+    out = []
+    for st in (even, odd):
+        n, k = looks(st, kd)
+        out.append(Fold(n[0], k[0]))
+    return out[0], out[1]
+
+
+def fit_periodic(
+    profile: str, est: SlotEstimates, folds: tuple[Fold, Fold] | None, occupancy_day: float, row: int = 0
+) -> PeriodicModel:
+    """The periodic model of one area (row ``row`` of ``est``), the number of harmonics by held-out days.
 
     The pooled slot occupancies are fitted by weighted least squares (weights: the
     slot's looks plus the prior's); the candidate harmonics are ranked by their
-    amplitude fitted alone (on evenly spread slots: the amplitude spectrum).  For
-    m = 0 .. :data:`MAX_HARMONICS` strongest, each look is held out in turn: the
-    model is fitted without it (its slot's pooled occupancy and weight recomputed)
-    and scored by the log-probability of what it saw; the m with the best total
-    wins.  Per-date statistics are not kept (the slots are of local time, summed
-    over days), so the held-out unit is the look, the finest a day is made of.
+    amplitude fitted alone (on evenly spread slots: the amplitude spectrum).  The
+    number m = 0 .. :data:`MAX_HARMONICS` of the strongest is chosen by two-fold
+    cross-validation over days: fitted (ranking included) on the even local dates,
+    scored on the odd ones by the binomial log-likelihood of their looks, and the
+    other way round; the m with the best total wins.  Without looks on both kinds of
+    dates (data of one day) there is nothing to hold out: the model stays flat.
     """
     periods = candidate_periods(profile)
     basis = _basis(profile, periods)
     y = est.occupancy[row]
-    n = est.looks[row]
-    k = est.occupied[row]
-    w = n + PRIOR_LOOKS
-    # the prior's centre of each slot: the pooled value with the slot's own looks taken out
-    with np.errstate(invalid="ignore", divide="ignore"):
-        prior = np.where(n > 0, (y * w - k) / PRIOR_LOOKS, y)
-    data = np.flatnonzero(n > 0)
-    max_m = min(MAX_HARMONICS, max((len(data) - 2) // 2, 0), len(periods))
-    order = _order(basis, y, w, len(periods))
+    w = est.looks[row] + PRIOR_LOOKS
     scores: list[float] = []
-    for m in range(max_m + 1):
-        cols = _columns(order[:m])
-        x = basis[:, cols]
-        total = 0.0
-        for s in data:
-            for occupied, count in ((True, k[s]), (False, n[s] - k[s])):
-                if count <= 1e-9:
-                    continue
-                k2 = k[s] - (1.0 if occupied else 0.0) * min(1.0, count)
-                n2 = n[s] - min(1.0, count)
-                yy, ww = y.copy(), w.copy()
-                ww[s] = n2 + PRIOR_LOOKS
-                yy[s] = (k2 + PRIOR_LOOKS * prior[s]) / ww[s]
-                c = _fit(x, yy, ww)
-                p = float(np.clip(x[s] @ c, P_MIN, P_MAX))
-                total += count * math.log(p if occupied else 1 - p)
-        scores.append(total)
+    if folds is not None and folds[0].looks.sum() > 0 and folds[1].looks.sum() > 0:
+        data = min(int((folds[0].looks > 0).sum()), int((folds[1].looks > 0).sum()))
+        max_m = min(MAX_HARMONICS, max((data - 2) // 2, 0), len(periods))
+        fitted = []
+        for train in folds:
+            yt, wt = train.pooled(occupancy_day)
+            fitted.append((yt, wt, _order(basis, yt, wt, len(periods))))
+        for m in range(max_m + 1):
+            total = 0.0
+            for (yt, wt, order), test in zip(fitted, folds[::-1], strict=True):
+                cols = _columns(order[:m])
+                p = np.clip(basis[:, cols] @ _fit(basis[:, cols], yt, wt), P_MIN, P_MAX)
+                total += float(np.sum(test.occupied * np.log(p) + (test.looks - test.occupied) * np.log(1 - p)))
+            scores.append(total)
     best = int(np.argmax(scores)) if scores else 0
-    chosen = order[:best]
+    chosen = _order(basis, y, w, len(periods))[:best]
     c = _fit(basis[:, _columns(chosen)], y, w)
     return PeriodicModel(tuple(periods[j] for j in chosen), tuple(float(v) for v in c), tuple(scores))
 
@@ -470,6 +511,7 @@ __all__ = [
     "PRIOR_LOOKS",
     "PROFILES",
     "SLOT_STATS",
+    "Fold",
     "PeriodicModel",
     "SlotClock",
     "SlotEstimates",
@@ -479,6 +521,7 @@ __all__ = [
     "candidate_periods",
     "ensure_layers",
     "fit_periodic",
+    "folds_by_day",
     "is_slot_layer",
     "layer_name",
     "median_cell",
@@ -539,14 +582,16 @@ def area_profile(
     layers: dict[str, NDArray[Any]], cells: NDArray[np.int64], profile: str, lambda_e: float, lambda_x: float
 ) -> AreaProfile:
     """The per-slot estimates of an area (flat ``cells``, its median cell) pooled toward its whole-day rates."""
-    st = median_cell(slot_stats(layers, profile, cells))
+    per_cell = slot_stats(layers, profile, cells)
+    st = median_cell(per_cell)
     kappa = lambda_e + lambda_x if math.isfinite(lambda_e + lambda_x) and lambda_e + lambda_x > 0 else math.nan
     pi = lambda_e / kappa if math.isfinite(kappa) else math.nan
     if not math.isfinite(pi):  # no whole-day rates: the slots' own occupied share of time
         t = st["occ_ms"].sum() + st["free_ms"].sum()
         pi = float(st["occ_ms"].sum() / t) if t > 0 else 0.5
     est = pooled(st, np.asarray([pi]), np.asarray([kappa]))
-    return AreaProfile(profile, est, fit_periodic(profile, est), float(pi), float(kappa))
+    folds = folds_by_day(per_cell, kappa)
+    return AreaProfile(profile, est, fit_periodic(profile, est, folds, float(pi)), float(pi), float(kappa))
 
 
 __all__ += ["AreaProfile", "area_profile"]

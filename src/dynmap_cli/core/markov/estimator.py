@@ -127,7 +127,8 @@ class MarkovEstimator:
         assert self.clock is not None
         lay = state.layers
         win, occ0, free0, last0 = before
-        slot = int(self.clock.slots(np.asarray([stamp_ns], np.int64))[0])
+        now = np.asarray([stamp_ns], np.int64)
+        slot = int(self.clock.slots(now)[0])
         w = state.geometry.width
         rr, cc = np.indices(occ0.shape)
         flat = (rr + win[0].start) * w + (cc + win[1].start)
@@ -135,7 +136,8 @@ class MarkovEstimator:
         ms = np.floor((stamp_ns - last0) / 1e6 + 0.5).astype(np.int64)
         occ = lay["t_occ"][win] > occ0
         free = lay["t_free"][win] > free0
-        add_time(lay, slot, flat[occ], flat[free], np.concatenate([ms[occ], ms[free]]))
+        even = bool(self.clock.even_days(now)[0])
+        add_time(lay, slot, flat[occ], flat[free], np.concatenate([ms[occ], ms[free]]), even=even)
         if changed.size:
             add_changes(lay, slot, changed, lay["m_state"].reshape(-1)[changed] == 1)
         if pairs.size:
