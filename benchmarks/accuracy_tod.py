@@ -157,7 +157,7 @@ def _prediction(map3: Path, truth: dict[str, Any]) -> dict[str, Any]:
 
 def _real(reuse: bool = False) -> list[dict[str, Any]]:
     """``--time-profile hours`` on real logs: areas and the spread of their per-slot rates."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name, log, opts in REAL:
         if not log.exists():
             rows.append({"name": name, "absent": str(log)})

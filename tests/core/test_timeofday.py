@@ -16,8 +16,8 @@ from dynmap_cli.core.state import MapState
 from dynmap_cli.core.timeofday import (
     BYTES_PER_SLOT,
     PROFILES,
-    Fold,
     SLOT_STATS,
+    Fold,
     add_slot_pairs,
     ensure_layers,
     fit_periodic,

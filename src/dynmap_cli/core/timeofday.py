@@ -366,7 +366,7 @@ class PeriodicModel:
         for i, p in enumerate(self.periods_h):
             w = 2 * math.pi / p
             v = v + self.coef[1 + 2 * i] * np.cos(w * h) + self.coef[2 + 2 * i] * np.sin(w * h)
-        return np.clip(v, P_MIN, P_MAX)
+        return np.asarray(np.clip(v, P_MIN, P_MAX), np.float64)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for the report."""

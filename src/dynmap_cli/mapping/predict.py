@@ -166,7 +166,14 @@ def predict_map(
                 extra=extra,
             )
         ]
-        np.savez_compressed(tmp / "layers.npz", **_checked(pred))
+        layers_out = _checked(pred)
+        np.savez_compressed(
+            tmp / "layers.npz",
+            occupancy=layers_out["occupancy"],
+            lambda_e=layers_out["lambda_e"],
+            lambda_x=layers_out["lambda_x"],
+            mean_time_until_change=layers_out["mean_time_until_change"],
+        )
         (tmp / "predict.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n", encoding="utf-8")
         names += ["layers.npz", "predict.json"]
     return Prediction(out, [out / n for n in names], summary)
