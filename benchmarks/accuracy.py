@@ -500,6 +500,11 @@ def main() -> None:
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
     parser.add_argument("--patrol-only", action="store_true", help="only the patrol section of accuracy.md")
     parser.add_argument("--section", choices=["poses", "time-of-day"], help="measure and rewrite only this section")
+    parser.add_argument(
+        "--reuse",
+        action="store_true",
+        help="time-of-day: keep the maps already processed in the cache (only the measurement again)",
+    )
     args = parser.parse_args()
     from benchmarks import accuracy_poses, accuracy_tod
 
@@ -507,7 +512,7 @@ def main() -> None:
         accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
         return
     if args.section == "time-of-day":
-        accuracy_tod.splice(args.docs / "accuracy.md", accuracy_tod.section(accuracy_tod.run()))
+        accuracy_tod.splice(args.docs / "accuracy.md", accuracy_tod.section(accuracy_tod.run(reuse=args.reuse)))
         return
     CACHE.mkdir(parents=True, exist_ok=True)
     if args.patrol_only:

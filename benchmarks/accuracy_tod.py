@@ -271,7 +271,8 @@ def section(res: dict[str, Any]) -> list[str]:
         "",
         f"**Office-hours door** (area {office['area']}, {office['cells']} cells): the periodic model chose "
         f"{office['harmonics']} harmonics (periods {', '.join(f'{p:g} h' for p in office['periods_h']) or 'none'}; "
-        "held-out log-likelihood by number of harmonics "
+        "held-out log-likelihood of the odd dates fitted on the even ones and back, by number of harmonics, "
+        "the fewest within one standard error of the best chosen: "
         f"{', '.join(f'{v:.1f}' for v in office['heldout'])}). Largest error of its hourly occupancy "
         f"{worst:.3f} (at {worst_h:02d}:00), target ≤ {TARGET_HOUR_ERROR}: "
         f"{'met' if worst <= TARGET_HOUR_ERROR else '**not met**'}.",

@@ -203,3 +203,15 @@ def test_add_slot_pairs_uses_the_midpoint() -> None:
     assert math.isclose(sum(int(v.sum()) for v in whole), 2)
     # 2023-11-15 is day 19 676 since 1970-01-01: an even date, so both pairs are in the even-date fold too
     assert sum(int(v.sum()) for k, v in lay.items() if k.endswith(("e_p01", "e_p11"))) == 2
+
+
+def test_one_standard_error_prefers_fewer_harmonics() -> None:
+    from dynmap_cli.core.timeofday import one_standard_error
+
+    rng = np.random.default_rng(0)
+    base = rng.normal(-10, 1, 24)
+    noisy = base + np.tile([1.1, -1.0], 12)  # better on average by far less than its spread
+    clear = base + 3.0  # better in every slot
+    assert one_standard_error([float(base.sum()), float(noisy.sum())], [base, noisy]) == 0
+    assert one_standard_error([float(base.sum()), float(clear.sum())], [base, clear]) == 1
+    assert one_standard_error([], []) == 0

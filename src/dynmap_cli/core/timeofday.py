@@ -456,6 +456,24 @@ def folds_by_day(cells_stats: dict[str, NDArray[np.float64]], kappa_day: float) 
     return out[0], out[1]
 
 
+def one_standard_error(scores: list[float], per_slot: list[NDArray[np.float64]]) -> int:
+    """The fewest harmonics whose held-out score is within one standard error of the best (0 without scores).
+
+    The standard error of the difference to the best is that of a sum over the slots:
+    √S times the standard deviation of the slots' differences (the one-standard-error rule of
+    cross-validation: a simpler model the held-out data cannot tell from the best is preferred).
+    """
+    if not scores:
+        return 0
+    top = int(np.argmax(scores))
+    for m in range(top + 1):
+        diff = per_slot[top] - per_slot[m]
+        se = math.sqrt(diff.size) * float(np.std(diff, ddof=1)) if diff.size > 1 else 0.0
+        if scores[m] >= scores[top] - se:
+            return m
+    return top
+
+
 def fit_periodic(
     profile: str, est: SlotEstimates, folds: tuple[Fold, Fold] | None, occupancy_day: float, row: int = 0
 ) -> PeriodicModel:
@@ -467,14 +485,16 @@ def fit_periodic(
     number m = 0 .. :data:`MAX_HARMONICS` of the strongest is chosen by two-fold
     cross-validation over days: fitted (ranking included) on the even local dates,
     scored on the odd ones by the binomial log-likelihood of their looks, and the
-    other way round; the m with the best total wins.  Without looks on both kinds of
-    dates (data of one day) there is nothing to hold out: the model stays flat.
+    other way round; the fewest harmonics within one standard error of the best total
+    win (:func:`one_standard_error`).  Without looks on both kinds of dates (data of one
+    day) there is nothing to hold out: the model stays flat.
     """
     periods = candidate_periods(profile)
     basis = _basis(profile, periods)
     y = est.occupancy[row]
     w = est.looks[row] + PRIOR_LOOKS
     scores: list[float] = []
+    per_slot: list[NDArray[np.float64]] = []
     if folds is not None and folds[0].looks.sum() > 0 and folds[1].looks.sum() > 0:
         data = min(int((folds[0].looks > 0).sum()), int((folds[1].looks > 0).sum()))
         max_m = min(MAX_HARMONICS, max((data - 2) // 2, 0), len(periods))
@@ -483,13 +503,14 @@ def fit_periodic(
             yt, wt = train.pooled(occupancy_day)
             fitted.append((yt, wt, _order(basis, yt, wt, len(periods))))
         for m in range(max_m + 1):
-            total = 0.0
+            contrib = np.zeros(len(y))
             for (yt, wt, order), test in zip(fitted, folds[::-1], strict=True):
                 cols = _columns(order[:m])
                 p = np.clip(basis[:, cols] @ _fit(basis[:, cols], yt, wt), P_MIN, P_MAX)
-                total += float(np.sum(test.occupied * np.log(p) + (test.looks - test.occupied) * np.log(1 - p)))
-            scores.append(total)
-    best = int(np.argmax(scores)) if scores else 0
+                contrib += test.occupied * np.log(p) + (test.looks - test.occupied) * np.log(1 - p)
+            per_slot.append(contrib)
+            scores.append(float(contrib.sum()))
+    best = one_standard_error(scores, per_slot)
     chosen = _order(basis, y, w, len(periods))[:best]
     c = _fit(basis[:, _columns(chosen)], y, w)
     return PeriodicModel(tuple(periods[j] for j in chosen), tuple(float(v) for v in c), tuple(scores))
