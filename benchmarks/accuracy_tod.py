@@ -217,7 +217,8 @@ def run(*, reuse: bool = False) -> dict[str, Any]:
     made(first3, lambda: merge_maps(day_maps[:3], first3, overwrite=True))
     _m, areas, profs = _profiles(one / "map.yaml")
     hourly = truth["hourly"]["occupancy_per_hour"]
-    res: dict[str, Any] = {"days": len(days), "truth_hourly": hourly, "doors": {}}
+    seen = truth["hourly"]["occupancy_per_hour_these_days"]
+    res: dict[str, Any] = {"days": len(days), "truth_hourly": hourly, "truth_seen": seen, "doors": {}}
     for name in profs:
         ap = profs[name]
         fine = np.arange(12) / 12 + 1 / 24  # 12 points within each hour
@@ -235,6 +236,7 @@ def run(*, reuse: bool = False) -> dict[str, Any]:
             "model_hourly": model_h,
             "slot_hourly": [float(v) for v in est.occupancy[0]],
             "errors": [abs(a - b) for a, b in zip(model_h, hourly[name], strict=True)],
+            "errors_seen": [abs(a - b) for a, b in zip(model_h, seen[name], strict=True)],
             "harmonics": ap.model.harmonics,
             "periods_h": list(ap.model.periods_h),
             "heldout": list(ap.model.heldout),
@@ -281,16 +283,28 @@ def section(res: dict[str, Any]) -> list[str]:
         "|---|" + "---|" * 24,
         "| truth | " + " | ".join(f"{v:.2f}" for v in res["truth_hourly"]["door_office"]) + " |",
         "| model | " + " | ".join(f"{v:.2f}" for v in office["model_hourly"]) + " |",
+        "| these 4 days | " + " | ".join(f"{v:.2f}" for v in res["truth_seen"]["door_office"]) + " |",
         "| slot (pooled) | " + " | ".join(f"{v:.2f}" for v in office["slot_hourly"]) + " |",
+        "",
+        f'Against what the door did in these {res["days"]} days (the row "these 4 days": its closed share of each '
+        f"hour over the simulated days) the model's largest error is {max(office['errors_seen']):.3f} (at "
+        f"{int(np.argmax(office['errors_seen'])):02d}:00): at {worst_h:02d}:00 the door was closed "
+        f"{res['truth_seen']['door_office'][worst_h]:.2f} of the time against an expected "
+        f"{res['truth_hourly']['door_office'][worst_h]:.2f}. The pooled slots' largest error against these days is "
+        f"{max(abs(a - b) for a, b in zip(office['slot_hourly'], res['truth_seen']['door_office'], strict=True)):.3f}: "
+        "the per-slot statistics follow the door; at most six harmonics round the edges of office hours off.",
         "",
         f"**Stationary door** (area {chain['area']}): the periodic model chose {chain['harmonics']} harmonics "
         f"(held-out log-likelihood {', '.join(f'{v:.1f}' for v in chain['heldout'])}); its occupancy "
         f"{chain['occupancy_day']:.3f} lies within the 90% interval of {chain['inside']} of the 24 hourly slots "
-        f"(target: flat, within at least {FLAT_MIN_SLOTS}): {'met' if flat_ok else '**not met**'}.",
+        f"(target: flat, within at least {FLAT_MIN_SLOTS}): {'met' if flat_ok else '**not met**'}. The looks of one "
+        "visit after another are correlated (the door changes about every 30 min, the robot looks every 10), so "
+        "counting each as independent makes the slots' intervals too narrow for four days of a slow chain.",
         "",
         "| hour | " + " | ".join(f"{h:02d}" for h in range(24)) + " |",
         "|---|" + "---|" * 24,
         "| truth | " + " | ".join(f"{v:.2f}" for v in res["truth_hourly"]["door_chain"]) + " |",
+        "| these 4 days | " + " | ".join(f"{v:.2f}" for v in res["truth_seen"]["door_chain"]) + " |",
         "| slot (pooled) | " + " | ".join(f"{v:.2f}" for v in chain["slot_hourly"]) + " |",
         "",
     ]
