@@ -9,14 +9,21 @@ from benchmarks.calibration import HEADER, real_lines, section, splice
 
 
 def _row(
-    case: str, door: str, changes: float, covered: bool, width: float, point: float = 20.0, seed: int = 0
+    case: str,
+    door: str,
+    changes: float,
+    covered: bool,
+    width: float,
+    point: float = 20.0,
+    seed: int = 0,
+    true_changes: int = 6,
 ) -> dict[str, Any]:
     return {
         "case": case,
         "door": door,
         "seed": seed,
         "true_s": 20.0,
-        "true_changes": 6,
+        "true_changes": true_changes,
         "found": True,
         "changes": changes,
         "point_s": point,
@@ -31,12 +38,13 @@ def test_section_counts_coverage_width_and_few_change_doors() -> None:
     rows = [
         _row("doors-markov-120s", "door_a", 3, True, 2.0, point=18.0),
         _row("doors-markov-120s", "door_a", 5, False, 1.0, point=22.0),
-        _row("doors-markov-120s", "door_a", 30, True, 0.5, point=30.0),
+        # 20 changes in the case's 120 s: an observer of every change would not cover the 20 s truth
+        _row("doors-markov-120s", "door_a", 30, True, 0.5, point=30.0, true_changes=20),
         {"case": "doors-markov-120s", "door": "door_a", "seed": 1, "true_s": 20.0, "found": False},
     ]
     text = "\n".join(section(rows, seeds=4))
     assert "| `doors-markov-120s` |" in text
-    assert "| door_a | 3 / 4 | 5 (3-30) | 6 | 0.83 | 1.10 | 67% | 1.17 | 2 | 50% | 1.50 |" in text
+    assert "| door_a | 3 / 4 | 5 (3-30) | 6 | 0.83 | 1.10 | 67% | 67% | 1.17 | 2 | 50% | 1.50 |" in text
     assert "- Overall: 67% of 3 found doors covered (target 85%-95%: NOT met)" in text
     assert "- Few changes (2-6 seen): 50% of 2 covered (target at least 80%: NOT met)" in text
     assert "1 door runs without an area" in text
