@@ -10,6 +10,7 @@ always 0 here (maps with a rotated origin are rotated into this frame on import)
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -147,6 +148,18 @@ def _count(n: int) -> str:
 def _metres(v: float) -> str:
     """A coordinate for a message: one decimal, or three digits when absurdly large."""
     return f"{v:.1f}" if abs(v) < 1e9 else f"{v:.3g}"
+
+
+#: rows of a grid that whole-grid, per-cell arithmetic handles at a time (its float64 work arrays stay small)
+BLOCK_ROWS = 256
+
+
+def row_blocks(shape: tuple[int, ...], rows: int | None = None) -> Iterator[slice]:
+    """Slices of ``rows`` rows (default ``BLOCK_ROWS``) of the first axis covering an array of ``shape``, in order."""
+    step = BLOCK_ROWS if rows is None else rows
+    n = shape[0] if shape else 0
+    for r0 in range(0, n, step):
+        yield slice(r0, r0 + step)
 
 
 def embed(array: NDArray[Any], geo: GridGeometry, dx: int, dy: int, fill: float) -> NDArray[Any]:

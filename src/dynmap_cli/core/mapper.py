@@ -108,9 +108,10 @@ class Mapper:
             self.state = MapState.empty(geo)
         elif p.extent is None and not self.state.geometry.contains(x0, y0, x1, y1):
             geo, dx, dy = self.state.geometry.union(x0, y0, x1, y1, max_cells=p.max_cells, memory=p.memory)
-            self.sync()
+            # the per-scan work arrays are rebuilt at the new size anyway: freed before the layers are
+            # re-embedded, the old and the new ones never exist at once
+            self.release()
             self.state.grow(geo, dx, dy)
-            self._maps = None
         return self.state
 
     def sync(self) -> None:

@@ -29,6 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from dynmap_cli.core.grid import row_blocks
+
 #: log-odds steps of the inverse sensor model (Thrun, Burgard & Fox, *Probabilistic Robotics*, ch. 9) and clamp
 L_OCC = 0.85
 L_FREE = -0.4
@@ -195,6 +197,17 @@ def nav_occupancy(
     return never lower a hit cell: such a beam through a wall is glass, a gap, or
     a pose error, and a planner must not drive through it.
     """
+    if ray_logodds.ndim == 0:
+        return _nav_occupancy(ray_visits, ray_clear, ray_logodds)
+    out = np.empty(ray_logodds.shape, np.int8)
+    for rows in row_blocks(out.shape):  # per cell: the float64 work arrays stay a few rows
+        out[rows] = _nav_occupancy(ray_visits[rows], ray_clear[rows], ray_logodds[rows])
+    return out
+
+
+def _nav_occupancy(
+    ray_visits: NDArray[np.uint32], ray_clear: NDArray[np.uint32], ray_logodds: NDArray[np.float32]
+) -> NDArray[np.int8]:
     p = 1.0 - 1.0 / (1.0 + np.exp(ray_logodds.astype(np.float64)))
     out = np.floor(100.0 * p + 0.5)
     return np.where(ray_visits > 0, out, np.where(ray_clear > 0, 0, -1)).astype(np.int8)

@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from dynmap_cli.core.grid import row_blocks
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import LaserScanMaps
 
@@ -188,10 +189,13 @@ def open_episodes(tr_start: NDArray[np.int64]) -> NDArray[np.int64]:
 
 def passes_per_hour(layers: dict[str, NDArray[Any]]) -> NDArray[np.float32]:
     """Passes per observed hour, float32 (H, W); NaN where the cell has no observed time."""
-    total = layers["t_occ"] + layers["t_free"]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rate = np.where(total > 0, 3600.0 * layers["n_pass"] / np.where(total > 0, total, 1.0), np.nan)
-    return rate.astype(np.float32)
+    out = np.empty(layers["t_occ"].shape, np.float32)
+    for rows in row_blocks(out.shape):  # per cell: the same values as one whole-grid expression
+        total = layers["t_occ"][rows] + layers["t_free"][rows]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rate = np.where(total > 0, 3600.0 * layers["n_pass"][rows] / np.where(total > 0, total, 1.0), np.nan)
+        out[rows] = rate.astype(np.float32)
+    return out
 
 
 def _disk(radius_cells: int) -> NDArray[np.bool_]:
@@ -213,8 +217,10 @@ def walking_path(layers: dict[str, NDArray[Any]], resolution: float) -> NDArray[
     seed = passes >= MIN_PASSES
     if not seed.any():
         return np.zeros(passes.shape, bool)
-    visits = layers["visits"].astype(np.float64)
-    allowed = (visits > 0) & (layers["hits"] <= MAX_HIT_SHARE * visits)
+    allowed = np.empty(passes.shape, np.bool_)
+    for rows in row_blocks(passes.shape):  # no whole-grid float64 work array
+        visits = layers["visits"][rows].astype(np.float64)
+        allowed[rows] = (visits > 0) & (layers["hits"][rows] <= MAX_HIT_SHARE * visits)
     close = round(CLOSE_M / resolution)
     pad = close + 1
     padded = np.pad(seed, pad)
@@ -264,8 +270,13 @@ def traffic_layers(layers: dict[str, NDArray[Any]], resolution: float) -> dict[s
 
 def traffic_yaml(layers: dict[str, NDArray[Any]]) -> NDArray[np.uint32]:
     """``dynamic_traffic`` of ``map.yaml``: passes per observed hour, rounded, 0 where none or not observed."""
-    rate = passes_per_hour(layers).astype(np.float64)
-    return np.where(np.isfinite(rate), np.floor(rate + 0.5), 0).clip(0, np.iinfo(np.uint32).max).astype(np.uint32)
+    per_hour = passes_per_hour(layers)
+    out = np.empty(per_hour.shape, np.uint32)
+    for rows in row_blocks(out.shape):
+        rate = per_hour[rows].astype(np.float64)
+        rounded = np.where(np.isfinite(rate), np.floor(rate + 0.5), 0)
+        out[rows] = rounded.clip(0, np.iinfo(np.uint32).max).astype(np.uint32)
+    return out
 
 
 class TrafficCells:

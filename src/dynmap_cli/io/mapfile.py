@@ -113,10 +113,21 @@ def write_map_yaml(path: Path, meta: dict[str, Any], arrays: dict[str, NDArray[n
             lines.append(f"resolution: {_fmt(float(value))}")
         else:
             lines.append(yaml.safe_dump({key: value}, default_flow_style=True, width=10_000).strip().strip("{}"))
-    for key, arr in arrays.items():
-        flat = np.asarray(arr).reshape(-1)
-        lines.append(f"{key}: [{','.join(map(str, flat.tolist()))}]")
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with path.open("w", encoding="utf-8") as f:
+        f.write("\n".join(lines))
+        for n, (key, arr) in enumerate(arrays.items()):
+            flat = np.asarray(arr).reshape(-1)
+            sep = "\n" if lines or n else ""
+            f.write(f"{sep}{key}: [")
+            # a slice at a time: the text of a large map never exists as Python objects all at once
+            for a in range(0, flat.size, YAML_CHUNK):
+                f.write(("," if a else "") + ",".join(map(str, flat[a : a + YAML_CHUNK].tolist())))
+            f.write("]")
+        f.write("\n")
+
+
+#: values of one array that :func:`write_map_yaml` formats at a time
+YAML_CHUNK = 1 << 16
 
 
 def read_map_yaml(path: Path) -> tuple[dict[str, Any], dict[str, NDArray[np.int64]]]:

@@ -233,12 +233,23 @@ def encode_png(page: NDArray[np.uint8]) -> bytes:
     A lossless palette when the picture has at most 256 colours, else RGB, else
     (over ``MAX_PNG_BYTES``) an adaptive palette of 256, 64, then 16 colours.
     """
-    h, w = page.shape[:2]
-    packed = (page[..., 0].astype(np.uint32) << 16) | (page[..., 1].astype(np.uint32) << 8) | page[..., 2]
-    colours, index = np.unique(packed.reshape(-1), return_inverse=True)
+    packed = page[..., 0].astype(np.uint32)
+    packed <<= 8
+    packed |= page[..., 1]
+    packed <<= 8
+    packed |= page[..., 2]
+    # the colours in use from a table of every 24-bit colour (16 MB), not a sort of the picture (np.unique
+    # with its int64 inverse costs some 30 bytes a pixel); the same sorted colours and palette indices
+    seen = np.zeros(1 << 24, np.bool_)
+    seen[packed] = True
+    colours = np.flatnonzero(seen).astype(np.uint32)
+    del seen
     out = io.BytesIO()
     if colours.size <= 256:
-        img = Image.fromarray(index.reshape(h, w).astype(np.uint8), mode="P")
+        lut = np.zeros(1 << 24, np.uint8)
+        lut[colours] = np.arange(colours.size, dtype=np.uint8)
+        img = Image.fromarray(lut[packed], mode="P")
+        del lut
         rgb = np.stack([(colours >> 16) & 255, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8)
         img.putpalette(rgb.reshape(-1).tolist())
         img.save(out, format="PNG", compress_level=9)

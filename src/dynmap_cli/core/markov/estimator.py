@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from dynmap_cli.core.grid import row_blocks
 from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS, cells_of, markov_scan, shadow_polygon
 from dynmap_cli.core.markov.pairs import add_pairs, changed_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
@@ -97,27 +98,50 @@ class MarkovEstimator:
         """The Markov estimator has no clock of its own."""
 
     def finalize(self, state: MapState, end_ns: int) -> None:
-        """Write ``dynamic``, ``dynamic_time`` and ``dynamic_trend`` with their Markov meanings (spec §4)."""
+        """Write ``dynamic``, ``dynamic_time`` and ``dynamic_trend`` with their Markov meanings (spec §4).
+
+        The per-cell arithmetic runs ``BLOCK_ROWS`` rows at a time (the values are per cell, so they
+        equal one pass over the whole grid); only the neighbourhood rules see whole-grid masks.
+        """
         lay = state.layers
-        n = lay["n_entry"].astype(np.float64) + lay["n_exit"]
-        total = lay["t_occ"] + lay["t_free"]
+        shape = state.geometry.shape
         known = (lay["visits"] > 0) | (lay["data"] >= 0)
+        ok_area = area_ok(known, self.p.area_size)
+        del known
         # changes seen across gaps count as changes; such cells take the estimate of both kinds of evidence
         idx, est = combined_estimates(lay)
-        n_all = n.copy()
-        n_all.reshape(-1)[idx] += changed_pairs(lay).reshape(-1)[idx]
-        evidence = total > 0
-        evidence.reshape(-1)[idx] = True
-        dyn = (n_all >= self.p.min_events) & area_ok(known, self.p.area_size) & evidence
+        extra = changed_pairs(lay).reshape(-1)[idx]
         with np.errstate(divide="ignore", invalid="ignore"):
-            mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
             both = np.floor(1000.0 * mean_time_until_change(est[:, 0], est[:, 1]) + 0.5)
-        flat = mean_ms.reshape(-1)
-        flat[idx] = np.where(dyn.reshape(-1)[idx], np.nan_to_num(both, nan=0.0, posinf=np.inf), 0)
-        lay["dynamic"] = np.clip(mean_ms, 0, np.iinfo(np.uint32).max).astype(np.uint32)
+        dynamic = np.empty(shape, np.uint32)
+        dyn_time = np.empty(shape, np.uint32)
+        width = shape[1]
+        flip_all = lay["m_last_flip_ns"]
+        for rows in row_blocks(shape):
+            r0, r1 = rows.start, min(rows.stop, shape[0])
+            n = lay["n_entry"][rows].astype(np.float64) + lay["n_exit"][rows]
+            total = lay["t_occ"][rows] + lay["t_free"][rows]
+            lo, hi = np.searchsorted(idx, (r0 * width, r1 * width))
+            local = idx[lo:hi] - r0 * width
+            n_all = n.copy()
+            n_all.reshape(-1)[local] += extra[lo:hi]
+            evidence = total > 0
+            evidence.reshape(-1)[local] = True
+            dyn = (n_all >= self.p.min_events) & ok_area[rows] & evidence
+            with np.errstate(divide="ignore", invalid="ignore"):
+                mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
+            mean_ms.reshape(-1)[local] = np.where(
+                dyn.reshape(-1)[local], np.nan_to_num(both[lo:hi], nan=0.0, posinf=np.inf), 0
+            )
+            dynamic[rows] = np.clip(mean_ms, 0, np.iinfo(np.uint32).max).astype(np.uint32)
+            flip = flip_all[rows]
+            since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)
+            dyn_time[rows] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)
+        del ok_area
+        lay["dynamic"] = dynamic
         walk = walking_path(lay, state.geometry.resolution)  # brief passes (traffic): dynamic where Markov is not
-        lay["dynamic"] = np.where(walk & (lay["dynamic"] == 0), walking_dynamic_ms(lay, walk), lay["dynamic"])
-        flip = lay["m_last_flip_ns"]
-        since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)
-        lay["dynamic_time"] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)
+        if walk.any():
+            fill = walk & (dynamic == 0)
+            dynamic[fill] = walking_dynamic_ms(lay, walk)[fill]
+        lay["dynamic_time"] = dyn_time
         lay["dynamic_trend"] = lay["m_state"].copy()

@@ -112,11 +112,19 @@ def pair_stats(layers: dict[str, NDArray[Any]]) -> tuple[NDArray[np.float64], ND
     return counts, mean_gap
 
 
+#: cells summed at a time by :func:`changed_pairs` (its float64 work arrays stay this small)
+CHUNK_CELLS = 1 << 20
+
+
 def changed_pairs(layers: dict[str, NDArray[Any]]) -> NDArray[np.float64]:
     """Per cell, the pairs whose states differ (a change seen across a gap)."""
     total: NDArray[np.float64] = np.zeros(layers[PAIR_COUNTS[0]].shape, np.float64)
-    for b in range(NB):
-        total += layers[f"pair_{b}_01"] + layers[f"pair_{b}_10"].astype(np.float64)
+    flat = total.reshape(-1)
+    parts = [(layers[f"pair_{b}_01"].reshape(-1), layers[f"pair_{b}_10"].reshape(-1)) for b in range(NB)]
+    for a in range(0, flat.size, CHUNK_CELLS):
+        part = flat[a : a + CHUNK_CELLS]
+        for p01, p10 in parts:
+            part += p01[a : a + CHUNK_CELLS] + p10[a : a + CHUNK_CELLS].astype(np.float64)
     return total
 
 
