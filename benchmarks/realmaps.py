@@ -137,8 +137,8 @@ def posed_stamped_scans(log: Path, *, with_beams: bool = False) -> list[tuple[in
         )
         for item in replay.feed(bag.records()):
             if isinstance(item, PosedScan):
-                beams = (item.beam_angles(), item.scan.ranges) if with_beams else (None, None)
-                out.append((item.stamp, item.pose, *beams))
+                angles, ranges = (item.beam_angles(), item.scan.ranges) if with_beams else (None, None)
+                out.append((item.stamp, item.pose, angles, ranges))
     return out
 
 

@@ -17,16 +17,17 @@ from PIL import Image
 
 from dynmap_cli.core import grid
 from dynmap_cli.core.grid import GridGeometry, row_blocks
-from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+from dynmap_cli.core.markov import MarkovEstimator, MarkovParams, rate_layers
 from dynmap_cli.core.markov import pairs as pairs_module
 from dynmap_cli.core.markov.pairs import changed_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
-from dynmap_cli.core.occupancy import nav_occupancy
+from dynmap_cli.core.occupancy import NAVIGATION_LAYERS, nav_occupancy
 from dynmap_cli.core.state import LAYERS, PAIR_COUNTS, PAIR_GAPS, MapState
 from dynmap_cli.core.thesis import area_ok
 from dynmap_cli.core.traffic import passes_per_hour, traffic_yaml, walking_dynamic_ms, walking_path
+from dynmap_cli.errors import MapFileError
 from dynmap_cli.io import mapfile
-from dynmap_cli.io.mapfile import write_map_yaml
+from dynmap_cli.io.mapfile import CHECKED_LAYERS, load_state, save_state, write_map_yaml
 from dynmap_cli.io.picture import encode_png
 
 H, W = 37, 23
@@ -162,7 +163,10 @@ def test_nav_occupancy_in_blocks() -> None:
 @pytest.mark.usefixtures("small_blocks")
 def test_map_yaml_written_in_chunks_is_the_one_line_text(tmp_path: Path) -> None:
     rng = np.random.default_rng(6)
-    arrays = {"dynamic": rng.integers(0, 10**6, 173).astype(np.uint32), "dynamic_traffic": np.zeros(50, np.uint32)}
+    arrays: dict[str, NDArray[np.integer[Any]]] = {
+        "dynamic": rng.integers(0, 10**6, 173).astype(np.uint32),
+        "dynamic_traffic": np.zeros(50, np.uint32),
+    }
     path = tmp_path / "map.yaml"
     write_map_yaml(path, {"image": "map.ppm", "resolution": 0.05, "origin": [1.0, 2.0, 0.0]}, arrays)
     lines = ["image: map.ppm", "resolution: 0.050000", "origin: [1.000000, 2.000000, 0.000000]"]
@@ -218,3 +222,51 @@ def test_growth_frees_the_work_arrays_first() -> None:
     assert all(m.size == grown for m in mapper._maps)
     assert all(v.shape == mapper.state.geometry.shape for v in mapper.state.layers.values())
     assert set(mapper.state.layers) == set(LAYERS)
+
+
+def _saved(tmp_path: Path, **replace: NDArray[Any]) -> Path:
+    """A statistics file of :func:`_state` with its rate layers, members replaced by ``replace``."""
+    state = _state(8)
+    MarkovEstimator(MarkovParams(area_size=1)).finalize(state, 2 * 10**12)
+    path = tmp_path / "map.stats.npz"
+    rates = rate_layers(state.layers)
+    rates.update({k[5:]: v for k, v in replace.items()})
+    save_state(path, state, state, {"estimator": "markov"}, rates=rates)
+    return path
+
+
+def test_rate_checks_one_layer_at_a_time_keep_the_first_error(tmp_path: Path) -> None:
+    state, _out = load_state(_saved(tmp_path))
+    lay = state.layers
+    nan = np.full((H, W), np.nan, np.float32)
+    defined_x = int(np.count_nonzero(lay["t_occ"] > 0))
+    # two bad layers: the first in the file's order is named
+    path = _saved(tmp_path, rate_lambda_x=nan, rate_wait_to_clear=nan)
+    with pytest.raises(MapFileError, match=f"'rate_lambda_x' holds NaN in {defined_x:,} cells"):
+        load_state(path)
+    # NaN is refused only where the rate is defined: the long-run occupancy where both rates are known
+    lx = rate_layers(lay)["lambda_x"]
+    occ = rate_layers(lay)["occupancy_long_run"].copy()
+    occ[lx > 0] = np.nan
+    path = _saved(tmp_path, rate_occupancy_long_run=occ)
+    with pytest.raises(MapFileError, match="'rate_occupancy_long_run' holds NaN"):
+        load_state(path)
+    # an infinity is named before any NaN, wherever it is
+    inf = rate_layers(lay)["wait_to_clear"].copy()
+    inf[1, 1] = np.inf
+    path = _saved(tmp_path, rate_lambda_e=nan, rate_wait_to_clear=inf)
+    with pytest.raises(MapFileError, match="'rate_wait_to_clear' holds infinite values"):
+        load_state(path)
+
+
+def test_a_reader_of_a_few_layers_gets_those_and_the_checked_ones(tmp_path: Path) -> None:
+    path = _saved(tmp_path)
+    full, out_full = load_state(path)
+    part, out_part = load_state(path, only=NAVIGATION_LAYERS)
+    assert set(part.layers) == {*NAVIGATION_LAYERS, *CHECKED_LAYERS}
+    for k, v in part.layers.items():
+        np.testing.assert_array_equal(v, full.layers[k], err_msg=k)
+    assert out_part.keys() == out_full.keys()
+    for k, v in out_part.items():
+        np.testing.assert_array_equal(v, out_full[k], err_msg=k)
+    assert part.geometry == full.geometry

@@ -190,7 +190,7 @@ def resample_onto(
     iy = np.floor(((dst.y0 - src.y0) + (np.arange(dst.height) + 0.5) * dst.resolution) / src.resolution)
     ix, iy = ix.astype(np.int64), iy.astype(np.int64)
     if clip:
-        return arr[np.ix_(np.clip(iy, 0, src.height - 1), np.clip(ix, 0, src.width - 1))]
+        return np.asarray(arr[np.ix_(np.clip(iy, 0, src.height - 1), np.clip(ix, 0, src.width - 1))])
     okx = (ix >= 0) & (ix < src.width)
     oky = (iy >= 0) & (iy < src.height)
     out = np.full(dst.shape, fill, dtype=arr.dtype)

@@ -213,6 +213,10 @@ def _nav_occupancy(
     return np.where(ray_visits > 0, out, np.where(ray_clear > 0, 0, -1)).astype(np.int8)
 
 
+#: the state layers :func:`shown_occupancy` reads
+NAVIGATION_LAYERS = ("ray_visits", "ray_clear", "ray_logodds")
+
+
 def shown_occupancy(layers: Mapping[str, NDArray[Any]], data: NDArray[np.int8]) -> NDArray[np.int8]:
     """The occupancy people and planners see (``map.png``, the grey export).
 

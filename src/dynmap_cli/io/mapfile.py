@@ -11,6 +11,7 @@ import re
 import warnings
 import zipfile
 import zlib
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -284,8 +285,16 @@ def decode_grey(
     return _mapserver(grey, alpha, meta, path), f"map_server {str(mode or 'trinary').lower()}"
 
 
-def load_map(path: str | Path, *, use_stats: bool = True, max_cells: int = DEFAULT_MAX_CELLS) -> LoadedMap:
+def load_map(
+    path: str | Path,
+    *,
+    use_stats: bool = True,
+    max_cells: int = DEFAULT_MAX_CELLS,
+    layers: Collection[str] | None = None,
+) -> LoadedMap:
     """Read a map YAML written by dynmap, by the original ROS module, or by map_server.
+
+    ``layers``: only these state layers of the statistics are read (see :func:`load_state`).
 
     Raises:
         MapFileError: missing keys, wrong array lengths, an unreadable or mismatched image,
@@ -359,7 +368,7 @@ def load_map(path: str | Path, *, use_stats: bool = True, max_cells: int = DEFAU
         if folder not in npz.parents:
             raise MapFileError(f"{path}: stats {short(stats)} points outside the map's folder; refused")
         if npz.exists():
-            loaded.state, loaded.output = load_state(npz, max_cells=max_cells)
+            loaded.state, loaded.output = load_state(npz, max_cells=max_cells, only=layers)
             loaded.info = load_info(npz)
             if loaded.state.geometry.shape != shape:
                 raise MapFileError(f"{npz}: its grid disagrees with {path.name}")
@@ -367,6 +376,8 @@ def load_map(path: str | Path, *, use_stats: bool = True, max_cells: int = DEFAU
 
 
 OUTPUT_LAYERS = ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")
+#: state layers :func:`load_state` always reads: the event count and the rate checks use them
+CHECKED_LAYERS = ("events", "t_occ", "t_free", "n_entry", "n_exit")
 #: layers added after STATE_VERSION was set: statistics written before them load with the layer empty
 _LATER_LAYERS = (
     "ray_visits",
@@ -443,9 +454,13 @@ def load_info(path: Path) -> dict[str, Any]:
 
 
 def load_state(
-    path: Path, *, max_cells: int = DEFAULT_MAX_CELLS, checkpoint: bool = False
+    path: Path, *, max_cells: int = DEFAULT_MAX_CELLS, checkpoint: bool = False, only: Collection[str] | None = None
 ) -> tuple[MapState, dict[str, NDArray[Any]]]:
     """The live state saved by :func:`save_state`, and the output layers (with ``events_t/x/y``, ``estimator``).
+
+    With ``only``, the state holds only those layers and the ones the checks below read
+    (``CHECKED_LAYERS``): a reader that needs a few layers (the grey export) does not pay for
+    all of them.  The headers of every layer are checked either way.
 
     Raises:
         MapFileError: unreadable, of another version, with missing or mismatched layers (checked
@@ -458,8 +473,22 @@ def load_state(
                 raise MapFileError(f"{path}: stats version {int(z['version'])} is not {STATE_VERSION}")
             g = z["geometry"]
             geo = GridGeometry(float(g[0]), float(g[1]), float(g[2]), int(g[3]), int(g[4]))
+            wanted = None if only is None else {*only, *CHECKED_LAYERS}
             layers = {}
             for name, (dtype, fill) in LAYERS.items():
+                key = f"state_{name}"
+                if wanted is not None and name not in wanted:  # not read: its header is checked
+                    if key not in members:
+                        if name in _LATER_LAYERS:
+                            continue  # statistics written before these layers
+                        z[key]
+                    got, got_dtype = members[key]
+                    if got != geo.shape or got_dtype != dtype:
+                        raise MapFileError(
+                            f"{path}: layer {name!r} has shape {got} {got_dtype}, "
+                            f"expected {geo.shape} {np.dtype(dtype)}"
+                        )
+                    continue
                 if name in _LATER_LAYERS and f"state_{name}" not in z:
                     layers[name] = np.full(geo.shape, fill, dtype=dtype)  # statistics written before these layers
                     continue
@@ -471,7 +500,7 @@ def load_state(
                     )
                 if arr.dtype.kind == "f" and not np.isfinite(arr).all():
                     raise MapFileError(f"{path}: layer {name!r} holds NaN or infinite values")
-                layers[name] = arr.copy()
+                layers[name] = arr  # a new array, read from the file
             output = {k: z[f"out_{k}"].copy() for k in OUTPUT_LAYERS}
             if any(v.shape != geo.shape for v in output.values()):
                 raise MapFileError(f"{path}: an output layer does not match the grid {geo.shape}")

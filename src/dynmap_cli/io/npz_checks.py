@@ -112,31 +112,48 @@ def check_rates(path: Path, z: Any, layers: dict[str, NDArray[Any]], shape: tupl
     names = [n for n in z.files if n.startswith("rate_")]
     if not names:
         return
-    rates: dict[str, NDArray[Any]] = {}
-    for name in names:
+    # one rate layer in memory at a time (and the two the long-run occupancy needs): the counts of NaN
+    # where a rate is defined are kept, and reported in the layers' order once every layer passed
+    # the shape and infinity checks (the same first error as checking all layers at once)
+    keys = [name[5:] for name in names]
+    needs_both = ("occupancy_long_run", "wait_to_clear")
+    kept: dict[str, NDArray[Any]] = {}
+    held: dict[str, NDArray[Any]] = {}
+    bad: dict[str, int] = {}
+    for name, key in zip(names, keys, strict=True):
         arr = z[name]
         if arr.shape != shape or arr.dtype.kind != "f":
             raise MapFileError(f"{path}: layer {name!r} has shape {arr.shape} {arr.dtype}, expected {shape} float32")
         if np.isinf(arr).any():
             raise MapFileError(f"{path}: layer {name!r} holds infinite values")
-        rates[name[5:]] = arr
-    n = layers["n_entry"].astype(np.float64) + layers["n_exit"]
-    defined: dict[str, NDArray[np.bool_]] = {}
-    for key, t in (("lambda_e", layers["t_free"]), ("lambda_x", layers["t_occ"])):
-        for suffix in ("", "_lo", "_hi"):
-            defined[key + suffix] = t > 0
-    defined["mean_time_until_change"] = n > 0
-    if "lambda_e" in rates and "lambda_x" in rates:
+        if key in ("lambda_e", "lambda_x"):
+            kept[key] = arr
+        if key in needs_both:
+            held[key] = arr  # checked once both rates are read
+        else:
+            ok = _rate_defined(key, layers)
+            if ok is not None:
+                bad[key] = int(np.count_nonzero(np.isnan(arr) & ok))
+    if "lambda_e" in kept and "lambda_x" in kept:
         with np.errstate(invalid="ignore"):
-            total = rates["lambda_e"].astype(np.float64) + rates["lambda_x"]
-            defined["occupancy_long_run"] = total > 0
-            defined["wait_to_clear"] = rates["lambda_x"] > 0
-    for key, arr in rates.items():
-        ok = defined.get(key)
-        if ok is not None:
-            bad = int(np.count_nonzero(np.isnan(arr) & ok))
-            if bad:
-                raise MapFileError(f"{path}: layer 'rate_{key}' holds NaN in {bad:,} cells where the rate is defined")
+            total = kept["lambda_e"].astype(np.float64) + kept["lambda_x"]
+            both = {"occupancy_long_run": total > 0, "wait_to_clear": kept["lambda_x"] > 0}
+        del total
+        for key, arr in held.items():
+            bad[key] = int(np.count_nonzero(np.isnan(arr) & both[key]))
+    for key in keys:
+        if bad.get(key):
+            raise MapFileError(f"{path}: layer 'rate_{key}' holds NaN in {bad[key]:,} cells where the rate is defined")
+
+
+def _rate_defined(key: str, layers: dict[str, NDArray[Any]]) -> NDArray[np.bool_] | None:
+    """Where the rate layer ``key`` is defined (its observed time or its changes), None for other keys."""
+    for rate, t in (("lambda_e", "t_free"), ("lambda_x", "t_occ")):
+        if key in (rate, f"{rate}_lo", f"{rate}_hi"):
+            return np.asarray(layers[t] > 0)
+    if key == "mean_time_until_change":  # n_entry + n_exit > 0 (both counts are unsigned)
+        return np.asarray((layers["n_entry"] > 0) | (layers["n_exit"] > 0))
+    return None
 
 
 __all__ = [

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
-from dynmap_cli.core.occupancy import shown_occupancy
+from dynmap_cli.core.occupancy import NAVIGATION_LAYERS, shown_occupancy
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.gates import map_gates
 from dynmap_cli.io.mapfile import LoadedMap, load_map
@@ -61,7 +61,8 @@ def export_map(
     check_output(out, overwrite=overwrite, inputs=[map_yaml])
     if grey_mode not in GREY_MODES:
         raise DynmapError(f"unknown grey mode {grey_mode!r} (one of {', '.join(GREY_MODES)})")
-    loaded = load_map(map_yaml)
+    # the exports read the navigation layer's statistics only; the nav2 filters find the map's areas in all
+    loaded = load_map(map_yaml, layers=None if nav2_filters else NAVIGATION_LAYERS)
     if nav2_filters and abs(loaded.origin_yaw) > 1e-9:
         raise DynmapError(
             f"{loaded.path}: a rotated map origin (yaw {loaded.origin_yaw}) is not supported by --nav2-filters"
