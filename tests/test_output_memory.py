@@ -7,6 +7,10 @@ inside it) and compares with the whole-grid formula it replaced, written out her
 from __future__ import annotations
 
 import io
+import os
+import platform
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -270,3 +274,36 @@ def test_a_reader_of_a_few_layers_gets_those_and_the_checked_ones(tmp_path: Path
     for k, v in out_part.items():
         np.testing.assert_array_equal(v, out_full[k], err_msg=k)
     assert part.geometry == full.geometry
+
+
+FREED = """
+import sys
+import numpy as np
+from dynmap_cli.bounds import return_freed_arrays
+
+def rss_kb():
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+
+fixed = return_freed_arrays() if sys.argv[1] == "1" else False
+big = np.ones(16 << 20, np.uint8)
+del big  # glibc raises its mmap threshold to 16 MB here
+before = rss_kb()
+layer = np.ones(8 << 20, np.uint8)  # a layer of 8 MB (2 M cells of uint32)
+pin = [bytearray(64) for _ in range(1000)]  # small objects allocated after it keep the heap from shrinking
+del layer
+print(fixed, rss_kb() - before)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists() or platform.libc_ver()[0] != "glibc", reason="glibc")
+def test_freed_arrays_leave_the_process() -> None:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+    out = {}
+    for flag in ("0", "1"):
+        done = subprocess.run([sys.executable, "-c", FREED, flag], capture_output=True, text=True, env=env, check=True)
+        fixed, grown = done.stdout.split()
+        out[flag] = (fixed == "True", int(grown))
+    assert out["1"][0]
+    assert out["1"][1] < 1024  # KB: the 8 MB went back to the system
+    assert out["0"][1] > 4096  # without it they stay resident (what the threshold is set for)

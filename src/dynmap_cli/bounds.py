@@ -9,6 +9,7 @@ decompressor with an output limit, and the memory a grid costs at peak.
 
 from __future__ import annotations
 
+import ctypes
 import re
 import resource
 import stat
@@ -91,6 +92,29 @@ def _address_space_mb() -> int:
     except (OSError, ValueError):  # pragma: no cover - not Linux
         return 0
     return 0  # pragma: no cover - every Linux status file has VmSize
+
+
+#: with glibc, allocations of at least this many bytes get pages of their own (``M_MMAP_THRESHOLD``)
+MMAP_THRESHOLD = 1 << 20
+_M_MMAP_THRESHOLD = -3
+
+
+def return_freed_arrays() -> bool:
+    """Have the C allocator return the memory of every freed array of ``MMAP_THRESHOLD`` bytes or more.
+
+    glibc raises its mmap threshold to the size of each large block freed (up to 32 MB), so the
+    layers of a grid below 32 MB would be reallocated from the heap and their old copies, freed at
+    each growth of the grid, stay resident (some 40 bytes a cell on a 5 M cell grid). A fixed
+    threshold keeps every array of 1 MB or more on pages of its own, unmapped when freed.
+    Returns False where the C library has no ``mallopt`` (not glibc) or refused it.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # pragma: no cover - not a glibc system
+        return False
+    mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
+    mallopt.restype = ctypes.c_int
+    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD))
 
 
 def require_regular_file(path: Path, what: str, error: type[DynmapError]) -> None:

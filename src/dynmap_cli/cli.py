@@ -130,6 +130,9 @@ def main(ctx: click.Context, verbose: int, quiet: bool, debug: bool) -> None:
 
     Reads ROS 1 bags, ROS 2 bags (sqlite3 or mcap), MCAP files and CARMEN logs.
     """
+    from dynmap_cli.bounds import return_freed_arrays  # here: importing cli (and --help) does not import numpy
+
+    return_freed_arrays()
     level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     # library warnings (Pillow, numpy, matplotlib) go to the log, shown with -vv only, not raw onto stderr

@@ -31,6 +31,7 @@ from typing import Any
 from dynmap_cli import __version__
 from dynmap_cli.bags import detect_format
 from dynmap_cli.bags.carmen import CARMEN_SUFFIXES
+from dynmap_cli.bounds import return_freed_arrays
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.errors import DynmapError, Terminated
 from dynmap_cli.io.fingerprint import changed, input_fingerprints, input_paths
@@ -354,6 +355,7 @@ def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> No
 
     signal.signal(signal.SIGTERM, terminate)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the main process, which stops the workers
+    return_freed_arrays()  # as the command line does (bounds.py)
     try:
         while (job := conn.recv()) is not None:
             conn.send(run_job(job, cfg, overwrite, salvage))
