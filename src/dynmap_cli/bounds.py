@@ -31,7 +31,8 @@ DEFAULT_MAX_MEMORY_MB = 8192
 MAX_CELLS_LIMIT = 10**12
 MAX_MEMORY_LIMIT = 1 << 30
 #: Peak bytes per grid cell of ``dynmap process`` (``python -m benchmarks.cellcost``: the peak RSS of 4 M and
-#: 16 M cell runs, the difference over 12 M cells, measured 306 and 311, with a margin of 3 %).
+#: 16 M cell runs, the difference over 12 M cells, measured 306 and 311, with a margin of 3 %; measured 277 and
+#: 298 since the output stage works in row blocks: kept, so --max-memory refuses what it refused before).
 BYTES_PER_CELL = {"markov": 316, "thesis": 321}
 #: A text log line longer than this is refused (a CARMEN line of 1081 beams is about 10 KB).
 MAX_LINE_CHARS = 1 << 20
