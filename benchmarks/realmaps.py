@@ -137,10 +137,8 @@ def posed_stamped_scans(log: Path, *, with_beams: bool = False) -> list[tuple[in
         )
         for item in replay.feed(bag.records()):
             if isinstance(item, PosedScan):
-                if with_beams:
-                    out.append((item.stamp, item.pose, item.beam_angles(), item.scan.ranges))
-                else:
-                    out.append((item.stamp, item.pose, None, None))
+                angles, ranges = (item.beam_angles(), item.scan.ranges) if with_beams else (None, None)
+                out.append((item.stamp, item.pose, angles, ranges))
     return out
 
 

@@ -10,6 +10,7 @@ always 0 here (maps with a rotated origin are rotated into this frame on import)
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -149,6 +150,18 @@ def _metres(v: float) -> str:
     return f"{v:.1f}" if abs(v) < 1e9 else f"{v:.3g}"
 
 
+#: rows of a grid that whole-grid, per-cell arithmetic handles at a time (its float64 work arrays stay small)
+BLOCK_ROWS = 256
+
+
+def row_blocks(shape: tuple[int, ...], rows: int | None = None) -> Iterator[slice]:
+    """Slices of ``rows`` rows (default ``BLOCK_ROWS``) of the first axis covering an array of ``shape``, in order."""
+    step = BLOCK_ROWS if rows is None else rows
+    n = shape[0] if shape else 0
+    for r0 in range(0, n, step):
+        yield slice(r0, r0 + step)
+
+
 def embed(array: NDArray[Any], geo: GridGeometry, dx: int, dy: int, fill: float) -> NDArray[Any]:
     """``array`` (H, W) placed at offset (dx, dy) in a new array of ``geo.shape`` filled with ``fill``."""
     out = np.full(geo.shape, fill, dtype=array.dtype)
@@ -177,8 +190,7 @@ def resample_onto(
     iy = np.floor(((dst.y0 - src.y0) + (np.arange(dst.height) + 0.5) * dst.resolution) / src.resolution)
     ix, iy = ix.astype(np.int64), iy.astype(np.int64)
     if clip:
-        clipped: NDArray[Any] = arr[np.ix_(np.clip(iy, 0, src.height - 1), np.clip(ix, 0, src.width - 1))]
-        return clipped
+        return np.asarray(arr[np.ix_(np.clip(iy, 0, src.height - 1), np.clip(ix, 0, src.width - 1))])
     okx = (ix >= 0) & (ix < src.width)
     oky = (iy >= 0) & (iy < src.height)
     out = np.full(dst.shape, fill, dtype=arr.dtype)
