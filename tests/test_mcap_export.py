@@ -199,9 +199,10 @@ def test_an_extra_layer_becomes_a_grid_field(runs: dict[str, Path], tmp_path: Pa
     np.savez_compressed(npz, **arrays, layer_traffic=traffic)
     export_mcap(folder / "map.yaml", tmp_path / "t.mcap")
     grid = next(m for t, _, _, m in _mcap_messages(tmp_path / "t.mcap") if t == "/dynmap/grid")
-    # the Markov estimator's own traffic layer (core/traffic.py) comes first, then the added one, by name
+    # the Markov estimator's own layers (moved objects, traffic) and the added one, by name
     assert [f.name for f in grid.fields] == [
         *GRID_FIELDS,
+        "moved",
         "traffic",
         "traffic_passes",
         "traffic_per_hour",

@@ -31,7 +31,8 @@ def run(*args: str) -> tuple[int, str, str]:
 
 
 def test_areas_and_their_classes(processed: dict[str, Path]) -> None:
-    _m, doors = map_areas(processed["doors"] / "map.yaml")
+    _m, doors, no_moved = map_areas(processed["doors"] / "map.yaml")
+    assert no_moved == []
     assert [a.kind for a in doors] == ["door-like", "door-like"]
     by_x = sorted(doors, key=lambda a: a.centroid[0])
     assert by_x[0].centroid[0] == pytest.approx(-2.0, abs=0.2)  # door_a at x -2.5..-1.5
@@ -40,13 +41,16 @@ def test_areas_and_their_classes(processed: dict[str, Path]) -> None:
     assert iv is not None
     assert iv[0] < by_x[0].time_until_change_s < iv[1]
     assert by_x[0].lambda_e is not None
-    _m, walk = map_areas(processed["walking"] / "map.yaml")
+    _m, walk, _ = map_areas(processed["walking"] / "map.yaml")
     assert walk[0].kind == "walking path"
     assert walk[0].mean_occupancy is not None
     assert walk[0].mean_occupancy < 0.2
-    _m, box = map_areas(processed["box_removed_moved"] / "map.yaml")
-    assert box[0].kind == "moved object"
-    _m, thesis = map_areas(processed["doors_thesis"] / "map.yaml")
+    # a box taken away changed once: a moved object, not a rate area, even with --min-events 1
+    for key in ("box_removed", "box_removed_moved"):
+        _m, box, moved = map_areas(processed[key] / "map.yaml")
+        assert box == []
+        assert [(a.kind, a.direction) for a in moved] == [("moved object", "removed")]
+    _m, thesis, _ = map_areas(processed["doors_thesis"] / "map.yaml")
     assert len(thesis) >= 2
     assert thesis[0].lambda_e is None
 

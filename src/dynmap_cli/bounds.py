@@ -30,8 +30,9 @@ DEFAULT_MAX_MEMORY_MB = 8192
 MAX_CELLS_LIMIT = 10**12
 MAX_MEMORY_LIMIT = 1 << 30
 #: Peak bytes per grid cell of ``dynmap process`` (``python -m benchmarks.cellcost``: the peak RSS of 4 M and
-#: 16 M cell runs, the difference over 12 M cells, measured 306 and 311, with a margin of 3 %).
-BYTES_PER_CELL = {"markov": 316, "thesis": 321}
+#: 16 M cell runs, the difference over 12 M cells, measured 306 and 311, with a margin of 3 %), plus the 16 bytes
+#: of the two int64 layers of the moved-object change times (``m_moved_from_ns``, ``m_moved_to_ns``) added since.
+BYTES_PER_CELL = {"markov": 332, "thesis": 337}
 #: A text log line longer than this is refused (a CARMEN line of 1081 beams is about 10 KB).
 MAX_LINE_CHARS = 1 << 20
 #: A ROS 1 chunk that decompresses to more than this is skipped (rosbag writes 768 KiB chunks).

@@ -603,20 +603,26 @@ def report(map_yaml: str, output: str | None) -> None:
     help="Refuse maps larger than this (default 50 000 000).",
 )
 def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
-    """The dynamic areas of MAP_YAML: id, size, centroid, bounding box, time until change, class."""
-    from dynmap_cli.commands.reports import map_areas
-    from dynmap_cli.io.report import areas_table
+    """The dynamic areas of MAP_YAML: id, size, centroid, bounding box, time until change, class.
 
-    m, found = map_areas(map_yaml, max_cells=max_cells)
+    Moved objects (cells that changed once and held the new state) follow, with their direction and
+    when they changed; in the JSON list they are the entries of class "moved object" with a "direction".
+    """
+    from dynmap_cli.commands.reports import map_areas
+    from dynmap_cli.io.report import areas_table, moved_table
+
+    m, found, moved = map_areas(map_yaml, max_cells=max_cells)
     if m.state is None:
         _no_statistics(map_yaml)
     rows = [a.as_dict() for a in found]
+    moved_rows = [a.as_dict() for a in moved]
     if as_json:
-        click.echo(json.dumps(rows, indent=2))
-    elif rows:
-        click.echo("\n".join(areas_table(rows)))
-    else:
-        click.echo("no dynamic area")
+        click.echo(json.dumps(rows + moved_rows, indent=2))
+        return
+    click.echo("\n".join(areas_table(rows)) if rows else "no dynamic area")
+    if moved_rows:
+        click.echo(f"\nmoved objects ({len(moved_rows)}):")
+        click.echo("\n".join(moved_table(moved_rows)))
 
 
 @main.command()

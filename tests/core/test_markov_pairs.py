@@ -10,9 +10,10 @@ from click.testing import CliRunner
 
 from dynmap_cli.cli import main
 from dynmap_cli.commands.merge import merge_maps
+from dynmap_cli.core.markov.moved import REMOVED, moved_layer
 from dynmap_cli.core.markov.pairs import NB, add_pairs, gap_bin, pair_rates, pair_stats
 from dynmap_cli.core.merge import ADDITIVE
-from dynmap_cli.core.state import GAP_EDGES_S, HEAD_TAIL, LAYERS, PAIR_LAYERS
+from dynmap_cli.core.state import GAP_EDGES_S, HEAD_TAIL, LAYERS, MOVED_TIMES, PAIR_LAYERS
 from dynmap_cli.io.mapfile import load_map
 
 
@@ -118,7 +119,7 @@ def patrol(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return out
 
 
-PAIRS = (*PAIR_LAYERS, *HEAD_TAIL)
+PAIRS = (*PAIR_LAYERS, *HEAD_TAIL, *MOVED_TIMES)
 
 
 def _layers(path: Path) -> dict[str, np.ndarray]:
@@ -161,6 +162,25 @@ def test_import_resumes_the_pairs_exactly(patrol: dict[str, Path]) -> None:
     resumed, one = _layers(patrol["resumed"]), _layers(patrol["one"])
     for name in PAIRS:
         assert np.array_equal(resumed[name], one[name]), name
+
+
+def test_the_box_gone_between_visits_is_a_moved_object_in_every_run(patrol: dict[str, Path], tmp_path: Path) -> None:
+    """One log, the visits merged in any order and grouping of neighbours in time, and a resumed run: the same
+    removed box (core/markov/moved.py)."""
+    merge_maps([patrol["C"], patrol["A"], patrol["B"]], tmp_path / "M")
+    merge_maps([patrol["B"], patrol["C"]], tmp_path / "BC")
+    merge_maps([tmp_path / "BC" / "map.yaml", patrol["A"]], tmp_path / "BC_A")
+    m = load_map(patrol["one"])
+    code = moved_layer(_layers(patrol["one"]), m.geometry.resolution)
+    ys, xs = np.nonzero(code == REMOVED)
+    x = m.geometry.x0 + (xs + 0.5) * m.geometry.resolution
+    y = m.geometry.y0 + (ys + 0.5) * m.geometry.resolution
+    assert xs.size >= 10
+    # all of it on the box of the scenario (2.4..3.0 x -1.0..-0.4), nothing else moved
+    assert ((x > 2.3) & (x < 3.1) & (y > -1.1) & (y < -0.3)).all()
+    assert not (code > 0).any()
+    for other in (tmp_path / "M", tmp_path / "BC_A", patrol["resumed"].parent):
+        assert np.array_equal(moved_layer(_layers(other / "map.yaml"), m.geometry.resolution), code), other
 
 
 def test_split_visits_refuses_a_scenario_without_visits(tmp_path: Path) -> None:

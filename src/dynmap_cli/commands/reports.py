@@ -12,6 +12,7 @@ from dynmap_cli.bounds import DEFAULT_MAX_CELLS
 from dynmap_cli.config import ProcessConfig
 from dynmap_cli.core.areas import Area, dynamic_cells
 from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS, ThesisParams
+from dynmap_cli.core.markov.moved import MovedArea
 from dynmap_cli.errors import DynmapError, reason
 from dynmap_cli.io.mapfile import LoadedMap, load_map
 from dynmap_cli.io.outdir import add_to_manifest, apply_umask, map_files, output_lock, read_manifest, resolved
@@ -21,10 +22,13 @@ from dynmap_cli.mapping.result import Analysis, MapSummary, RunResult, no_events
 from dynmap_cli.mapping.stored import rebuilt_report
 
 
-def map_areas(map_yaml: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> tuple[LoadedMap, list[Area]]:
-    """The dynamic areas of a map (with its statistics when ``map.stats.npz`` is beside it)."""
+def map_areas(
+    map_yaml: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS
+) -> tuple[LoadedMap, list[Area], list[MovedArea]]:
+    """The dynamic areas of a map and its moved objects (with its statistics when ``map.stats.npz`` is beside it)."""
     m = load_map(map_yaml, max_cells=max_cells)
-    return m, list(_analysis(m).areas)
+    analysis = _analysis(m)
+    return m, list(analysis.areas), list(analysis.moved)
 
 
 def _analysis(m: LoadedMap) -> Analysis:
@@ -86,7 +90,14 @@ def regenerate_report(map_yaml: str | Path, out: str | Path | None = None) -> li
             folder.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=folder, prefix=".report-") as tmp:
                 names = write_reports(
-                    Path(tmp), report, m.geometry, m.layers(), events or no_events(), analysis.areas, analysis.labels
+                    Path(tmp),
+                    report,
+                    m.geometry,
+                    m.layers(),
+                    events or no_events(),
+                    analysis.areas,
+                    analysis.labels,
+                    moved=analysis.moved if m.made_by == "markov" else None,
                 )
                 _check_targets(folder, names, inputs)
                 (folder / "figures").mkdir(exist_ok=True)

@@ -50,6 +50,9 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "m_tail_ns": (np.int64, -1),  # when
     "m_head_state": (np.int8, -1),  # first confirmed state of the session (-1: none, or a tail from before)
     "m_head_ns": (np.int64, -1),  # when
+    # the cell's latest change (counted, or seen across a gap) happened after the first and by the second
+    "m_moved_from_ns": (np.int64, -1),  # the old state was last seen then
+    "m_moved_to_ns": (np.int64, -1),  # the new state was seen then
     **PAIR_LAYERS,
     # traffic layer of the Markov estimator (core/traffic.py): brief passes over free cells
     "n_pass": (np.uint32, 0),  # passes counted (additive)
@@ -59,6 +62,8 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
 
 #: the ends of what a session saw of each cell (written before them: all -1)
 HEAD_TAIL = ("m_tail_state", "m_tail_ns", "m_head_state", "m_head_ns")
+#: when each cell's latest change happened (docs/markov.md, "Moved objects"; written before them: all -1)
+MOVED_TIMES = ("m_moved_from_ns", "m_moved_to_ns")
 
 #: the layers an estimator's final merge and ``finalize`` change in place (the rest it only reads or replaces)
 OUTPUT_WRITTEN = ("data", "dynamic", "dynamic_trend", "dynamic_time", "events")

@@ -30,13 +30,13 @@ from dynmap_cli.bounds import (
     yaml_problem,
 )
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.state import HEAD_TAIL, LAYERS, PAIR_LAYERS, MapState
+from dynmap_cli.core.state import HEAD_TAIL, LAYERS, MOVED_TIMES, PAIR_LAYERS, MapState
 from dynmap_cli.errors import MapFileError, reason
 from dynmap_cli.io.images import decode_colour, read_image
 from dynmap_cli.io.npz_checks import check_event_count, check_event_values, check_members, check_rates
 
-ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time", "dynamic_traffic")
-_ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time|dynamic_traffic):\s*\[(.*)\]\s*$")
+ARRAY_KEYS = ("dynamic", "dynamic_trend", "dynamic_time", "dynamic_traffic", "dynamic_moved")
+_ARRAY_LINE = re.compile(r"^(dynamic|dynamic_trend|dynamic_time|dynamic_traffic|dynamic_moved):\s*\[(.*)\]\s*$")
 STATE_VERSION = 2
 #: A map's resolution must lie in this range (m); outside it the grid arithmetic is meaningless.
 MIN_RESOLUTION, MAX_RESOLUTION = 1e-4, 1e4
@@ -366,6 +366,7 @@ _LATER_LAYERS = (
     "tr_start_ns",
     *PAIR_LAYERS,
     *HEAD_TAIL,
+    *MOVED_TIMES,
 )
 
 

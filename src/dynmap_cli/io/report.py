@@ -7,6 +7,7 @@ The figures are drawn with matplotlib (Agg, no display needed) and embedded in
 from __future__ import annotations
 
 import base64
+import datetime as dt
 import html
 import json
 import math
@@ -24,6 +25,7 @@ from numpy.typing import NDArray
 
 from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.moved import MovedArea
 from dynmap_cli.core.traffic import passes_per_hour, walking_path
 from dynmap_cli.io.labels import LABEL_MAX, anchors, covered_cells, place_labels
 from dynmap_cli.io.picture import (
@@ -374,6 +376,45 @@ def areas_table(areas: list[dict[str, Any]]) -> list[str]:
     return rows
 
 
+def _utc(t: float) -> str:
+    """A time stamp (s since the epoch) as UTC date and time."""
+    return dt.datetime.fromtimestamp(t, dt.UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-5]
+
+
+def moved_table(areas: list[dict[str, Any]]) -> list[str]:
+    """Markdown table rows of the moved-object areas."""
+    rows = [
+        "| id | direction | cells | m² | centroid (m) | changed after (UTC) | changed by (UTC) | held since (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for a in areas:
+        rows.append(
+            f"| {a['id']} | {a['direction']} | {a['cells']} | {_fmt(a['area_m2'], 3)} | "
+            f"({a['centroid'][0]:.2f}, {a['centroid'][1]:.2f}) | {_utc(a['changed_after_s'])} | "
+            f"{_utc(a['changed_by_s'])} | {_fmt(a['held_s'], 1)} |"
+        )
+    return rows
+
+
+#: what the moved-objects table is (report.md and report.html)
+MOVED_NOTE = (
+    "Cells that changed once and held their new state (a box taken away or put down): no rate, so they are "
+    "not dynamic areas. The change happened between the two times (the median cell's last sight of the old "
+    "state and first sight of the new one); held since: how long the new state was seen after it."
+)
+
+
+def moved_section(moved: Sequence[MovedArea]) -> dict[str, Any]:
+    """The ``moved_objects`` section of ``report.json``."""
+    return {
+        "areas": len(moved),
+        "cells": int(sum(a.cells for a in moved)),
+        "appeared": sum(1 for a in moved if a.direction == "appeared"),
+        "removed": sum(1 for a in moved if a.direction == "removed"),
+        "list": [a.as_dict() for a in moved],
+    }
+
+
 #: what the areas table's numbers are (report.md and report.html)
 AREAS_NOTE = (
     "Time until change and its 90% interval are the area's posterior (median and 5-95% quantiles); it counts "
@@ -444,6 +485,12 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
     lines += areas_table(areas[:50]) if areas else ["No dynamic area."]
     if len(areas) > 50:
         lines.append(f"\n{len(areas) - 50} smaller areas are in report.json.")
+    if "moved_objects" in r:
+        mv = r["moved_objects"]["list"]
+        lines += ["", f"## Moved objects ({len(mv)})", ""]
+        lines += [MOVED_NOTE, "", *moved_table(mv[:50])] if mv else ["No moved object."]
+        if len(mv) > 50:
+            lines.append(f"\n{len(mv) - 50} smaller moved objects are in report.json.")
     if figures:
         lines += ["", "## Figures", ""]
         lines += [f"![{name}]({p})" for name, p in figures.items()]
@@ -499,6 +546,11 @@ def report_html(r: dict[str, Any], figures: dict[str, Path]) -> str:
             f"{_md_to_html_table(areas_table(areas[50:]))}</details>"
         )
     esc = html.escape
+    moved = ""
+    if "moved_objects" in r:
+        mv = r["moved_objects"]["list"]
+        body = f"<p>{esc(MOVED_NOTE)}</p>{_md_to_html_table(moved_table(mv))}" if mv else "<p>No moved object.</p>"
+        moved = f"<h2>Moved objects ({len(mv)})</h2>\n{body}"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>dynmap report: {esc(", ".join(r["inputs"]))}</title>
 <style>
@@ -521,6 +573,7 @@ skipped {s["skipped_total"]}</li>
 <h2>Dynamic areas ({len(areas)})</h2>
 {"<p>" + esc(AREAS_NOTE) + "</p>" if areas and r.get("estimator") == "markov" else ""}
 {table}
+{moved}
 <h2>Figures</h2>
 {"".join(imgs)}
 <h2>Parameters</h2>
@@ -537,15 +590,20 @@ def write_reports(
     events: tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]],
     areas: Sequence[Area],
     labels: NDArray[np.int32],
+    *,
+    moved: Sequence[MovedArea] | None = None,
 ) -> list[str]:
     """Draw the figures, write report.json/.md/.html; returns the file names written.
 
-    ``areas`` are the map's dynamic areas and ``labels`` their label image (found by the caller).
+    ``areas`` are the map's dynamic areas and ``labels`` their label image (found by the caller);
+    ``moved`` its moved-object areas (Markov maps; None: no such section).
     """
     estimator = report["estimator"]
     params = report["parameters"]["thesis"]
     remove = int(params["dynamic_remove_time"])
     report["areas"] = [a.as_dict() for a in areas]
+    if moved is not None:
+        report["moved_objects"] = moved_section(moved)
     figs = make_figures(
         folder / "figures",
         geo,

@@ -13,6 +13,7 @@ from typing import Any
 from dynmap_cli import __version__
 from dynmap_cli.config import write_config
 from dynmap_cli.core.markov import rate_layers
+from dynmap_cli.core.markov.moved import moved_layers
 from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.traffic import traffic_layers, traffic_yaml
 from dynmap_cli.errors import check_signal
@@ -61,8 +62,15 @@ def write_map_folder(
         arrays = dynamic_arrays(
             o["dynamic"], o["dynamic_trend"], o["dynamic_time"], with_trend=cfg.trend, with_time=cfg.time
         )
+        grid_layers = None
         if cfg.estimator == "markov":  # the traffic layer: passes per observed hour (core/traffic.py)
             arrays["dynamic_traffic"] = traffic_yaml(o)
+            # moved objects (core/markov/moved.py): 1 appeared, -1 removed, 0 none
+            grid_layers = {
+                **traffic_layers(result.layers, result.geometry.resolution),
+                **moved_layers(result.layers, result.geometry.resolution),
+            }
+            arrays["dynamic_moved"] = grid_layers["moved"].astype("int8")
         files = write_colour_map(
             tmp,
             result.geometry,
@@ -80,9 +88,7 @@ def write_map_folder(
             {"dynmap_version": __version__, "estimator": cfg.estimator, "parameters": cfg.as_dict()},
             events=run.live_events,
             rates=rate_layers(result.layers),
-            grid_layers=traffic_layers(result.layers, result.geometry.resolution)
-            if cfg.estimator == "markov"
-            else None,
+            grid_layers=grid_layers,
         )
         write_config(cfg, tmp / "config.yaml")
         files += ["map.stats.npz", "config.yaml"]
@@ -91,7 +97,14 @@ def write_map_folder(
             files.append(name)
         report["outputs"] = [*files, "report.json", "report.md", "report.html", "figures/", MANIFEST]
         write_reports(
-            tmp, report, result.geometry, result.layers, run.shown_events, run.analysis.areas, run.analysis.labels
+            tmp,
+            report,
+            result.geometry,
+            result.layers,
+            run.shown_events,
+            run.analysis.areas,
+            run.analysis.labels,
+            moved=run.analysis.moved if cfg.estimator == "markov" else None,
         )
         check_signal()  # stopped while writing: the temporary folder goes, the old output stays
     return ProcessResult(out, report, run)

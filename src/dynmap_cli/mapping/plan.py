@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from dynmap_cli import __version__
+from dynmap_cli.core.markov.moved import moved_layer, moved_static
 from dynmap_cli.core.plan import (
     FREE_THRESH,
     OCCUPIED_THRESH,
@@ -227,6 +228,10 @@ def plan_route(
     if abs(m.origin_yaw) > 1e-9:
         raise DynmapError(f"{m.path}: a rotated map origin (yaw {m.origin_yaw}) is not supported by plan")
     data = m.output["data"].astype(np.int8) if m.output is not None else m.data
+    # a moved object is the new static state, not a gate: a box taken away is free, one put down occupied
+    moved = moved_layer(m.layers(), m.geometry.resolution) if m.state is not None and m.made_by == "markov" else None
+    if moved is not None:
+        data = moved_static(data, moved)
     gates, core, areas = map_gates(m, margin=0.0, data=data)
     labels = grow_gates(core, data, request.margin, m.geometry.resolution)
     by_id = {g.id: g for g in gates}
@@ -339,6 +344,12 @@ def plan_route(
         "path": _poses(m, plan.cells),
         "notes": notes,
     }
+    if moved is not None and moved.any():
+        result["moved_objects"] = {
+            "as": "the new static state",
+            "removed_cells_free": int((moved < 0).sum()),
+            "appeared_cells_occupied": int((moved > 0).sum()),
+        }
     stamp_ns = int(request.at.timestamp() * 1e9) if request.at is not None else 0
     with atomic_folder(out, overwrite=overwrite, inputs=map_files(m.path, m.meta)) as tmp:
         (tmp / "plan.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")

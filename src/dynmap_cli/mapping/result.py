@@ -19,6 +19,7 @@ from dynmap_cli.config import ProcessConfig
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.beams import BeamStats
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.moved import MovedArea, find_moved_areas
 from dynmap_cli.core.state import MapState
 
 #: change events: (stamps ns int64, x m float32, y m float32), one entry per event
@@ -135,16 +136,25 @@ class MapSummary:
 
 @dataclass(frozen=True)
 class Analysis:
-    """The dynamic areas of a map and its label image (0 = none, else the area id), found once."""
+    """The dynamic areas of a map and its label image (0 = none, else the area id), found once.
+
+    ``moved`` are the moved-object areas (Markov; :mod:`dynmap_cli.core.markov.moved`), counted apart
+    from the rate areas, with their own label image ``moved_labels`` (ids after the rate areas').
+    """
 
     areas: tuple[Area, ...]
     labels: NDArray[np.int32]
+    moved: tuple[MovedArea, ...] = ()
+    moved_labels: NDArray[np.int32] | None = None
 
     @classmethod
     def of(cls, layers: dict[str, NDArray[Any]], geo: GridGeometry, estimator: str, remove_time: int) -> Analysis:
-        """Areas of the output layers (:func:`~dynmap_cli.core.areas.find_areas`)."""
+        """Areas of the output layers (:func:`~dynmap_cli.core.areas.find_areas`) and the moved objects."""
         areas, labels = find_areas(layers, geo, estimator, remove_time)
-        return cls(tuple(areas), labels)
+        if estimator != "markov" or "m_moved_to_ns" not in layers:
+            return cls(tuple(areas), labels)
+        moved, moved_labels = find_moved_areas(layers, geo, first_id=len(areas) + 1)
+        return cls(tuple(areas), labels, tuple(moved), moved_labels)
 
 
 @dataclass(frozen=True)

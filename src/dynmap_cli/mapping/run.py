@@ -29,6 +29,7 @@ from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.estimator import Estimator
 from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+from dynmap_cli.core.markov.moved import moved_layers
 from dynmap_cli.core.registration import PoseRefiner
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
@@ -274,7 +275,10 @@ class MappingRun:
         mapper.release()  # no scan follows: the outputs get the per-scan work arrays' memory
         analysis = Analysis.of(result.layers, result.geometry, cfg.estimator, cfg.thesis.dynamic_remove_time)
         if self.timeline is not None:
-            traffic = traffic_layers(result.layers, result.geometry.resolution) if cfg.estimator == "markov" else None
+            traffic = None
+            if cfg.estimator == "markov":  # the grid layers of map.stats.npz: traffic and moved objects
+                res = result.geometry.resolution
+                traffic = {**traffic_layers(result.layers, res), **moved_layers(result.layers, res)}
             self.timeline.finish(result, read.end_ns or 0, (list(analysis.areas), analysis.labels), traffic)
         return result, analysis
 

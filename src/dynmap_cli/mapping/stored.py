@@ -29,7 +29,7 @@ from dynmap_cli.mapping.result import (
 )
 
 #: the sections the writers add: the folder's file list, then the areas and figures of the map
-WRITER_SECTIONS = ("outputs", "areas", "figures")
+WRITER_SECTIONS = ("outputs", "areas", "moved_objects", "figures")
 #: the sections ``--poses`` / ``--refine-poses`` add to a report of ``process``
 POSE_SECTIONS = ("poses", "refine_poses")
 

@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS, cells_of, markov_scan, shadow_polygon
+from dynmap_cli.core.markov.moved import moved_layer
 from dynmap_cli.core.markov.pairs import add_pairs, changed_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
 from dynmap_cli.core.raycast import polygon_spans
@@ -117,6 +118,8 @@ class MarkovEstimator:
         lay["dynamic"] = np.clip(mean_ms, 0, np.iinfo(np.uint32).max).astype(np.uint32)
         walk = walking_path(lay, state.geometry.resolution)  # brief passes (traffic): dynamic where Markov is not
         lay["dynamic"] = np.where(walk & (lay["dynamic"] == 0), walking_dynamic_ms(lay, walk), lay["dynamic"])
+        # a cell that changed once and held its new state is a moved object, not a rate (core/markov/moved.py)
+        lay["dynamic"][moved_layer(lay, state.geometry.resolution) != 0] = 0
         flip = lay["m_last_flip_ns"]
         since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)
         lay["dynamic_time"] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)

@@ -67,7 +67,9 @@ class Cells(NamedTuple):
     state), ``n_entry`` / ``n_exit`` (counted changes); the ends of what a session
     saw of the cell: ``tail_state`` / ``tail_t`` (the confirmed state at its latest
     observation and when) and ``head_state`` / ``head_t`` (the first confirmed
-    state of the session and when; -1 while the cell has a tail from before).  Views of the
+    state of the session and when; -1 while the cell has a tail from before); ``moved_from`` /
+    ``moved_to``: the cell's latest change, counted or seen across a gap, lies between them (the
+    last time the old state was seen, the time the new one was; docs/markov.md, "Moved objects").  Views of the
     :class:`~dynmap_cli.core.state.MapState` layers of the same names
     (``m_logodds``, ``m_state``, ``m_last_obs_ns``, ...), written in place.
     """
@@ -86,6 +88,8 @@ class Cells(NamedTuple):
     tail_t: NDArray[np.int64]
     head_state: NDArray[np.int8]
     head_t: NDArray[np.int64]
+    moved_from: NDArray[np.int64]
+    moved_to: NDArray[np.int64]
 
 
 #: the :class:`Cells` field and the ``MapState`` layer it views
@@ -104,6 +108,8 @@ CELL_LAYERS = (
     ("tail_t", "m_tail_ns"),
     ("head_state", "m_head_state"),
     ("head_t", "m_head_ns"),
+    ("moved_from", "m_moved_from_ns"),
+    ("moved_to", "m_moved_to_ns"),
 )
 
 
@@ -286,6 +292,9 @@ def _observe_spans(
                             pairs[m, 2] = mstate[c]
                             pairs[m, 3] = t - cells.tail_t[c]
                             m += 1
+                            if cells.tail_state[c] != mstate[c]:  # a change across the gap: when, at most
+                                cells.moved_from[c] = cells.tail_t[c]
+                                cells.moved_to[c] = t
                     elif cells.head_state[c] < 0:
                         cells.head_state[c] = mstate[c]
                         cells.head_t[c] = t
@@ -300,6 +309,8 @@ def _observe_spans(
                     else:
                         n_exit[c] += 1
                     flipped = True
+                    cells.moved_from[c] = agree[c]  # the old state was last seen then; the new one now
+                    cells.moved_to[c] = t
                 agree[c] = t
                 contra[c] = -1
             # the tail is a state the evidence holds at the clamp: a flip that a gap cuts short (one contrary

@@ -72,7 +72,8 @@ def merge_pairs(placed: Sequence[dict[str, NDArray[Any]]], out: dict[str, NDArra
     overlap in time at a cell add no pair between them).  The merged head is the
     earliest head, the merged tail the latest tail.  Sums and this chaining do
     not depend on the order or grouping of the merges for sessions that follow
-    each other in time.
+    each other in time.  The time of each cell's latest change (``m_moved_from_ns``,
+    ``m_moved_to_ns``) is that of the session or joining pair that saw it latest.
     """
     for name in PAIR_COUNTS:
         tot = sum(p[name].astype(np.int64) for p in placed)
@@ -88,12 +89,23 @@ def merge_pairs(placed: Sequence[dict[str, NDArray[Any]]], out: dict[str, NDArra
     seen = hs >= 0
     order = np.lexsort((np.where(seen, tt, np.iinfo(np.int64).max), np.where(seen, ht, np.iinfo(np.int64).max)), axis=0)
     cols = np.arange(hs.shape[1])
+    # the latest change of each cell: of the sessions, then of the pairs that join them (latest "to" wins)
+    mv_to = np.stack([p["m_moved_to_ns"] for p in placed]).reshape(len(placed), -1)
+    mv_from = np.stack([p["m_moved_from_ns"] for p in placed]).reshape(len(placed), -1)
+    pick = np.lexsort((mv_from, mv_to), axis=0)[-1]
+    best_to, best_from = mv_to[pick, cols].copy(), mv_from[pick, cols].copy()
     for k in range(len(placed) - 1):
         a, b = order[k], order[k + 1]
         ok = seen[a, cols] & seen[b, cols] & (ht[b, cols] > tt[a, cols])
         c = np.flatnonzero(ok)
         a, b = a[c], b[c]
         add_pairs(out, c, ts[a, c].astype(np.int64), hs[b, c].astype(np.int64), ht[b, c] - tt[a, c])
+        moved = ts[a, c] != hs[b, c]
+        c, a, b = c[moved], a[moved], b[moved]
+        later = (ht[b, c] > best_to[c]) | ((ht[b, c] == best_to[c]) & (tt[a, c] > best_from[c]))
+        best_to[c[later]], best_from[c[later]] = ht[b[later], c[later]], tt[a[later], c[later]]
+    out["m_moved_to_ns"] = best_to.reshape(shape)
+    out["m_moved_from_ns"] = best_from.reshape(shape)
     first = order[0]
     out["m_head_state"] = hs[first, cols].reshape(shape)
     out["m_head_ns"] = ht[first, cols].reshape(shape)

@@ -1,0 +1,71 @@
+"""Moved objects end to end on the box samples: report, map.yaml, map.stats.npz, areas, plan."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dynmap_cli.cli import main
+from dynmap_cli.io.mapfile import read_map_yaml
+
+#: the box of both samples (x0, y0, x1, y1) and when it moved (s after the log's start)
+BOX = (1.0, -0.5, 1.6, 0.3)
+MOVED_AT_S = 30.0
+
+
+@pytest.mark.parametrize(
+    ("sample", "direction", "code"), [("box_removed", "removed", -1), ("box_placed", "appeared", 1)]
+)
+def test_the_box_is_a_moved_object(processed: dict[str, Path], sample: str, direction: str, code: int) -> None:
+    out = processed[sample]
+    report = json.loads((out / "report.json").read_text())
+    assert report["areas"] == []  # one change is no rate: no dynamic area
+    mv = report["moved_objects"]
+    assert (mv["areas"], mv[direction]) == (1, 1)
+    (area,) = mv["list"]
+    assert area["kind"] == "moved object"
+    assert area["direction"] == direction
+    x, y = area["centroid"]
+    assert BOX[0] - 0.1 <= x <= BOX[2] + 0.1
+    assert BOX[1] - 0.1 <= y <= BOX[3] + 0.1
+    start = report["time"]["processed_from"]
+    assert area["changed_after_s"] <= area["changed_by_s"]
+    assert area["changed_by_s"] - start == pytest.approx(MOVED_AT_S, abs=1.5)
+    assert area["held_s"] > 20.0
+    assert "## Moved objects (1)" in (out / "report.md").read_text()
+    # its own layer: map.yaml and map.stats.npz
+    _meta, arrays = read_map_yaml(out / "map.yaml")
+    assert int((arrays["dynamic_moved"] == code).sum()) == area["cells"]
+    assert not (arrays["dynamic_moved"] == -code).any()
+    with np.load(out / "map.stats.npz") as z:
+        layer, to = z["layer_moved"], z["state_m_moved_to_ns"]
+    assert int((layer == code).sum()) == area["cells"]
+    assert (to[layer != 0] > 0).all()  # when each cell changed
+    # dynmap areas --json lists it after the rate areas
+    res = CliRunner().invoke(main, ["areas", str(out / "map.yaml"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert [a.get("direction") for a in json.loads(res.stdout)] == [direction]
+
+
+def test_no_moved_object_where_nothing_moved(processed: dict[str, Path]) -> None:
+    for sample in ("doors", "walking"):
+        report = json.loads((processed[sample] / "report.json").read_text())
+        assert report["moved_objects"]["areas"] == 0, sample
+    thesis = json.loads((processed["box_removed_thesis"] / "report.json").read_text())
+    assert "moved_objects" not in thesis
+
+
+def test_plan_takes_a_box_put_down_as_an_obstacle(processed: dict[str, Path], tmp_path: Path) -> None:
+    """A moved object is the new static state: no gate, and the path does not cross the box put down."""
+    args = ["plan", str(processed["box_placed"] / "map.yaml"), "--start", "-1.5,0", "--goal", "2.5,0"]
+    res = CliRunner().invoke(main, [*args, "-o", str(tmp_path / "plan")])
+    assert res.exit_code == 0, res.output
+    plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
+    assert plan["gates"] == []
+    assert plan["moved_objects"]["appeared_cells_occupied"] > 0
+    for x, y in ((p["x"], p["y"]) for p in plan["path"]):
+        assert not (BOX[0] - 0.05 <= x <= BOX[0] + 0.1 and BOX[1] <= y <= BOX[3])
