@@ -104,6 +104,21 @@ def test_a_wall_seen_one_cell_off_is_no_move(toward_sensor: bool) -> None:
     assert not moved_layer(lay, GEO.resolution).any()
 
 
+def test_a_change_beside_a_wall_whose_state_was_never_confirmed_is_no_move() -> None:
+    """Sparse scans: the wall's filter never held a state, but the scans hit it; the row beside it that
+    was seen occupied once and then free is the wall seen one cell off, not a removed object."""
+    lay = _free_room()
+    wall = (slice(20, 21), slice(0, 40))
+    lay["m_head_state"][wall] = -1
+    lay["m_tail_state"][wall] = -1
+    lay["t_free"][wall] = 0.0
+    lay["hits"][wall] = 200  # of 300 scans that saw it
+    _change(lay, slice(19, 20), slice(0, 40), old=1)
+    assert not moved_layer(lay, GEO.resolution).any()
+    lay["hits"][wall] = 30  # hit in a tenth of the scans: no surface, the change stands
+    assert (moved_layer(lay, GEO.resolution)[19] == REMOVED).all()
+
+
 def test_a_wall_shifted_by_one_cell_is_no_move() -> None:
     """The whole wall one cell over: its old row removed, the new row next to it appeared."""
     lay = _free_room()

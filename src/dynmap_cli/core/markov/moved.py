@@ -17,7 +17,9 @@ free).  A cell is a moved-object cell when
 4. the evidence one cell around it does not explain the change as the same surface
    seen one cell off (a pose error): a *removed* cell has no neighbour (8-neighbourhood)
    whose latest confirmed state is occupied, an *appeared* cell no neighbour that was
-   first confirmed occupied before the change;
+   first confirmed occupied before the change, and neither has a neighbour that is a
+   static surface (never changed, hit in at least :data:`SURFACE_SHARE` of the scans
+   that saw it: the filter of a wall seen in sparse scans may never confirm a state);
 5. it lies in a connected group (8-neighbourhood) of such cells of the same direction
    that is an object, not a speckle: at least :data:`MIN_CELLS` cells and
    :data:`MIN_EXTENT_M` across.
@@ -45,6 +47,9 @@ from dynmap_cli.core.state import PAIR_COUNTS
 MIN_STATE_S = 2.0
 #: the new state still seen this long (s) after the change
 HOLD_S = 10.0
+#: a cell that never changed and was hit in at least this share of the scans that saw it is a static surface
+#: (as the traffic layer's walking paths, which are never hit in more than 30 %)
+SURFACE_SHARE = 0.3
 #: a moved object has at least this many cells ...
 MIN_CELLS = 5
 #: ... and spans at least this much (m, the diagonal of its bounding box)
@@ -79,8 +84,12 @@ def _earlier_neighbour(
     return np.asarray(candidates & (first < when))
 
 
-def moved_stages(layers: dict[str, NDArray[Any]], resolution: float) -> dict[str, NDArray[np.bool_]]:
+def moved_stages(
+    layers: dict[str, NDArray[Any]], resolution: float, *, surface_share: float = SURFACE_SHARE
+) -> dict[str, NDArray[np.bool_]]:
     """The cells that pass each step of the rule (module docstring), per direction.
+
+    ``surface_share``: the hit share of a static surface (rule 4; ``math.inf`` leaves that test out, to measure it).
 
     ``removed_held`` / ``appeared_held``: rules 1-3; ``removed_local`` / ``appeared_local``: and rule 4 (the
     one-cell neighbourhood); ``removed`` / ``appeared``: and rule 5 (an object): the moved-object cells.
@@ -98,11 +107,17 @@ def moved_stages(layers: dict[str, NDArray[Any]], resolution: float) -> dict[str
     held = (held_new >= MIN_STATE_S) & (held_old >= MIN_STATE_S) & (tail_ns - to >= round(HOLD_S * 1e9))
     out = {"removed_held": once & held & (tail == 0), "appeared_held": once & held & (tail == 1)}
     # a surface one cell off (pose error) is no move: the removed side still has the surface next to it,
-    # the appeared side had it next to it before
-    out["removed_local"] = out["removed_held"] & ~_any_neighbour(tail == 1)
+    # the appeared side had it next to it before; and neither lies next to a static surface (a cell that
+    # never changed and that most scans hit), whose filter may never have confirmed a state
+    visits = layers["visits"].astype(np.float64)
+    candidate = out["removed_held"] | out["appeared_held"]
+    static = ~candidate & (visits > 0) & (layers["hits"] >= surface_share * visits)
+    beside = _any_neighbour(static)
+    out["removed_local"] = out["removed_held"] & ~_any_neighbour(tail == 1) & ~beside
     first_occupied = np.where(head == 1, layers["m_head_ns"], -1)
     appeared = out["appeared_held"]
-    out["appeared_local"] = appeared & ~_earlier_neighbour(first_occupied, layers["m_moved_from_ns"], appeared)
+    earlier = _earlier_neighbour(first_occupied, layers["m_moved_from_ns"], appeared)
+    out["appeared_local"] = appeared & ~earlier & ~beside
     for name in ("removed", "appeared"):
         mask = out[f"{name}_local"]
         labels, n = ndimage.label(mask, structure=_EIGHT)
