@@ -107,11 +107,13 @@ def moved_stages(
     held = (held_new >= MIN_STATE_S) & (held_old >= MIN_STATE_S) & (tail_ns - to >= round(HOLD_S * 1e9))
     out = {"removed_held": once & held & (tail == 0), "appeared_held": once & held & (tail == 1)}
     # a surface one cell off (pose error) is no move: the removed side still has the surface next to it,
-    # the appeared side had it next to it before; and neither lies next to a static surface (a cell that
-    # never changed and that most scans hit), whose filter may never have confirmed a state
+    # the appeared side had it next to it before; and neither lies next to a static surface (a cell of
+    # no candidate that many scans hit), whose filter may never have confirmed a state
     visits = layers["visits"].astype(np.float64)
     candidate = out["removed_held"] | out["appeared_held"]
-    static = ~candidate & (visits > 0) & (layers["hits"] >= surface_share * visits)
+    static = np.zeros(shape, bool)
+    if math.isfinite(surface_share):
+        static = ~candidate & (visits > 0) & (layers["hits"] >= surface_share * visits)
     beside = _any_neighbour(static)
     out["removed_local"] = out["removed_held"] & ~_any_neighbour(tail == 1) & ~beside
     first_occupied = np.where(head == 1, layers["m_head_ns"], -1)
