@@ -18,7 +18,7 @@ free).  A cell is a moved-object cell when
    seen one cell off (a pose error): a *removed* cell has no neighbour (8-neighbourhood)
    whose latest confirmed state is occupied, an *appeared* cell no neighbour that was
    first confirmed occupied before the change, and neither has a neighbour that is a
-   static surface (never changed, hit in at least :data:`SURFACE_SHARE` of the scans
+   static surface (no cell of rules 1-3, hit in at least :data:`SURFACE_SHARE` of the scans
    that saw it: the filter of a wall seen in sparse scans may never confirm a state);
 5. it lies in a connected group (8-neighbourhood) of such cells of the same direction
    that is an object, not a speckle: at least :data:`MIN_CELLS` cells and
@@ -40,15 +40,15 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.markov.pairs import changed_pairs
+from dynmap_cli.core.markov.pairs import NB
 from dynmap_cli.core.state import PAIR_COUNTS
 
 #: each state observed at least this long (s)
 MIN_STATE_S = 2.0
 #: the new state still seen this long (s) after the change
 HOLD_S = 10.0
-#: a cell that never changed and was hit in at least this share of the scans that saw it is a static surface
-#: (as the traffic layer's walking paths, which are never hit in more than 30 %)
+#: a cell of no candidate hit in at least this share of the scans that saw it is a static surface (rule 4;
+#: the traffic layer's walking paths are never hit in more than 30 %)
 SURFACE_SHARE = 0.3
 #: a moved object has at least this many cells ...
 MIN_CELLS = 5
@@ -58,30 +58,45 @@ MIN_EXTENT_M = 0.25
 APPEARED, REMOVED = 1, -1
 DIRECTION = {APPEARED: "appeared", REMOVED: "removed"}
 _EIGHT = np.ones((3, 3), bool)
+#: the layers the rule reads
+MOVED_READS = (
+    "n_entry",
+    "n_exit",
+    "t_occ",
+    "t_free",
+    "visits",
+    "hits",
+    "m_head_state",
+    "m_head_ns",
+    "m_tail_state",
+    "m_tail_ns",
+    "m_moved_from_ns",
+    "m_moved_to_ns",
+)
 #: the masks of :func:`moved_stages`
 STAGES = ("removed_held", "appeared_held", "removed_local", "appeared_local", "removed", "appeared")
 
 
-def _any_neighbour(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """Cells with at least one of their 8 neighbours in ``mask`` (the cell itself not counted)."""
-    ring = _EIGHT.copy()
-    ring[1, 1] = False
-    return np.asarray(ndimage.binary_dilation(mask, structure=ring) if mask.any() else np.zeros_like(mask))
-
-
-def _earlier_neighbour(
-    occupied_at: NDArray[np.int64], when: NDArray[np.int64], candidates: NDArray[np.bool_]
-) -> NDArray[np.bool_]:
-    """Candidate cells with a neighbour whose ``occupied_at`` (>= 0) lies before the cell's own ``when``."""
-    h, w = occupied_at.shape
-    big = np.iinfo(np.int64).max
-    pad = np.pad(np.where(occupied_at >= 0, occupied_at, big), 1, constant_values=big)
-    first = np.full((h, w), big, np.int64)
+def _neighbours(idx: NDArray[np.int64], shape: tuple[int, ...]) -> NDArray[np.int64]:
+    """The flat indices of the 8 neighbours of each flat cell index ``idx``, shape (len(idx), 8); -1 off the grid."""
+    h, w = shape
+    y, x = np.divmod(idx, w)
+    out = np.full((idx.size, 8), -1, np.int64)
+    k = 0
     for dy in (-1, 0, 1):
         for dx in (-1, 0, 1):
             if dx or dy:
-                first = np.minimum(first, pad[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w])
-    return np.asarray(candidates & (first < when))
+                ny, nx = y + dy, x + dx
+                ok = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
+                out[ok, k] = ny[ok] * w + nx[ok]
+                k += 1
+    return out
+
+
+def _any_at(values: NDArray[np.bool_], nb: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Per row of neighbour indices ``nb``, whether any neighbour on the grid has ``values`` (flat) set."""
+    hit = np.where(nb >= 0, values[np.maximum(nb, 0)], False)
+    return np.asarray(hit.any(axis=1))
 
 
 def moved_stages(
@@ -93,44 +108,65 @@ def moved_stages(
 
     ``removed_held`` / ``appeared_held``: rules 1-3; ``removed_local`` / ``appeared_local``: and rule 4 (the
     one-cell neighbourhood); ``removed`` / ``appeared``: and rule 5 (an object): the moved-object cells.
+    The rule is evaluated on the cells that changed once only, so it costs little beyond the masks it returns.
     """
     shape = layers["n_entry"].shape
-    none = np.zeros(shape, bool)
+    out = {name: np.zeros(shape, bool) for name in STAGES}
     if "m_moved_to_ns" not in layers or PAIR_COUNTS[0] not in layers:
-        return dict.fromkeys(STAGES, none)
-    changes = layers["n_entry"].astype(np.float64) + layers["n_exit"] + changed_pairs(layers)
-    head, tail = layers["m_head_state"], layers["m_tail_state"]
-    to, tail_ns = layers["m_moved_to_ns"], layers["m_tail_ns"]
-    once = (changes == 1) & (to >= 0) & (tail >= 0) & ((head < 0) | (head != tail))
-    held_new = np.where(tail == 1, layers["t_occ"], layers["t_free"])
-    held_old = np.where(tail == 1, layers["t_free"], layers["t_occ"])
-    held = (held_new >= MIN_STATE_S) & (held_old >= MIN_STATE_S) & (tail_ns - to >= round(HOLD_S * 1e9))
-    out = {"removed_held": once & held & (tail == 0), "appeared_held": once & held & (tail == 1)}
-    # a surface one cell off (pose error) is no move: the removed side still has the surface next to it,
-    # the appeared side had it next to it before; and neither lies next to a static surface (a cell of
-    # no candidate that many scans hit), whose filter may never have confirmed a state
-    visits = layers["visits"].astype(np.float64)
-    candidate = out["removed_held"] | out["appeared_held"]
-    static = np.zeros(shape, bool)
-    if math.isfinite(surface_share):
-        static = ~candidate & (visits > 0) & (layers["hits"] >= surface_share * visits)
-    beside = _any_neighbour(static)
-    out["removed_local"] = out["removed_held"] & ~_any_neighbour(tail == 1) & ~beside
-    first_occupied = np.where(head == 1, layers["m_head_ns"], -1)
-    appeared = out["appeared_held"]
-    earlier = _earlier_neighbour(first_occupied, layers["m_moved_from_ns"], appeared)
-    out["appeared_local"] = appeared & ~earlier & ~beside
+        return out
+    flat = {k: layers[k].reshape(-1) for k in (*MOVED_READS, *PAIR_COUNTS)}
+    # rule 1, cheaply: one counted change, or none counted and a changed pair (checked exactly below)
+    counted = flat["n_entry"].astype(np.int64) + flat["n_exit"]
+    idx = np.flatnonzero((counted <= 1) & (flat["m_moved_to_ns"] >= 0))
+    across = sum(flat[f"pair_{b}_01"][idx].astype(np.int64) + flat[f"pair_{b}_10"][idx] for b in range(NB))
+    idx = idx[counted[idx] + across == 1]
+    head, tail = flat["m_head_state"][idx], flat["m_tail_state"][idx]
+    to = flat["m_moved_to_ns"][idx]
+    t_occ, t_free = flat["t_occ"][idx], flat["t_free"][idx]
+    held_new = np.where(tail == 1, t_occ, t_free)
+    held_old = np.where(tail == 1, t_free, t_occ)
+    ok = (tail >= 0) & ((head < 0) | (head != tail))  # rule 2
+    ok &= (held_new >= MIN_STATE_S) & (held_old >= MIN_STATE_S)  # rule 3
+    ok &= flat["m_tail_ns"][idx] - to >= round(HOLD_S * 1e9)
+    idx, tail = idx[ok], tail[ok]
+    removed, appeared = idx[tail == 0], idx[tail == 1]
+    out["removed_held"].reshape(-1)[removed] = True
+    out["appeared_held"].reshape(-1)[appeared] = True
+    # rule 4: a surface one cell off (pose error) is no move. The removed side still has the surface next to
+    # it, the appeared side had it next to it before; neither lies next to a static surface (a cell of no
+    # candidate that many scans hit), whose filter may never have confirmed a state
+    candidate = out["removed_held"].reshape(-1) | out["appeared_held"].reshape(-1)
+    visits, hits = flat["visits"], flat["hits"]
+
+    def beside_surface(nb: NDArray[np.int64]) -> NDArray[np.bool_]:
+        if not math.isfinite(surface_share):
+            return np.zeros(nb.shape[0], bool)
+        c = np.maximum(nb, 0)
+        surface = (nb >= 0) & ~candidate[c] & (visits[c] > 0) & (hits[c] >= surface_share * visits[c])
+        return np.asarray(surface.any(axis=1))
+
+    nb = _neighbours(removed, shape)
+    keep = ~_any_at(flat["m_tail_state"] == 1, nb) & ~beside_surface(nb)
+    out["removed_local"].reshape(-1)[removed[keep]] = True
+    nb = _neighbours(appeared, shape)
+    c = np.maximum(nb, 0)
+    first_occupied = (nb >= 0) & (flat["m_head_state"][c] == 1) & (flat["m_head_ns"][c] >= 0)
+    before = first_occupied & (flat["m_head_ns"][c] < flat["m_moved_from_ns"][appeared][:, None])
+    keep = ~before.any(axis=1) & ~beside_surface(nb)
+    out["appeared_local"].reshape(-1)[appeared[keep]] = True
+    # rule 5: an object, not a speckle
     for name in ("removed", "appeared"):
         mask = out[f"{name}_local"]
+        if not mask.any():
+            continue
         labels, n = ndimage.label(mask, structure=_EIGHT)
-        keep = np.zeros(n + 1, bool)
-        if n:
-            sizes = np.asarray(ndimage.sum_labels(mask, labels, np.arange(1, n + 1))).reshape(n)
-            for k, sl in enumerate(ndimage.find_objects(labels)):
-                if sl is not None:
-                    extent = math.hypot(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start) * resolution
-                    keep[k + 1] = sizes[k] >= MIN_CELLS and extent >= MIN_EXTENT_M
-        out[name] = np.asarray(keep[labels])
+        sizes = np.asarray(ndimage.sum_labels(mask, labels, np.arange(1, n + 1))).reshape(n)
+        good = np.zeros(n + 1, bool)
+        for k, sl in enumerate(ndimage.find_objects(labels)):
+            if sl is not None:
+                extent = math.hypot(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start) * resolution
+                good[k + 1] = sizes[k] >= MIN_CELLS and extent >= MIN_EXTENT_M
+        out[name] = np.asarray(good[labels])
     return out
 
 
