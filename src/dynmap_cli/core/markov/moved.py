@@ -225,22 +225,24 @@ def find_moved_areas(
     """Moved-object areas, largest first (ids from ``first_id``), and their label image (0 = none)."""
     code = moved_layer(layers, geometry.resolution)
     out = np.zeros(code.shape, np.int32)
-    found: list[tuple[int, NDArray[np.bool_], int]] = []
+    # each area's cells as (rows, cols) within its bounding box: no whole-grid pass per area
+    found: list[tuple[int, NDArray[np.int64], NDArray[np.int64], int]] = []
     for c in (REMOVED, APPEARED):
-        labels, n = ndimage.label(code == c, structure=_EIGHT)
-        for k in range(1, n + 1):
-            part = labels == k
-            found.append((int(part.sum()), part, c))
+        labels, _n = ndimage.label(code == c, structure=_EIGHT)
+        for k, sl in enumerate(ndimage.find_objects(labels)):
+            if sl is None:
+                continue
+            ys, xs = np.nonzero(labels[sl] == k + 1)
+            found.append((int(ys.size), ys + sl[0].start, xs + sl[1].start, c))
     found.sort(key=lambda f: -f[0])
     res = geometry.resolution
     areas = []
-    for i, (size, part, c) in enumerate(found):
+    for i, (size, ys, xs, c) in enumerate(found):
         aid = first_id + i
-        out[part] = aid
-        ys, xs = np.nonzero(part)
-        to = layers["m_moved_to_ns"][part] / 1e9
-        frm = layers["m_moved_from_ns"][part] / 1e9
-        held = (layers["m_tail_ns"][part] - layers["m_moved_to_ns"][part]) / 1e9
+        out[ys, xs] = aid
+        to = layers["m_moved_to_ns"][ys, xs] / 1e9
+        frm = layers["m_moved_from_ns"][ys, xs] / 1e9
+        held = (layers["m_tail_ns"][ys, xs] - layers["m_moved_to_ns"][ys, xs]) / 1e9
         areas.append(
             MovedArea(
                 id=aid,
