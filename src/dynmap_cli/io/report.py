@@ -384,7 +384,8 @@ def _utc(t: float) -> str:
 def moved_table(areas: list[dict[str, Any]]) -> list[str]:
     """Markdown table rows of the moved-object areas."""
     rows = [
-        "| id | direction | cells | m² | centroid (m) | changed after (UTC) | changed by (UTC) | held since (s) |",
+        "| id | direction | cells | m² | centroid (m) | changed after (UTC) | changed by (UTC) "
+        "| new state held for (s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for a in areas:
@@ -400,7 +401,7 @@ def moved_table(areas: list[dict[str, Any]]) -> list[str]:
 MOVED_NOTE = (
     "Cells that changed once and held their new state (a box taken away or put down): no rate, so they are "
     "not dynamic areas. The change happened between the two times (the median cell's last sight of the old "
-    "state and first sight of the new one); held since: how long the new state was seen after it."
+    "state and first sight of the new one), and how long the new state was seen after the change."
 )
 
 
