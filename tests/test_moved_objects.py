@@ -10,7 +10,11 @@ import pytest
 from click.testing import CliRunner
 
 from dynmap_cli.cli import main
+from dynmap_cli.commands.merge import merge_maps
+from dynmap_cli.commands.process import process
+from dynmap_cli.config import build_config
 from dynmap_cli.io.mapfile import read_map_yaml
+from tests.conftest import SAMPLES
 
 #: the box of both samples (x0, y0, x1, y1) and when it moved (s after the log's start)
 BOX = (1.0, -0.5, 1.6, 0.3)
@@ -69,3 +73,23 @@ def test_plan_takes_a_box_put_down_as_an_obstacle(processed: dict[str, Path], tm
     assert plan["moved_objects"]["appeared_cells_occupied"] > 0
     for x, y in ((p["x"], p["y"]) for p in plan["path"]):
         assert not (BOX[0] - 0.05 <= x <= BOX[0] + 0.1 and BOX[1] <= y <= BOX[3])
+
+
+def test_two_sessions_merged_find_the_box_gone_between_them(tmp_path: Path) -> None:
+    """Before (0-25 s) and after (35-60 s) the box is taken away, as two maps merged in either order."""
+    bag = SAMPLES / "box_removed.bag"
+    process([bag], tmp_path / "before", build_config(end=25.0))
+    process([bag], tmp_path / "after", build_config(start=35.0))
+    for order in ((tmp_path / "before", tmp_path / "after"), (tmp_path / "after", tmp_path / "before")):
+        out = tmp_path / f"merged-{order[0].name}"
+        merge_maps([p / "map.yaml" for p in order], out, allow_duplicates=True)  # two windows of one log
+        report = json.loads((out / "report.json").read_text())
+        assert report["areas"] == []
+        (area,) = report["moved_objects"]["list"]
+        assert area["direction"] == "removed"
+        assert BOX[0] - 0.1 <= area["centroid"][0] <= BOX[2] + 0.1
+        start = json.loads((tmp_path / "before" / "report.json").read_text())["time"]["processed_from"]
+        # last seen in place before 25 s, seen gone from 35 s on: the change lies between the sessions
+        assert area["changed_after_s"] - start <= 25.0
+        assert area["changed_by_s"] - start >= 35.0
+        assert area["cells"] >= 20
