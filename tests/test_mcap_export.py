@@ -376,8 +376,9 @@ def test_the_map_fixed_frame_is_the_frame_of_every_message(tmp_path: Path) -> No
     assert int(report["time"]["duration_s"] // 2) <= len(grids) <= int(report["time"]["duration_s"] // 2) + 1
     assert tl["poses"] == report["scans"]["used"]
     assert tl["last_frame_cells"] == report["map"]["width"] * report["map"]["height"]
-    # the last frame also carries the three traffic fields of the Markov estimator (core/traffic.py)
-    assert tl["last_frame_bytes_uncompressed"] == tl["last_frame_cells"] * (1 + 4 * (len(GRID_FIELDS) + 3))
+    # the last frame also carries the three traffic fields (core/traffic.py) and the moved-object field
+    # (core/markov/moved.py) of the Markov estimator
+    assert tl["last_frame_bytes_uncompressed"] == tl["last_frame_cells"] * (1 + 4 * (len(GRID_FIELDS) + 4))
     assert f"timeline: {tl['frames']} frames, {tl['poses']} poses, {tl['file_bytes']} bytes" in res.output
     assert _frames_of(out / "timeline.mcap") == {"laser"}
     export_mcap(out / "map.yaml", tmp_path / "leg.mcap")
