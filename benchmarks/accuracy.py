@@ -32,6 +32,7 @@ from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.moved import APPEARED, REMOVED, moved_layer
 from dynmap_cli.core.markov.pairs import NB, changed_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
 from dynmap_cli.io.mapfile import load_map
@@ -46,6 +47,12 @@ TARGETS = {"rel_error": 0.10, "recall": 0.9, "wall_fp": 0.005}
 #: people's paths (Markov, with its traffic layer): share of the swept and of the seen path cells that are dynamic
 PATH_TARGETS = {"swept": 0.6, "seen": 0.9}
 PATH_SCENARIOS = ("walking-120s", "drive-3600s")
+#: moved objects (Markov, default parameters): share of the seen box outline in a moved-object area of the
+#: right direction (docs/markov.md, "Moved objects")
+MOVED_TARGET = 0.8
+MOVED_SCENARIOS = ("box-removed-60s", "box-placed-60s")
+#: and the driving robot with a localiser's pose errors (``--section poses``): no wall may become a moved object
+MOVED_NOISY = ("drive-noise-600s", "drive", 600.0, 10.0, "amcl")
 
 #: name, scenario, duration (s), scan rate, what it exercises
 SCENARIOS = [
@@ -144,6 +151,46 @@ def _seen_legs(geo: GridGeometry, scenario: str, truth: dict[str, Any]) -> dict[
     return out
 
 
+def _scan_times(sc: Any) -> NDArray[np.float64]:
+    """The scan times of a scenario (only during its visits, when it has them)."""
+    t = np.arange(math.floor(sc.duration * sc.scan_rate)) / sc.scan_rate
+    if sc.visits:
+        starts = np.asarray([v[0] for v in sc.visits])
+        ends = np.asarray([v[1] for v in sc.visits])
+        k = np.searchsorted(starts, t, side="right") - 1
+        t = t[(k >= 0) & (t < ends[np.maximum(k, 0)])]
+    return np.asarray(t)
+
+
+def _seen_faces(scenario: str, truth: dict[str, Any]) -> dict[str, list[tuple[list[float], list[float]]]]:
+    """Per box, the faces (sides) on which a beam of the (noise-free) laser ended while the box was there.
+
+    A box hides its far side: a standing robot sees one or two of its faces.  Each distinct laser pose and
+    state of the doors and boxes is cast once.
+    """
+    sc = make_scenario(scenario, duration=truth["duration"], scan_rate=truth["scan_rate"])
+    angles = (-sc.fov / 2 + np.arange(sc.beams) * (sc.fov / (sc.beams - 1))).astype(np.float64)
+    hit = {b.name: [False] * 4 for b in sc.world.boxes}
+    done: set[tuple[Any, ...]] = set()
+    for ts in _scan_times(sc):
+        t = float(ts)
+        laser = compose(sc.robot_pose(t), sc.laser_offset)
+        key: tuple[Any, ...] = (round(laser[0], 4), round(laser[1], 4), round(laser[2], 4))
+        key += tuple(d.closed(t) for d in sc.world.doors) + tuple(b.present(t) for b in sc.world.boxes)
+        if key in done:
+            continue
+        done.add(key)
+        a = angles + laser[2]
+        full = cast(sc.world, t, (laser[0], laser[1]), a, sc.max_range)
+        for b in sc.world.boxes:
+            if not b.present(t):
+                continue
+            for i, (p, q) in enumerate(b.segments()):
+                face = cast(World(walls=[(p, q)]), t, (laser[0], laser[1]), a, sc.max_range)
+                hit[b.name][i] |= bool((np.isfinite(face) & (face <= full + 1e-9)).any())
+    return {b.name: [([*p], [*q]) for i, (p, q) in enumerate(b.segments()) if hit[b.name][i]] for b in sc.world.boxes}
+
+
 def _sensor_points(truth: dict[str, Any]) -> NDArray[np.float64]:
     """Where the laser was: the standing pose with its mounting offset, or points along the driven loop."""
     robot = truth["robot"]
@@ -214,15 +261,24 @@ def measure(out: Path, truth: dict[str, Any], estimator: str, scenario: str) -> 
             }
         )
     boxes = []
+    # moved objects (Markov): the cells of a moved-object area, of the direction the box moved
+    code = moved_layer(lay, geo.resolution) if estimator == "markov" else np.zeros(geo.shape, np.int8)
+    seen_faces = _seen_faces(scenario, truth) if truth["boxes"] else {}
     for bx in truth["boxes"]:
         seg = _box_segments(bx["rect"])
         cells = _near(geo, seg, half) & observed
+        seen = _near(geo, seen_faces[bx["name"]], half) & observed  # none seen: no cell
         moving |= _near(geo, seg, 0.3)
+        right = code == (REMOVED if bx["vanish"] is not None else APPEARED)
         boxes.append(
             {
                 "name": bx["name"],
                 "cells": int(cells.sum()),
                 "detected": float(dyn[cells].mean()) if cells.any() else math.nan,
+                "seen_cells": int(seen.sum()),
+                "detected_seen": float(dyn[seen].mean()) if seen.any() else math.nan,
+                "moved": float(right[cells].mean()) if cells.any() else math.nan,
+                "moved_seen": float(right[seen].mean()) if seen.any() else math.nan,
             }
         )
     paths = []
@@ -243,6 +299,7 @@ def measure(out: Path, truth: dict[str, Any], estimator: str, scenario: str) -> 
         )
     walls = _near(geo, [(a, b) for a, b in truth["walls"]], half) & observed & ~moving
     free = (o["data"] >= 0) & (o["data"] <= 19) & observed & ~moving & ~_near(geo, truth["walls"], 0.5)
+    mv = code != 0
     return {
         "doors": doors,
         "boxes": boxes,
@@ -251,7 +308,10 @@ def measure(out: Path, truth: dict[str, Any], estimator: str, scenario: str) -> 
         "wall_fp": float(dyn[walls].mean()) if walls.any() else math.nan,
         "free_cells": int(free.sum()),
         "free_fp": float(dyn[free].mean()) if free.any() else math.nan,
+        "wall_moved_fp": float(mv[walls].mean()) if walls.any() else math.nan,
+        "free_moved_fp": float(mv[free].mean()) if free.any() else math.nan,
         "dynamic_cells": int(dyn.sum()),
+        "moved_cells": int(mv.sum()),
     }
 
 
@@ -385,6 +445,108 @@ def summary(results: dict[str, dict[str, Any]]) -> list[str]:
     return out
 
 
+def moved_targets(results: dict[str, dict[str, Any]]) -> list[str]:
+    """The moved-object target line: the seen box outline in a moved-object area of the right direction."""
+    rows = [(n, b) for n in MOVED_SCENARIOS if n in results for b in results[n]["markov"]["boxes"]]
+    if not rows:
+        return []
+    worst = min(rows, key=lambda r: r[1]["moved_seen"])
+    fp = max(max(results[n]["markov"]["wall_moved_fp"], results[n]["markov"]["free_moved_fp"]) for n, _b in rows)
+    ok = worst[1]["moved_seen"] >= MOVED_TARGET
+    return [
+        f"Target for moved objects (Markov, default parameters, on {', '.join(f'`{n}`' for n in MOVED_SCENARIOS)}): "
+        f"seen-outline recall >= {MOVED_TARGET} as a moved-object area of the right direction. The lowest is "
+        f"{worst[1]['moved_seen']:.2f} ({worst[1]['name']} of `{worst[0]}`; of the whole outline "
+        f"{worst[1]['moved']:.2f}); wall and free cells in a moved-object area: at most {100 * fp:.2f}%: target "
+        f"{'met' if ok else 'NOT met'}.",
+    ]
+
+
+MOVED_BEGIN = "<!-- moved: written by python -m benchmarks.accuracy --section moved -->"
+MOVED_END = "<!-- /moved -->"
+
+
+def moved_section() -> list[str]:
+    """The box scenarios with the default (Markov) estimator: the moved-object rows and target, and false positives."""
+    results: dict[str, dict[str, Any]] = {}
+    for name, scenario, duration, rate, _what in SCENARIOS:
+        if name not in MOVED_SCENARIOS:
+            continue
+        log = _simulated(name, scenario, duration, rate)
+        truth = json.loads((CACHE / f"{name}.bag.truth.json").read_text())
+        out = CACHE / f"{name}-markov"
+        process([log], out, build_config(estimator="markov"), overwrite=True)
+        results[name] = {"markov": measure(out, truth, "markov", scenario)}
+    results.update(noisy_moved())
+    (CACHE / "moved.json").write_text(json.dumps(results, indent=1))
+    return moved_lines(results)
+
+
+def noisy_moved() -> dict[str, dict[str, Any]]:
+    """The driving robot under a localiser's pose errors (the "Imperfect poses" section): walls one cell off."""
+    name, scenario, duration, rate, noise = MOVED_NOISY
+    log, truth_file = CACHE / f"{name}.bag", CACHE / f"{name}.bag.truth.json"
+    if not (log.exists() and truth_file.exists()):
+        simulate_to(scenario, log, fmt="ros1", duration=duration, scan_rate=rate, pose_noise=noise, overwrite=True)
+    out = CACHE / f"{name}-moved"
+    process([log], out, build_config(estimator="markov"), overwrite=True)
+    return {name: {"markov": measure(out, json.loads(truth_file.read_text()), "markov", scenario)}}
+
+
+def moved_lines(results: dict[str, dict[str, Any]]) -> list[str]:
+    """The moved-object section from the measured box scenarios (their ``markov`` run)."""
+    lines = [
+        MOVED_BEGIN,
+        "## Moved objects",
+        "",
+        "The box scenarios with the default (Markov) estimator, and the driving robot with a localiser's pose "
+        f'errors (`{MOVED_NOISY[0]}`, as in "Imperfect poses": walls seen a cell off, a crate taken away at half '
+        "time; no target for the crate, whose cells pose error also changes more than once). Box cells as in "
+        '"Boxes and paths"; moved: in a moved-object area of the direction the box moved (docs/markov.md, '
+        '"Moved objects"); dynamic: in a rate area; wall and free cells as in "False positives", here the share '
+        "of them in a moved-object area.",
+        "",
+        "| scenario | object | cells | dynamic | moved object | wall cells | in a moved-object area | free cells "
+        "| in a moved-object area |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in [*MOVED_SCENARIOS, *(n for n in results if n not in MOVED_SCENARIOS)]:
+        r = results[name]["markov"]
+        for b in r["boxes"]:
+            for key, label, count in (("", "outline", "cells"), ("_seen", "seen", "seen_cells")):
+                lines.append(
+                    f"| `{name}` | {b['name']} | {label} {b[count]} | {_f(b['detected' + key], True)} | "
+                    f"{_f(b['moved' + key], True)} | {r['wall_cells']} | {_f(r['wall_moved_fp'], True)} | "
+                    f"{r['free_cells']} | {_f(r['free_moved_fp'], True)} |"
+                )
+    return [*lines, "", *moved_targets(results), MOVED_END]
+
+
+def splice_moved(doc: Path, lines: list[str]) -> None:
+    """Put the moved-object section into ``doc`` (between its markers, or before "What the numbers say")."""
+    text = doc.read_text(encoding="utf-8") if doc.exists() else "# Accuracy against ground truth\n"
+    block = "\n".join(lines)
+    start, end = text.find(MOVED_BEGIN), text.find(MOVED_END)
+    if start >= 0 and end > start:
+        text = text[:start] + block + text[end + len(MOVED_END) :]
+    else:
+        at = text.find("## What the numbers say")
+        at = at if at >= 0 else len(text)
+        text = text[:at] + block + "\n\n" + text[at:]
+    doc.write_text(text, encoding="utf-8")
+
+
+def _simulated(name: str, scenario: str, duration: float, rate: float) -> Path:
+    """The cached log of a scenario, simulated again when the scenario's definition changed since it was written."""
+    log = CACHE / f"{name}.bag"
+    truth_file = CACHE / f"{name}.bag.truth.json"
+    expected = json.loads(json.dumps(ground_truth(make_scenario(scenario, duration=duration, scan_rate=rate))))
+    cached = json.loads(truth_file.read_text()) if truth_file.exists() and log.exists() else {}
+    if {k: v for k, v in cached.items() if k in expected} != expected:
+        simulate_to(scenario, log, fmt="ros1", duration=duration, scan_rate=rate, overwrite=True)
+    return log
+
+
 #: the patrol scenario: name, duration (s); targets of docs/markov.md "Revisits"
 PATROL = ("patrol-6h", 6 * 3600.0)
 PATROL_TARGETS = {"rel_error": 0.15, "recall": 0.9, "visits": 30, "merge_diff": 0.02, "box": 0.8}
@@ -443,8 +605,8 @@ def patrol_lines(res: dict[str, Any]) -> list[str]:
         "(the cell's observation pairs + 1: one per visit that saw it, more when it was hidden for a moment "
         "within a visit). "
         f"Targets: for every door seen at >= {t['visits']} visits, relative error <= {100 * t['rel_error']:.0f}% "
-        f"and recall >= {t['recall']}; `batch --merge` within {100 * t['merge_diff']:.0f}% of the one log; box "
-        f"outline >= {t['box']} dynamic.",
+        f"and recall >= {t['recall']}; `batch --merge` within {100 * t['merge_diff']:.0f}% of the one log; the "
+        f"seen box outline >= {t['box']} in a moved-object area (removed).",
         "",
         "| door | true interval (s) | true changes | run | visits seen | estimate (s) | rel. error | recall | "
         "target met |",
@@ -465,16 +627,27 @@ def patrol_lines(res: dict[str, Any]) -> list[str]:
                 f"| {d['name']} | {d['true_interval_s']:.2f} | {d['true_changes']} | {run} | {seen:.0f} | "
                 f"{_f(d['estimate_s'])} | {_f(d['rel_error'], True)} | {_f(d['recall'])} | {met} |"
             )
-    lines += ["", "| run | object | cells | dynamic | target met | wall false positives | free space |"]
-    lines += ["|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "The box: its outline, and that of the faces the laser saw while the box was there (*seen*; a box "
+        "hides its far side); *moved object*: the share in a moved-object area of the right direction (removed; "
+        'docs/markov.md, "Moved objects"), the target applies to the seen outline. False positives: dynamic, '
+        "and in a moved-object area.",
+        "",
+        "| run | object | cells | dynamic | moved object | target met | wall false positives | free space "
+        "| moved object: wall | free space |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for run in ("one log", "batch --merge"):
         r = res[run]
         for b in r["boxes"]:
-            met = "yes" if b["detected"] >= t["box"] else "**no**"
-            lines.append(
-                f"| {run} | {b['name']} outline | {b['cells']} | {_f(b['detected'], True)} | {met} | "
-                f"{_f(r['wall_fp'], True)} | {_f(r['free_fp'], True)} |"
-            )
+            for key, label, count in (("", "outline", "cells"), ("_seen", "seen outline", "seen_cells")):
+                met = ("yes" if b["moved_seen"] >= t["box"] else "**no**") if key else "-"
+                lines.append(
+                    f"| {run} | {b['name']} {label} | {b[count]} | {_f(b['detected' + key], True)} | "
+                    f"{_f(b['moved' + key], True)} | {met} | {_f(r['wall_fp'], True)} | {_f(r['free_fp'], True)} | "
+                    f"{_f(r['wall_moved_fp'], True)} | {_f(r['free_moved_fp'], True)} |"
+                )
     return [*lines, ""]
 
 
@@ -499,7 +672,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
     parser.add_argument("--patrol-only", action="store_true", help="only the patrol section of accuracy.md")
-    parser.add_argument("--section", choices=["poses"], help="measure and rewrite only this section")
+    parser.add_argument("--section", choices=["poses", "moved"], help="measure and rewrite only this section")
     args = parser.parse_args()
     from benchmarks import accuracy_poses
 
@@ -507,6 +680,10 @@ def main() -> None:
         accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
         return
     CACHE.mkdir(parents=True, exist_ok=True)
+    if args.section == "moved":
+        splice_moved(args.docs / "accuracy.md", moved_section())
+        print(f"wrote the moved-object section of {args.docs / 'accuracy.md'}")
+        return
     if args.patrol_only:
         write_patrol_only(args.docs)
         return
@@ -514,14 +691,8 @@ def main() -> None:
     images.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, Any]] = {}
     for name, scenario, duration, rate, _what in SCENARIOS:
-        log = CACHE / f"{name}.bag"
-        truth_file = CACHE / f"{name}.bag.truth.json"
-        # simulate again when the scenario's definition changed since the cached log was written
-        expected = json.loads(json.dumps(ground_truth(make_scenario(scenario, duration=duration, scan_rate=rate))))
-        cached = json.loads(truth_file.read_text()) if truth_file.exists() and log.exists() else {}
-        if {k: v for k, v in cached.items() if k in expected} != expected:
-            simulate_to(scenario, log, fmt="ros1", duration=duration, scan_rate=rate, overwrite=True)
-        truth = json.loads(truth_file.read_text())
+        log = _simulated(name, scenario, duration, rate)
+        truth = json.loads((CACHE / f"{name}.bag.truth.json").read_text())
         results[name] = {}
         for run, opts in RUNS.items():
             out = CACHE / f"{name}-{run.split()[0]}{'-1' if 'min' in run else ''}"
@@ -575,20 +746,24 @@ def main() -> None:
         "",
         "## Boxes and paths (share of their cells that are dynamic)",
         "",
-        "Box cells: within half a cell of its outline. Path cells, *swept*: covered by a leg at some scan time; "
-        "*seen*: a beam of the noise-free laser ended on a leg there (a leg hides its own far side).",
+        "Box cells: within half a cell of its outline; *seen*: of the faces on which a beam of the noise-free "
+        "laser ended while the box was in place (a box hides its far side). Path cells, *swept*: covered by a leg at "
+        "some scan time; *seen*: a beam of the noise-free laser ended on a leg there (a leg hides its own far "
+        "side). The last column: the share in a moved-object area of the direction the box moved (docs/markov.md, "
+        '"Moved objects"); a moved object is not dynamic.',
         "",
-        "| scenario | object | cells | markov | markov (min-events 1) | thesis |",
-        "|---|---|---|---|---|---|",
+        "| scenario | object | cells | markov | markov (min-events 1) | thesis | markov: moved object |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, runs in results.items():
         for kind in ("boxes", "paths"):
             for i, obj in enumerate(runs["markov"][kind]):
                 keys = [("detected", "outline" if kind == "boxes" else "swept", "cells")]
-                if kind == "paths":
-                    keys.append(("detected_seen", "seen", "seen_cells"))
+                keys.append(("detected_seen", "seen", "seen_cells"))
                 for key, label, count in keys:
                     vals = [_f(runs[r][kind][i][key], True) for r in RUNS]
+                    moved = "moved" + key.removeprefix("detected")
+                    vals.append(_f(obj[moved], True) if kind == "boxes" else "-")
                     lines.append(f"| `{name}` | {obj['name']} | {label} {obj[count]} | {' | '.join(vals)} |")
     lines += [
         "",
@@ -597,24 +772,29 @@ def main() -> None:
         "of a leg are counted by the traffic layer (docs/markov.md); its walking-path cells are dynamic.",
         "",
         *path_targets(results),
+        "",
+        *moved_targets(results),
     ]
     lines += [
         "",
         "## False positives",
         "",
-        "| scenario | estimator | observed wall cells | dynamic | target met | free cells | dynamic |",
-        "|---|---|---|---|---|---|---|",
+        "| scenario | estimator | observed wall cells | dynamic | target met | free cells | dynamic "
+        "| moved object: wall cells | free cells |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, runs in results.items():
         for run, res in runs.items():
             met = ("yes" if res["wall_fp"] <= TARGETS["wall_fp"] else "**no**") if run == "markov" else "-"
+            mw, mf = ("-", "-") if run == "thesis" else (_f(res["wall_moved_fp"], True), _f(res["free_moved_fp"], True))
             lines.append(
                 f"| `{name}` | {run} | {res['wall_cells']} | {_f(res['wall_fp'], True)} | {met} | "
-                f"{res['free_cells']} | {_f(res['free_fp'], True)} |"
+                f"{res['free_cells']} | {_f(res['free_fp'], True)} | {mw} | {mf} |"
             )
     lines += ["", *calibration.section(calibration.run())]
     lines += ["## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
     lines += patrol_lines(patrol_results())
+    lines += [*moved_lines({**{n: results[n] for n in MOVED_SCENARIOS}, **noisy_moved()}), ""]
     lines += [
         "## What the numbers say",
         "",
@@ -626,8 +806,9 @@ def main() -> None:
         "counts every leaf cell.",
         "- The driving robot sees each door only part of the time; its estimates rest on the changes it saw "
         "(the table's observed changes) and on the time it watched.",
-        "- A moved object changes once; with the default `--min-events 2` it is not dynamic, with "
-        "`--min-events 1` about a quarter of its outline is (the face the robot saw).",
+        "- A moved object changes once: it is no rate, so it is not dynamic (with any `--min-events`); the cells "
+        "that changed once and held their new state are its moved-object area (docs/markov.md). A standing "
+        "robot sees one face of a box: the rest of its outline never changes state in what the robot observes.",
         "",
     ]
     (args.docs / "accuracy.md").write_text("\n".join(lines), encoding="utf-8")

@@ -12,6 +12,7 @@ import argparse
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -25,7 +26,7 @@ from dynmap_cli.io.mapfile import load_map
 
 CACHE = Path(__file__).resolve().parent / ".cache" / "moved_real"
 #: name, log, options of ``process``
-LOGS = (
+LOGS: tuple[tuple[str, Path, dict[str, Any]], ...] = (
     ("intel-corrected", DATA / "real" / "carmen" / "intel-corrected.log.gz", {}),
     ("aces-corrected", DATA / "real" / "carmen" / "aces-corrected.log.gz", {}),
     ("freiburg-079-corrected", DATA / "real" / "carmen" / "freiburg-079-corrected.log.gz", {}),
