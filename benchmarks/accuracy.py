@@ -654,15 +654,17 @@ def patrol_lines(res: dict[str, Any]) -> list[str]:
 def write_patrol_only(docs: Path) -> None:
     """Measure the patrol scenario and replace (or add) its section of docs/accuracy.md, nothing else."""
     path = docs / "accuracy.md"
-    text = path.read_text(encoding="utf-8") if path.exists() else "# Accuracy against ground truth\n"
     section = "\n".join(patrol_lines(patrol_results()))
+    # read after the (long) measurement: other sections may have been written meanwhile
+    text = path.read_text(encoding="utf-8") if path.exists() else "# Accuracy against ground truth\n"
     start = text.find(PATROL_HEADING)
     if start < 0:
         marker = text.find("## What the numbers say")
         start = end = marker if marker >= 0 else len(text)
     else:
-        nxt = text.find("\n## ", start + len(PATROL_HEADING))
-        end = nxt + 1 if nxt >= 0 else len(text)
+        # the section ends at the next heading, or at the marker of a section written by its own flag
+        ends = [i + 1 for i in (text.find("\n## ", start + len(PATROL_HEADING)), text.find("\n<!-- ", start)) if i >= 0]
+        end = min(ends) if ends else len(text)
     path.write_text(text[:start] + section + "\n" + text[end:], encoding="utf-8")
     print(f"wrote the patrol section of {path}")
 
