@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 from dynmap_cli.core.grid import row_blocks
 from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS, cells_of, markov_scan, shadow_polygon
+from dynmap_cli.core.markov.moved import moved_layer
 from dynmap_cli.core.markov.pairs import add_pairs, changed_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
 from dynmap_cli.core.raycast import polygon_spans
@@ -206,4 +207,6 @@ class MarkovEstimator:
             fill = walk & (dynamic == 0)
             dynamic[fill] = walking_dynamic_ms(lay, walk)[fill]
         lay["dynamic_time"] = dyn_time
+        # a cell that changed once and held its new state is a moved object, not a rate (core/markov/moved.py)
+        dynamic[moved_layer(lay, state.geometry.resolution) != 0] = 0
         lay["dynamic_trend"] = lay["m_state"].copy()
