@@ -675,7 +675,10 @@ def main() -> None:
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
     parser.add_argument("--patrol-only", action="store_true", help="only the patrol section of accuracy.md")
     parser.add_argument(
-        "--section", choices=["poses", "time-of-day", "moved"], help="measure and rewrite only this section"
+        "--section",
+        choices=["poses", "time-of-day", "moved", "scenarios"],
+        help="measure and rewrite only this section (scenarios: the tables of the simulated scenarios, "
+        "from the top of the file through the false positives, and what the numbers say)",
     )
     parser.add_argument(
         "--reuse",
@@ -803,11 +806,43 @@ def main() -> None:
                 f"| `{name}` | {run} | {res['wall_cells']} | {_f(res['wall_fp'], True)} | {met} | "
                 f"{res['free_cells']} | {_f(res['free_fp'], True)} | {mw} | {mf} |"
             )
+    if args.section == "scenarios":
+        splice_scenarios(args.docs / "accuracy.md", lines, summary_lines(results))
+        print(f"wrote the scenario tables and the summary of {args.docs / 'accuracy.md'}")
+        return
     lines += ["", *calibration.section(calibration.run(), real=calibration.real_lines(calibration.real_areas()))]
     lines += ["## Real people: the leg_tracker stationary demo", "", *leg_tracker(images)]
     lines += patrol_lines(patrol_results())
     lines += [*moved_lines({**{n: results[n] for n in MOVED_SCENARIOS}, **noisy_moved()}), ""]
-    lines += [
+    lines += summary_lines(results)
+    (args.docs / "accuracy.md").write_text("\n".join(lines), encoding="utf-8")
+    accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
+    accuracy_tod.splice(args.docs / "accuracy.md", accuracy_tod.section(accuracy_tod.run()))
+    print(f"wrote {args.docs / 'accuracy.md'}")
+    shutil.rmtree(CACHE / "tmp", ignore_errors=True)
+
+
+CALIBRATION_HEADING = "## Calibration of the 90% intervals"
+SUMMARY_HEADING = "## What the numbers say"
+
+
+def splice_scenarios(path: Path, head: list[str], summary: list[str]) -> None:
+    """Replace the scenario tables (the top of the file up to the calibration section) and the summary section
+    of ``path`` with ``head`` and ``summary``; every other section is kept as it is."""
+    text = path.read_text(encoding="utf-8")
+    mid, end = text.find(CALIBRATION_HEADING), text.find(SUMMARY_HEADING)
+    if mid < 0 or end < mid:
+        raise SystemExit(f"{path}: no {CALIBRATION_HEADING!r} before {SUMMARY_HEADING!r}; run the whole benchmark")
+    nxt = text.find("\n<!-- ", end)
+    nxt2 = text.find("\n## ", end + len(SUMMARY_HEADING))
+    tail_at = min(i for i in (nxt, nxt2, len(text)) if i >= 0)
+    body = "\n".join([*head, ""]) + "\n" + text[mid:end] + "\n".join(summary) + text[tail_at:]
+    path.write_text(body, encoding="utf-8")
+
+
+def summary_lines(results: dict[str, dict[str, Any]]) -> list[str]:
+    """The section "What the numbers say"."""
+    return [
         "## What the numbers say",
         "",
         *summary(results),
@@ -823,11 +858,6 @@ def main() -> None:
         "robot sees one face of a box: the rest of its outline never changes state in what the robot observes.",
         "",
     ]
-    (args.docs / "accuracy.md").write_text("\n".join(lines), encoding="utf-8")
-    accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
-    accuracy_tod.splice(args.docs / "accuracy.md", accuracy_tod.section(accuracy_tod.run()))
-    print(f"wrote {args.docs / 'accuracy.md'}")
-    shutil.rmtree(CACHE / "tmp", ignore_errors=True)
 
 
 if __name__ == "__main__":
