@@ -5,12 +5,14 @@ for 4 days from Monday 00:00 Europe/Berlin; ``door_office`` follows office hours
 ``door_chain`` is a stationary chain) is processed with ``--time-profile hours
 --timezone Europe/Berlin``, once as one log and once as one log per day merged.
 
-- *Profile*: the office door's periodic model, averaged over each local hour, against
-  the truth per hour (the door model's expected closed share, ``.truth.json``); target
-  within 0.15 in every hour.
-- *Flat*: the stationary door's periodic model has no harmonic (it is flat) and lies
-  within the 90% interval of at least 20 of the 24 hourly slots (with a flat truth each
-  interval holds it with probability 0.9; 20 of 24 or more has probability 0.91).
+- *Profile*: the office door's model (the candidate the held-out days chose among the flat
+  mean, FreMEn-like harmonics, runs of hours at one level each and the pooled slots alone),
+  averaged over each local hour, against the truth per hour: the door model's *expected*
+  closed share (``.truth.json``, ``hourly.occupancy_per_hour``); target within 0.15 in every
+  hour.  The realised share of these days is shown beside it.
+- *Flat*: the stationary door's model is the flat mean and lies within the 90% interval of
+  at least 20 of the 24 hourly slots (with calibrated intervals and a flat truth each holds
+  it with probability 0.9; 20 of 24 or more has probability 0.91).
 - *Prediction*: the maps of days 1-3 (merged) predict day 4: after each visit of day 4
   (the door's state then is what the robot saw), the door's state 30 min and 1 h later
   by the periodic model relaxed from that state (``predict``'s rule), by the stationary
@@ -238,6 +240,9 @@ def run(*, reuse: bool = False) -> dict[str, Any]:
             "errors": [abs(a - b) for a, b in zip(model_h, hourly[name], strict=True)],
             "errors_seen": [abs(a - b) for a, b in zip(model_h, seen[name], strict=True)],
             "harmonics": ap.model.harmonics,
+            "kind": ap.model.kind,
+            "chosen": ap.model.name or ap.model.kind,
+            "candidates": list(ap.model.candidates),
             "periods_h": list(ap.model.periods_h),
             "heldout": list(ap.model.heldout),
             "inside": inside,
@@ -250,6 +255,11 @@ def run(*, reuse: bool = False) -> dict[str, Any]:
     return res
 
 
+def _cands(door: dict[str, Any]) -> str:
+    """The candidates with their held-out log-likelihood."""
+    return ", ".join(f"{n} {v:.1f}" for n, v in zip(door["candidates"], door["heldout"], strict=True)) or "none"
+
+
 def _p(v: float) -> str:
     return f"{100 * v:.1f}%"
 
@@ -259,7 +269,7 @@ def section(res: dict[str, Any]) -> list[str]:
     office, chain = res["doors"]["door_office"], res["doors"]["door_chain"]
     worst = max(office["errors"])
     worst_h = int(np.argmax(office["errors"]))
-    flat_ok = chain["harmonics"] == 0 and chain["inside"] >= FLAT_MIN_SLOTS
+    flat_ok = chain["kind"] == "flat" and chain["inside"] >= FLAT_MIN_SLOTS
     lines = [
         BEGIN,
         "## Time of day: office hours and a stationary door",
@@ -271,11 +281,10 @@ def section(res: dict[str, Any]) -> list[str]:
         f'--timezone {OFFICE_TIMEZONE}` (docs/markov.md, "Time of day"). Occupancy is the share of the hour a '
         "door is closed; the truth per hour is the door model's expectation (`.truth.json`, `hourly`).",
         "",
-        f"**Office-hours door** (area {office['area']}, {office['cells']} cells): the periodic model chose "
-        f"{office['harmonics']} harmonics (periods {', '.join(f'{p:g} h' for p in office['periods_h']) or 'none'}; "
-        "held-out log-likelihood of the odd dates fitted on the even ones and back, by number of harmonics, "
-        "the fewest within one standard error of the best chosen: "
-        f"{', '.join(f'{v:.1f}' for v in office['heldout'])}). Largest error of its hourly occupancy "
+        f"**Office-hours door** (area {office['area']}, {office['cells']} cells): the model chosen is "
+        f"**{office['chosen']}**. The candidates, simplest first, and their held-out log-likelihood (fitted on the "
+        "even local dates, scored on the odd ones and back; the simplest within one standard error of the best "
+        f"wins): {_cands(office)}. Largest error of its hourly occupancy against the expected occupancy "
         f"{worst:.3f} (at {worst_h:02d}:00), target ≤ {TARGET_HOUR_ERROR}: "
         f"{'met' if worst <= TARGET_HOUR_ERROR else '**not met**'}.",
         "",
@@ -286,20 +295,25 @@ def section(res: dict[str, Any]) -> list[str]:
         "| these 4 days | " + " | ".join(f"{v:.2f}" for v in res["truth_seen"]["door_office"]) + " |",
         "| slot (pooled) | " + " | ".join(f"{v:.2f}" for v in office["slot_hourly"]) + " |",
         "",
-        f'Against what the door did in these {res["days"]} days (the row "these 4 days": its closed share of each '
-        f"hour over the simulated days) the model's largest error is {max(office['errors_seen']):.3f} (at "
-        f"{int(np.argmax(office['errors_seen'])):02d}:00): at {worst_h:02d}:00 the door was closed "
-        f"{res['truth_seen']['door_office'][worst_h]:.2f} of the time against an expected "
-        f"{res['truth_hourly']['door_office'][worst_h]:.2f}. The pooled slots' largest error against these days is "
+        'The truth a predictor is measured against is the *expected* occupancy of each hour (row "truth": the '
+        "door model's closed share of that hour over 2000 simulated days): what a prediction for a future day "
+        'should say. The row "these 4 days" is the *realised* closed share of each hour over the simulated days: '
+        "four draws of a door that changes about every 10 to 50 minutes by day, so an hour's realised share scatters "
+        f"around the expectation. Against it the model's largest error is {max(office['errors_seen']):.3f} (at "
+        f"{int(np.argmax(office['errors_seen'])):02d}:00). The pooled slots alone (each hour on its own, pooled "
+        "toward the whole day) are off the expected occupancy by up to "
+        f"{max(abs(a - b) for a, b in zip(office['slot_hourly'], res['truth_hourly']['door_office'], strict=True)):.3f}"
+        " and the realised one by up to "
         f"{max(abs(a - b) for a, b in zip(office['slot_hourly'], res['truth_seen']['door_office'], strict=True)):.3f}: "
-        "the per-slot statistics follow the door; at most six harmonics round the edges of office hours off.",
+        "a few effective looks an hour are too few for one hour alone; runs of hours share their looks.",
         "",
-        f"**Stationary door** (area {chain['area']}): the periodic model chose {chain['harmonics']} harmonics "
-        f"(held-out log-likelihood {', '.join(f'{v:.1f}' for v in chain['heldout'])}); its occupancy "
-        f"{chain['occupancy_day']:.3f} lies within the 90% interval of {chain['inside']} of the 24 hourly slots "
-        f"(target: flat, within at least {FLAT_MIN_SLOTS}): {'met' if flat_ok else '**not met**'}. The looks of one "
-        "visit after another are correlated (the door changes about every 30 min, the robot looks every 10), so "
-        "counting each as independent makes the slots' intervals too narrow for four days of a slow chain.",
+        f"**Stationary door** (area {chain['area']}): the model chosen is **{chain['chosen']}** ({_cands(chain)}); "
+        f"its occupancy {chain['occupancy_day']:.3f} lies within the 90% interval of {chain['inside']} of the 24 "
+        f"hourly slots (target: flat, and within at least {FLAT_MIN_SLOTS}): {'met' if flat_ok else '**not met**'}. "
+        "The intervals count effective looks: successive looks of a chain are correlated, and the pairs of a slot "
+        'count as n·(1 − ρ)/(1 + ρ) independent ones (docs/markov.md, "Effective looks"). With well-calibrated 90% '
+        "intervals about 21.6 of 24 slots hold a flat truth; the bar of 20 fails a calibrated profile with "
+        "probability 0.09 (binomial, 24 slots at 0.9).",
         "",
         "| hour | " + " | ".join(f"{h:02d}" for h in range(24)) + " |",
         "|---|" + "---|" * 24,
@@ -331,7 +345,9 @@ def section(res: dict[str, Any]) -> list[str]:
     lines += [
         "",
         f"Target (office door, both horizons): {'met' if met_all else '**not met**'}. For the stationary door "
-        "the periodic model is the stationary chain. `dynmap predict` on the same map at "
+        "no predictor can beat chance by much past the chain's memory (a flat model relaxed from the last state is "
+        "a stationary chain, at the slot's rate here); the target is the office door's. `dynmap predict` on the "
+        "same map at "
         f"{e2e['at']} gives the doors' areas "
         + ", ".join(f"{a['id']}: {a['occupancy']:.3f} (periodic {a['periodic_occupancy']:.3f})" for a in e2e["areas"])
         + ".",

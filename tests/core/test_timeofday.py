@@ -90,7 +90,8 @@ def test_periodic_model_finds_a_daily_pattern_and_not_in_a_flat_one() -> None:
     # two folds of days with the same pattern: half of the looks each
     half = Fold(est.looks[0] / 2, est.occupied[0] / 2)
     model = fit_periodic("hours", est, (half, half), 0.6)
-    assert model.harmonics >= 2
+    assert model.kind == "steps"  # office hours: two runs of hours beat the harmonics' rounded edges
+    assert model.name == "2 steps"
     assert model.at(np.asarray([3.5]))[0] > 0.8
     assert model.at(np.asarray([12.5]))[0] < 0.4
     rng = np.random.default_rng(3)
@@ -101,8 +102,45 @@ def test_periodic_model_finds_a_daily_pattern_and_not_in_a_flat_one() -> None:
     # the other days' looks: independent draws of the same flat occupancy
     other = rng.binomial(n, 0.5, 24).astype(np.float64)
     folds = (Fold(est.looks[0], est.occupied[0]), Fold(np.full(24, float(n)), other))
-    assert fit_periodic("hours", est, folds, 0.5).harmonics == 0
-    assert fit_periodic("hours", est, None, 0.5).harmonics == 0  # one day: nothing to hold out, flat
+    assert fit_periodic("hours", est, folds, 0.5).kind == "flat"
+    assert fit_periodic("hours", est, None, 0.5).kind == "flat"  # one day: nothing to hold out, flat
+
+
+def test_a_smooth_daily_pattern_chooses_harmonics() -> None:
+    hours = np.arange(24) + 0.5
+    p = 0.5 + 0.4 * np.cos(2 * np.pi * (hours - 14) / 24)
+    n = 200.0  # pairs per slot of a fast chain: independent looks, the pair's ends independent
+    pairs = [tuple(round(n * x) for x in ((1 - q) ** 2, (1 - q) * q, q * (1 - q), q**2)) for q in p]
+    occ = _stats(list(4.0 * p), list(4.0 * (1 - p)), pairs)
+    est = pooled(occ, np.asarray([0.5]), np.asarray([1.0]))  # a fast chain: independent looks
+    half = Fold(est.looks[0] / 2, est.occupied[0] / 2)
+    model = fit_periodic("hours", est, (half, half), 0.5)
+    assert model.kind == "harmonics"
+    assert model.periods_h[0] == 24.0
+    assert abs(float(model.at(np.asarray([14.0]))[0]) - 0.9) < 0.05
+
+
+def test_fit_steps_finds_the_runs_on_a_circle() -> None:
+    from dynmap_cli.core.timeofday import fit_steps
+
+    n = np.full(24, 10.0)
+    k = np.where((np.arange(24) >= 8) & (np.arange(24) < 18), 2.0, 10.0)
+    lab = fit_steps(k, n, 2)
+    assert len(set(lab[8:18])) == 1
+    assert len(set(np.r_[lab[:8], lab[18:]])) == 1  # the night wraps around midnight: one run
+    assert lab[12] != lab[3]
+    assert (fit_steps(k, n, 1) == 0).all()
+
+
+def test_effective_looks_shrink_with_correlated_visits() -> None:
+    from dynmap_cli.core.timeofday import looks
+
+    st_ = _stats([0.0], [4.0], [(24, 0, 0, 0)])  # 24 pairs 600 s apart
+    n_fast, _ = looks(st_, np.asarray([0.1]))
+    n_slow, _ = looks(st_, np.asarray([1.0 / 1800.0]))
+    assert n_fast[0, 0] == pytest.approx(25.0)  # independent looks, plus one for watching
+    rho = np.exp(-600.0 / 1800.0)
+    assert n_slow[0, 0] == pytest.approx(24 * (1 - rho) / (1 + rho) + 1.0)
 
 
 def test_relax_goes_from_the_last_state_to_the_model() -> None:
@@ -215,3 +253,36 @@ def test_one_standard_error_prefers_fewer_harmonics() -> None:
     assert one_standard_error([float(base.sum()), float(noisy.sum())], [base, noisy]) == 0
     assert one_standard_error([float(base.sum()), float(clear.sum())], [base, clear]) == 1
     assert one_standard_error([], []) == 0
+
+
+def _chain_looks(seed: int, days: int = 4, every: float = 600.0, mean_s: float = 1800.0) -> dict[str, np.ndarray]:
+    """Per-hour statistics of a stationary chain (mean closed = mean open = ``mean_s``) seen every ``every`` s."""
+    rng = np.random.default_rng(seed)
+    end = days * 86400.0
+    toggles = np.cumsum(rng.exponential(mean_s, int(3 * end / mean_s)))
+    at = np.arange(0.0, end, every)
+    first = int(rng.random() < 0.5)
+    state = (np.searchsorted(toggles, at, side="right") + first) % 2
+    out = {k: np.zeros((1, 24)) for k in SLOT_STATS}
+    hour = ((at // 3600) % 24).astype(int)
+    np.add.at(out["occ_ms"][0], hour[state == 1], 4000.0)
+    np.add.at(out["free_ms"][0], hour[state == 0], 4000.0)
+    mid = (((at[1:] - every / 2) // 3600) % 24).astype(int)
+    for a in (0, 1):
+        for b in (0, 1):
+            np.add.at(out[f"p{a}{b}"][0], mid[(state[:-1] == a) & (state[1:] == b)], 1.0)
+    np.add.at(out["gap_ds"][0], mid, every * 10)
+    return out
+
+
+def test_slot_intervals_of_a_stationary_chain_hold_its_occupancy_at_about_their_level() -> None:
+    # four days of looks every 10 min at a chain changing every 30 min: successive looks are correlated;
+    # the 90% intervals of the 24 hourly slots should hold the whole-day occupancy about 90% of the time
+    inside = []
+    for seed in range(16):
+        st_ = _chain_looks(seed)
+        t = st_["occ_ms"].sum() + st_["free_ms"].sum()
+        day = float(st_["occ_ms"].sum() / t)
+        est = pooled(st_, np.asarray([day]), np.asarray([2 / 1800.0]))
+        inside.append(float(((est.occupancy_lo[0] <= day) & (day <= est.occupancy_hi[0])).mean()))
+    assert 0.85 <= float(np.mean(inside)) <= 0.98, inside

@@ -30,6 +30,7 @@ Nothing here reads a clock or a time zone: the slot of an instant comes from a
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -77,6 +78,8 @@ PRIOR_LOOKS = 4.0
 PRIOR_CHANGES = 2.0
 #: harmonics tried by the periodic model (at most; fewer when the profile has few slots)
 MAX_HARMONICS = 6
+#: runs of slots tried by the step model (at most)
+MAX_STEPS = 6
 #: the periodic model's occupancy is kept within these bounds (a probability, never certain)
 P_MIN, P_MAX = 0.02, 0.98
 #: the grid of κ (1/s) for a slot's rate posterior
@@ -260,21 +263,29 @@ class SlotEstimates:
 def looks(
     st: dict[str, NDArray[np.float64]], kappa_day: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Independent looks at the state per slot, and how many of them saw it occupied.
+    """Effective independent looks at the state per slot, and how many of them saw it occupied.
 
-    A pair across a gap is one look; watching for T seconds a chain of total
-    rate κ gives κT more (its correlation time is 1/κ), at least one where the
-    slot was watched at all.  The occupied share of the looks is the slot's
-    observed occupied time share.
+    A pair across a gap is one look, but looks on successive visits are correlated:
+    two looks Δ apart of a two-state chain of total rate κ = λe + λx are correlated by
+    ρ = exp(−κΔ), and n such looks in a row carry the information of
+    n·(1 − ρ)/(1 + ρ) independent ones (the effective size of an AR(1) series; Δ is the
+    slot's mean gap, κ the slot's rate where given, else the whole day's).  Watching for T seconds gives κT more (its
+    correlation time is 1/κ), at least one where the slot was watched at all.  The
+    occupied share of the looks is the slot's observed occupied time share (pairs:
+    the share of those whose end saw it occupied).
     """
     t = (st["occ_ms"] + st["free_ms"]) / 1000.0
     pairs = st["p00"] + st["p01"] + st["p10"] + st["p11"]
-    watched = np.where(t > 0, np.maximum(kappa_day[:, None] * t, 1.0), 0.0)
-    n = pairs + watched
+    gap = np.where(pairs > 0, st["gap_ds"] * 0.1 / np.maximum(pairs, 1), 0.0)
+    kap = kappa_day[:, None] if kappa_day.ndim == 1 else kappa_day  # whole-day (n,) or per slot (n, slots)
+    rho = np.exp(-kap * gap)
+    factor = (1.0 - rho) / (1.0 + rho)
+    watched = np.where(t > 0, np.maximum(kap * t, 1.0), 0.0)
+    n = pairs * factor + watched
     with np.errstate(invalid="ignore", divide="ignore"):
         share_t = np.where(t > 0, st["occ_ms"] / 1000.0 / np.where(t > 0, t, 1.0), 0.0)
     occ_pairs = st["p01"] + st["p11"]  # the state each pair saw at its end
-    k = occ_pairs + watched * share_t
+    k = occ_pairs * factor + watched * share_t
     return n, k
 
 
@@ -297,10 +308,14 @@ def pooled(
     n, k = looks(st, kd)
     a = k + PRIOR_LOOKS * pi_d
     b = n - k + PRIOR_LOOKS * (1 - pi_d)
+    kappa = slot_kappa(st, np.clip(a / (a + b), P_MIN, P_MAX), kd)
+    # the looks once more with each slot's own rate: their correlation depends on when
+    n, k = looks(st, kappa)
+    a = k + PRIOR_LOOKS * pi_d
+    b = n - k + PRIOR_LOOKS * (1 - pi_d)
     occ = a / (a + b)
     lo = sps.beta.ppf(0.05, a, b)
     hi = sps.beta.ppf(0.95, a, b)
-    kappa = slot_kappa(st, np.clip(occ, P_MIN, P_MAX), kd)
     t = (st["occ_ms"] + st["free_ms"]) / 1000.0
     changes = st["entry"] + st["exit"] + st["p01"] + st["p10"]
     return SlotEstimates(n, k, occ, lo, hi, kappa, occ * kappa, (1 - occ) * kappa, t, changes)
@@ -343,25 +358,39 @@ def slot_kappa(
 
 @dataclass(frozen=True)
 class PeriodicModel:
-    """Occupancy as a mean plus a few harmonics of the day and the week (FreMEn-like).
+    """An area's occupancy against local time: the candidate the held-out days chose.
 
+    ``kind``: ``flat`` (the mean), ``harmonics`` (the mean plus a few harmonics of the day
+    and the week, FreMEn-like), ``steps`` (a few runs of slots, each at one level: office
+    hours), or ``slots`` (every slot its own pooled value).
     ``periods_h``: the periods of the chosen harmonics (h), strongest first;
     ``coef``: mean, then (cos, sin) per harmonic, of local hours since Monday 00:00.
-    ``heldout``: the log-likelihood of the odd dates fitted on the even ones and back, per number of harmonics.
+    ``slot_values``: for ``steps`` and ``slots``, the occupancy of each slot of ``profile``.
+    ``candidates`` and ``heldout``: each candidate's name and its held-out log-likelihood
+    (the odd dates fitted on the even ones and back), simplest first.
     """
 
     periods_h: tuple[float, ...]
     coef: tuple[float, ...]
     heldout: tuple[float, ...]
+    kind: str = "harmonics"
+    profile: str = ""
+    slot_values: tuple[float, ...] = ()
+    candidates: tuple[str, ...] = ()
+    name: str = ""
 
     @property
     def harmonics(self) -> int:
-        """The number of harmonics chosen."""
+        """The number of harmonics chosen (0 for the other kinds)."""
         return len(self.periods_h)
 
     def at(self, hour_of_week: float | NDArray[np.float64]) -> NDArray[np.float64]:
         """The model's occupancy at local hours since Monday 00:00 (within :data:`P_MIN`..:data:`P_MAX`)."""
         h = np.asarray(hour_of_week, np.float64)
+        if self.slot_values:
+            ws = week_slots(self.profile)
+            v = np.asarray(self.slot_values)[ws[np.floor(h).astype(np.int64) % WEEK_H]]
+            return np.asarray(np.clip(v, P_MIN, P_MAX), np.float64)
         v = np.full(h.shape, self.coef[0])
         for i, p in enumerate(self.periods_h):
             w = 2 * math.pi / p
@@ -371,15 +400,21 @@ class PeriodicModel:
     def as_dict(self) -> dict[str, Any]:
         """Plain data for the report."""
         amps = [math.hypot(self.coef[1 + 2 * i], self.coef[2 + 2 * i]) for i in range(self.harmonics)]
-        return {
+        out: dict[str, Any] = {
+            "kind": self.kind,
+            "chosen": self.name or self.kind,
             "harmonics": self.harmonics,
             "mean": round(self.coef[0], 4),
             "periods_h": [round(p, 6) for p in self.periods_h],
             "amplitudes": [round(a, 4) for a in amps],
             "coef": [round(c, 6) for c in self.coef],
             "bounds": [P_MIN, P_MAX],
+            "candidates": list(self.candidates),
             "heldout_loglik": [round(v, 3) for v in self.heldout],
         }
+        if self.slot_values:
+            out["slot_values"] = [round(v, 4) for v in self.slot_values]
+        return out
 
 
 def candidate_periods(profile: str) -> list[float]:
@@ -444,14 +479,23 @@ class Fold:
         return (self.occupied + PRIOR_LOOKS * pi) / w, w
 
 
-def folds_by_day(cells_stats: dict[str, NDArray[np.float64]], kappa_day: float) -> tuple[Fold, Fold]:
-    """The even-date and odd-date folds of an area (per-cell statistics, its median cell per fold)."""
+def folds_by_day(
+    cells_stats: dict[str, NDArray[np.float64]], kappa_day: float, kappa_slots: NDArray[np.float64] | None = None
+) -> tuple[Fold, Fold]:
+    """The even-date and odd-date folds of an area (per-cell statistics, its median cell per fold).
+
+    ``kappa_slots``: the area's rate per slot (shape (slots,)) for the looks' correlation, else the whole day's.
+    """
     even = median_cell({k: cells_stats[e] for e, k in FOLD_STATS.items()})
     odd = median_cell({k: cells_stats[k] - cells_stats[e] for e, k in FOLD_STATS.items()})
+    whole = median_cell({k: cells_stats[k] for k in ("p00", "p01", "p10", "p11", "gap_ds")})
+    n_whole = whole["p00"] + whole["p01"] + whole["p10"] + whole["p11"]
+    mean_gap = np.where(n_whole > 0, whole["gap_ds"] / np.maximum(n_whole, 1), 0.0)  # the folds' gaps: the whole's
     kd = np.asarray([kappa_day if math.isfinite(kappa_day) and kappa_day > 0 else 1e-4])
     out = []
     for st in (even, odd):
-        n, k = looks(st, kd)
+        st["gap_ds"] = mean_gap * (st["p00"] + st["p01"] + st["p10"] + st["p11"])
+        n, k = looks(st, kd if kappa_slots is None else np.asarray(kappa_slots, np.float64)[None, :])
         out.append(Fold(n[0], k[0]))
     return out[0], out[1]
 
@@ -474,46 +518,138 @@ def one_standard_error(scores: list[float], per_slot: list[NDArray[np.float64]])
     return top
 
 
+def _segment_ll(k: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Binomial log-likelihood of looks (k of n) at their own share, clipped to P_MIN..P_MAX."""
+    p = np.clip(np.where(n > 0, k / np.where(n > 0, n, 1.0), 0.5), P_MIN, P_MAX)
+    return np.asarray(k * np.log(p) + (n - k) * np.log(1 - p), np.float64)
+
+
+def fit_steps(k: NDArray[np.float64], n: NDArray[np.float64], segments: int) -> NDArray[np.int64]:
+    """The best split of the slots (a circle) into ``segments`` runs: each slot's run label (0..segments-1).
+
+    Each run's occupancy is its looks' share; the split maximises the binomial
+    log-likelihood of the looks (dynamic programming over every cut of the circle).
+    """
+    s = k.size
+    labels = np.zeros(s, np.int64)
+    if segments <= 1 or s <= 1:
+        return labels
+    segments = min(segments, s)
+    best, best_ll = labels, -math.inf
+    for r in range(s):
+        kr, nr = np.roll(k, -r), np.roll(n, -r)
+        ck, cn = np.concatenate([[0.0], np.cumsum(kr)]), np.concatenate([[0.0], np.cumsum(nr)])
+        i, j = np.triu_indices(s + 1, 1)  # run of slots i .. j-1
+        cost = np.full((s + 1, s + 1), -math.inf)
+        cost[i, j] = _segment_ll(ck[j] - ck[i], cn[j] - cn[i])
+        d = cost[0].copy()  # d[j]: best of slots 0..j-1 in g runs
+        back = []
+        for _g in range(1, segments):
+            tot = d[:, None] + cost
+            back.append(np.argmax(tot, axis=0))
+            d = tot.max(axis=0)
+        if d[s] > best_ll + 1e-9:
+            best_ll = float(d[s])
+            cuts = [s]
+            for bk in reversed(back):
+                cuts.append(int(bk[cuts[-1]]))
+            cuts = sorted({0, *cuts})
+            lab = np.zeros(s, np.int64)
+            for g, (lo, hi) in enumerate(itertools.pairwise(cuts)):
+                lab[lo:hi] = g
+            best = np.roll(lab, r)
+    return best
+
+
+def _step_values(
+    labels: NDArray[np.int64], k: NDArray[np.float64], n: NDArray[np.float64], occupancy_day: float
+) -> NDArray[np.float64]:
+    """Each slot's occupancy under runs ``labels``: its run's looks pooled toward the whole day (as a slot's)."""
+    pi = min(max(occupancy_day, P_MIN), P_MAX)
+    kk = np.bincount(labels, weights=k)
+    nn = np.bincount(labels, weights=n)
+    return np.asarray(((kk + PRIOR_LOOKS * pi) / (nn + PRIOR_LOOKS))[labels], np.float64)
+
+
 def fit_periodic(
     profile: str, est: SlotEstimates, folds: tuple[Fold, Fold] | None, occupancy_day: float, row: int = 0
 ) -> PeriodicModel:
-    """The periodic model of one area (row ``row`` of ``est``), the number of harmonics by held-out days.
+    """The model of one area's occupancy against local time (row ``row`` of ``est``), chosen by held-out days.
 
-    The pooled slot occupancies are fitted by weighted least squares (weights: the
-    slot's looks plus the prior's); the candidate harmonics are ranked by their
-    amplitude fitted alone (on evenly spread slots: the amplitude spectrum).  The
-    number m = 0 .. :data:`MAX_HARMONICS` of the strongest is chosen by two-fold
-    cross-validation over days: fitted (ranking included) on the even local dates,
-    scored on the odd ones by the binomial log-likelihood of their looks, and the
-    other way round; the fewest harmonics within one standard error of the best total
-    win (:func:`one_standard_error`).  Without looks on both kinds of dates (data of one
-    day) there is nothing to hold out: the model stays flat.
+    Candidates, simplest first (by their number of parameters): the flat mean; the mean plus
+    the m = 1 .. :data:`MAX_HARMONICS` strongest harmonics (FreMEn-like: fitted by weighted
+    least squares to the pooled slot occupancies, weights the slot's looks plus the
+    prior's, ranked by their amplitude fitted alone); g = 2 .. :data:`MAX_STEPS` runs of
+    slots at one level each (:func:`fit_steps`, 2g parameters: office hours are a step);
+    and every slot on its own (the pooled per-slot profile).  Each is fitted on the even
+    local dates and scored on the odd ones by the binomial log-likelihood of their
+    (effective) looks, and the other way round; the simplest candidate within one standard
+    error of the best total wins (:func:`one_standard_error`).  Without looks on both kinds
+    of dates (data of one day) there is nothing to hold out: the model stays flat.
     """
     periods = candidate_periods(profile)
     basis = _basis(profile, periods)
     y = est.occupancy[row]
     w = est.looks[row] + PRIOR_LOOKS
+    s = y.size
+    # (name, kind, parameter count, size): harmonics m, steps g, slots S
+    cands: list[tuple[str, str, int, int]] = [("flat", "flat", 1, 0)]
     scores: list[float] = []
     per_slot: list[NDArray[np.float64]] = []
     if folds is not None and folds[0].looks.sum() > 0 and folds[1].looks.sum() > 0:
         data = min(int((folds[0].looks > 0).sum()), int((folds[1].looks > 0).sum()))
         max_m = min(MAX_HARMONICS, max((data - 2) // 2, 0), len(periods))
+        cands += [(f"{m} harmonic{'s' if m > 1 else ''}", "harmonics", 1 + 2 * m, m) for m in range(1, max_m + 1)]
+        cands += [(f"{g} steps", "steps", 2 * g, g) for g in range(2, min(MAX_STEPS, data // 2) + 1)]
+        if data > 2 * MAX_STEPS:
+            cands.append(("slots", "slots", s, s))
+        cands.sort(key=lambda c: c[2])
         fitted = []
         for train in folds:
             yt, wt = train.pooled(occupancy_day)
-            fitted.append((yt, wt, _order(basis, yt, wt, len(periods))))
-        for m in range(max_m + 1):
-            contrib = np.zeros(len(y))
-            for (yt, wt, order), test in zip(fitted, folds[::-1], strict=True):
-                cols = _columns(order[:m])
-                p = np.clip(basis[:, cols] @ _fit(basis[:, cols], yt, wt), P_MIN, P_MAX)
+            fitted.append((yt, wt, _order(basis, yt, wt, len(periods)), train))
+        for _name, kind, _npar, size in cands:
+            contrib = np.zeros(s)
+            for (yt, wt, order, train), test in zip(fitted, folds[::-1], strict=True):
+                if kind in ("flat", "harmonics"):
+                    cols = _columns(order[: size if kind == "harmonics" else 0])
+                    p = basis[:, cols] @ _fit(basis[:, cols], yt, wt)
+                elif kind == "steps":
+                    p = _step_values(
+                        fit_steps(train.occupied, train.looks, size), train.occupied, train.looks, occupancy_day
+                    )
+                else:
+                    p = yt
+                p = np.clip(p, P_MIN, P_MAX)
                 contrib += test.occupied * np.log(p) + (test.looks - test.occupied) * np.log(1 - p)
             per_slot.append(contrib)
             scores.append(float(contrib.sum()))
     best = one_standard_error(scores, per_slot)
-    chosen = _order(basis, y, w, len(periods))[:best]
+    name, kind, _npar, size = cands[best]
+    heldout = tuple(scores)
+    names = tuple(c[0] for c in cands) if scores else ()
+    if kind == "steps":
+        k, n = est.occupied[row], est.looks[row]
+        vals = _step_values(fit_steps(k, n, size), k, n, occupancy_day)
+        return PeriodicModel(
+            (),
+            (float(np.average(vals, weights=w)),),
+            heldout,
+            kind,
+            profile,
+            tuple(float(v) for v in vals),
+            names,
+            name,
+        )
+    if kind == "slots":
+        return PeriodicModel(
+            (), (float(np.average(y, weights=w)),), heldout, kind, profile, tuple(float(v) for v in y), names, name
+        )
+    chosen = _order(basis, y, w, len(periods))[: size if kind == "harmonics" else 0]
     c = _fit(basis[:, _columns(chosen)], y, w)
-    return PeriodicModel(tuple(periods[j] for j in chosen), tuple(float(v) for v in c), tuple(scores))
+    return PeriodicModel(
+        tuple(periods[j] for j in chosen), tuple(float(v) for v in c), heldout, kind, profile, (), names, name
+    )
 
 
 def relax(
@@ -528,6 +664,7 @@ def relax(
 __all__ = [
     "BYTES_PER_SLOT",
     "MAX_HARMONICS",
+    "MAX_STEPS",
     "PRIOR_CHANGES",
     "PRIOR_LOOKS",
     "PROFILES",
@@ -542,6 +679,7 @@ __all__ = [
     "candidate_periods",
     "ensure_layers",
     "fit_periodic",
+    "fit_steps",
     "folds_by_day",
     "is_slot_layer",
     "layer_name",
@@ -611,7 +749,7 @@ def area_profile(
         t = st["occ_ms"].sum() + st["free_ms"].sum()
         pi = float(st["occ_ms"].sum() / t) if t > 0 else 0.5
     est = pooled(st, np.asarray([pi]), np.asarray([kappa]))
-    folds = folds_by_day(per_cell, kappa)
+    folds = folds_by_day(per_cell, kappa, est.kappa[0])
     return AreaProfile(profile, est, fit_periodic(profile, est, folds, float(pi)), float(pi), float(kappa))
 
 

@@ -119,6 +119,7 @@ def predict_map(
                 "lambda_x": (1 - p_per) * kappa,
                 "mean_time_until_change_s": float(mean_time_until_change(p_per * kappa, (1 - p_per) * kappa)),
                 "harmonics": ap.model.harmonics,
+                "model": ap.model.name or ap.model.kind,
                 "since_last_seen_s": float(np.nanmedian(np.where(np.isnan(last.reshape(-1)[cells]), np.nan, d)))
                 if np.isfinite(last.reshape(-1)[cells]).any()
                 else None,
