@@ -27,10 +27,10 @@ def run(*args: Any) -> None:
 
 @pytest.fixture(scope="module")
 def office(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """Three hours of office-days (18 visits, 2 scans a second): whole, in two halves, and without a profile."""
+    """Three hours of office-days (18 visits, 1 scan a second): whole, in two halves, and without a profile."""
     tmp = tmp_path_factory.mktemp("tod")
     log = tmp / "office.mcap"
-    run("simulate", "office-days", "-o", log, "--duration", 10800, "--scan-rate", 2)
+    run("simulate", "office-days", "-o", log, "--duration", 10800, "--scan-rate", 1)
     out = {"log": log, "whole": tmp / "whole", "a": tmp / "a", "b": tmp / "b", "plain": tmp / "plain"}
     run("process", log, "-o", out["whole"], *PROFILE)
     run("process", log, "-o", out["a"], "--end", 5100, *PROFILE)
