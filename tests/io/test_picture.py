@@ -124,6 +124,21 @@ def test_png_of_a_2000_cell_map_stays_under_2_mb() -> None:
     with Image.open(io.BytesIO(png)) as img:
         assert img.size[0] >= n
         assert img.size[1] >= n
+        page = np.asarray(img.convert("RGB")).astype(int)
+    left, _, _, top = MARGINS
+    cells = page[top : top + n, left : left + n][::-1]  # row 0 = lowest y, one pixel per cell
+    wall = (data == 100) & ~changing
+    np.testing.assert_array_equal(cells[wall], np.zeros((int(wall.sum()), 3), int))  # occupied stays black
+    unknown = (data < 0) & ~changing
+    np.testing.assert_array_equal(cells[unknown][:1000], np.tile(UNKNOWN_RGB, (1000, 1)))
+    mask = dynamic_mask(data, dyn, REMOVE)
+    norm = time_norm(dyn[mask] / 1000.0, 600_000)
+    want = picture_rgb(data, dyn, norm, REMOVE)[mask].astype(int)
+    err = np.abs(cells[mask] - want).max(axis=1)
+    assert np.percentile(err, 99) <= 24  # on the colour map, at most one of its 16 coarsest levels away
+    lum_want, lum_got = luminance(want / 255.0), luminance(cells[mask] / 255.0)
+    assert np.corrcoef(lum_want, lum_got)[0, 1] > 0.98  # the order of the times survives
+    assert colour_bar_runs(page.astype(np.uint8))  # the bar still sweeps the colour map
 
 
 def test_map_png_grey_is_the_navigation_layer_with_its_beam_gaps_filled() -> None:

@@ -12,7 +12,10 @@ is drawn from the same layers for people:
 - each cell an integer number of pixels (at least 2 on maps under 1000 cells
   wide), never resampled, so walls stay as the grid has them;
 - at most ``MAX_PNG_BYTES``: a picture over it (a large map with noisy
-  occupancy) is written with an adaptive palette of 256, then 64, then 16 colours.
+  occupancy) is written with a palette built for the map's meanings
+  (:func:`meaning_palette`): black, white, the unknown blue and the frame exactly,
+  evenly spaced levels of the colour map for the dynamic cells and the colour
+  bar, and the remaining entries greys; fewer levels and greys until it fits.
 """
 
 from __future__ import annotations
@@ -44,6 +47,9 @@ MIN_TIME_S = 0.1
 DPI = 100
 MAX_PNG_BYTES = 2_000_000
 MARGINS = (70, 200, 50, 34)  # left, right, bottom, top, in pixels around the cells
+FRAME_GREY = 40
+# (colour-map levels, greys) of the palettes tried when a picture is over MAX_PNG_BYTES
+PALETTE_STEPS = ((128, 124), (64, 60), (32, 28), (16, 12))
 
 
 def pyplot() -> Any:
@@ -222,34 +228,59 @@ def render_map_png(
     canvas.draw()  # type: ignore[no-untyped-call]
     page = np.asarray(canvas.buffer_rgba())[..., :3].copy()  # type: ignore[no-untyped-call]  # top row first
     # the cells go in as they are (no resampling), top row = highest y, in a dark frame
-    page[top - 1 : top + h_px + 1, left - 1 : left + w_px + 1] = 40
+    page[top - 1 : top + h_px + 1, left - 1 : left + w_px + 1] = FRAME_GREY
     page[top : top + h_px, left : left + w_px] = cells[::-1]
     return encode_png(page)
+
+
+def meaning_palette(levels: int, greys: int) -> NDArray[np.uint8]:
+    """A palette that keeps every meaning of ``map.png``; (N <= 256, 3) uint8.
+
+    Black (occupied, text), white (free, background), the unknown blue and the frame
+    grey exactly; ``levels`` evenly spaced colours of :func:`change_cmap` (dynamic
+    cells and colour bar); ``greys`` evenly spaced greys for the occupancy between.
+    """
+    fixed = [(0, 0, 0), (255, 255, 255), UNKNOWN_RGB, (FRAME_GREY,) * 3]
+    bar = np.floor(change_cmap()(np.linspace(0.0, 1.0, levels))[:, :3] * 255.0 + 0.5).astype(np.uint8)
+    g = np.round(np.linspace(0.0, 255.0, greys + 2)[1:-1]).astype(np.uint8)
+    pal = np.concatenate([np.array(fixed, dtype=np.uint8), bar, np.stack([g, g, g], axis=1)])
+    return np.asarray(pal[:256])
 
 
 def encode_png(page: NDArray[np.uint8]) -> bytes:
     """PNG bytes of an (H, W, 3) picture, top row first.
 
     A lossless palette when the picture has at most 256 colours, else RGB, else
-    (over ``MAX_PNG_BYTES``) an adaptive palette of 256, 64, then 16 colours.
+    (over ``MAX_PNG_BYTES``) the palettes of :func:`meaning_palette`, each colour
+    of the picture drawn as its nearest entry.
     """
     h, w = page.shape[:2]
     packed = (page[..., 0].astype(np.uint32) << 16) | (page[..., 1].astype(np.uint32) << 8) | page[..., 2]
     colours, index = np.unique(packed.reshape(-1), return_inverse=True)
-    out = io.BytesIO()
+    index = index.reshape(h, w)
+    rgb = np.stack([(colours >> 16) & 255, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8)
     if colours.size <= 256:
-        img = Image.fromarray(index.reshape(h, w).astype(np.uint8), mode="P")
-        rgb = np.stack([(colours >> 16) & 255, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8)
-        img.putpalette(rgb.reshape(-1).tolist())
-        img.save(out, format="PNG", compress_level=9)
-        return out.getvalue()
-    flat = Image.fromarray(page, mode="RGB")
-    flat.save(out, format="PNG", compress_level=6)
-    for n in (256, 64, 16):  # a large noisy map: fewer colours until it is small
-        if out.tell() <= MAX_PNG_BYTES:
+        return _palette_png(index.astype(np.uint8), rgb, compress_level=9)
+    out = io.BytesIO()
+    Image.fromarray(page, mode="RGB").save(out, format="PNG", compress_level=6)
+    png = out.getvalue()
+    for levels, greys in PALETTE_STEPS:  # a large noisy map: fewer levels until it is small
+        if len(png) <= MAX_PNG_BYTES:
             break
-        out = io.BytesIO()
-        flat.quantize(colors=n, method=Image.Quantize.MEDIANCUT).save(out, format="PNG", compress_level=6)
+        pal = meaning_palette(levels, greys)
+        nearest = np.empty(colours.size, dtype=np.uint8)
+        for i in range(0, colours.size, 4096):  # each distinct colour to its nearest entry
+            d = rgb[i : i + 4096, None, :].astype(np.int32) - pal[None, :, :].astype(np.int32)
+            nearest[i : i + 4096] = np.argmin((d * d).sum(axis=2), axis=1)
+        png = _palette_png(nearest[index], pal, compress_level=6)
+    return png
+
+
+def _palette_png(index: NDArray[np.uint8], palette: NDArray[np.uint8], *, compress_level: int) -> bytes:
+    img = Image.fromarray(index, mode="P")
+    img.putpalette(palette.reshape(-1).tolist())
+    out = io.BytesIO()
+    img.save(out, format="PNG", compress_level=compress_level)
     return out.getvalue()
 
 
