@@ -19,11 +19,16 @@ from dynmap_cli.cli import main
 from dynmap_cli.commands.process import process
 from dynmap_cli.commands.reports import map_areas
 from dynmap_cli.config import build_config
-from dynmap_cli.core.areas import classify
+from dynmap_cli.core.areas import classify, find_areas
+from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.labels import overlaps
+from dynmap_cli.io.report import make_figures
+from dynmap_cli.mapping.result import no_events
 from dynmap_cli.progress import Progress
 from tests.conftest import shared_path
 from tests.io.pictures import bar_luminance, check_labels, colour_bar_runs, drawn_labels, hidden_dynamic_cells
+
+REMOVE_MS = 86_400_000
 
 
 def run(*args: str) -> tuple[int, str, str]:
@@ -252,3 +257,50 @@ def test_report_html_labels_and_colour_bar_in_a_browser(log: str, processed: dic
     lum = bar_luminance(pixels, runs[0])
     assert lum[-1] - lum[0] > 0.3  # dark (seldom) at the top, light (often) at the bottom
     assert np.all(np.diff(lum) >= -0.02)
+
+
+def _dark_pixels(path: Path) -> int:
+    with Image.open(path) as img:
+        page = np.asarray(img.convert("RGB")).astype(int)
+    return int((page.max(axis=2) < 40).sum())
+
+
+def test_map_areas_draws_the_occupancy_of_map_png(tmp_path: Path) -> None:
+    """The thesis ``data`` has no wall; the ray layers (what map.png shows) have a thick one."""
+    n = 120
+    geo = GridGeometry(0.05, 0.0, 0.0, n, n)
+    data = np.zeros((n, n), np.int8)
+    dyn = np.zeros((n, n), np.uint32)
+    dyn[10:14, 10:14] = 5000
+    drawn = {}
+    for name, wall in (("wall", True), ("none", False)):
+        visits = np.zeros((n, n), np.uint16)
+        logodds = np.zeros((n, n), np.float32)
+        if wall:
+            visits[50:70, :] = 5
+            logodds[50:70, :] = 4.0  # occupied
+        layers = {
+            "data": data,
+            "dynamic": dyn,
+            "visits": np.ones((n, n), np.uint32),
+            "events": np.zeros((n, n), np.uint32),
+            "ray_visits": visits,
+            "ray_clear": np.ones((n, n), np.uint16),
+            "ray_logodds": logodds,
+        }
+        areas, labels = find_areas(layers, geo, "thesis", REMOVE_MS)
+        figs = make_figures(
+            tmp_path / name,
+            geo,
+            layers,
+            areas,
+            labels,
+            no_events(),
+            estimator="thesis",
+            dynamic_time_max=600_000,
+            remove_time=REMOVE_MS,
+            start_ns=None,
+        )
+        drawn[name] = _dark_pixels(figs["map_areas"])
+    # the wall is a sixth of the map: far more black pixels than the axes and text alone
+    assert drawn["wall"] - drawn["none"] > 10_000, drawn

@@ -25,6 +25,7 @@ from PIL import Image
 
 from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.traffic import passes_per_hour, walking_path
 from dynmap_cli.io.labels import LABEL_MAX, anchors, covered_cells, place_labels
 from dynmap_cli.io.picture import (
@@ -104,15 +105,18 @@ def draw_map_areas(
     size: tuple[float, float],
     dynamic_time_max: int,
     remove_time: int,
+    occupancy: NDArray[np.int8] | None = None,
 ) -> dict[str, Any]:
     """``map_areas.png``: map.png's colours, the ``LABEL_MAX`` largest areas numbered (io/labels.py).
 
-    Writes the placed label boxes beside it (``map_areas.json``) and returns them.
+    ``occupancy`` is the navigation layer ``map.png`` draws (``shown_occupancy``), so
+    both pictures show the same walls. Writes the placed label boxes beside it
+    (``map_areas.json``) and returns them.
     """
     mask = dynamic_mask(data, dyn, remove_time)
     norm = time_norm(dyn[mask].astype(np.float64) / 1000.0, dynamic_time_max)
     fig, ax = pyplot().subplots(figsize=size)
-    rgb = picture_rgb(data, dyn, norm, remove_time)
+    rgb = picture_rgb(data, dyn, norm, remove_time, occupancy)
     k = -(-max(rgb.shape[:2]) // FIGURE_CELLS)
     if k > 1:  # a large map: every k-th cell, as matplotlib's nearest resampling would show (without its copies)
         rgb = np.ascontiguousarray(rgb[::k, ::k])
@@ -228,7 +232,9 @@ def make_figures(
 
     # 1. the map with the largest areas numbered
     out["map_areas"] = folder / "map_areas.png"
-    draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time)
+    shown = shown_occupancy(layers, data)  # the occupancy of map.png
+    draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time, shown)
+    del shown
 
     # 2. change rate, log scale
     fig, ax = pyplot().subplots(figsize=size)
