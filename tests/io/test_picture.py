@@ -34,11 +34,28 @@ def test_change_colours_are_ordered_in_greyscale() -> None:
     colours = change_cmap()(np.linspace(0.0, 1.0, 256))[:, :3]
     lum = luminance(colours)
     assert np.all(np.diff(lum) <= 0)  # often (light) -> seldom (dark)
-    assert lum[0] - lum[-1] > 0.5
+    assert lum[0] - lum[-1] > 0.35
     grey = np.asarray(Image.fromarray((colours[None] * 255).round().astype(np.uint8)).convert("L"))[0]
     assert np.all(np.diff(grey.astype(int)) <= 0)  # what a greyscale print shows
     assert int(grey[0]) - int(grey[-1]) > 100
     assert luminance(np.array([1.0, 1.0, 1.0])) - lum[0] > 0.2  # the lightest still shows on free (white) cells
+
+
+def test_change_colours_differ_from_unknown_free_and_occupied_in_greyscale() -> None:
+    colours = np.floor(change_cmap()(np.linspace(0.0, 1.0, 256))[:, :3] * 255.0 + 0.5).astype(np.uint8)
+    others = np.array([UNKNOWN_RGB, (255, 255, 255), (0, 0, 0)], dtype=np.uint8)
+
+    def grey(c: np.ndarray) -> np.ndarray:  # what a greyscale print shows (ITU-R 601 luma, as PIL's "L")
+        return np.asarray(Image.fromarray(c[None]).convert("L"))[0].astype(int)
+
+    unknown, free, occupied = grey(others)
+    bar = grey(colours)
+    assert unknown - bar.max() >= 20  # the light end is darker than unknown
+    assert free - bar.max() >= 60
+    assert bar.min() - occupied >= 45  # the dark end is lighter than occupied
+    lum, lum_unknown = luminance(colours / 255.0), luminance(others[0] / 255.0)
+    assert lum_unknown - lum.max() >= 0.1
+    assert lum.min() >= 0.06
 
 
 @pytest.mark.parametrize(("width", "height"), [(8, 8), (256, 192), (999, 200), (999, 999), (120, 3000)])

@@ -1,4 +1,8 @@
-"""PGM/PPM (binary netpbm) and PNG images, and the pixel encodings of formats.md.
+"""PGM/PPM (binary netpbm) and PNG images, and their pixel encodings.
+
+The colour map (``map.ppm``) is the thesis' Eq. 5.1-5.3 with the two corrections of
+the project's contract, ``shared/spec/formats.md``, "Colour map (PPM P6)"; the grey
+maps in its "Grey maps" section.
 
 Images are written with the top row = highest ``iy`` (map_server); arrays in
 this module are (H, W) with row 0 = lowest y, and are flipped on the way.
@@ -39,7 +43,7 @@ def grey_u8(data: NDArray[np.int8]) -> NDArray[np.uint8]:
 def encode_colour(
     data: NDArray[np.int8], dynamic: NDArray[np.uint32], dynamic_time_max: int, remove_time: int
 ) -> NDArray[np.uint8]:
-    """The thesis colour map with the corrections of formats.md; (H, W, 3), row 0 = lowest y.
+    """The thesis colour map (Eq. 5.1-5.3) with the corrections of shared/spec/formats.md; (H, W, 3), row 0 = lowest y.
 
     Per-cell values come from 256-entry tables of the int8 occupancy and the red
     shade is computed at the dynamic cells only, so the work arrays stay a few

@@ -1,6 +1,7 @@
 """``map.png``: the map as a person reads it, with metre axes, a legend and a colour bar.
 
-``map.ppm`` keeps the thesis' colour encoding bit for bit (formats.md); ``map.png``
+``map.ppm`` keeps the thesis' colour encoding bit for bit (Eq. 5.1-5.3 with the
+corrections of shared/spec/formats.md, "Colour map (PPM P6)"); ``map.png``
 is drawn from the same layers for people:
 
 - occupancy in grey (black = occupied, white = free) and unknown in light blue,
@@ -40,7 +41,9 @@ from dynmap_cli.core.occupancy import fill_beam_gaps
 from dynmap_cli.io.images import UNKNOWN_RGB, grey_u8
 
 CMAP_NAME = "YlOrRd"
-CMAP_RANGE = (0.3, 1.0)  # the palest yellows would vanish on free (white) cells
+# the palest yellows would vanish on free (white) cells and, in greyscale, on unknown (grey 206);
+# the darkest reds on occupied (black): between these ends the bar is grey 181 to 54
+CMAP_RANGE = (0.42, 0.92)
 TARGET_PX = 900
 MAX_SCALE = 8
 MIN_TIME_S = 0.1
