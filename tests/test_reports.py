@@ -8,6 +8,7 @@ import re
 import shutil
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,9 +20,10 @@ from dynmap_cli.cli import main
 from dynmap_cli.commands.process import process
 from dynmap_cli.commands.reports import map_areas
 from dynmap_cli.config import build_config
-from dynmap_cli.core.areas import classify, find_areas
+from dynmap_cli.core.areas import classify, dynamic_cells, find_areas
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.io.labels import overlaps
+from dynmap_cli.io.picture import dynamic_mask
 from dynmap_cli.io.report import make_figures
 from dynmap_cli.mapping.result import no_events
 from dynmap_cli.progress import Progress
@@ -279,7 +281,7 @@ def test_map_areas_draws_the_occupancy_of_map_png(tmp_path: Path) -> None:
         if wall:
             visits[50:70, :] = 5
             logodds[50:70, :] = 4.0  # occupied
-        layers = {
+        layers: dict[str, NDArray[Any]] = {
             "data": data,
             "dynamic": dyn,
             "visits": np.ones((n, n), np.uint32),
@@ -304,3 +306,20 @@ def test_map_areas_draws_the_occupancy_of_map_png(tmp_path: Path) -> None:
         drawn[name] = _dark_pixels(figs["map_areas"])
     # the wall is a sixth of the map: far more black pixels than the axes and text alone
     assert drawn["wall"] - drawn["none"] > 10_000, drawn
+
+
+@pytest.mark.parametrize("estimator", ["thesis", "markov"])
+def test_one_dynamic_cell_count_for_stdout_report_areas_and_picture(estimator: str, tmp_path: Path) -> None:
+    """A Markov layer keeps times above dynamic_remove_time; such a cell, or an unknown one, is counted nowhere."""
+    n = 40
+    data = np.zeros((n, n), np.int8)
+    dyn = np.zeros((n, n), np.uint32)
+    dyn[5:8, 5:8] = 4_000
+    dyn[20, 20] = 663_762_000  # above the removal time of 86 400 s
+    dyn[30:32, 30] = 9_000
+    data[31, 30] = -1  # unknown
+    layers: dict[str, NDArray[Any]] = {"data": data, "dynamic": dyn, "events": np.zeros((n, n), np.uint32)}
+    counted = int(dynamic_cells(layers, estimator, REMOVE_MS).sum())  # stdout and report.md
+    drawn = int(dynamic_mask(data, dyn, REMOVE_MS).sum())  # map.png, map_areas.json
+    areas, _ = find_areas(layers, GridGeometry(0.05, 0.0, 0.0, n, n), estimator, REMOVE_MS)
+    assert counted == drawn == sum(a.cells for a in areas) == 10

@@ -21,7 +21,7 @@ def test_people_of_the_leg_tracker_demo_walk_one_connected_path(tmp_path: Path) 
     m = load_map(tmp_path / "leg" / "map.yaml")
     assert m.state is not None
     assert m.output is not None
-    areas, _labels = find_areas(m.layers(), m.geometry, "markov", 0)
+    areas, _labels = find_areas(m.layers(), m.geometry, "markov", 86_400_000)
     walking = [a for a in areas if a.kind == "walking path"]
     cells = sum(a.cells for a in walking)
     assert cells > 2000  # people walked across the room for two minutes

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 from PIL import Image
 
 from dynmap_cli.core.grid import GridGeometry
@@ -45,8 +46,9 @@ def test_change_colours_differ_from_unknown_free_and_occupied_in_greyscale() -> 
     colours = np.floor(change_cmap()(np.linspace(0.0, 1.0, 256))[:, :3] * 255.0 + 0.5).astype(np.uint8)
     others = np.array([UNKNOWN_RGB, (255, 255, 255), (0, 0, 0)], dtype=np.uint8)
 
-    def grey(c: np.ndarray) -> np.ndarray:  # what a greyscale print shows (ITU-R 601 luma, as PIL's "L")
-        return np.asarray(Image.fromarray(c[None]).convert("L"))[0].astype(int)
+    def grey(c: NDArray[np.uint8]) -> NDArray[np.int64]:  # what a greyscale print shows (ITU-R 601 luma, PIL's "L")
+        luma: NDArray[np.int64] = np.asarray(Image.fromarray(c[None]).convert("L"), dtype=np.int64)[0]
+        return luma
 
     unknown, free, occupied = grey(others)
     bar = grey(colours)

@@ -36,7 +36,7 @@ def _analysis(m: LoadedMap) -> Analysis:
 def _minimal_result(m: LoadedMap, analysis: Analysis) -> RunResult:
     """The result of a map that was not written by ``dynmap process`` (no report.json)."""
     remove = int(m.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
-    dyn = dynamic_cells({"dynamic": m.dynamic}, m.made_by, remove)
+    dyn = dynamic_cells({"dynamic": m.dynamic, "data": m.data}, m.made_by, remove)
     cfg = ProcessConfig(thesis=replace(ThesisParams(), dynamic_time_max=m.dynamic_time_max, dynamic_remove_time=remove))
     return RunResult(
         command="report",

@@ -83,12 +83,24 @@ class Area:
         return {k: clean(v) for k, v in d.items()}
 
 
+def dynamic_mask(data: NDArray[np.int8] | None, dynamic: NDArray[np.uint32], remove_time: int) -> NDArray[np.bool_]:
+    """The dynamic cells, as every output counts and draws them (the cells ``map.ppm`` draws red).
+
+    A cell is dynamic when its time until change is positive and no longer than
+    ``remove_time`` (``dynamic_remove_time``) and, with ``data`` given, it is known.
+    The thesis estimator removes longer times itself; the Markov estimator keeps them
+    in its layer, and such a cell is not counted, drawn or part of an area.
+    """
+    mask = (dynamic > 0) & (dynamic <= remove_time)
+    if data is not None:
+        mask &= data >= 0
+    return np.asarray(mask)
+
+
 def dynamic_cells(layers: dict[str, NDArray[Any]], estimator: str, remove_time: int) -> NDArray[np.bool_]:
-    """The dynamic cells of a map's output layers."""
-    dyn = layers["dynamic"]
-    if estimator == "thesis":
-        return np.asarray((dyn > 0) & (dyn <= remove_time))
-    return np.asarray(dyn > 0)
+    """The dynamic cells of a map's output layers (:func:`dynamic_mask`, the same for both estimators)."""
+    del estimator  # one definition for every estimator
+    return dynamic_mask(layers.get("data"), layers["dynamic"], remove_time)
 
 
 def classify(changes_per_cell: float, occupancy: float | None, wait_s: float | None) -> str:

@@ -36,6 +36,7 @@ from matplotlib.patches import Patch
 from numpy.typing import NDArray
 from PIL import Image
 
+from dynmap_cli.core import areas as _areas
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.occupancy import fill_beam_gaps
 from dynmap_cli.io.images import UNKNOWN_RGB, grey_u8
@@ -79,9 +80,8 @@ def luminance(rgb: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(lin @ np.array([0.2126, 0.7152, 0.0722]), dtype=np.float64)
 
 
-def dynamic_mask(data: NDArray[np.int8], dynamic: NDArray[np.uint32], remove_time: int) -> NDArray[np.bool_]:
-    """The cells that ``map.ppm`` draws red: dynamic, not removed, known."""
-    return np.asarray((dynamic > 0) & (dynamic <= remove_time) & (data >= 0))
+#: the dynamic cells, one definition for the picture, the counts and the areas
+dynamic_mask = _areas.dynamic_mask
 
 
 def _nice_below(v: float) -> float:

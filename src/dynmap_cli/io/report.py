@@ -232,9 +232,9 @@ def make_figures(
 
     # 1. the map with the largest areas numbered
     out["map_areas"] = folder / "map_areas.png"
-    shown = shown_occupancy(layers, data)  # the occupancy of map.png
-    draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time, shown)
-    del shown
+    nav = shown_occupancy(layers, data)  # the occupancy of map.png
+    draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time, nav)
+    del nav
 
     # 2. change rate, log scale
     fig, ax = pyplot().subplots(figsize=size)
@@ -299,7 +299,7 @@ def make_figures(
 
     # 4. histogram of time until change
     fig, ax = pyplot().subplots(figsize=(7, 3.5))
-    mask = (dyn > 0) & ((dyn <= remove_time) if estimator == "thesis" else True)
+    mask = dynamic_mask(data, dyn, remove_time)  # the cells map.png draws and the report counts
     values = dyn[mask].astype(np.float64) / 1000.0
     if values.size:
         lo, hi = max(values.min(), 1e-3), max(values.max(), 1e-3)
