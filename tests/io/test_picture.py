@@ -21,6 +21,7 @@ from dynmap_cli.io.picture import (
     change_cmap,
     dynamic_mask,
     luminance,
+    map_title,
     picture_rgb,
     render_map_png,
     time_norm,
@@ -78,7 +79,31 @@ def test_time_scale_spans_the_dynamic_cells() -> None:
     wide = time_norm(np.array([0.01, 1e6]), 600_000)
     assert wide.vmin == pytest.approx(0.1)
     assert wide.vmax == pytest.approx(600.0)
-    assert len(time_ticks(wide)) <= 7
+    for n in (norm, wide, time_norm(np.array([7.0]), 600_000)):
+        t = time_ticks(n)
+        assert t[0] == n.vmin  # both ends of the bar are labelled
+        assert t[-1] == n.vmax
+        assert len(t) <= 7
+
+
+def test_title_and_bar_of_few_dynamic_cells() -> None:
+    geo = GridGeometry(0.05, 0.0, 0.0, 60, 40)
+    assert map_title(geo, 1).endswith("; 1 dynamic cell")
+    assert map_title(geo, 2).endswith("; 2 dynamic cells")
+    assert map_title(geo, 0).endswith("; no dynamic cells")
+    data = np.zeros((40, 60), np.int8)
+    none = np.zeros((40, 60), np.uint32)
+
+    def page(dyn: NDArray[np.uint32]) -> NDArray[np.uint8]:
+        png = render_map_png(geo, data, dyn, dynamic_time_max=600_000, remove_time=REMOVE)
+        with Image.open(io.BytesIO(png)) as img:
+            pixels: NDArray[np.uint8] = np.asarray(img.convert("RGB"))
+        return pixels
+
+    assert colour_bar_runs(page(none)) == []  # no 1-600 s bar for a map without dynamic cells
+    one = none.copy()
+    one[20, 30] = 5_000
+    assert colour_bar_runs(page(one))
 
 
 def test_map_png_shows_every_cell_at_its_scale(processed: dict[str, Path]) -> None:

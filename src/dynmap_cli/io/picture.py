@@ -117,17 +117,30 @@ def time_norm(seconds: NDArray[np.float64], dynamic_time_max: int) -> LogNorm:
 
 
 def time_ticks(norm: LogNorm) -> list[float]:
-    """1-2-5 ticks within the scale; 1-5 or decades only when that gives more than seven."""
+    """Both ends of the scale and 1-2-5 ticks between; 1-5 or decades only when that gives more than seven."""
     assert norm.vmin is not None
     assert norm.vmax is not None
     lo, hi = float(norm.vmin), float(norm.vmax)
     decades = range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
+    ends = [lo, hi]  # the ends are always labelled; a tick too close to an end (< 0.15 decade) gives way
     for steps in ((1, 2, 5), (1, 5), (1,)):
         ticks = [m * 10.0**e for e in decades for m in steps]
-        inside = [t for t in ticks if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9)]
-        if len(inside) <= 7:
+        between = [t for t in ticks if lo < t < hi and all(abs(math.log10(t / e)) >= 0.15 for e in ends)]
+        if len(between) <= 5:
             break
-    return inside
+    return [lo, *between, hi]
+
+
+def cells_phrase(n: int, what: str = "dynamic cell") -> str:
+    """``1 dynamic cell``, ``2 dynamic cells``, ``no dynamic cells``."""
+    if n == 0:
+        return f"no {what}s"
+    return f"{n} {what}{'' if n == 1 else 's'}"
+
+
+def map_title(geo: GridGeometry, dynamic: int) -> str:
+    """The title of ``map.png``."""
+    return f"{geo.width} x {geo.height} cells of {geo.resolution:g} m; {cells_phrase(dynamic)}"
 
 
 def tick_label(v: float) -> str:
@@ -208,9 +221,7 @@ def render_map_png(
     ax.set_ylim(geo.y0, geo.y1)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(
-        f"{geo.width} x {geo.height} cells of {geo.resolution:g} m; {int(dyn.sum())} dynamic cells", fontsize=10
-    )
+    ax.set_title(map_title(geo, int(dyn.sum())), fontsize=10)
     side = (left + w_px + 14) / fig_w
     fig.legend(
         handles=legend_handles(),
@@ -221,13 +232,16 @@ def render_map_png(
         handlelength=1.2,
     )
     bar_top = fig_h - top - 120
-    bar_h = min(360, bar_top - bottom)
-    cax = fig.add_axes((side + 4 / fig_w, (bar_top - bar_h) / fig_h, 18 / fig_w, bar_h / fig_h))
-    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), cax=cax)
-    ticks = time_ticks(norm)
-    bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
-    bar.minorticks_off()
-    bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9)
+    if dyn.any():
+        bar_h = min(360, bar_top - bottom)
+        cax = fig.add_axes((side + 4 / fig_w, (bar_top - bar_h) / fig_h, 18 / fig_w, bar_h / fig_h))
+        bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), cax=cax)
+        ticks = time_ticks(norm)
+        bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
+        bar.minorticks_off()
+        bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9)
+    else:  # no scale to show: a colour bar would claim times that no cell has
+        fig.text(side, (bar_top - 10) / fig_h, "no dynamic cells", fontsize=9, va="top")
     canvas.draw()  # type: ignore[no-untyped-call]
     page = np.asarray(canvas.buffer_rgba())[..., :3].copy()  # type: ignore[no-untyped-call]  # top row first
     # the cells go in as they are (no resampling), top row = highest y, in a dark frame

@@ -122,11 +122,12 @@ def draw_map_areas(
         rgb = np.ascontiguousarray(rgb[::k, ::k])
     ax.imshow(rgb, origin="lower", extent=_extent(geo), interpolation="nearest")
     del rgb
-    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), ax=ax, shrink=0.7, pad=0.02)
-    ticks = time_ticks(norm)
-    bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
-    bar.minorticks_off()
-    bar.set_label("time until change (s)\nlight: often, dark: seldom")
+    if mask.any():  # no colour bar without a dynamic cell: it would claim times no cell has
+        bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), ax=ax, shrink=0.7, pad=0.02)
+        ticks = time_ticks(norm)
+        bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
+        bar.minorticks_off()
+        bar.set_label("time until change (s)\nlight: often, dark: seldom")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     numbered = areas[:LABEL_MAX]
