@@ -22,6 +22,7 @@ from dynmap_cli.io.picture import (
     dynamic_mask,
     luminance,
     map_title,
+    page_margins,
     picture_rgb,
     render_map_png,
     time_norm,
@@ -169,7 +170,7 @@ def test_png_of_a_2000_cell_map_stays_under_2_mb() -> None:
         assert img.size[0] >= n
         assert img.size[1] >= n
         page = np.asarray(img.convert("RGB")).astype(int)
-    left, _, _, top = MARGINS
+    left, _, _, top = page_margins(n, n)  # one pixel per cell
     cells = page[top : top + n, left : left + n][::-1]  # row 0 = lowest y, one pixel per cell
     wall = (data == 100) & ~changing
     np.testing.assert_array_equal(cells[wall], np.zeros((int(wall.sum()), 3), int))  # occupied stays black
@@ -199,3 +200,33 @@ def test_map_png_grey_is_the_navigation_layer_with_its_beam_gaps_filled() -> Non
     assert shown[0, :7].tolist() == picture_rgb(filled, dyn, norm, REMOVE)[0, :7].tolist()
     assert shown[0, 6].tolist() == list(UNKNOWN_RGB)  # free in the thesis map, but far from every ray
     assert shown[0, 7].tolist() == picture_rgb(data, dyn, norm, REMOVE)[0, 7].tolist()  # dynamic: the thesis map's
+
+
+def _title_band(geo: GridGeometry) -> tuple[NDArray[np.bool_], int]:
+    png = render_map_png(
+        geo, np.zeros(geo.shape, np.int8), np.zeros(geo.shape, np.uint32), dynamic_time_max=600_000, remove_time=REMOVE
+    )
+    with Image.open(io.BytesIO(png)) as img:
+        page = np.asarray(img.convert("RGB")).astype(int)
+    s = cell_scale(geo)
+    top = page_margins(geo.width * s, geo.height * s)[3]
+    return page[: top - 2].max(axis=2) < 128, page.shape[1]  # the dark text above the cells
+
+
+def test_text_grows_with_a_large_picture() -> None:
+    small, _ = _title_band(GridGeometry(0.05, 0.0, 0.0, 300, 100))
+    large, width = _title_band(GridGeometry(0.05, 0.0, 0.0, 3000, 100))
+    assert width > 3000
+    rows_small, rows_large = np.nonzero(small.any(axis=1))[0], np.nonzero(large.any(axis=1))[0]
+    height_small = rows_small.max() - rows_small.min() + 1
+    height_large = rows_large.max() - rows_large.min() + 1
+    assert height_large >= 2 * height_small  # 10 px letters would be 4 px on a 1200 px screen
+    assert height_large >= 0.006 * width
+
+
+def test_title_of_a_narrow_map_is_not_cut_off() -> None:
+    band, width = _title_band(GridGeometry(0.05, 0.0, 0.0, 12, 2500))
+    cols = np.nonzero(band.any(axis=0))[0]
+    assert cols.size > 100  # the title is drawn
+    assert cols.min() > 3  # and neither edge of the page cuts it
+    assert cols.max() < width - 4

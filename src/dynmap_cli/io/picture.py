@@ -33,6 +33,7 @@ from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Colormap, ListedColormap, LogNorm
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
+from matplotlib.textpath import TextPath
 from numpy.typing import NDArray
 from PIL import Image
 
@@ -52,6 +53,8 @@ DPI = 100
 MAX_PNG_BYTES = 2_000_000
 MARGINS = (70, 200, 50, 34)  # left, right, bottom, top, in pixels around the cells
 FRAME_GREY = 40
+TEXT_REF_PX = 1200  # the longer side of the cells up to which text stays at its base size
+MAX_TEXT_SCALE = 4.0
 # (colour-map levels, greys) of the palettes tried when a picture is over MAX_PNG_BYTES
 PALETTE_STEPS = ((128, 124), (64, 60), (32, 28), (16, 12))
 
@@ -207,9 +210,13 @@ def render_map_png(
     s = cell_scale(geo)
     cells = np.repeat(np.repeat(rgb, s, axis=0), s, axis=1)
     h_px, w_px = cells.shape[:2]
-    left, right, bottom, top = MARGINS
-    fig_w = w_px + left + right
-    fig_h = max(h_px + bottom + top, 400)
+    k = text_scale(w_px, h_px)
+    left, right, bottom, top = page_margins(w_px, h_px)
+    title = map_title(geo, int(dyn.sum()))
+    title_pt = 10 * k
+    title_px = TextPath((0, 0), title, size=title_pt).get_extents().width * DPI / 72.0
+    fig_w = max(w_px + left + right, left + math.ceil(title_px) + round(12 * k))  # the title is never cut off
+    fig_h = max(h_px + bottom + top, round(400 * k))
     fig = Figure(figsize=(fig_w / DPI, fig_h / DPI), dpi=DPI, facecolor="white")
     canvas = FigureCanvasAgg(fig)
     map_bottom = fig_h - top - h_px
@@ -219,35 +226,55 @@ def render_map_png(
         spine.set_visible(False)  # a one-pixel frame is drawn around the cells below
     ax.set_xlim(geo.x0, geo.x1)
     ax.set_ylim(geo.y0, geo.y1)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(map_title(geo, int(dyn.sum())), fontsize=10)
-    side = (left + w_px + 14) / fig_w
+    ax.set_xlabel("x (m)", fontsize=10 * k)
+    ax.set_ylabel("y (m)", fontsize=10 * k)
+    ax.tick_params(labelsize=10 * k, length=3.5 * k, width=0.8 * k, pad=3.5 * k)
+    # left-aligned over the cells: a narrow map's title runs on to the right instead of off the page
+    fig.text(left / fig_w, (fig_h - top / 2) / fig_h, title, fontsize=title_pt, ha="left", va="center")
+    side = (left + w_px + 14 * k) / fig_w
     fig.legend(
         handles=legend_handles(),
         loc="upper left",
         bbox_to_anchor=(side, (fig_h - top) / fig_h),
         frameon=False,
-        fontsize=9,
+        fontsize=9 * k,
         handlelength=1.2,
     )
-    bar_top = fig_h - top - 120
+    bar_top = fig_h - top - 120 * k
     if dyn.any():
-        bar_h = min(360, bar_top - bottom)
-        cax = fig.add_axes((side + 4 / fig_w, (bar_top - bar_h) / fig_h, 18 / fig_w, bar_h / fig_h))
+        bar_h = min(360 * k, bar_top - bottom)
+        cax = fig.add_axes((side + 4 * k / fig_w, (bar_top - bar_h) / fig_h, 18 * k / fig_w, bar_h / fig_h))
         bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), cax=cax)
         ticks = time_ticks(norm)
         bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
         bar.minorticks_off()
-        bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9)
+        bar.ax.tick_params(labelsize=10 * k, length=3.5 * k, width=0.8 * k)
+        bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9 * k)
     else:  # no scale to show: a colour bar would claim times that no cell has
-        fig.text(side, (bar_top - 10) / fig_h, "no dynamic cells", fontsize=9, va="top")
+        fig.text(side, (bar_top - 10 * k) / fig_h, "no dynamic cells", fontsize=9 * k, va="top")
     canvas.draw()  # type: ignore[no-untyped-call]
     page = np.asarray(canvas.buffer_rgba())[..., :3].copy()  # type: ignore[no-untyped-call]  # top row first
     # the cells go in as they are (no resampling), top row = highest y, in a dark frame
     page[top - 1 : top + h_px + 1, left - 1 : left + w_px + 1] = FRAME_GREY
     page[top : top + h_px, left : left + w_px] = cells[::-1]
     return encode_png(page)
+
+
+def text_scale(w_px: int, h_px: int) -> float:
+    """How much larger than at ``TEXT_REF_PX`` the text and margins of a picture of these cells are.
+
+    Text stays 10 point (about 10 px) on pictures up to ``TEXT_REF_PX`` on their longer
+    side and grows with it beyond (at most ``MAX_TEXT_SCALE`` times), so that it keeps
+    its size relative to the map when a large picture is fitted to a screen.
+    """
+    return float(min(MAX_TEXT_SCALE, max(1.0, max(w_px, h_px) / TEXT_REF_PX)))
+
+
+def page_margins(w_px: int, h_px: int) -> tuple[int, int, int, int]:
+    """``MARGINS`` (left, right, bottom, top) scaled with the text of a picture of these cells."""
+    k = text_scale(w_px, h_px)
+    left, right, bottom, top = MARGINS
+    return round(left * k), round(right * k), round(bottom * k), round(top * k)
 
 
 def meaning_palette(levels: int, greys: int) -> NDArray[np.uint8]:
