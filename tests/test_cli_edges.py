@@ -80,3 +80,23 @@ def test_a_grey_export_without_statistics_says_what_it_shows(
     assert res.exit_code == 0, res.output
     assert "no statistics file (map.stats.npz)" in caplog.text
     assert "not the ray-traced occupancy" in caplog.text
+
+
+def test_warnings_have_one_style_in_export_and_report(
+    processed: dict[str, Path], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """``report`` warns through the log, as ``export`` does (``WARNING: ...`` on stderr)."""
+    import logging
+    import shutil
+
+    folder = tmp_path / "m"
+    folder.mkdir()
+    for name in ("map.yaml", "map.ppm"):
+        shutil.copy(processed["doors"] / name, folder / name)
+    caplog.set_level(logging.WARNING, logger="dynmap")
+    res = CliRunner().invoke(main, ["areas", str(folder / "map.yaml")])
+    assert res.exit_code == 0, res.output
+    assert "Warning:" not in res.stderr
+    warned = [r for r in caplog.records if "no statistics file (map.stats.npz)" in r.getMessage()]
+    assert [r.levelno for r in warned] == [logging.WARNING]
+    assert logging.Formatter("%(levelname)s: %(message)s").format(warned[0]).startswith("WARNING: ")

@@ -80,11 +80,15 @@ class DynmapGroup(click.Group):
 
 
 def _no_statistics(map_yaml: str) -> None:
-    """Say that a map without its statistics gives only what its image and YAML hold."""
-    click.echo(
-        f"Warning: {map_yaml}: no statistics file (map.stats.npz) beside it: areas from the image and YAML "
+    """Say that a map without its statistics gives only what its image and YAML hold.
+
+    Through the log, as every warning of dynmap, so that it reads ``WARNING: ...`` like
+    those of ``export`` and ``process``, and ``--quiet`` hides it.
+    """
+    log.warning(
+        "%s: no statistics file (map.stats.npz) beside it: areas from the image and YAML "
         "only (no rates, intervals or changes; estimator as the YAML says)",
-        err=True,
+        map_yaml,
     )
 
 
