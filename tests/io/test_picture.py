@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 from PIL import Image
 
 from dynmap_cli.core.grid import GridGeometry
@@ -20,6 +21,8 @@ from dynmap_cli.io.picture import (
     change_cmap,
     dynamic_mask,
     luminance,
+    map_title,
+    page_margins,
     picture_rgb,
     render_map_png,
     time_norm,
@@ -34,11 +37,29 @@ def test_change_colours_are_ordered_in_greyscale() -> None:
     colours = change_cmap()(np.linspace(0.0, 1.0, 256))[:, :3]
     lum = luminance(colours)
     assert np.all(np.diff(lum) <= 0)  # often (light) -> seldom (dark)
-    assert lum[0] - lum[-1] > 0.5
+    assert lum[0] - lum[-1] > 0.35
     grey = np.asarray(Image.fromarray((colours[None] * 255).round().astype(np.uint8)).convert("L"))[0]
     assert np.all(np.diff(grey.astype(int)) <= 0)  # what a greyscale print shows
     assert int(grey[0]) - int(grey[-1]) > 100
     assert luminance(np.array([1.0, 1.0, 1.0])) - lum[0] > 0.2  # the lightest still shows on free (white) cells
+
+
+def test_change_colours_differ_from_unknown_free_and_occupied_in_greyscale() -> None:
+    colours = np.floor(change_cmap()(np.linspace(0.0, 1.0, 256))[:, :3] * 255.0 + 0.5).astype(np.uint8)
+    others = np.array([UNKNOWN_RGB, (255, 255, 255), (0, 0, 0)], dtype=np.uint8)
+
+    def grey(c: NDArray[np.uint8]) -> NDArray[np.int64]:  # what a greyscale print shows (ITU-R 601 luma, PIL's "L")
+        luma: NDArray[np.int64] = np.asarray(Image.fromarray(c[None]).convert("L"), dtype=np.int64)[0]
+        return luma
+
+    unknown, free, occupied = grey(others)
+    bar = grey(colours)
+    assert unknown - bar.max() >= 20  # the light end is darker than unknown
+    assert free - bar.max() >= 60
+    assert bar.min() - occupied >= 45  # the dark end is lighter than occupied
+    lum, lum_unknown = luminance(colours / 255.0), luminance(others[0] / 255.0)
+    assert lum_unknown - lum.max() >= 0.1
+    assert lum.min() >= 0.06
 
 
 @pytest.mark.parametrize(("width", "height"), [(8, 8), (256, 192), (999, 200), (999, 999), (120, 3000)])
@@ -59,7 +80,31 @@ def test_time_scale_spans_the_dynamic_cells() -> None:
     wide = time_norm(np.array([0.01, 1e6]), 600_000)
     assert wide.vmin == pytest.approx(0.1)
     assert wide.vmax == pytest.approx(600.0)
-    assert len(time_ticks(wide)) <= 7
+    for n in (norm, wide, time_norm(np.array([7.0]), 600_000)):
+        t = time_ticks(n)
+        assert t[0] == n.vmin  # both ends of the bar are labelled
+        assert t[-1] == n.vmax
+        assert len(t) <= 7
+
+
+def test_title_and_bar_of_few_dynamic_cells() -> None:
+    geo = GridGeometry(0.05, 0.0, 0.0, 60, 40)
+    assert map_title(geo, 1).endswith("; 1 dynamic cell")
+    assert map_title(geo, 2).endswith("; 2 dynamic cells")
+    assert map_title(geo, 0).endswith("; no dynamic cells")
+    data = np.zeros((40, 60), np.int8)
+    none = np.zeros((40, 60), np.uint32)
+
+    def page(dyn: NDArray[np.uint32]) -> NDArray[np.uint8]:
+        png = render_map_png(geo, data, dyn, dynamic_time_max=600_000, remove_time=REMOVE)
+        with Image.open(io.BytesIO(png)) as img:
+            pixels: NDArray[np.uint8] = np.asarray(img.convert("RGB"))
+        return pixels
+
+    assert colour_bar_runs(page(none)) == []  # no 1-600 s bar for a map without dynamic cells
+    one = none.copy()
+    one[20, 30] = 5_000
+    assert colour_bar_runs(page(one))
 
 
 def test_map_png_shows_every_cell_at_its_scale(processed: dict[str, Path]) -> None:
@@ -124,6 +169,21 @@ def test_png_of_a_2000_cell_map_stays_under_2_mb() -> None:
     with Image.open(io.BytesIO(png)) as img:
         assert img.size[0] >= n
         assert img.size[1] >= n
+        page = np.asarray(img.convert("RGB")).astype(int)
+    left, _, _, top = page_margins(n, n)  # one pixel per cell
+    cells = page[top : top + n, left : left + n][::-1]  # row 0 = lowest y, one pixel per cell
+    wall = (data == 100) & ~changing
+    np.testing.assert_array_equal(cells[wall], np.zeros((int(wall.sum()), 3), int))  # occupied stays black
+    unknown = (data < 0) & ~changing
+    np.testing.assert_array_equal(cells[unknown][:1000], np.tile(UNKNOWN_RGB, (1000, 1)))
+    mask = dynamic_mask(data, dyn, REMOVE)
+    norm = time_norm(dyn[mask] / 1000.0, 600_000)
+    want = picture_rgb(data, dyn, norm, REMOVE)[mask].astype(int)
+    err = np.abs(cells[mask] - want).max(axis=1)
+    assert np.percentile(err, 99) <= 24  # on the colour map, at most one of its 16 coarsest levels away
+    lum_want, lum_got = luminance(want / 255.0), luminance(cells[mask] / 255.0)
+    assert np.corrcoef(lum_want, lum_got)[0, 1] > 0.98  # the order of the times survives
+    assert colour_bar_runs(page.astype(np.uint8))  # the bar still sweeps the colour map
 
 
 def test_map_png_grey_is_the_navigation_layer_with_its_beam_gaps_filled() -> None:
@@ -140,3 +200,33 @@ def test_map_png_grey_is_the_navigation_layer_with_its_beam_gaps_filled() -> Non
     assert shown[0, :7].tolist() == picture_rgb(filled, dyn, norm, REMOVE)[0, :7].tolist()
     assert shown[0, 6].tolist() == list(UNKNOWN_RGB)  # free in the thesis map, but far from every ray
     assert shown[0, 7].tolist() == picture_rgb(data, dyn, norm, REMOVE)[0, 7].tolist()  # dynamic: the thesis map's
+
+
+def _title_band(geo: GridGeometry) -> tuple[NDArray[np.bool_], int]:
+    png = render_map_png(
+        geo, np.zeros(geo.shape, np.int8), np.zeros(geo.shape, np.uint32), dynamic_time_max=600_000, remove_time=REMOVE
+    )
+    with Image.open(io.BytesIO(png)) as img:
+        page = np.asarray(img.convert("RGB")).astype(int)
+    s = cell_scale(geo)
+    top = page_margins(geo.width * s, geo.height * s)[3]
+    return page[: top - 2].max(axis=2) < 128, page.shape[1]  # the dark text above the cells
+
+
+def test_text_grows_with_a_large_picture() -> None:
+    small, _ = _title_band(GridGeometry(0.05, 0.0, 0.0, 300, 100))
+    large, width = _title_band(GridGeometry(0.05, 0.0, 0.0, 3000, 100))
+    assert width > 3000
+    rows_small, rows_large = np.nonzero(small.any(axis=1))[0], np.nonzero(large.any(axis=1))[0]
+    height_small = rows_small.max() - rows_small.min() + 1
+    height_large = rows_large.max() - rows_large.min() + 1
+    assert height_large >= 2 * height_small  # 10 px letters would be 4 px on a 1200 px screen
+    assert height_large >= 0.006 * width
+
+
+def test_title_of_a_narrow_map_is_not_cut_off() -> None:
+    band, width = _title_band(GridGeometry(0.05, 0.0, 0.0, 12, 2500))
+    cols = np.nonzero(band.any(axis=0))[0]
+    assert cols.size > 100  # the title is drawn
+    assert cols.min() > 3  # and neither edge of the page cuts it
+    assert cols.max() < width - 4

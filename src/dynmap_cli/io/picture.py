@@ -1,6 +1,7 @@
 """``map.png``: the map as a person reads it, with metre axes, a legend and a colour bar.
 
-``map.ppm`` keeps the thesis' colour encoding bit for bit (formats.md); ``map.png``
+``map.ppm`` keeps the thesis' colour encoding bit for bit (Eq. 5.1-5.3 with the
+corrections of shared/spec/formats.md, "Colour map (PPM P6)"); ``map.png``
 is drawn from the same layers for people:
 
 - occupancy in grey (black = occupied, white = free) and unknown in light blue,
@@ -12,7 +13,10 @@ is drawn from the same layers for people:
 - each cell an integer number of pixels (at least 2 on maps under 1000 cells
   wide), never resampled, so walls stay as the grid has them;
 - at most ``MAX_PNG_BYTES``: a picture over it (a large map with noisy
-  occupancy) is written with an adaptive palette of 256, then 64, then 16 colours.
+  occupancy) is written with a palette built for the map's meanings
+  (:func:`meaning_palette`): black, white, the unknown blue and the frame exactly,
+  evenly spaced levels of the colour map for the dynamic cells and the colour
+  bar, and the remaining entries greys; fewer levels and greys until it fits.
 """
 
 from __future__ import annotations
@@ -29,21 +33,30 @@ from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Colormap, ListedColormap, LogNorm
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
+from matplotlib.textpath import TextPath
 from numpy.typing import NDArray
 from PIL import Image
 
+from dynmap_cli.core import areas as _areas
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.occupancy import fill_beam_gaps
 from dynmap_cli.io.images import UNKNOWN_RGB, grey_u8
 
 CMAP_NAME = "YlOrRd"
-CMAP_RANGE = (0.3, 1.0)  # the palest yellows would vanish on free (white) cells
+# the palest yellows would vanish on free (white) cells and, in greyscale, on unknown (grey 206);
+# the darkest reds on occupied (black): between these ends the bar is grey 181 to 54
+CMAP_RANGE = (0.42, 0.92)
 TARGET_PX = 900
 MAX_SCALE = 8
 MIN_TIME_S = 0.1
 DPI = 100
 MAX_PNG_BYTES = 2_000_000
 MARGINS = (70, 200, 50, 34)  # left, right, bottom, top, in pixels around the cells
+FRAME_GREY = 40
+TEXT_REF_PX = 1200  # the longer side of the cells up to which text stays at its base size
+MAX_TEXT_SCALE = 4.0
+# (colour-map levels, greys) of the palettes tried when a picture is over MAX_PNG_BYTES
+PALETTE_STEPS = ((128, 124), (64, 60), (32, 28), (16, 12))
 
 
 def pyplot() -> Any:
@@ -70,9 +83,8 @@ def luminance(rgb: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(lin @ np.array([0.2126, 0.7152, 0.0722]), dtype=np.float64)
 
 
-def dynamic_mask(data: NDArray[np.int8], dynamic: NDArray[np.uint32], remove_time: int) -> NDArray[np.bool_]:
-    """The cells that ``map.ppm`` draws red: dynamic, not removed, known."""
-    return np.asarray((dynamic > 0) & (dynamic <= remove_time) & (data >= 0))
+#: the dynamic cells, one definition for the picture, the counts and the areas
+dynamic_mask = _areas.dynamic_mask
 
 
 def _nice_below(v: float) -> float:
@@ -108,17 +120,30 @@ def time_norm(seconds: NDArray[np.float64], dynamic_time_max: int) -> LogNorm:
 
 
 def time_ticks(norm: LogNorm) -> list[float]:
-    """1-2-5 ticks within the scale; 1-5 or decades only when that gives more than seven."""
+    """Both ends of the scale and 1-2-5 ticks between; 1-5 or decades only when that gives more than seven."""
     assert norm.vmin is not None
     assert norm.vmax is not None
     lo, hi = float(norm.vmin), float(norm.vmax)
     decades = range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
+    ends = [lo, hi]  # the ends are always labelled; a tick too close to an end (< 0.15 decade) gives way
     for steps in ((1, 2, 5), (1, 5), (1,)):
         ticks = [m * 10.0**e for e in decades for m in steps]
-        inside = [t for t in ticks if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9)]
-        if len(inside) <= 7:
+        between = [t for t in ticks if lo < t < hi and all(abs(math.log10(t / e)) >= 0.15 for e in ends)]
+        if len(between) <= 5:
             break
-    return inside
+    return [lo, *between, hi]
+
+
+def cells_phrase(n: int, what: str = "dynamic cell") -> str:
+    """``1 dynamic cell``, ``2 dynamic cells``, ``no dynamic cells``."""
+    if n == 0:
+        return f"no {what}s"
+    return f"{n} {what}{'' if n == 1 else 's'}"
+
+
+def map_title(geo: GridGeometry, dynamic: int) -> str:
+    """The title of ``map.png``."""
+    return f"{geo.width} x {geo.height} cells of {geo.resolution:g} m; {cells_phrase(dynamic)}"
 
 
 def tick_label(v: float) -> str:
@@ -185,9 +210,13 @@ def render_map_png(
     s = cell_scale(geo)
     cells = np.repeat(np.repeat(rgb, s, axis=0), s, axis=1)
     h_px, w_px = cells.shape[:2]
-    left, right, bottom, top = MARGINS
-    fig_w = w_px + left + right
-    fig_h = max(h_px + bottom + top, 400)
+    k = text_scale(w_px, h_px)
+    left, right, bottom, top = page_margins(w_px, h_px)
+    title = map_title(geo, int(dyn.sum()))
+    title_pt = 10 * k
+    title_px = TextPath((0, 0), title, size=title_pt).get_extents().width * DPI / 72.0
+    fig_w = max(w_px + left + right, left + math.ceil(title_px) + round(12 * k))  # the title is never cut off
+    fig_h = max(h_px + bottom + top, round(400 * k))
     fig = Figure(figsize=(fig_w / DPI, fig_h / DPI), dpi=DPI, facecolor="white")
     canvas = FigureCanvasAgg(fig)
     map_bottom = fig_h - top - h_px
@@ -197,41 +226,77 @@ def render_map_png(
         spine.set_visible(False)  # a one-pixel frame is drawn around the cells below
     ax.set_xlim(geo.x0, geo.x1)
     ax.set_ylim(geo.y0, geo.y1)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(
-        f"{geo.width} x {geo.height} cells of {geo.resolution:g} m; {int(dyn.sum())} dynamic cells", fontsize=10
-    )
-    side = (left + w_px + 14) / fig_w
+    ax.set_xlabel("x (m)", fontsize=10 * k)
+    ax.set_ylabel("y (m)", fontsize=10 * k)
+    ax.tick_params(labelsize=10 * k, length=3.5 * k, width=0.8 * k, pad=3.5 * k)
+    # left-aligned over the cells: a narrow map's title runs on to the right instead of off the page
+    fig.text(left / fig_w, (fig_h - top / 2) / fig_h, title, fontsize=title_pt, ha="left", va="center")
+    side = (left + w_px + 14 * k) / fig_w
     fig.legend(
         handles=legend_handles(),
         loc="upper left",
         bbox_to_anchor=(side, (fig_h - top) / fig_h),
         frameon=False,
-        fontsize=9,
+        fontsize=9 * k,
         handlelength=1.2,
     )
-    bar_top = fig_h - top - 120
-    bar_h = min(360, bar_top - bottom)
-    cax = fig.add_axes((side + 4 / fig_w, (bar_top - bar_h) / fig_h, 18 / fig_w, bar_h / fig_h))
-    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), cax=cax)
-    ticks = time_ticks(norm)
-    bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
-    bar.minorticks_off()
-    bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9)
+    bar_top = fig_h - top - 120 * k
+    if dyn.any():
+        bar_h = min(360 * k, bar_top - bottom)
+        cax = fig.add_axes((side + 4 * k / fig_w, (bar_top - bar_h) / fig_h, 18 * k / fig_w, bar_h / fig_h))
+        bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), cax=cax)
+        ticks = time_ticks(norm)
+        bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
+        bar.minorticks_off()
+        bar.ax.tick_params(labelsize=10 * k, length=3.5 * k, width=0.8 * k)
+        bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9 * k)
+    else:  # no scale to show: a colour bar would claim times that no cell has
+        fig.text(side, (bar_top - 10 * k) / fig_h, "no dynamic cells", fontsize=9 * k, va="top")
     canvas.draw()  # type: ignore[no-untyped-call]
     page = np.asarray(canvas.buffer_rgba())[..., :3].copy()  # type: ignore[no-untyped-call]  # top row first
     # the cells go in as they are (no resampling), top row = highest y, in a dark frame
-    page[top - 1 : top + h_px + 1, left - 1 : left + w_px + 1] = 40
+    page[top - 1 : top + h_px + 1, left - 1 : left + w_px + 1] = FRAME_GREY
     page[top : top + h_px, left : left + w_px] = cells[::-1]
     return encode_png(page)
+
+
+def text_scale(w_px: int, h_px: int) -> float:
+    """How much larger than at ``TEXT_REF_PX`` the text and margins of a picture of these cells are.
+
+    Text stays 10 point (about 10 px) on pictures up to ``TEXT_REF_PX`` on their longer
+    side and grows with it beyond (at most ``MAX_TEXT_SCALE`` times), so that it keeps
+    its size relative to the map when a large picture is fitted to a screen.
+    """
+    return float(min(MAX_TEXT_SCALE, max(1.0, max(w_px, h_px) / TEXT_REF_PX)))
+
+
+def page_margins(w_px: int, h_px: int) -> tuple[int, int, int, int]:
+    """``MARGINS`` (left, right, bottom, top) scaled with the text of a picture of these cells."""
+    k = text_scale(w_px, h_px)
+    left, right, bottom, top = MARGINS
+    return round(left * k), round(right * k), round(bottom * k), round(top * k)
+
+
+def meaning_palette(levels: int, greys: int) -> NDArray[np.uint8]:
+    """A palette that keeps every meaning of ``map.png``; (N <= 256, 3) uint8.
+
+    Black (occupied, text), white (free, background), the unknown blue and the frame
+    grey exactly; ``levels`` evenly spaced colours of :func:`change_cmap` (dynamic
+    cells and colour bar); ``greys`` evenly spaced greys for the occupancy between.
+    """
+    fixed = [(0, 0, 0), (255, 255, 255), UNKNOWN_RGB, (FRAME_GREY,) * 3]
+    bar = np.floor(change_cmap()(np.linspace(0.0, 1.0, levels))[:, :3] * 255.0 + 0.5).astype(np.uint8)
+    g = np.round(np.linspace(0.0, 255.0, greys + 2)[1:-1]).astype(np.uint8)
+    pal = np.concatenate([np.array(fixed, dtype=np.uint8), bar, np.stack([g, g, g], axis=1)])
+    return np.asarray(pal[:256])
 
 
 def encode_png(page: NDArray[np.uint8]) -> bytes:
     """PNG bytes of an (H, W, 3) picture, top row first.
 
     A lossless palette when the picture has at most 256 colours, else RGB, else
-    (over ``MAX_PNG_BYTES``) an adaptive palette of 256, 64, then 16 colours.
+    (over ``MAX_PNG_BYTES``) the palettes of :func:`meaning_palette`, each colour
+    of the picture drawn as its nearest entry.
     """
     packed = page[..., 0].astype(np.uint32)
     packed <<= 8
@@ -244,23 +309,37 @@ def encode_png(page: NDArray[np.uint8]) -> bytes:
     seen[packed] = True
     colours = np.flatnonzero(seen).astype(np.uint32)
     del seen
-    out = io.BytesIO()
+    rgb = np.stack([(colours >> 16) & 255, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8)
     if colours.size <= 256:
-        lut = np.zeros(1 << 24, np.uint8)
-        lut[colours] = np.arange(colours.size, dtype=np.uint8)
-        img = Image.fromarray(lut[packed], mode="P")
-        del lut
-        rgb = np.stack([(colours >> 16) & 255, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8)
-        img.putpalette(rgb.reshape(-1).tolist())
-        img.save(out, format="PNG", compress_level=9)
-        return out.getvalue()
-    flat = Image.fromarray(page, mode="RGB")
-    flat.save(out, format="PNG", compress_level=6)
-    for n in (256, 64, 16):  # a large noisy map: fewer colours until it is small
-        if out.tell() <= MAX_PNG_BYTES:
+        return _palette_png(_indexed(packed, colours, np.arange(colours.size, dtype=np.uint8)), rgb, compress_level=9)
+    out = io.BytesIO()
+    Image.fromarray(page, mode="RGB").save(out, format="PNG", compress_level=6)
+    png = out.getvalue()
+    for levels, greys in PALETTE_STEPS:  # a large noisy map: fewer levels until it is small
+        if len(png) <= MAX_PNG_BYTES:
             break
-        out = io.BytesIO()
-        flat.quantize(colors=n, method=Image.Quantize.MEDIANCUT).save(out, format="PNG", compress_level=6)
+        pal = meaning_palette(levels, greys)
+        nearest = np.empty(colours.size, dtype=np.uint8)
+        for i in range(0, colours.size, 4096):  # each distinct colour to its nearest entry
+            d = rgb[i : i + 4096, None, :].astype(np.int32) - pal[None, :, :].astype(np.int32)
+            nearest[i : i + 4096] = np.argmin((d * d).sum(axis=2), axis=1)
+        png = _palette_png(_indexed(packed, colours, nearest), pal, compress_level=6)
+    return png
+
+
+def _indexed(packed: NDArray[np.uint32], colours: NDArray[np.uint32], values: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """The palette index of each pixel: ``values[k]`` where the pixel's packed colour is ``colours[k]``."""
+    lut = np.zeros(1 << 24, np.uint8)
+    lut[colours] = values
+    indexed: NDArray[np.uint8] = lut[packed]
+    return indexed
+
+
+def _palette_png(index: NDArray[np.uint8], palette: NDArray[np.uint8], *, compress_level: int) -> bytes:
+    img = Image.fromarray(index, mode="P")
+    img.putpalette(palette.reshape(-1).tolist())
+    out = io.BytesIO()
+    img.save(out, format="PNG", compress_level=compress_level)
     return out.getvalue()
 
 

@@ -27,6 +27,7 @@ from PIL import Image
 from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov.moved import MovedArea
+from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.traffic import passes_per_hour, walking_path
 from dynmap_cli.io.labels import LABEL_MAX, anchors, covered_cells, place_labels
 from dynmap_cli.io.picture import (
@@ -107,25 +108,29 @@ def draw_map_areas(
     size: tuple[float, float],
     dynamic_time_max: int,
     remove_time: int,
+    occupancy: NDArray[np.int8] | None = None,
 ) -> dict[str, Any]:
     """``map_areas.png``: map.png's colours, the ``LABEL_MAX`` largest areas numbered (io/labels.py).
 
-    Writes the placed label boxes beside it (``map_areas.json``) and returns them.
+    ``occupancy`` is the navigation layer ``map.png`` draws (``shown_occupancy``), so
+    both pictures show the same walls. Writes the placed label boxes beside it
+    (``map_areas.json``) and returns them.
     """
     mask = dynamic_mask(data, dyn, remove_time)
     norm = time_norm(dyn[mask].astype(np.float64) / 1000.0, dynamic_time_max)
     fig, ax = pyplot().subplots(figsize=size)
-    rgb = picture_rgb(data, dyn, norm, remove_time)
+    rgb = picture_rgb(data, dyn, norm, remove_time, occupancy)
     k = -(-max(rgb.shape[:2]) // FIGURE_CELLS)
     if k > 1:  # a large map: every k-th cell, as matplotlib's nearest resampling would show (without its copies)
         rgb = np.ascontiguousarray(rgb[::k, ::k])
     ax.imshow(rgb, origin="lower", extent=_extent(geo), interpolation="nearest")
     del rgb
-    bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), ax=ax, shrink=0.7, pad=0.02)
-    ticks = time_ticks(norm)
-    bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
-    bar.minorticks_off()
-    bar.set_label("time until change (s)\nlight: often, dark: seldom")
+    if mask.any():  # no colour bar without a dynamic cell: it would claim times no cell has
+        bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), ax=ax, shrink=0.7, pad=0.02)
+        ticks = time_ticks(norm)
+        bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
+        bar.minorticks_off()
+        bar.set_label("time until change (s)\nlight: often, dark: seldom")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     numbered = areas[:LABEL_MAX]
@@ -231,7 +236,9 @@ def make_figures(
 
     # 1. the map with the largest areas numbered
     out["map_areas"] = folder / "map_areas.png"
-    draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time)
+    nav = shown_occupancy(layers, data)  # the occupancy of map.png
+    draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time, nav)
+    del nav
 
     # 2. change rate, log scale
     fig, ax = pyplot().subplots(figsize=size)
@@ -296,7 +303,7 @@ def make_figures(
 
     # 4. histogram of time until change
     fig, ax = pyplot().subplots(figsize=(7, 3.5))
-    mask = (dyn > 0) & ((dyn <= remove_time) if estimator == "thesis" else True)
+    mask = dynamic_mask(data, dyn, remove_time)  # the cells map.png draws and the report counts
     values = dyn[mask].astype(np.float64) / 1000.0
     if values.size:
         lo, hi = max(values.min(), 1e-3), max(values.max(), 1e-3)
