@@ -464,6 +464,32 @@ def test_merge_refuses_a_session_given_twice(tmp_path: Path) -> None:
     assert "count it twice" in text
 
 
+def test_merge_takes_windows_of_one_log_that_do_not_overlap(tmp_path: Path) -> None:
+    lines = [f"FLASER 5 1.0 1.0 1.0 1.0 1.0 0.0 0.0 0.0 0.0 0.0 0.0 0 0 0 {t}.0 host {t}.0\n" for t in range(1, 11)]
+    odom = [f"ODOM 0.0 0.0 0.0 0 0 0 {t}.0 host {t}.0\n" for t in range(1, 11)]
+    log = carmen(tmp_path / "t.log.gz", "".join(o + f for o, f in zip(odom, lines, strict=True)))
+    for name, window in (("early", ("--end", "4")), ("late", ("--start", "6")), ("middle", ("--start", "3"))):
+        assert run("process", str(log), "-o", str(tmp_path / name), *window)[0] == 0
+    early, late, middle = (str(tmp_path / n / "map.yaml") for n in ("early", "late", "middle"))
+    assert run("merge", early, late, "-o", str(tmp_path / "m"))[0] == 0
+    for a, b in ((early, middle), (middle, late)):  # windows that share scans are one session twice
+        code, text = run("merge", a, b, "-o", str(tmp_path / "x"))
+        assert code == 2
+        assert "count it twice" in text
+    assert not (tmp_path / "x").exists()
+
+
+def test_session_keys_of_windows() -> None:
+    from dynmap_cli.mapping.sessions import same_session
+
+    assert same_session("h", "h")
+    assert not same_session("h", "g")
+    assert not same_session("h@:4.0", "h@6.0:")
+    assert same_session("h@:4.0", "h@3.0:")
+    assert same_session("h", "h@6.0:")
+    assert not same_session("h@1.0:2.0", "g@1.0:2.0")
+
+
 def test_merge_refuses_a_yaml_that_disagrees_with_its_npz(tmp_path: Path) -> None:
     log = carmen(tmp_path / "t.log.gz")
     a, b = tmp_path / "a", tmp_path / "b"

@@ -88,20 +88,50 @@ def partial_from_map(path: str | Path) -> Partial:
     cfg = config_from_dict(params, source=str(m.path)) if isinstance(params, dict) else ProcessConfig()
     events = m.events or (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
     report = read_report(m.path.parent) or {}
-    source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": report, "keys": session_keys(m, report)}
+    keys = session_keys(m, report, cfg)
+    source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": report, "keys": keys}
     return Partial(m.state, events, [source])
 
 
-def session_keys(m: LoadedMap, report: dict[str, Any]) -> list[str]:
-    """What identifies the sessions in a map: a hash of each log's content (of the statistics when unknown)."""
+def session_keys(m: LoadedMap, report: dict[str, Any], cfg: ProcessConfig | None = None) -> list[str]:
+    """What identifies the sessions in a map: a hash of each log's content (of the statistics when unknown).
+
+    A map of a time window of its log (``--start`` / ``--end``) carries the window after the hash
+    (``HASH@START:END``, seconds, empty for an open end), so that windows of one log that do not overlap
+    are different sessions (:func:`same_session`).
+    """
     if report.get("command") == "merge":
         keys = [str(k) for s in report.get("sessions") or [] for k in s.get("keys") or []]
         if keys and len(keys) >= len(report.get("sessions") or []):
             return keys
     elif report.get("input_files"):
-        return [content_key(report["input_files"])]
+        key = content_key(report["input_files"])
+        if cfg is not None and (cfg.start is not None or cfg.end is not None):
+            key += f"@{'' if cfg.start is None else repr(cfg.start)}:{'' if cfg.end is None else repr(cfg.end)}"
+        return [key]
     stats = m.path.parent / str(m.meta.get("stats", "map.stats.npz"))
     return [content_key([file_fingerprint(stats)])]
+
+
+def same_session(a: str, b: str) -> bool:
+    """Whether two session keys hold scans of the same log in common: the same content, windows that overlap."""
+    ha, _, wa = a.partition("@")
+    hb, _, wb = b.partition("@")
+    if ha != hb:
+        return False
+    (sa, ea), (sb, eb) = _window(wa), _window(wb)
+    return max(sa, sb) < min(ea, eb)
+
+
+def _window(text: str) -> tuple[float, float]:
+    """The (start, end) seconds of a key's window; the whole log when it has none."""
+    if not text:
+        return -math.inf, math.inf
+    lo, _, hi = text.partition(":")
+    try:
+        return (float(lo) if lo else -math.inf), (float(hi) if hi else math.inf)
+    except ValueError:
+        return -math.inf, math.inf
 
 
 def check_profile(part: Partial, profile: str | None, timezone: str | None) -> None:
@@ -137,9 +167,9 @@ def combine(a: Partial, b: Partial, *, allow_duplicates: bool = False) -> Partia
     clock = LocalClock(tp, a.live.timezone) if tp != "none" else None
     live = merge_states([a.live, b.live], what=[a.sources[0]["path"], b.sources[0]["path"]], clock=clock)
     if not allow_duplicates:
-        seen = {k: src["path"] for src in a.sources for k in src.get("keys", [])}
+        seen = [(k, src["path"]) for src in a.sources for k in src.get("keys", [])]
         for src in b.sources:
-            both = [seen[k] for k in src.get("keys", []) if k in seen]
+            both = [path for k in src.get("keys", []) for key, path in seen if same_session(k, key)]
             if both:
                 raise DynmapError(
                     f"{src['path']}: holds a session that {both[0]} holds too (the same log content); "
