@@ -210,7 +210,7 @@ def test_import_continues_the_traffic_layer_exactly(tmp_path: Path) -> None:
 def test_the_walking_sample_is_one_walking_path_area(tmp_path: Path) -> None:
     process([SAMPLES / "walking"], tmp_path / "w", build_config())
     m = load_map(tmp_path / "w" / "map.yaml")
-    areas, _labels = find_areas(m.layers(), m.geometry, "markov", 0)
+    areas, _labels = find_areas(m.layers(), m.geometry, "markov", 86_400_000)
     walking = [a for a in areas if a.kind == "walking path"]
     assert len(walking) == 1
     assert walking[0].cells >= 0.9 * sum(a.cells for a in areas)
