@@ -18,6 +18,7 @@ from dynmap_cli.core.timeofday import (
     PROFILES,
     SLOT_STATS,
     Fold,
+    SlotEstimates,
     add_slot_pairs,
     ensure_layers,
     fit_periodic,
@@ -286,3 +287,29 @@ def test_slot_intervals_of_a_stationary_chain_hold_its_occupancy_at_about_their_
         est = pooled(st_, np.asarray([day]), np.asarray([2 / 1800.0]))
         inside.append(float(((est.occupancy_lo[0] <= day) & (day <= est.occupancy_hi[0])).mean()))
     assert 0.85 <= float(np.mean(inside)) <= 0.98, inside
+
+
+def test_weekday_data_alone_cannot_choose_weekly_harmonics_nor_leave_zero_to_one() -> None:
+    # two weekdays of a door with a mild daily pattern, no weekend: the week's periods are not identifiable
+    hours = np.arange(24) + 0.5
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        p = 0.5 + 0.2 * np.cos(2 * np.pi * (hours - 14) / 24)
+        looks = np.r_[np.full(24, 20.0), np.zeros(24)]
+        folds = tuple(Fold(looks, np.r_[rng.binomial(20, p).astype(np.float64), np.zeros(24)]) for _ in range(2))
+        n = folds[0].looks + folds[1].looks
+        k = folds[0].occupied + folds[1].occupied
+        y = (k + 4 * 0.5) / (n + 4)
+        z = np.zeros((1, 48))
+        est = SlotEstimates(n[None], k[None], y[None], z, z, z, z, z, z, z)
+        model = fit_periodic("weekday-hours", est, (folds[0], folds[1]), 0.5)
+        assert all(period <= 24.0 for period in model.periods_h)
+        assert all(abs(c) <= 1.0 for c in model.coef)
+        # the model before clipping stays a probability over the whole week
+        h = np.arange(0, 168, 0.25)
+        v = np.full(h.shape, model.coef[0])
+        for i, period in enumerate(model.periods_h):
+            v = v + model.coef[1 + 2 * i] * np.cos(2 * np.pi * h / period)
+            v = v + model.coef[2 + 2 * i] * np.sin(2 * np.pi * h / period)
+        assert v.min() >= 0.0
+        assert v.max() <= 1.0

@@ -425,6 +425,37 @@ def candidate_periods(profile: str) -> list[float]:
     return daily
 
 
+def identifiable_periods(profile: str, folds: tuple[Fold, Fold]) -> list[float]:
+    """The candidate periods (h) the observed slots can identify (docs/markov.md, "Time of day").
+
+    A period longer than a day (the week's) tells weekdays from the weekend only; it is a
+    candidate only when each fold of days has looks on weekdays and at the weekend.
+    Without weekend data its fit rests on the weekday hours alone, where the week's
+    harmonics are nearly collinear with the day's: coefficients of ±50 on a 0..1 occupancy.
+    """
+    periods = candidate_periods(profile)
+    ws = week_slots(profile)
+    weekday = np.unique(ws[: 5 * 24])
+    weekend = np.unique(ws[5 * 24 :])
+    both = all(f.looks[weekday].sum() > 0 and f.looks[weekend].sum() > 0 for f in folds)
+    return [p for p in periods if p <= 24.0 or both]
+
+
+def _in_range(periods: list[float], coef: NDArray[np.float64]) -> bool:
+    """Whether the harmonic model stays within [0, 1] over every hour of the week (before clipping)."""
+    v = _week_basis(periods) @ coef
+    return bool(v.min() >= -1e-6 and v.max() <= 1.0 + 1e-6)
+
+
+def _week_basis(periods: list[float]) -> NDArray[np.float64]:
+    """1, cos and sin of each period at every tenth of an hour of the week: (1680, 1 + 2·len)."""
+    hours = np.arange(WEEK_H * 10) / 10.0
+    cols = [np.ones(hours.size)]
+    for p in periods:
+        cols += [np.cos(2 * math.pi * hours / p), np.sin(2 * math.pi * hours / p)]
+    return np.stack(cols, axis=1)
+
+
 def _basis(profile: str, periods: list[float]) -> NDArray[np.float64]:
     """Per slot, the mean over its hours of the week of 1, cos and sin of each period: (slots, 1 + 2·len)."""
     ws = week_slots(profile)
@@ -587,7 +618,8 @@ def fit_periodic(
     error of the best total wins (:func:`one_standard_error`).  Without looks on both kinds
     of dates (data of one day) there is nothing to hold out: the model stays flat.
     """
-    periods = candidate_periods(profile)
+    have_folds = folds is not None and folds[0].looks.sum() > 0 and folds[1].looks.sum() > 0
+    periods = identifiable_periods(profile, folds) if folds is not None and have_folds else []
     basis = _basis(profile, periods)
     y = est.occupancy[row]
     w = est.looks[row] + PRIOR_LOOKS
@@ -596,7 +628,7 @@ def fit_periodic(
     cands: list[tuple[str, str, int, int]] = [("flat", "flat", 1, 0)]
     scores: list[float] = []
     per_slot: list[NDArray[np.float64]] = []
-    if folds is not None and folds[0].looks.sum() > 0 and folds[1].looks.sum() > 0:
+    if folds is not None and have_folds:
         data = min(int((folds[0].looks > 0).sum()), int((folds[1].looks > 0).sum()))
         max_m = min(MAX_HARMONICS, max((data - 2) // 2, 0), len(periods))
         cands += [(f"{m} harmonic{'s' if m > 1 else ''}", "harmonics", 1 + 2 * m, m) for m in range(1, max_m + 1)]
@@ -608,12 +640,20 @@ def fit_periodic(
         for train in folds:
             yt, wt = train.pooled(occupancy_day)
             fitted.append((yt, wt, _order(basis, yt, wt, len(periods)), train))
-        for _name, kind, _npar, size in cands:
+        kept: list[tuple[str, str, int, int]] = []
+        for cand in cands:
+            _name, kind, _npar, size = cand
             contrib = np.zeros(s)
+            refused = False
             for (yt, wt, order, train), test in zip(fitted, folds[::-1], strict=True):
                 if kind in ("flat", "harmonics"):
-                    cols = _columns(order[: size if kind == "harmonics" else 0])
-                    p = basis[:, cols] @ _fit(basis[:, cols], yt, wt)
+                    chosen_j = order[: size if kind == "harmonics" else 0]
+                    cols = _columns(chosen_j)
+                    c = _fit(basis[:, cols], yt, wt)
+                    if kind == "harmonics" and not _in_range([periods[j] for j in chosen_j], c):
+                        refused = True  # an occupancy outside 0..1 over the week: not a model of this data
+                        break
+                    p = basis[:, cols] @ c
                 elif kind == "steps":
                     p = _step_values(
                         fit_steps(train.occupied, train.looks, size), train.occupied, train.looks, occupancy_day
@@ -622,8 +662,12 @@ def fit_periodic(
                     p = yt
                 p = np.clip(p, P_MIN, P_MAX)
                 contrib += test.occupied * np.log(p) + (test.looks - test.occupied) * np.log(1 - p)
+            if refused:
+                continue
+            kept.append(cand)
             per_slot.append(contrib)
             scores.append(float(contrib.sum()))
+        cands = kept
     best = one_standard_error(scores, per_slot)
     name, kind, _npar, size = cands[best]
     heldout = tuple(scores)
@@ -645,8 +689,18 @@ def fit_periodic(
         return PeriodicModel(
             (), (float(np.average(y, weights=w)),), heldout, kind, profile, tuple(float(v) for v in y), names, name
         )
-    chosen = _order(basis, y, w, len(periods))[: size if kind == "harmonics" else 0]
-    c = _fit(basis[:, _columns(chosen)], y, w)
+    order_all = _order(basis, y, w, len(periods))
+    size = size if kind == "harmonics" else 0
+    while True:  # the whole data's fit within 0..1 too: fewer harmonics until it is (the mean always is)
+        chosen = order_all[:size]
+        c = _fit(basis[:, _columns(chosen)], y, w)
+        if size == 0 or _in_range([periods[j] for j in chosen], c):
+            break
+        size -= 1
+    if size == 0:
+        kind, name = "flat", "flat"
+    elif kind == "harmonics":
+        name = f"{size} harmonic{'s' if size > 1 else ''}"
     return PeriodicModel(
         tuple(periods[j] for j in chosen), tuple(float(v) for v in c), heldout, kind, profile, (), names, name
     )
