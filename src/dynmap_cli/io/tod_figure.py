@@ -17,13 +17,23 @@ from dynmap_cli.io.picture import pyplot
 FIGURE_AREAS = 6
 
 
-def _model(periodic: dict[str, Any], hours_of_week: Any) -> Any:
-    """The periodic model of ``areas --json`` (``mean``, ``periods_h``, ``coef``) at local hours of the week."""
-    coef = periodic["coef"]
-    v = np.full(np.shape(hours_of_week), coef[0], dtype=np.float64)
-    for i, p in enumerate(periodic["periods_h"]):
-        w = 2 * math.pi / p
-        v = v + coef[1 + 2 * i] * np.cos(w * hours_of_week) + coef[2 + 2 * i] * np.sin(w * hours_of_week)
+def _model(periodic: dict[str, Any], profile: str, hours_of_week: Any) -> Any:
+    """The chosen periodic model of ``areas --json`` at local hours of the week, as it is.
+
+    ``steps`` and ``slots``: the value of each hour's slot (``slot_values``); ``harmonics``
+    and ``flat``: the mean plus the harmonics (``periods_h``, ``coef``); clipped to ``bounds``.
+    """
+    h = np.asarray(hours_of_week, dtype=np.float64)
+    values = periodic.get("slot_values")
+    if periodic.get("kind") in ("steps", "slots") and values:
+        ws = week_slots(profile)
+        v = np.asarray(values, dtype=np.float64)[ws[np.floor(h).astype(np.int64) % 168]]
+    else:
+        coef = periodic["coef"]
+        v = np.full(h.shape, coef[0], dtype=np.float64)
+        for i, p in enumerate(periodic["periods_h"]):
+            w = 2 * math.pi / p
+            v = v + coef[1 + 2 * i] * np.cos(w * h) + coef[2 + 2 * i] * np.sin(w * h)
     return np.clip(v, periodic["bounds"][0], periodic["bounds"][1])
 
 
@@ -31,8 +41,9 @@ def draw_time_of_day(path: Path, areas: Sequence[Area]) -> bool:
     """Draw the figure into ``path`` when an area has a time-of-day profile; returns whether it did.
 
     Per area: the pooled occupancy of each slot (points, with the 90% interval) and the
-    periodic model (line) against the local hour; a profile with weekdays gets one panel
-    for Monday-Friday and one for the weekend.
+    chosen periodic model as it is (line: steps, slots, harmonics or flat, labelled with
+    its ``chosen`` name) against the local hour; a profile with weekdays gets one panel
+    for Monday-Friday and one for the weekend, the model averaged over the panel's days.
     """
     shown = [a for a in areas if a.time_of_day is not None][:FIGURE_AREAS]
     if not shown:
@@ -41,12 +52,17 @@ def draw_time_of_day(path: Path, areas: Sequence[Area]) -> bool:
     assert first is not None
     profile = first["profile"]
     ws = week_slots(profile)
-    panels = [("Monday to Friday", 0), ("Saturday and Sunday", 5)] if profile == "weekday-hours" else [("", 0)]
+    panels = (
+        [("Monday to Friday", range(5)), ("Saturday and Sunday", range(5, 7))]
+        if profile == "weekday-hours"
+        else [("", range(1))]
+    )
     plt = pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels) + 1.5, 4.2), squeeze=False)
     colours = plt.get_cmap("tab10")
     fine = np.linspace(0.0, 24.0, 241)
-    for (title, day), ax in zip(panels, axes[0], strict=True):
+    for (title, days), ax in zip(panels, axes[0], strict=True):
+        day = days[0]
         for k, a in enumerate(shown):
             tod = a.time_of_day
             assert tod is not None
@@ -58,8 +74,11 @@ def draw_time_of_day(path: Path, areas: Sequence[Area]) -> bool:
             hi = np.asarray([slots[i]["occupancy_interval"][1] for i in idx], dtype=np.float64)
             c = colours(k % 10)
             ax.errorbar(hours + 0.5, occ, yerr=[occ - lo, hi - occ], fmt="o", ms=3, color=c, alpha=0.6, lw=0.8)
-            label = f"area {a.id} ({a.kind}, {tod['periodic']['harmonics']} harmonics)"
-            ax.plot(fine, _model(tod["periodic"], day * 24 + fine), color=c, lw=1.6, label=label)
+            periodic = tod["periodic"]
+            label = f"area {a.id} ({a.kind}, {periodic.get('chosen', periodic['kind'])})"
+            # the model over the panel's days, their mean where the model tells the days apart
+            model = np.mean([_model(periodic, profile, d * 24 + np.minimum(fine, 24 - 1e-6)) for d in days], axis=0)
+            ax.plot(fine, model, color=c, lw=1.6, label=label)
         ax.set_xlim(0, 24)
         ax.set_ylim(-0.02, 1.02)
         ax.set_xticks(range(0, 25, 3))
