@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -51,3 +53,19 @@ def test_parse_time_local_offsets_and_errors() -> None:
     with pytest.raises(DynmapError, match="not an IANA time zone"):
         LocalClock("hours", "../etc/passwd")
     assert format_local(utc("2027-07-01T10:00:00"), "Europe/Berlin") == "2027-07-01T12:00:00+02:00"
+
+
+def test_predict_checks_its_arguments_before_reading_the_map(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from dynmap_cli.cli import main
+
+    absent = tmp_path / "nothing" / "map.yaml"  # never read: the arguments are wrong first
+    for args, said in (
+        (["--at", "tomorrow"], "--at 'tomorrow': not a time"),
+        (["--at", "2027-01-11T03:00", "--timezone", "Moon/Base"], "not an IANA time zone"),
+    ):
+        res = CliRunner().invoke(main, ["predict", str(absent), *args, "-o", str(tmp_path / "p")])
+        assert res.exit_code != 0
+        assert said in res.output
+        assert not (tmp_path / "p").exists()

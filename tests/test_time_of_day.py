@@ -107,6 +107,9 @@ def test_predict_end_to_end(office: dict[str, Path], tmp_path: Path) -> None:
     assert summary["areas"]
     assert all(0 <= a["occupancy"] <= 1 for a in summary["areas"])
     assert all(isinstance(a["harmonics"], int) for a in summary["areas"])
+    # the log covers 00:00-03:00 local: slot 03 was never observed, and predict says so
+    assert any("slot '03'" in n and "never observed" in n for n in summary["notes"]), summary["notes"]
+    assert "never observed" in res.output
     assert (out / "dynmap" / "map.yaml").exists()
     # the areas' profiles are in areas --json and the report has the figure
     res = CliRunner().invoke(main, ["areas", str(office["whole"] / "map.yaml"), "--json"])

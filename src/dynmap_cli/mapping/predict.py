@@ -23,7 +23,7 @@ from dynmap_cli import __version__
 from dynmap_cli.core.estimator import DEFAULT_REMOVE_TIME_MS
 from dynmap_cli.core.markov import rate_layers
 from dynmap_cli.core.markov.posterior import mean_time_until_change
-from dynmap_cli.core.timeofday import area_profile, relax, slot_names
+from dynmap_cli.core.timeofday import area_profile, layer_name, relax, slot_names
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.io.outdir import atomic_folder, check_output, map_files
@@ -59,8 +59,10 @@ def predict_map(
             time zone, or an output that cannot be written.
     """
     out = Path(out)
+    # the arguments first, before the map is read: a bad time, zone or folder is said at once
     if timezone is not None:
         zone(timezone)
+    parse_time(at, timezone or "UTC")  # the syntax (the map's zone checks the local time again below)
     check_output(out, overwrite=overwrite, inputs=[map_yaml])
     m = load_map(map_yaml)
     if m.state is None or m.output is None:
@@ -91,6 +93,11 @@ def predict_map(
     notes: list[str] = []
     if last_scan is not None and t_ns < last_scan:
         notes.append("the time is before the map's last scan: the periodic model, without the last states")
+    if not _slot_observed(layers, slot):
+        notes.append(
+            f"slot {slot_names(state.time_profile)[slot]!r} ({state.time_profile}) was never observed in this map: "
+            "each area's occupancy is its periodic model's (fitted to the other slots) and its rate the whole-day one"
+        )
     flat_labels = analysis.labels.reshape(-1)
     areas = []
     for a in analysis.areas:
@@ -178,6 +185,12 @@ def predict_map(
         (tmp / "predict.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n", encoding="utf-8")
         names += ["layers.npz", "predict.json"]
     return Prediction(out, [out / n for n in names], summary)
+
+
+def _slot_observed(layers: dict[str, NDArray[Any]], slot: int) -> bool:
+    """Whether any cell was observed (watched or looked at across a gap) in ``slot``."""
+    names = ("occ_ms", "free_ms", "p00", "p01", "p10", "p11")
+    return any(bool(np.any(layers[layer_name(slot, k)])) for k in names)
 
 
 def _num(v: Any) -> Any:
