@@ -72,6 +72,8 @@ def test_pooling_keeps_a_thin_slot_near_the_whole_day() -> None:
     st_ = _stats([8.0, 0.0], [0.0, 0.0], [(0, 1, 0, 2), (0, 0, 0, 0)])
     est = pooled(st_, np.asarray([0.3]), np.asarray([1e-3]))
     assert est.occupancy[0, 1] == pytest.approx(0.3)  # no data: the whole-day value
+    assert est.kappa[0, 1] == pytest.approx(1e-3)  # its rate too (not the Gamma prior's median)
+    assert est.lambda_e[0, 1] == pytest.approx(0.3e-3)
     assert 0.3 < est.occupancy[0, 0] < 0.8  # pulled toward 1 by three looks, not to 1
     # κ of the thin slot stays within a factor of a few of the whole day's, never wild
     assert 0.1 < est.kappa[0, 0] / 1e-3 < 10

@@ -350,7 +350,9 @@ def slot_kappa(
     w = np.exp(ll - ll.max(axis=-1, keepdims=True))
     cdf = np.cumsum(w, axis=-1)
     idx = np.argmax(cdf >= 0.5 * cdf[..., -1:], axis=-1)
-    return np.asarray(KAPPA_GRID[idx], np.float64)
+    # a slot without data is the whole-day value (not the prior's median, about 0.84 κ̄)
+    empty = (st["occ_ms"] + st["free_ms"] + st["entry"] + st["exit"] + npairs) == 0
+    return np.asarray(np.where(empty, kappa_day[:, None], KAPPA_GRID[idx]), np.float64)
 
 
 # --------------------------------------------------------------------------- periodic model
