@@ -144,6 +144,13 @@ def _check(cfg: ProcessConfig) -> ProcessConfig:
         zone(cfg.timezone)
     except DynmapError:
         problems.append(f"timezone {short(cfg.timezone)} is not an IANA time zone (such as UTC or Europe/Berlin)")
+    else:
+        if cfg.time_profile == "none" and cfg.timezone != "UTC":
+            # the zone is the profile's local time only: without a profile it would change nothing
+            problems.append(
+                f"timezone {short(cfg.timezone)} has no effect without a time profile "
+                "(add --time-profile day-parts, hours or weekday-hours)"
+            )
     if cfg.clock not in {"log", "header"}:
         problems.append(f"clock must be 'log' or 'header', not {short(cfg.clock)}")
     if not 1 <= cfg.max_cells <= MAX_CELLS_LIMIT:

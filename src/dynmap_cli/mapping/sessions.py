@@ -111,6 +111,11 @@ def check_profile(part: Partial, profile: str | None, timezone: str | None) -> N
         DynmapError: naming the first map of another profile.
     """
     live = part.live
+    if timezone is not None and profile is None and live.time_profile == "none":
+        raise DynmapError(
+            f"{part.sources[0]['path']}: made without --time-profile; --timezone {timezone} has no effect "
+            "on maps without a time profile"
+        )
     if (profile is not None and live.time_profile != profile) or (timezone is not None and live.timezone != timezone):
         asked = " ".join(f"--{k} {v}" for k, v in (("time-profile", profile), ("timezone", timezone)) if v is not None)
         raise DynmapError(
