@@ -106,7 +106,16 @@ def test_predict_end_to_end(office: dict[str, Path], tmp_path: Path) -> None:
     assert summary["slot"] == "03"
     assert summary["areas"]
     assert all(0 <= a["occupancy"] <= 1 for a in summary["areas"])
-    assert all(isinstance(a["harmonics"], int) for a in summary["areas"])
+    assert all(isinstance(a["model_size"], int) for a in summary["areas"])
+    assert all(a["model_kind"] in ("flat", "harmonics", "steps", "slots") for a in summary["areas"])
+    assert all(a["model_size"] > 0 or a["model_kind"] == "flat" for a in summary["areas"])
+    assert (out / "map.yaml").read_text().endswith("\n")
+    # a time before the last scan: both times since are negative, and agree in sign
+    before = tmp_path / "before"
+    run("predict", office["whole"] / "map.yaml", "--at", "2023-11-20T00:30", "-o", before)
+    early = json.loads((before / "predict.json").read_text())
+    assert early["since_last_scan_s"] < 0
+    assert all(a["since_last_seen_s"] is None or a["since_last_seen_s"] < 0 for a in early["areas"])
     # the log covers 00:00-03:00 local: slot 03 was never observed, and predict says so
     assert any("slot '03'" in n and "never observed" in n for n in summary["notes"]), summary["notes"]
     assert "never observed" in res.output
@@ -137,6 +146,11 @@ def test_errors(office: dict[str, Path], tmp_path: Path) -> None:
         "not an IANA time zone",
     )
     one_line_error(["merge", whole, plain, "-o", tmp_path / "m"], None, "time profile")
+    # --timezone without a time profile would change nothing: refused, naming --time-profile
+    one_line_error(["merge", plain, "-o", tmp_path / "m", "--timezone", TZ], plain, "has no effect")
+    line = one_line_error(["process", office["log"], "-o", tmp_path / "i", "--timezone", TZ], None, "no effect")
+    assert "--time-profile" in line
+    assert not (tmp_path / "i").exists()
     one_line_error(["merge", whole, "-o", tmp_path / "m", "--timezone", "UTC"], whole, "not --timezone UTC")
     one_line_error(
         ["process", office["log"], "-o", tmp_path / "i", "--import", plain, *PROFILE],

@@ -386,6 +386,16 @@ class PeriodicModel:
         """The number of harmonics chosen (0 for the other kinds)."""
         return len(self.periods_h)
 
+    @property
+    def size(self) -> int:
+        """The model's own size: harmonics for ``harmonics``, runs for ``steps``, slots for ``slots``, 0 flat."""
+        if self.kind == "steps":
+            v = self.slot_values
+            return max(sum(v[i] != v[i - 1] for i in range(len(v))), 1)
+        if self.kind == "slots":
+            return len(self.slot_values)
+        return self.harmonics
+
     def at(self, hour_of_week: float | NDArray[np.float64]) -> NDArray[np.float64]:
         """The model's occupancy at local hours since Monday 00:00 (within :data:`P_MIN`..:data:`P_MAX`)."""
         h = np.asarray(hour_of_week, np.float64)

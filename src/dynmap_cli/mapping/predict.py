@@ -125,9 +125,13 @@ def predict_map(
                 "lambda_e": p_per * kappa,
                 "lambda_x": (1 - p_per) * kappa,
                 "mean_time_until_change_s": float(mean_time_until_change(p_per * kappa, (1 - p_per) * kappa)),
-                "harmonics": ap.model.harmonics,
                 "model": ap.model.name or ap.model.kind,
-                "since_last_seen_s": float(np.nanmedian(np.where(np.isnan(last.reshape(-1)[cells]), np.nan, d)))
+                "model_kind": ap.model.kind,
+                "model_size": ap.model.size,  # harmonics, runs (steps) or slots; 0 flat
+                # the time asked minus the cells' last observation (median), negative before it as since_last_scan_s
+                "since_last_seen_s": float(
+                    np.nanmedian(np.where(np.isnan(last.reshape(-1)[cells]), np.nan, dt_s.reshape(-1)[cells]))
+                )
                 if np.isfinite(last.reshape(-1)[cells]).any()
                 else None,
             }
