@@ -93,3 +93,27 @@ def test_two_sessions_merged_find_the_box_gone_between_them(tmp_path: Path) -> N
         assert area["changed_after_s"] - start <= 25.0
         assert area["changed_by_s"] - start >= 35.0
         assert area["cells"] >= 20
+
+
+def test_the_summary_line_and_the_areas_figure_show_the_moved_object(
+    processed: dict[str, Path], tmp_path: Path
+) -> None:
+    """A box taken away: the one-line summary counts it and map_areas.png draws it in its own colour."""
+    from PIL import Image
+
+    from dynmap_cli.io.report import MOVED_COLOURS
+
+    res = CliRunner().invoke(main, ["process", str(SAMPLES / "box_removed.bag"), "-o", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    assert ", 0 dynamic, 1 moved object, " in res.stderr
+    for sample, code in (("box_removed", -1), ("box_placed", 1)):
+        with Image.open(processed[sample] / "figures" / "map_areas.png") as img:
+            rgb = np.asarray(img.convert("RGB"))
+        for c, (colour, _label) in MOVED_COLOURS.items():
+            drawn = int((rgb == np.array(colour, np.uint8)).all(axis=-1).sum())
+            # the cells, and the legend entry of the direction found only
+            assert (drawn > 50) if c == code else (drawn == 0), (sample, c, drawn)
+    with Image.open(processed["doors"] / "figures" / "map_areas.png") as img:
+        rgb = np.asarray(img.convert("RGB"))
+    for colour, _label in MOVED_COLOURS.values():
+        assert not (rgb == np.array(colour, np.uint8)).all(axis=-1).any()

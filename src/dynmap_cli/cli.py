@@ -12,7 +12,7 @@ import re
 import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -80,6 +80,12 @@ class DynmapGroup(click.Group):
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
                 signal.signal(signal.SIGINT, previous_int)
+
+
+def moved_note(moved: Sequence[object]) -> str:
+    """``", 1 moved object"`` for a summary line (empty when the map has none)."""
+    n = len(moved)
+    return f", {n} moved object{'s' if n != 1 else ''}" if n else ""
 
 
 def _no_statistics(map_yaml: str) -> None:
@@ -458,8 +464,8 @@ def process(
         m = r.summary
         click.echo(
             f"{r.scans.used} scans used ({r.scans.skipped_total} skipped), "
-            f"{m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic, "
-            f"{r.timing.realtime_factor}x real time",
+            f"{m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic"
+            f"{moved_note(r.analysis.moved)}, {r.timing.realtime_factor}x real time",
             err=True,
         )
         from dynmap_cli.commands.info import salvage_lines
@@ -785,7 +791,8 @@ def merge(
     m = result.run.summary
     if not (click.get_current_context().obj or {}).get("quiet"):
         click.echo(
-            f"{len(maps)} maps merged, {m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic",
+            f"{len(maps)} maps merged, {m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic"
+            f"{moved_note(result.run.analysis.moved)}",
             err=True,
         )
     click.echo(str(result.out / "map.yaml"))

@@ -21,12 +21,13 @@ import yaml
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import LogNorm
 from matplotlib.font_manager import FontProperties
+from matplotlib.patches import Patch
 from numpy.typing import NDArray
 from PIL import Image
 
 from dynmap_cli.core.areas import Area
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.markov.moved import MovedArea
+from dynmap_cli.core.markov.moved import APPEARED, REMOVED, MovedArea, moved_layer
 from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.traffic import passes_per_hour, walking_path
 from dynmap_cli.io.labels import LABEL_MAX, anchors, covered_cells, place_labels
@@ -45,6 +46,12 @@ from dynmap_cli.io.tod_figure import draw_time_of_day
 MAX_AREA_PLOTS = 12
 LABEL_FONT = 8
 LABELS_FILE = "map_areas.json"
+#: colours of the moved-object cells in map_areas.png (code -> RGB, legend label): blue and green, apart from the
+#: orange-red time-until-change colours and from the greys of occupied, free and unknown
+MOVED_COLOURS: dict[int, tuple[tuple[int, int, int], str]] = {
+    REMOVED: ((31, 95, 208), "moved object: removed"),
+    APPEARED: ((26, 158, 58), "moved object: appeared"),
+}
 FIGURES = ("map_areas", "change_rate", "coverage", "time_hist", "area_events")
 
 
@@ -109,17 +116,24 @@ def draw_map_areas(
     dynamic_time_max: int,
     remove_time: int,
     occupancy: NDArray[np.int8] | None = None,
+    moved: NDArray[np.int8] | None = None,
+    moved_areas: int = 0,
 ) -> dict[str, Any]:
     """``map_areas.png``: map.png's colours, the ``LABEL_MAX`` largest areas numbered (io/labels.py).
 
     ``occupancy`` is the navigation layer ``map.png`` draws (``shown_occupancy``), so
-    both pictures show the same walls. Writes the placed label boxes beside it
-    (``map_areas.json``) and returns them.
+    both pictures show the same walls. ``moved`` is the moved-object layer (1 appeared,
+    -1 removed; :func:`~dynmap_cli.core.markov.moved.moved_layer`), drawn in
+    :data:`MOVED_COLOURS`, and ``moved_areas`` the number of moved-object areas (for the
+    title). Writes the placed label boxes beside it (``map_areas.json``) and returns them.
     """
     mask = dynamic_mask(data, dyn, remove_time)
     norm = time_norm(dyn[mask].astype(np.float64) / 1000.0, dynamic_time_max)
     fig, ax = pyplot().subplots(figsize=size)
     rgb = picture_rgb(data, dyn, norm, remove_time, occupancy)
+    shown_moved = [] if moved is None else [(c, d) for c, d in MOVED_COLOURS.items() if (moved == c).any()]
+    for c, (colour, _label) in shown_moved:
+        rgb[moved == c] = colour
     k = -(-max(rgb.shape[:2]) // FIGURE_CELLS)
     if k > 1:  # a large map: every k-th cell, as matplotlib's nearest resampling would show (without its copies)
         rgb = np.ascontiguousarray(rgb[::k, ::k])
@@ -140,12 +154,16 @@ def draw_map_areas(
         title = f"{len(areas)} dynamic area{'s' if len(areas) != 1 else ''}, numbered as in the table"
     else:
         title = "No dynamic area"
+    if moved_areas:
+        title += f"; {moved_areas} moved object{'s' if moved_areas != 1 else ''}"
     ax.set_title(title, fontsize=10)
     fig.canvas.draw()
     below = 42.0 * fig.dpi / 100.0 / ax.get_window_extent().height  # under the x label
-    ax.legend(
-        handles=legend_handles(), loc="upper left", bbox_to_anchor=(0.0, -below), ncol=4, fontsize=8, frameon=False
-    )
+    handles = legend_handles() + [
+        Patch(facecolor="#{:02x}{:02x}{:02x}".format(*colour), edgecolor="0.4", label=label)
+        for _c, (colour, label) in shown_moved
+    ]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.0, -below), ncol=4, fontsize=8, frameon=False)
     to_px = ax.transData
     px_per_m = abs(to_px.transform((1.0, 0.0))[0] - to_px.transform((0.0, 0.0))[0])
     renderer = fig.canvas.get_renderer()
@@ -224,6 +242,7 @@ def make_figures(
     dynamic_time_max: int,
     remove_time: int,
     start_ns: int | None,
+    moved_areas: int = 0,
 ) -> dict[str, Path]:
     """Draw the five figures (six with the Markov traffic layer) into ``folder``; returns their paths by name."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -237,7 +256,21 @@ def make_figures(
     # 1. the map with the largest areas numbered
     out["map_areas"] = folder / "map_areas.png"
     nav = shown_occupancy(layers, data)  # the occupancy of map.png
-    draw_map_areas(out["map_areas"], geo, data, dyn, areas, labels, size, dynamic_time_max, remove_time, nav)
+    moved_grid = moved_layer(layers, geo.resolution) if estimator == "markov" and "m_moved_to_ns" in layers else None
+    draw_map_areas(
+        out["map_areas"],
+        geo,
+        data,
+        dyn,
+        areas,
+        labels,
+        size,
+        dynamic_time_max,
+        remove_time,
+        nav,
+        moved=moved_grid,
+        moved_areas=moved_areas,
+    )
     del nav
 
     # 2. change rate, log scale
@@ -654,6 +687,7 @@ def write_reports(
         dynamic_time_max=int(params["dynamic_time_max"]),
         remove_time=remove,
         start_ns=None if report["time"]["processed_from"] is None else round(report["time"]["processed_from"] * 1e9),
+        moved_areas=0 if moved is None else len(moved),
     )
     rel = {name: f"figures/{p.name}" for name, p in figs.items()}
     report["figures"] = rel
