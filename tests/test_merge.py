@@ -67,6 +67,10 @@ def test_merge_command(sessions: dict[str, Path], tmp_path: Path) -> None:
     assert res.stdout.strip().endswith("map.yaml")
     for name in ("map.yaml", "map.png", "map.stats.npz", "report.json", "report.html", "config.yaml"):
         assert (tmp_path / "F" / name).exists()
+    # a merged map has no log, topics or timing of its own: report.md says "-", never "None"
+    md = (tmp_path / "F" / "report.md").read_text()
+    assert "None" not in md
+    assert "- topics: scan -, odometry -" in md
 
 
 def test_merge_refuses_maps_without_statistics(sessions: dict[str, Path], tmp_path: Path) -> None:

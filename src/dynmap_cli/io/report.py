@@ -501,6 +501,11 @@ def _code(v: object) -> str:
     return "-" if v is None else f"`{v}`"
 
 
+def _dash(v: object) -> str:
+    """``v`` as it is, or ``-`` when a merged map has none (no log, no timing of its own)."""
+    return "-" if v is None else str(v)
+
+
 def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) -> str:
     """``report.md``: the numbers of ``report.json`` for people."""
     m, s, t = r["map"], r["scans"], r["timing"]
@@ -508,7 +513,7 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         "# dynmap process report",
         "",
         f"- input: {', '.join(r['inputs'])} ({r['format']}, {r['storage']})",
-        f"- topics: scan `{r['topics']['scan']}`, odometry `{r['topics']['odom']}`, "
+        f"- topics: scan {_code(r['topics']['scan'])}, odometry {_code(r['topics']['odom'])}, "
         f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map {_code(r['topics']['map'])}",
         f"- fixed frame: {_code(r['fixed_frame'])}, poses from: {r['pose_source'] or '-'}",
         f"- processed: {r['time']['duration_s']:.1f} s of log",
@@ -516,7 +521,7 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         "",
         "## Scans",
         "",
-        f"- in the log: {s['in_log']}, used: {s['used']}, skipped: {s['skipped_total']}",
+        f"- in the log: {_dash(s['in_log'])}, used: {s['used']}, skipped: {s['skipped_total']}",
     ]
     lines += [f"  - {n} {why}" for why, n in sorted(s["skipped"].items(), key=lambda kv: -kv[1])]
     b = r["beams"]
@@ -570,7 +575,8 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         "",
         "## Timing",
         "",
-        f"- wall time {t['wall_s']} s, {t['scans_per_s']} scans/s, {t['realtime_factor']}x real time",
+        f"- wall time {_dash(t['wall_s'])} s, {_dash(t['scans_per_s'])} scans/s, "
+        f"{_dash(t['realtime_factor'])}x real time",
         "",
         "## Parameters",
         "",
