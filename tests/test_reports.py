@@ -327,3 +327,17 @@ def test_one_dynamic_cell_count_for_stdout_report_areas_and_picture(estimator: s
     drawn = int(dynamic_mask(data, dyn, REMOVE_MS).sum())  # map.png, map_areas.json
     areas, _ = find_areas(layers, GridGeometry(0.05, 0.0, 0.0, n, n), estimator, REMOVE_MS)
     assert counted == drawn == sum(a.cells for a in areas) == 10
+
+
+def test_moved_object_times_before_2000_are_seconds_from_the_log_start() -> None:
+    """A CARMEN log's clock counts from 0: its change times are no 1970 dates but seconds from the start."""
+    from dynmap_cli.io.report import moved_table
+
+    row = {"id": 3, "direction": "removed", "cells": 17, "area_m2": 0.0425, "centroid": (1.0, 0.0), "held_s": 29.0}
+    clock = moved_table([{**row, "changed_after_s": 260.6, "changed_by_s": 261.2}], start_s=10.0)
+    assert "changed after (s from the start of the log)" in clock[0]
+    assert "| 250.6 | 251.2 |" in clock[2]
+    assert "1970" not in "\n".join(clock)
+    wall = moved_table([{**row, "changed_after_s": 1.7e9, "changed_by_s": 1.7e9 + 1.0}], start_s=1.7e9 - 30.0)
+    assert "changed after (UTC)" in wall[0]
+    assert "| 2023-11-14 22:13:20.0 | 2023-11-14 22:13:21.0 |" in wall[2]

@@ -638,7 +638,7 @@ def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
     when they changed; in the JSON list they are the entries of class "moved object" with a "direction".
     """
     from dynmap_cli.commands.reports import map_areas
-    from dynmap_cli.io.report import areas_table, moved_table
+    from dynmap_cli.io.report import areas_table, moved_table, read_report
 
     m, found, moved = map_areas(map_yaml, max_cells=max_cells)
     if m.state is None:
@@ -651,7 +651,9 @@ def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
     click.echo("\n".join(areas_table(rows)) if rows else "no dynamic area")
     if moved_rows:
         click.echo(f"\nmoved objects ({len(moved_rows)}):")
-        click.echo("\n".join(moved_table(moved_rows)))
+        rep = read_report(Path(map_yaml).parent)
+        start = None if rep is None else (rep.get("time") or {}).get("log_start")
+        click.echo("\n".join(moved_table(moved_rows, start)))
 
 
 @main.command()

@@ -452,18 +452,34 @@ def _utc(t: float) -> str:
     return dt.datetime.fromtimestamp(t, dt.UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-5]
 
 
-def moved_table(areas: list[dict[str, Any]]) -> list[str]:
-    """Markdown table rows of the moved-object areas."""
+#: 2000-01-01 UTC (s since the epoch): a change time before it is no wall time but a log clock counting from about
+#: 0 (a CARMEN log, a simulator), shown as seconds from the start of the log
+WALL_CLOCK_FROM_S = 946684800.0
+
+
+def moved_table(areas: list[dict[str, Any]], start_s: float | None = None) -> list[str]:
+    """Markdown table rows of the moved-object areas.
+
+    The change times are UTC dates when they are wall time; when one is before :data:`WALL_CLOCK_FROM_S`,
+    all are seconds from ``start_s`` (the log's first stamp; None: from the log clock's 0).
+    """
+    wall = all(min(a["changed_after_s"], a["changed_by_s"]) >= WALL_CLOCK_FROM_S for a in areas)
+    unit = "UTC" if wall else "s from the start of the log"
+    t0 = 0.0 if start_s is None else start_s
+
+    def when(t: float) -> str:
+        return _utc(t) if wall else f"{t - t0:.1f}"
+
     rows = [
-        "| id | direction | cells | m² | centroid (m) | changed after (UTC) | changed by (UTC) "
+        f"| id | direction | cells | m² | centroid (m) | changed after ({unit}) | changed by ({unit}) "
         "| new state held for (s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for a in areas:
         rows.append(
             f"| {a['id']} | {a['direction']} | {a['cells']} | {_fmt(a['area_m2'], 3)} | "
-            f"({a['centroid'][0]:.2f}, {a['centroid'][1]:.2f}) | {_utc(a['changed_after_s'])} | "
-            f"{_utc(a['changed_by_s'])} | {_fmt(a['held_s'], 1)} |"
+            f"({a['centroid'][0]:.2f}, {a['centroid'][1]:.2f}) | {when(a['changed_after_s'])} | "
+            f"{when(a['changed_by_s'])} | {_fmt(a['held_s'], 1)} |"
         )
     return rows
 
@@ -499,6 +515,14 @@ AREAS_NOTE = (
 def _code(v: object) -> str:
     """``v`` as Markdown code, or ``-`` when there is none (a CARMEN log has no frames or map topic)."""
     return "-" if v is None else f"`{v}`"
+
+
+def _log_start(r: dict[str, Any]) -> float | None:
+    """The first stamp of the log of a report (s), or where its processing started; None if it has neither."""
+    t = r.get("time") or {}
+    v = t.get("log_start")
+    v = t.get("processed_from") if v is None else v
+    return None if v is None else float(v)
 
 
 def _dash(v: object) -> str:
@@ -565,7 +589,7 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
     if "moved_objects" in r:
         mv = r["moved_objects"]["list"]
         lines += ["", f"## Moved objects ({len(mv)})", ""]
-        lines += [MOVED_NOTE, "", *moved_table(mv[:50])] if mv else ["No moved object."]
+        lines += [MOVED_NOTE, "", *moved_table(mv[:50], _log_start(r))] if mv else ["No moved object."]
         if len(mv) > 50:
             lines.append(f"\n{len(mv) - 50} smaller moved objects are in report.json.")
     if figures:
@@ -627,7 +651,8 @@ def report_html(r: dict[str, Any], figures: dict[str, Path]) -> str:
     moved = ""
     if "moved_objects" in r:
         mv = r["moved_objects"]["list"]
-        body = f"<p>{esc(MOVED_NOTE)}</p>{_md_to_html_table(moved_table(mv))}" if mv else "<p>No moved object.</p>"
+        table = _md_to_html_table(moved_table(mv, _log_start(r)))
+        body = f"<p>{esc(MOVED_NOTE)}</p>{table}" if mv else "<p>No moved object.</p>"
         moved = f"<h2>Moved objects ({len(mv)})</h2>\n{body}"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>dynmap report: {esc(", ".join(r["inputs"]))}</title>
