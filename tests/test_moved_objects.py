@@ -52,13 +52,18 @@ def test_the_box_is_a_moved_object(processed: dict[str, Path], sample: str, dire
     # dynmap areas --json lists it after the rate areas
     res = CliRunner().invoke(main, ["areas", str(out / "map.yaml"), "--json"])
     assert res.exit_code == 0, res.output
-    assert [a.get("direction") for a in json.loads(res.stdout)] == [direction]
+    assert [(a.get("direction"), a["layer"]) for a in json.loads(res.stdout)] == [(direction, "moved")]
 
 
 def test_no_moved_object_where_nothing_moved(processed: dict[str, Path]) -> None:
     for sample in ("doors", "walking"):
         report = json.loads((processed[sample] / "report.json").read_text())
         assert report["moved_objects"]["areas"] == 0, sample
+        res = CliRunner().invoke(main, ["areas", str(processed[sample] / "map.yaml"), "--json"])
+        assert res.exit_code == 0, res.output
+        listed = json.loads(res.stdout)
+        assert listed, sample
+        assert {a["layer"] for a in listed} == {"rate"}, sample
     thesis = json.loads((processed["box_removed_thesis"] / "report.json").read_text())
     assert "moved_objects" not in thesis
 

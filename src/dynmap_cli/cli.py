@@ -635,7 +635,8 @@ def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
     """The dynamic areas of MAP_YAML: id, size, centroid, bounding box, time until change, class.
 
     Moved objects (cells that changed once and held the new state) follow, with their direction and
-    when they changed; in the JSON list they are the entries of class "moved object" with a "direction".
+    when they changed; in the JSON list every entry has a "layer": "rate" for the dynamic areas, "moved" for the
+    moved objects (which also have a "direction").
     """
     from dynmap_cli.commands.reports import map_areas
     from dynmap_cli.io.report import areas_table, moved_table, read_report
@@ -645,8 +646,9 @@ def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
         _no_statistics(map_yaml)
     rows = [a.as_dict() for a in found]
     moved_rows = [a.as_dict() for a in moved]
-    if as_json:
-        click.echo(json.dumps(rows + moved_rows, indent=2))
+    if as_json:  # "layer" tells the two apart: a rate area can be of class "moved object" too (one change per cell)
+        listed = [{**a, "layer": "rate"} for a in rows] + [{**a, "layer": "moved"} for a in moved_rows]
+        click.echo(json.dumps(listed, indent=2))
         return
     click.echo("\n".join(areas_table(rows)) if rows else "no dynamic area")
     if moved_rows:
