@@ -12,7 +12,7 @@ import re
 import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -80,6 +80,12 @@ class DynmapGroup(click.Group):
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
                 signal.signal(signal.SIGINT, previous_int)
+
+
+def moved_note(moved: Sequence[object]) -> str:
+    """``", 1 moved object"`` for a summary line (empty when the map has none)."""
+    n = len(moved)
+    return f", {n} moved object{'s' if n != 1 else ''}" if n else ""
 
 
 def _no_statistics(map_yaml: str) -> None:
@@ -458,8 +464,8 @@ def process(
         m = r.summary
         click.echo(
             f"{r.scans.used} scans used ({r.scans.skipped_total} skipped), "
-            f"{m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic, "
-            f"{r.timing.realtime_factor}x real time",
+            f"{m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic"
+            f"{moved_note(r.analysis.moved)}, {r.timing.realtime_factor}x real time",
             err=True,
         )
         from dynmap_cli.commands.info import salvage_lines
@@ -629,23 +635,27 @@ def areas(map_yaml: str, as_json: bool, max_cells: int) -> None:
     """The dynamic areas of MAP_YAML: id, size, centroid, bounding box, time until change, class.
 
     Moved objects (cells that changed once and held the new state) follow, with their direction and
-    when they changed; in the JSON list they are the entries of class "moved object" with a "direction".
+    when they changed; in the JSON list every entry has a "layer": "rate" for the dynamic areas, "moved" for the
+    moved objects (which also have a "direction").
     """
     from dynmap_cli.commands.reports import map_areas
-    from dynmap_cli.io.report import areas_table, moved_table
+    from dynmap_cli.io.report import areas_table, moved_table, read_report
 
     m, found, moved = map_areas(map_yaml, max_cells=max_cells)
     if m.state is None:
         _no_statistics(map_yaml)
     rows = [a.as_dict() for a in found]
     moved_rows = [a.as_dict() for a in moved]
-    if as_json:
-        click.echo(json.dumps(rows + moved_rows, indent=2))
+    if as_json:  # "layer" tells the two apart: a rate area can be of class "moved object" too (one change per cell)
+        listed = [{**a, "layer": "rate"} for a in rows] + [{**a, "layer": "moved"} for a in moved_rows]
+        click.echo(json.dumps(listed, indent=2))
         return
     click.echo("\n".join(areas_table(rows)) if rows else "no dynamic area")
     if moved_rows:
         click.echo(f"\nmoved objects ({len(moved_rows)}):")
-        click.echo("\n".join(moved_table(moved_rows)))
+        rep = read_report(Path(map_yaml).parent)
+        start = None if rep is None else (rep.get("time") or {}).get("log_start")
+        click.echo("\n".join(moved_table(moved_rows, start)))
 
 
 @main.command()
@@ -785,7 +795,8 @@ def merge(
     m = result.run.summary
     if not (click.get_current_context().obj or {}).get("quiet"):
         click.echo(
-            f"{len(maps)} maps merged, {m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic",
+            f"{len(maps)} maps merged, {m.geometry.width} x {m.geometry.height} cells, {m.dynamic_cells} dynamic"
+            f"{moved_note(result.run.analysis.moved)}",
             err=True,
         )
     click.echo(str(result.out / "map.yaml"))
