@@ -97,7 +97,8 @@ def test_two_sessions_merged_find_the_box_gone_between_them(tmp_path: Path) -> N
         # last seen in place before 25 s, seen gone from 35 s on: the change lies between the sessions
         assert area["changed_after_s"] - start <= 25.0
         assert area["changed_by_s"] - start >= 35.0
-        assert area["cells"] >= 20
+        face = round((BOX[3] - BOX[1]) / 0.05)  # the cells of the face the robot saw (it hides the rest)
+        assert area["cells"] >= 0.8 * face
 
 
 def test_the_summary_line_and_the_areas_figure_show_the_moved_object(
