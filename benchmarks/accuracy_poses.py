@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchmarks.accuracy import CACHE, TARGETS, _f, _seg_distance, measure
+from benchmarks.sections import splice_marked
 from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
 from dynmap_cli.sim import simulate_to
@@ -110,8 +110,4 @@ def section(results: dict[str, dict[str, Any]]) -> list[str]:
 
 def splice(doc: Path, lines: list[str]) -> None:
     """Put the section into ``doc`` (replacing the one between the markers, or at the end)."""
-    text = doc.read_text(encoding="utf-8") if doc.exists() else ""
-    block = "\n".join(lines)
-    pattern = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END), re.S)
-    text = pattern.sub(lambda _m: block, text) if pattern.search(text) else text.rstrip("\n") + "\n\n" + block + "\n"
-    doc.write_text(text, encoding="utf-8")
+    splice_marked(doc, lines, BEGIN, END)

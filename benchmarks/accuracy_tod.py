@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +34,7 @@ import numpy as np
 
 from benchmarks.accuracy import CACHE
 from benchmarks.scenarios import DATA
+from benchmarks.sections import splice_marked
 from dynmap_cli.commands.merge import merge_maps
 from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
@@ -381,8 +381,4 @@ def section(res: dict[str, Any]) -> list[str]:
 
 def splice(doc: Path, lines: list[str]) -> None:
     """Put the section into ``doc`` (replacing the one between the markers, or at the end)."""
-    text = doc.read_text(encoding="utf-8") if doc.exists() else ""
-    block = "\n".join(lines)
-    pattern = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END), re.S)
-    text = pattern.sub(lambda _m: block, text) if pattern.search(text) else text.rstrip("\n") + "\n\n" + block + "\n"
-    doc.write_text(text, encoding="utf-8")
+    splice_marked(doc, lines, BEGIN, END)

@@ -25,6 +25,7 @@ from benchmarks.realmaps import (
     trinary_of_export,
 )
 from benchmarks.reference_grid import RESOLUTION
+from benchmarks.sections import splice_marked
 from dynmap_cli.poses import write_tum
 from dynmap_cli.replay import compose
 from dynmap_cli.sim.localisation import MODELS, NoisyLocaliser
@@ -116,11 +117,7 @@ def section(results: list[Perturbed]) -> list[str]:
 
 def splice(doc: Path, lines: list[str]) -> None:
     """Put the section into ``doc`` (replacing the one between the markers, or at the end)."""
-    text = doc.read_text(encoding="utf-8") if doc.exists() else ""
-    block = "\n".join(lines)
-    pattern = re.compile(re.escape(BEGIN) + r".*?" + re.escape(END), re.S)
-    text = pattern.sub(lambda _m: block, text) if pattern.search(text) else text.rstrip("\n") + "\n\n" + block + "\n"
-    doc.write_text(text, encoding="utf-8")
+    splice_marked(doc, lines, BEGIN, END)
 
 
 def kept_section(doc: Path) -> list[str]:
