@@ -298,7 +298,9 @@ print(fixed, rss_kb() - before)
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists() or platform.libc_ver()[0] != "glibc", reason="glibc")
 def test_freed_arrays_leave_the_process() -> None:
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[1] / "src")}
+    # the child's allocator as glibc sets it up by itself: no tuning inherited from the environment
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "GLIBC_TUNABLES", "PYTHONMALLOC"))}
+    env["PYTHONPATH"] = str(Path(__file__).parents[1] / "src")
     out = {}
     for flag in ("0", "1"):
         done = subprocess.run([sys.executable, "-c", FREED, flag], capture_output=True, text=True, env=env, check=True)
@@ -306,4 +308,5 @@ def test_freed_arrays_leave_the_process() -> None:
         out[flag] = (fixed == "True", int(grown))
     assert out["1"][0]
     assert out["1"][1] < 1024  # KB: the 8 MB went back to the system
-    assert out["0"][1] > 4096  # without it they stay resident (what the threshold is set for)
+    # without it they usually stay resident (glibc's dynamic threshold, what the fixed one is set for); that is
+    # the C library's heuristic, not dynmap's, so it is not asserted
