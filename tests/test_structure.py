@@ -234,7 +234,10 @@ def test_a_signal_inside_a_kernel_is_reported_as_the_signal() -> None:
     assert _signal_in(ValueError("x")) is None
 
 
-def test_areas_of_a_map_without_statistics_warn(processed: dict[str, Path], tmp_path: Path) -> None:
+def test_areas_of_a_map_without_statistics_warn(
+    processed: dict[str, Path], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import logging
     import shutil
 
     from click.testing import CliRunner
@@ -244,9 +247,10 @@ def test_areas_of_a_map_without_statistics_warn(processed: dict[str, Path], tmp_
     folder = tmp_path / "nostats"
     shutil.copytree(processed["doors"], folder)
     (folder / "map.stats.npz").unlink()
+    caplog.set_level(logging.WARNING, logger="dynmap")
     res = CliRunner().invoke(main, ["areas", str(folder / "map.yaml")])
     assert res.exit_code == 0, res.output
-    assert "no statistics file (map.stats.npz)" in res.output
+    assert any("no statistics file (map.stats.npz)" in r.getMessage() for r in caplog.records)
 
 
 def test_a_swallowed_stop_signal_still_stops_the_run() -> None:
