@@ -23,6 +23,13 @@ def _load(out: Path) -> tuple[LoadedMap, NDArray[np.uint32]]:
     return m, m.output["dynamic"]
 
 
+def _moved(out: Path) -> NDArray[np.uint32]:
+    """The moved-object cells of a Markov map (1 where the layer says removed or appeared, else 0)."""
+    with np.load(out / "map.stats.npz") as z:
+        moved: NDArray[np.uint32] = (z["layer_moved"] != 0).astype(np.uint32)
+    return moved
+
+
 def _cells_along(geo: GridGeometry, a: list[float], b: list[float], pad: int = 1) -> set[tuple[int, int]]:
     n = int(math.dist(a, b) / geo.resolution * 4) + 2
     out = set()
@@ -68,7 +75,10 @@ def test_removed_box_edge_becomes_dynamic(processed: dict[str, Path], run: str) 
     m, dyn = _load(processed[run])
     x0, y0, x1, y1 = _truth("box_removed.bag.truth.json")["boxes"][0]["rect"]
     front = _cells_along(m.geometry, [x0, y0], [x0, y1])  # the face the robot saw
-    assert _dyn(dyn, front).size >= 3
+    if run.endswith("_moved"):  # Markov, --min-events 1: a change held since is a moved object, never a rate
+        assert _dyn(_moved(processed[run]), front).size >= 3
+    else:
+        assert _dyn(dyn, front).size >= 3
     ys, xs = np.nonzero((dyn > 0) & (dyn <= REMOVE))
     box = _cells_along(m.geometry, [x0, y0], [x1, y0], pad=2) | _cells_along(m.geometry, [x0, y0], [x0, y1], pad=2)
     box |= _cells_along(m.geometry, [x0, y1], [x1, y1], pad=2)
@@ -79,7 +89,8 @@ def test_removed_box_edge_becomes_dynamic(processed: dict[str, Path], run: str) 
 def test_placed_box_edge_becomes_dynamic(processed: dict[str, Path], run: str) -> None:
     m, dyn = _load(processed[run])
     x0, y0, _x1, y1 = _truth("box_placed.truth.json")["boxes"][0]["rect"]
-    assert _dyn(dyn, _cells_along(m.geometry, [x0, y0], [x0, y1])).size >= 5
+    face = _cells_along(m.geometry, [x0, y0], [x0, y1])
+    assert _dyn(_moved(processed[run]) if run.endswith("_moved") else dyn, face).size >= 5
 
 
 @pytest.mark.parametrize("run", ["walking", "walking_thesis"])
