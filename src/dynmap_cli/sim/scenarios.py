@@ -70,6 +70,19 @@ class Scenario:
         return q[0], q[1], math.atan2(r[1] - p[1], r[0] - p[0])
 
 
+#: the walls of the doors office (two rooms off a corridor): the doors, patrol and office-days scenarios
+DOORS_WALLS = (
+    ((-4.0, -2.0), (4.0, -2.0)),
+    ((-4.0, -2.0), (-4.0, 4.5)),
+    ((4.0, -2.0), (4.0, 4.5)),
+    ((-4.0, 4.5), (4.0, 4.5)),
+    ((0.0, 2.0), (0.0, 4.5)),
+    ((-4.0, 2.0), (-2.5, 2.0)),
+    ((-1.5, 2.0), (1.5, 2.0)),
+    ((2.5, 2.0), (4.0, 2.0)),
+)
+
+
 def _jittered(start: float, interval: float, end: float, rng: np.random.Generator) -> tuple[float, ...]:
     times = []
     t = start
@@ -204,16 +217,7 @@ def _make_scenario(
     if name in {"doors", "doors-markov"}:
         d = duration or 180.0
         # Two rooms off a corridor; door A toggles about every 6 s, door B every 18 s.
-        walls = [
-            ((-4.0, -2.0), (4.0, -2.0)),
-            ((-4.0, -2.0), (-4.0, 4.5)),
-            ((4.0, -2.0), (4.0, 4.5)),
-            ((-4.0, 4.5), (4.0, 4.5)),
-            ((0.0, 2.0), (0.0, 4.5)),
-            ((-4.0, 2.0), (-2.5, 2.0)),
-            ((-1.5, 2.0), (1.5, 2.0)),
-            ((2.5, 2.0), (4.0, 2.0)),
-        ]
+        walls = list(DOORS_WALLS)
         doors = [
             Door("door_a", (-2.5, 2.0), (-1.5, 2.0), _jittered(0.0, 6.0, d, rng)),
             Door("door_b", (1.5, 2.0), (2.5, 2.0), _jittered(0.0, 18.0, d, rng)),
@@ -423,16 +427,7 @@ def _patrol(duration: float | None, rng: np.random.Generator, kw: dict[str, Any]
     the corridor is taken away while the robot is elsewhere, half way through.
     """
     d = duration or 6 * 3600.0
-    walls = [
-        ((-4.0, -2.0), (4.0, -2.0)),
-        ((-4.0, -2.0), (-4.0, 4.5)),
-        ((4.0, -2.0), (4.0, 4.5)),
-        ((-4.0, 4.5), (4.0, 4.5)),
-        ((0.0, 2.0), (0.0, 4.5)),
-        ((-4.0, 2.0), (-2.5, 2.0)),
-        ((-1.5, 2.0), (1.5, 2.0)),
-        ((2.5, 2.0), (4.0, 2.0)),
-    ]
+    walls = list(DOORS_WALLS)
     # the chain's mean time between changes is the mean of its two mean stays
     doors = [
         Door(n, a, b, _chain_toggles(mc, mo, d, rng), model_mean_interval=(mc + mo) / 2)
@@ -526,16 +521,7 @@ def _office_days(duration: float | None, rng: np.random.Generator, kw: dict[str,
     """
     d = duration or OFFICE_DAYS * 86400.0
     days = math.ceil(d / 86400.0)
-    walls = [
-        ((-4.0, -2.0), (4.0, -2.0)),
-        ((-4.0, -2.0), (-4.0, 4.5)),
-        ((4.0, -2.0), (4.0, 4.5)),
-        ((-4.0, 4.5), (4.0, 4.5)),
-        ((0.0, 2.0), (0.0, 4.5)),
-        ((-4.0, 2.0), (-2.5, 2.0)),
-        ((-1.5, 2.0), (1.5, 2.0)),
-        ((2.5, 2.0), (4.0, 2.0)),
-    ]
+    walls = list(DOORS_WALLS)
     office = _office_door(days, rng)
     chain = _chain_toggles(*OFFICE_STATIONARY, d, rng)
     doors = [
