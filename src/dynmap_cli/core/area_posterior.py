@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
-from scipy import stats as sps
 
 from dynmap_cli.core.markov import PRIOR_SHAPE
 
@@ -73,6 +72,8 @@ def rate_posterior(
     ok = t > 0
     shape = np.maximum(n, 0.0) + PRIOR_SHAPE
     scale = 1.0 / np.where(ok, t, 1.0)
+    from scipy import stats as sps  # noqa: PLC0415 (scipy.stats only where intervals are computed)
+
     lo_q, hi_q = (1 - level) / 2, 1 - (1 - level) / 2
     out = []
     for q in (0.5, lo_q, hi_q):

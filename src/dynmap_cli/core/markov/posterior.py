@@ -13,8 +13,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
-from scipy import stats as sps
+from scipy import ndimage, special
 
 from dynmap_cli.core.markov.pairs import changed_pairs, pair_rates, pair_stats
 from dynmap_cli.core.state import PAIR_COUNTS
@@ -26,7 +25,10 @@ PRIOR_SHAPE = 0.5
 def _gamma_ppf(q: float, shape: NDArray[np.float64]) -> NDArray[np.float64]:
     """Gamma quantiles of unit scale, computed once per distinct shape (counts are integers: few of them)."""
     values, inverse = np.unique(shape, return_inverse=True)
-    return np.asarray(sps.gamma.ppf(q, values)[inverse].reshape(shape.shape), dtype=np.float64)
+    # scipy.stats.gamma.ppf(q, a) is gammaincinv(a, q) for a > 0 and NaN otherwise; scipy.special alone
+    # spares the import of scipy.stats (about a second of CPU at start-up)
+    ppf = np.where(values > 0, special.gammaincinv(np.where(values > 0, values, 1.0), q), np.nan)
+    return np.asarray(ppf[inverse].reshape(shape.shape), dtype=np.float64)
 
 
 def gamma_interval(
