@@ -124,3 +124,35 @@ def test_truncated_image(tmp_path: Path) -> None:
     (tmp_path / "m.pgm").write_bytes(data[: len(data) // 2])
     with pytest.raises(MapFileError, match=r"m\.pgm: cannot read the map image"):
         load_map(path)
+
+
+def test_npz_at_level_one_reads_back_as_numpy_s_own(tmp_path: Path) -> None:
+    """write_npz (zlib level 1) and numpy's savez_compressed / savez hold the same arrays, read by np.load."""
+    import zipfile
+
+    from dynmap_cli.io.mapfile import NPZ_LEVEL, write_npz
+
+    rng = np.random.default_rng(3)
+    arrays = {
+        "state_visits": rng.integers(0, 500, (40, 30)).astype(np.uint32),
+        "out_data": rng.integers(-1, 101, (40, 30)).astype(np.int8),
+        "rate_lambda_e": np.where(rng.random((40, 30)) < 0.2, np.nan, rng.random((40, 30))).astype(np.float32),
+        "events_t": np.zeros(0, np.int64),
+        "info": np.array("estimator: markov\n"),
+        "version": np.int64(7),
+    }
+    ours, compressed, stored = tmp_path / "a.npz", tmp_path / "b.npz", tmp_path / "c.npz"
+    write_npz(ours, **arrays)
+    np.savez_compressed(compressed, **arrays)  # type: ignore[arg-type]
+    np.savez(stored, **arrays)  # type: ignore[arg-type]
+    with np.load(ours) as a, np.load(compressed) as b, np.load(stored) as c:
+        assert a.files == b.files == c.files == list(arrays)
+        for k in arrays:
+            assert a[k].dtype == b[k].dtype == c[k].dtype
+            np.testing.assert_array_equal(a[k], b[k])
+            np.testing.assert_array_equal(a[k], c[k])
+    with zipfile.ZipFile(ours) as zf:
+        assert {i.compress_type for i in zf.infolist()} == {zipfile.ZIP_DEFLATED}
+    assert NPZ_LEVEL == 1
+    # compressed: smaller than the stored arrays
+    assert ours.stat().st_size < stored.stat().st_size

@@ -393,6 +393,20 @@ _LATER_LAYERS = (
 )
 
 
+#: zlib level of the arrays in ``map.stats.npz`` and checkpoints: level 1 writes a 1000 x 1000 map's
+#: statistics in under half the time of numpy's default (6), for a file about 3% larger
+#: (docs/formats.md, "map.stats.npz")
+NPZ_LEVEL = 1
+
+
+def write_npz(path: Path, **arrays: Any) -> None:
+    """``np.savez_compressed`` at zlib level :data:`NPZ_LEVEL`: the same members (``NAME.npy``), read by ``np.load``."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=NPZ_LEVEL, allowZip64=True) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(value), allow_pickle=False)
+
+
 def save_state(
     path: Path,
     state: MapState,
@@ -420,7 +434,7 @@ def save_state(
     arrays.update({"events_t": t, "events_x": x, "events_y": y})
     if state.time_profile != "none":  # the per-slot layers (state_tod_*) are of this profile and time zone
         arrays["time_profile"] = np.array([state.time_profile, state.timezone])
-    np.savez_compressed(
+    write_npz(
         path,
         version=np.int64(STATE_VERSION),
         geometry=np.array([geo.resolution, geo.x0, geo.y0, geo.width, geo.height], dtype=np.float64),
