@@ -32,6 +32,12 @@ _DEFAULT_STORES: dict[bool, Typestore] = {}
 SALVAGE_HINT = "--salvage reads a damaged log as far as it goes"
 
 
+#: the typestores built from the message definitions a log holds, by (type, format, definition text):
+#: the logs of a batch, which share their definitions, parse and build each once per process
+_TYPESTORES: dict[tuple[str, Any, str], Typestore] = {}
+_TYPESTORES_MAX = 256
+
+
 def _default_store(ros2: bool) -> Typestore:
     if ros2 not in _DEFAULT_STORES:
         _DEFAULT_STORES[ros2] = get_typestore(Stores.LATEST if ros2 else Stores.ROS1_NOETIC)
@@ -146,7 +152,6 @@ class RosbagsBackend:
         self.display = ", ".join(str(p) for p in paths)
         self._stack = ExitStack()
         self._readers: list[Reader1 | Reader2] = []
-        self._typestores: dict[tuple[str, str], Typestore] = {}
         self._decoders: dict[int, Callable[[Any, str, int], list[Record]]] = {}
         self._conns: dict[str, list[Connection]] = {}
 
@@ -187,8 +192,8 @@ class RosbagsBackend:
             yield RawMessage(conn.topic, stamp, (conn, data))
 
     def _typestore(self, conn: Connection) -> Typestore:
-        key = (conn.msgtype, conn.msgdef.data)
-        store = self._typestores.get(key)
+        key = (conn.msgtype, conn.msgdef.format, conn.msgdef.data)
+        store = _TYPESTORES.get(key)
         if store is not None:
             return store
         typs: dict[str, Any] = {}
@@ -212,7 +217,9 @@ class RosbagsBackend:
             store.register(typs)
         else:
             store = _default_store(self.ros2)
-        self._typestores[key] = store
+        if len(_TYPESTORES) >= _TYPESTORES_MAX:
+            _TYPESTORES.clear()
+        _TYPESTORES[key] = store
         return store
 
     def _decoder(self, conn: Connection) -> Callable[[Any, str, int], list[Record]]:
