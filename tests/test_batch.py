@@ -153,3 +153,37 @@ def test_an_unreachable_scheduler_is_one_clear_error(sessions: dict[str, Path], 
         run_batch(
             [str(sessions["a"])], tmp_path / "o", build_config(), scheduler="tcp://127.0.0.1:9", scheduler_timeout=2
         )
+
+
+def test_the_pool_keeps_its_workers_and_no_figures_leaves_them_to_report(
+    sessions: dict[str, Path], tmp_path: Path
+) -> None:
+    """Two workers serve four logs (a worker takes the next log, it is not started again); with
+    figures=False no log has figures, and ``dynmap report`` draws them from the folder afterwards."""
+    import os
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for i in range(4):
+        shutil.copy(sessions["abc"[i % 3]], logs / f"log{i}.bag")
+    out = tmp_path / "out"
+    seen: list[int] = []
+    res = run_batch([str(logs)], out, build_config(), jobs=2, figures=False, on_entry=lambda e: seen.append(e.pid))
+    assert res.failed == 0
+    pids = [e.pid for e in res.entries]
+    assert sorted(pids) == sorted(seen)
+    assert os.getpid() not in pids
+    assert len(set(pids)) <= 2 < len(pids)  # some worker processed more than one log
+    entry = json.loads((out / "batch.json").read_text())["logs"][0]
+    assert "pid" not in entry
+    for i in range(4):
+        folder = out / f"log{i}"
+        assert not (folder / "figures").exists()
+        report = json.loads((folder / "report.json").read_text())
+        assert report["figures"] == {}
+        assert "figures/" not in report["outputs"]
+        assert "## Figures" not in (folder / "report.md").read_text()
+    result = CliRunner().invoke(main, ["-q", "report", str(out / "log0" / "map.yaml")])
+    assert result.exit_code == 0, result.output
+    assert (out / "log0" / "figures" / "map_areas.png").is_file()
+    assert json.loads((out / "log0" / "report.json").read_text())["figures"]

@@ -501,6 +501,12 @@ def process(
 @process_options
 @click.option("--salvage", is_flag=True, help="Read damaged logs as far as they go (reported per log).")
 @click.option("--overwrite", is_flag=True, help="Process logs again even when their output is complete.")
+@click.option(
+    "--figures/--no-figures",
+    default=True,
+    show_default=True,
+    help="Draw each log's report figures (--no-figures: later, with dynmap report).",
+)
 @topic_options
 def batch(
     inputs: tuple[str, ...],
@@ -512,6 +518,7 @@ def batch(
     config_file: str | None,
     salvage: bool,
     overwrite: bool,
+    figures: bool,
     **opts: Any,
 ) -> None:
     """Process many logs with the same options: OUTPUT/<name>/ for each, and OUTPUT/batch.json.
@@ -542,6 +549,7 @@ def batch(
         on_entry=progress,
         salvage=salvage,
         scheduler_timeout=scheduler_timeout,
+        figures=figures,
     )
     if not quiet:
         for note in result.notes:

@@ -68,6 +68,12 @@ class Entry:
     dynamic_cells: int | None = None
     dynamic_areas: int | None = None
     error: str | None = None
+    #: the process that ran the log (a worker of the pool serves many logs); not in batch.json
+    pid: int = field(default_factory=os.getpid, compare=False, repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The log's entry of batch.json."""
+        return {k: v for k, v in asdict(self).items() if k != "pid"}
 
 
 def _has_glob(text: str) -> bool:
@@ -266,8 +272,11 @@ def _entry(job: Job, status: str, duration: float, report: dict[str, Any]) -> En
     )
 
 
-def run_job(job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool = False) -> Entry:
-    """Process one log (in whichever process or worker runs it); never raises for a bad log."""
+def run_job(job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool = False, figures: bool = True) -> Entry:
+    """Process one log (in whichever process or worker runs it); never raises for a bad log.
+
+    ``figures``: False leaves out the report's figures (``dynmap report`` draws them later).
+    """
     started = time.perf_counter()
     out = Path(job.out)
     if not overwrite:
@@ -276,7 +285,12 @@ def run_job(job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool = Fals
             return _entry(job, STATUS_SKIPPED, 0.0, done)
     try:
         result = process_to_folder(
-            [job.path], out, config_from_dict(cfg, source="batch"), overwrite=True, salvage=salvage
+            [job.path],
+            out,
+            config_from_dict(cfg, source="batch"),
+            overwrite=True,
+            salvage=salvage,
+            figures=figures,
         )
     except DynmapError as err:
         message = " ".join(str(err).split())
@@ -294,11 +308,12 @@ def _run_local(
     salvage: bool,
     workers: int,
     done: Callable[[Entry], None],
+    figures: bool = True,
 ) -> list[Entry]:
     if workers <= 1 or len(jobs) <= 1:
         out = []
         for job in jobs:
-            entry = run_job(job, cfg, overwrite, salvage)
+            entry = run_job(job, cfg, overwrite, salvage, figures)
             done(entry)
             out.append(entry)
         return out
@@ -319,7 +334,7 @@ def _run_local(
                 if queue:
                     w.give(queue.pop(0))
             while queue and len(pool) < workers:
-                pool.append(_Worker.start(ctx, cfg, overwrite, salvage))
+                pool.append(_Worker.start(ctx, cfg, overwrite, salvage, figures))
                 pool[-1].give(queue.pop(0))
             busy = [w for w in pool if w.job is not None]
             sentinels = [w.proc.sentinel for w in busy if not w.orphan]
@@ -344,7 +359,7 @@ def _run_local(
     return [results[j.name] for j in jobs]
 
 
-def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> None:
+def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figures: bool = True) -> None:
     """A worker process: logs from ``conn`` one after the other, each entry sent back, until None.
 
     SIGTERM unwinds the log being processed (removing its temporary output) and ends the worker.
@@ -358,7 +373,7 @@ def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> No
     return_freed_arrays()  # as the command line does (bounds.py)
     try:
         while (job := conn.recv()) is not None:
-            conn.send(run_job(job, cfg, overwrite, salvage))
+            conn.send(run_job(job, cfg, overwrite, salvage, figures))
     except Terminated:
         sys.exit(128 + signal.SIGTERM)  # stopped by the batch: its partial folder is already removed
     except (EOFError, OSError):  # BrokenPipeError and the like
@@ -381,11 +396,11 @@ class _Worker:
     orphan: bool = False
 
     @classmethod
-    def start(cls, ctx: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool) -> _Worker:
+    def start(cls, ctx: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figures: bool = True) -> _Worker:
         """A new worker; a fork server that died is started again (multiprocessing does) once it is gone."""
         for attempt in range(_START_ATTEMPTS):
             ours, theirs = ctx.Pipe(duplex=True)
-            proc = ctx.Process(target=_child, args=(theirs, cfg, overwrite, salvage), daemon=True)
+            proc = ctx.Process(target=_child, args=(theirs, cfg, overwrite, salvage, figures), daemon=True)
             try:
                 proc.start()
             except (EOFError, ConnectionError) as err:  # the fork server was killed: it is not reaped yet
@@ -557,10 +572,13 @@ def _run_dask(
     overwrite: bool,
     salvage: bool,
     done: Callable[[Entry], None],
+    figures: bool = True,
 ) -> list[Entry]:
     from distributed import as_completed  # noqa: PLC0415 (an optional extra)
 
-    futures = client.map(run_job, list(jobs), cfg=cfg, overwrite=overwrite, salvage=salvage, pure=False)
+    futures = client.map(
+        run_job, list(jobs), cfg=cfg, overwrite=overwrite, salvage=salvage, figures=figures, pure=False
+    )
     owner = {f.key: job for f, job in zip(futures, jobs, strict=True)}
     results: dict[str, Entry] = {}
     for fut in as_completed(futures):  # type: ignore[no-untyped-call]
@@ -609,7 +627,7 @@ class BatchResult:
             "dynmap_version": __version__,
             "command": "batch",
             "output": str(self.out),
-            "logs": [asdict(e) for e in self.entries],
+            "logs": [e.as_dict() for e in self.entries],
             "counts": counts,
             "merged": self.merged,
             "merge_error": self.merge_error,
@@ -635,8 +653,11 @@ def run_batch(
     on_entry: Callable[[Entry], None] | None = None,
     scheduler_timeout: float = SCHEDULER_TIMEOUT,
     salvage: bool = False,
+    figures: bool = True,
 ) -> BatchResult:
     """Process every log of ``inputs`` into ``out`` (module docstring).
+
+    ``figures``: False writes each log's reports without their figures (``dynmap report`` draws them).
 
     Raises:
         DynmapError: no log found, an unusable ``out`` or merge name, an unreachable scheduler.
@@ -662,7 +683,19 @@ def run_batch(
     check_not_input(out, logs)
     with output_lock(out):
         return _run_batch(
-            logs, out, cfg, jobs, scheduler, merge, overwrite, on_entry, scheduler_timeout, salvage, notes, started
+            logs,
+            out,
+            cfg,
+            jobs,
+            scheduler,
+            merge,
+            overwrite,
+            on_entry,
+            scheduler_timeout,
+            salvage,
+            notes,
+            started,
+            figures=figures,
         )
 
 
@@ -696,6 +729,8 @@ def _run_batch(
     salvage: bool,
     notes: list[str],
     started: float,
+    *,
+    figures: bool = True,
 ) -> BatchResult:
     planned = plan(logs, out)
     if merge is not None:
@@ -713,9 +748,9 @@ def _run_batch(
         except OSError as err:
             raise DynmapError(f"{out}: cannot create the output folder ({err.strerror})") from err
         if client is not None:
-            entries = _run_dask(client, planned, cfg_dict, overwrite, salvage, done)
+            entries = _run_dask(client, planned, cfg_dict, overwrite, salvage, done, figures)
         else:
-            entries = _run_local(planned, cfg_dict, overwrite, salvage, jobs or os.cpu_count() or 1, done)
+            entries = _run_local(planned, cfg_dict, overwrite, salvage, jobs or os.cpu_count() or 1, done, figures)
         merged = merge_error = None
         if merge is not None:
             maps = [str(Path(e.output) / "map.yaml") for e in entries if e.status != STATUS_FAILED]

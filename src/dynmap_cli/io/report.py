@@ -622,6 +622,10 @@ def _md_to_html_table(rows: list[str]) -> str:
     return "".join(out)
 
 
+#: report.html of a folder written without figures (``dynmap batch --no-figures``)
+NO_FIGURES_HTML = "<p>Not drawn (<code>--no-figures</code>); <code>dynmap report MAP_YAML</code> draws them.</p>"
+
+
 def report_html(r: dict[str, Any], figures: dict[str, Path]) -> str:
     """A self-contained ``report.html`` (figures embedded as PNG data URIs)."""
     m, s = r["map"], r["scans"]
@@ -678,7 +682,7 @@ skipped {s["skipped_total"]}</li>
 {table}
 {moved}
 <h2>Figures</h2>
-{"".join(imgs)}
+{"".join(imgs) or NO_FIGURES_HTML}
 <h2>Parameters</h2>
 <pre>{esc(json.dumps(r["parameters"], indent=1))}</pre>
 </body></html>
@@ -695,11 +699,13 @@ def write_reports(
     labels: NDArray[np.int32],
     *,
     moved: Sequence[MovedArea] | None = None,
+    figures: bool = True,
 ) -> list[str]:
     """Draw the figures, write report.json/.md/.html; returns the file names written.
 
     ``areas`` are the map's dynamic areas and ``labels`` their label image (found by the caller);
-    ``moved`` its moved-object areas (Markov maps; None: no such section).
+    ``moved`` its moved-object areas (Markov maps; None: no such section). ``figures``: False draws
+    no figure (``report.json`` then has ``"figures": {}``, the report no figure section, no ``figures/``).
     """
     estimator = report["estimator"]
     params = report["parameters"]["thesis"]
@@ -707,6 +713,12 @@ def write_reports(
     report["areas"] = [a.as_dict() for a in areas]
     if moved is not None:
         report["moved_objects"] = moved_section(moved)
+    if not figures:
+        report["figures"] = {}
+        (folder / "report.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        (folder / "report.md").write_text(report_markdown(report, {}), encoding="utf-8")
+        (folder / "report.html").write_text(report_html(report, {}), encoding="utf-8")
+        return ["report.json", "report.md", "report.html"]
     figs = make_figures(
         folder / "figures",
         geo,

@@ -40,11 +40,13 @@ def write_map_folder(
     *,
     overwrite: bool,
     moved: dict[str, Path] | None = None,
+    figures: bool = True,
 ) -> ProcessResult:
     """Every output of ``run`` into ``out``, atomically.
 
     ``run.live`` is the state to resume or merge from, ``run.state`` the map as written (final
     merge, finalized); ``moved`` are finished files moved into the folder under their names (the timeline).
+    ``figures``: False leaves the report's figures out (``dynmap report`` draws them from the folder).
     """
     assert run.live is not None
     assert run.state is not None
@@ -98,6 +100,8 @@ def write_map_folder(
             shutil.move(str(src), str(tmp / name))
             files.append(name)
         report["outputs"] = [*files, "report.json", "report.md", "report.html", "figures/", MANIFEST]
+        if not figures:
+            report["outputs"].remove("figures/")
         write_reports(
             tmp,
             report,
@@ -107,6 +111,7 @@ def write_map_folder(
             run.analysis.areas,
             run.analysis.labels,
             moved=run.analysis.moved if cfg.estimator == "markov" else None,
+            figures=figures,
         )
         check_signal()  # stopped while writing: the temporary folder goes, the old output stays
     return ProcessResult(out, report, run)

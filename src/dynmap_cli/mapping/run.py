@@ -424,12 +424,14 @@ def process_to_folder(
     timeline: float | None = None,
     poses: str | None = None,
     refine_poses: bool = False,
+    figures: bool = True,
 ) -> ProcessResult:
     """Process one log (or several ROS 1 bags read as one) into ``out``, holding the output's lock.
 
     The output (and its checkpoint) may not be, hold or lie inside an input. ``timeline``
     (s of log time) adds ``timeline.mcap``; ``checkpoint_every`` / ``resume``: see
     :class:`~dynmap_cli.mapping.run.MappingRun`. The checkpoint is removed when the run completes.
+    ``figures``: False writes the reports without their figures (``dynmap batch --no-figures``).
 
     Raises:
         DynmapError: bad input, a missing topic, an import that does not fit, an output over an
@@ -462,7 +464,7 @@ def process_to_folder(
             refine_poses=refine_poses,
         ).run()
         moved = {TIMELINE_NAME: tl.path} if tl is not None else None
-        result = write_map_folder(out, run, overwrite=overwrite, moved=moved)
+        result = write_map_folder(out, run, overwrite=overwrite, moved=moved, figures=figures)
         ckpt.remove()
         return result
 
