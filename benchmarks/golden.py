@@ -111,6 +111,22 @@ def _mcap_records(path: Path) -> list[tuple[str, Any]]:
     return out
 
 
+def _npz_same(pb: Path, pa: Path, roots: tuple[str, str]) -> bool:
+    """Whether two ``.npz`` files hold the same arrays (names, dtypes, shapes, bytes), whatever their zlib level."""
+    import numpy as np
+
+    with np.load(pb, allow_pickle=False) as zb, np.load(pa, allow_pickle=False) as za:
+        if zb.files != za.files:
+            return False
+        for k in zb.files:
+            b, a = zb[k], za[k]
+            if b.dtype.kind == "U" and a.dtype.kind == "U":
+                b = np.char.replace(b, roots[0], roots[1])
+            if b.dtype != a.dtype or b.shape != a.shape or b.tobytes() != a.tobytes():
+                return False
+    return True
+
+
 def _same_but_timing(pb: Path, pa: Path, roots: tuple[Path, Path]) -> bool:
     """Whether two files that differ in bytes differ only in timing fields and their folder's name."""
     before, after = (str(r).encode() for r in roots)
@@ -121,6 +137,8 @@ def _same_but_timing(pb: Path, pa: Path, roots: tuple[Path, Path]) -> bool:
         return _json_same(raw_b, raw_a)
     if pb.suffix in (".md", ".html"):
         return _text_lines(raw_b) == _text_lines(raw_a)
+    if pb.suffix == ".npz":
+        return _npz_same(pb, pa, (before.decode(), after.decode()))
     if pb.suffix == ".mcap":
         rb, ra = _mcap_records(pb), _mcap_records(pa)
         if len(rb) != len(ra):
