@@ -89,7 +89,7 @@ def plain_rosbags(path: Path) -> int:
 
 
 def machine() -> str:
-    """One line about the machine."""
+    """One line about the machine: CPU model (``lscpu``), cores (``nproc``), memory, Python and libraries."""
     cpu = platform.processor() or platform.machine()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -98,11 +98,17 @@ def machine() -> str:
                 break
     except OSError:
         pass
+    try:
+        lscpu = subprocess.run(["lscpu"], check=True, capture_output=True, text=True).stdout
+        fields = dict(line.split(":", 1) for line in lscpu.splitlines() if ":" in line)
+        cpu = fields.get("Model name", cpu).strip()
+    except (OSError, subprocess.CalledProcessError):
+        pass
     mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
     return (
-        f"{cpu}, {os.cpu_count()} cores, {mem:.0f} GiB; Python {platform.python_version()}, "
-        f"numpy {np.__version__}, rosbags {metadata.version('rosbags')}, numba {metadata.version('numba')}, "
-        f"dynmap {dynmap_cli.__version__}"
+        f"{cpu}, {len(os.sched_getaffinity(0))} cores (nproc), {mem:.0f} GiB; Python {platform.python_version()}, "
+        f"numpy {np.__version__}, scipy {metadata.version('scipy')}, matplotlib {metadata.version('matplotlib')}, "
+        f"rosbags {metadata.version('rosbags')}, numba {metadata.version('numba')}, dynmap {dynmap_cli.__version__}"
     )
 
 
@@ -159,6 +165,59 @@ def _timed(cmd: list[str]) -> tuple[float, float]:
     return time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
 
 
+def _subreaper() -> None:
+    """Make this process the reaper of its orphaned descendants (Linux), so that the CPU time of a
+    command's fork server and workers, which its main process does not wait for, is counted too."""
+    import contextlib
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER
+
+
+def _reap() -> None:
+    """Wait for every descendant that was left to this process."""
+    while True:
+        try:
+            pid, _status = os.waitpid(-1, 0)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+
+
+def measured(cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, float]:
+    """Wall s, CPU s (user + system of the command and every process it started) and peak RSS MB
+    (the largest single process, GNU time when present) of one run of ``cmd``."""
+    _subreaper()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    rss = 0.0
+    if Path("/usr/bin/time").exists():
+        done = subprocess.run(["/usr/bin/time", "-f", "%M", *cmd], check=True, capture_output=True, text=True, env=env)
+        rss = int(done.stderr.strip().splitlines()[-1]) / 1024
+    else:
+        subprocess.run(cmd, check=True, capture_output=True, env=env)
+    _reap()
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, rss
+
+
+def best_measured(n: int, cmd: list[str], env: dict[str, str] | None = None) -> tuple[float, float, float]:
+    """The run of least wall time of ``n`` (its CPU time), and the largest peak RSS."""
+    runs = [measured(cmd, env) for _ in range(n)]
+    best = min(runs, key=lambda r: r[0])
+    return best[0], best[1], max(r[2] for r in runs)
+
+
+def load_note() -> str:
+    """The machine's load averages (1, 5, 15 min), as ``uptime`` prints them."""
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f} on {os.cpu_count()} cores"
+
+
 def bench_process() -> list[str]:
     """``dynmap process`` in its own process, each estimator: wall time, real-time factor, peak RSS."""
     path = process_log()
@@ -200,6 +259,48 @@ def bench_process() -> list[str]:
     return rows
 
 
+def bench_scaling() -> list[str]:
+    """``dynmap process`` (thesis configuration) on one core and on two, each estimator (``taskset``)."""
+    import shutil
+
+    path = process_log()
+    out = CACHE / "scaling-out"
+    base = [sys.executable, "-m", "dynmap_cli.cli", "-q", "process", str(path), "-o", str(out), "--overwrite"]
+    base += ["--resolution", "0.02", "--max-urange", "5"]
+    if shutil.which("taskset") is None or (os.cpu_count() or 1) < 2:
+        return ["## Throughput with cores", "", "Not measured: needs `taskset` and two cores.", ""]
+    rows = [
+        "## Throughput with cores: `dynmap process`, the thesis configuration",
+        "",
+        f"Measured {_now()}, {load_note()}. The log and options of the `process` section, one run each, "
+        "pinned with `taskset -c 0` (one core) and `taskset -c 0,1` (two). The batch section gives the "
+        "same for workers.",
+        "",
+        "| estimator | cores | wall s | CPU s | CPU / wall | speed-up (wall) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for est in ("thesis", "markov"):
+        got = {}
+        for cores in ("0", "0,1"):
+            got[cores] = measured(["taskset", "-c", cores, *base, "--estimator", est])
+        for cores, label in (("0", "1"), ("0,1", "2")):
+            w, c, _r = got[cores]
+            rows.append(f"| {est} | {label} | {w:.1f} | {c:.1f} | {c / w:.2f} | {got['0'][0] / w:.2f} |")
+            print(rows[-1], flush=True)
+    rows += [
+        "",
+        "One log is one process whose replay is one thread: a second core is used only by the timeline writer",
+        "(`--timeline`) and by what else runs on the machine, so the speed-up of one log with a second core",
+        "stays near 1; many logs use the cores through `dynmap batch --jobs`.",
+        "",
+    ]
+    return rows
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+
+
 def bench_yaml() -> list[str]:
     """Writing and reading a 1000 x 1000 map's YAML with all three dynamic arrays."""
     from dynmap_cli.io.mapfile import read_map_yaml, write_map_yaml
@@ -232,16 +333,68 @@ def bench_yaml() -> list[str]:
     return rows
 
 
-BATCH_LOGS = 8
+SAMPLE = Path(__file__).resolve().parent.parent / "sample_bags" / "doors.mcap"
 
 
-def bench_batch() -> list[str]:
-    """``dynmap batch`` of 8 sample-size logs with --jobs 1 and --jobs 2."""
+def bench_startup() -> list[str]:
+    """``dynmap process`` on the 3-minute sample end to end: warm, with a fresh numba cache, imports alone."""
+    import tempfile
+
+    out = CACHE / "startup-out"
+    CACHE.mkdir(exist_ok=True)
+    cmd = [sys.executable, "-m", "dynmap_cli.cli", "-q", "process", str(SAMPLE), "-o", str(out), "--overwrite"]
+    measured(cmd)  # the numba cache of this tree written, the files in the page cache
+    warm = best_measured(3, cmd)
+    report = json.loads((out / "report.json").read_text())
+    imports = best_measured(3, [sys.executable, "-c", "import dynmap_cli.cli, dynmap_cli.commands.process"])
+    run_s = float(report["timing"]["wall_s"])
+    rest = max(warm[0] - run_s - imports[0], 0.0)
+    with tempfile.TemporaryDirectory() as fresh:  # a fresh clone: numba compiles every kernel once
+        cold = measured(cmd, env={**os.environ, "NUMBA_CACHE_DIR": fresh})
+    rows = [
+        "## Startup: `dynmap process` on the 3-minute sample",
+        "",
+        f"Measured {_now()}, {load_note()}. `dynmap process {SAMPLE.parent.name}/{SAMPLE.name}` "
+        f"({report['time']['duration_s']:.0f} s of log, {report['scans']['used']} scans, default options: "
+        "the Markov estimator, every output and figure), end to end in its own process. CPU is user + "
+        "system time; the machine is shared, so the wall time is the less reliable figure.",
+        "",
+        "| what | wall s | CPU s | peak RSS MB |",
+        "|---|---|---|---|",
+        f"| imports of the command (`import dynmap_cli.cli, dynmap_cli.commands.process`) | {imports[0]:.2f} | "
+        f"{imports[1]:.2f} | {imports[2]:.0f} |",
+        f"| `dynmap process`, numba cache present (best of 3) | {warm[0]:.2f} | {warm[1]:.2f} | {warm[2]:.0f} |",
+        f"| `dynmap process`, first run of a fresh clone (empty numba cache: every kernel compiled) | "
+        f"{cold[0]:.2f} | {cold[1]:.2f} | {cold[2]:.0f} |",
+        "",
+        f"Target: at most 2 s end to end. Of the last warm run's {warm[0]:.2f} s, the run itself (`report.json` "
+        f"timing: reading, replay and the finished map) took {run_s:.2f} s, the imports about {imports[0]:.2f} s, "
+        f"and the rest, about {rest:.2f} s, is writing the outputs: `map.png` and the report's five or six "
+        "figures drawn with matplotlib, `map.stats.npz`, `map.yaml`.",
+        "",
+        "What stands between this and 2 s: the imports of numpy, scipy.ndimage, numba and matplotlib that a",
+        "run with pictures needs (scipy.stats is no longer imported: the Gamma quantiles come from",
+        "scipy.special), the figures (text layout and PNG encoding in matplotlib, most of the output time), and",
+        "the per-scan replay. Reaching 2 s would take figures drawn without matplotlib's text engine or on",
+        "request only (`dynmap report`), and the replay at the per-scan cost the kernels' work is aiming for.",
+        "",
+    ]
+    print(*rows[-6:-3], sep="\n", flush=True)
+    return rows
+
+
+BATCH_LOGS = 120
+BATCH_SCANS = 40
+
+
+def batch_logs() -> Path:
+    """120 one-visit ROS 1 bags of the ``walking`` scenario, 40 scans each (4 s at 10 Hz), made once."""
     from dynmap_cli.sim import simulate_to
 
-    folder = CACHE / "batch-logs"
-    sc = make_scenario("walking", duration=60.0)
-    stamp = folder / f".made-{fingerprint(sc)}"
+    folder = CACHE / "batch-fleet"
+    duration = BATCH_SCANS / 10.0
+    sc = make_scenario("walking", duration=duration)
+    stamp = folder / f".made-{fingerprint(sc)}-{BATCH_LOGS}"
     if not stamp.exists():
         if folder.exists():
             import shutil
@@ -249,43 +402,68 @@ def bench_batch() -> list[str]:
             shutil.rmtree(folder)
         folder.mkdir(parents=True)
         for i in range(BATCH_LOGS):
-            simulate_to("walking", folder / f"walk-{i}.bag", duration=60.0, seed=i, time_offset=70.0 * i)
+            simulate_to("walking", folder / f"walk-{i:03d}.bag", duration=duration, seed=i, time_offset=5.0 * i)
         stamp.touch()
+    return folder
+
+
+def bench_batch() -> list[str]:
+    """``dynmap batch`` of 120 one-visit logs, merge included: 1 and 2 workers, with and without figures."""
+    folder = batch_logs()
     size = sum(p.stat().st_size for p in folder.glob("*.bag")) / 1e6
     out = CACHE / "batch-out"
+    base = [sys.executable, "-m", "dynmap_cli.cli", "-q", "batch", str(folder), "-o", str(out), "--overwrite"]
+    base += ["--merge", "fleet"]
     results = {}
-    for jobs in (1, 2):
-        cmd = [sys.executable, "-m", "dynmap_cli.cli", "-q", "batch", str(folder), "-o", str(out)]
-        cmd += ["--jobs", str(jobs), "--overwrite"]
-        runs = [_timed(cmd) for _ in range(2)]
-        results[jobs] = (min(r[0] for r in runs), max(r[1] for r in runs))
-        print(jobs, results[jobs], flush=True)
-    t1, t2 = results[1][0], results[2][0]
+    for jobs, figures in ((1, False), (2, False), (2, True)):
+        cmd = [*base, "--jobs", str(jobs), "--figures" if figures else "--no-figures"]
+        results[(jobs, figures)] = measured(cmd)
+        print(jobs, figures, results[(jobs, figures)], flush=True)
+    done = json.loads((out / "batch.json").read_text())
+    scans = {e["scans"] for e in done["logs"]}
+    t1, t2 = results[(1, False)][0], results[(2, False)][0]
+    c1, c2 = results[(1, False)][1], results[(2, False)][1]
+
+    def row(jobs: int, figures: bool, speedup: str) -> str:
+        w, c, r = results[(jobs, figures)]
+        shown = "yes" if figures else "no"
+        return f"| {jobs} | {shown} | {w:.1f} | {c:.1f} | {w / BATCH_LOGS:.2f} | {speedup} | {r:.0f} |"
+
     return [
-        "## `dynmap batch`: 8 sample-size logs",
+        "## `dynmap batch`: 120 one-visit logs",
         "",
-        f"{BATCH_LOGS} ROS 1 bags of the `walking` scenario, 60 s each (600 scans of 181 beams), "
-        f"{size:.1f} MB in all; every log processed with default options, reports included, "
-        "`--overwrite` so that nothing is skipped. Wall time of the whole command.",
+        f"Measured {_now()}, {load_note()}. {BATCH_LOGS} ROS 1 bags of the `walking` scenario, "
+        f"{BATCH_SCANS} scans each (scans used per log: {', '.join(map(str, sorted(scans)))}), {size:.1f} MB in all; "
+        "default options, `--overwrite` so that nothing is skipped, `--merge fleet` (the merge of all 120 "
+        "maps is part of the time). Wall time of the whole command; CPU time of the command and every process "
+        "it started (fork server and workers); peak RSS of the batch process.",
         "",
-        "| --jobs | wall s | speed-up | peak RSS MB (parent) |",
-        "|---|---|---|---|",
-        f"| 1 | {t1:.1f} | 1.00 | {results[1][1]:.0f} |",
-        f"| 2 | {t2:.1f} | {t1 / t2:.2f} | {results[2][1]:.0f} |",
+        "| --jobs | figures | wall s | CPU s | wall s a log | speed-up | peak RSS MB |",
+        "|---|---|---|---|---|---|---|",
+        row(1, False, "1.00"),
+        row(2, False, f"{t1 / t2:.2f} (CPU {c2 / c1:.2f}x of 1 worker)"),
+        row(2, True, "-"),
         "",
-        "`--jobs 1` runs the logs one after the other in the batch process; `--jobs 2` starts two worker",
-        "processes from a fork server that imports dynmap once. A log of this size takes about 1.2 s, and",
-        "starting the command and the fork server (about 2 s each, imports) is a large share of the total.",
+        "Target: at most 20 s with `--jobs 2`, merge included.",
+        "",
+        f"The floor: without figures a log costs {c2 / BATCH_LOGS:.2f} CPU s with two workers, so 120 logs need "
+        f"{c2 / 2:.0f} s of two whole cores ({c2:.0f} CPU s) however they are scheduled; most of a log's time is "
+        "its `map.png` (a matplotlib figure), then the replay of its scans, the areas and writing the folder. 20 s "
+        "would take about a third of that per log: `map.png` drawn without matplotlib for small maps, or on request.",
+        "",
+        "The workers are forked from a fork server that imported dynmap once, and each worker takes the",
+        "next log when it is done with one (one worker serves many logs; the numba kernels, matplotlib and",
+        "the message types parsed from a log are loaded once per worker). `--no-figures` leaves out each log's",
+        "report figures (`figures/`; `report.json` then lists none); `dynmap report OUT/<log>/map.yaml`",
+        "draws them later. The default draws them, as `dynmap process` does.",
         "",
     ]
 
 
-def bench_merge() -> list[str]:
-    """Merging two 1000 x 1000 maps: the statistics in memory, and ``dynmap merge`` end to end."""
+def merge_inputs() -> tuple[list[Any], list[str]]:
+    """Two 1000 x 1000 maps with random statistics as states and as map folders (map.yaml paths)."""
     from dynmap_cli.config import ProcessConfig
     from dynmap_cli.core.grid import GridGeometry
-    from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
-    from dynmap_cli.core.merge import merge_states
     from dynmap_cli.core.state import MapState
     from dynmap_cli.mapping.sessions import Partial, write_partial
 
@@ -308,6 +486,52 @@ def bench_merge() -> list[str]:
         st.last_scan_ns = 10**12
         states.append(st)
     cfg = ProcessConfig()
+    folders = []
+    for k, st in enumerate(states):
+        src = {"path": f"synthetic-{k}", "parameters": cfg.as_dict(), "report": {}}
+        events = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
+        write_partial(Partial(st, events, [src]), CACHE / f"merge-in-{k}", overwrite=True)
+        folders.append(str(CACHE / f"merge-in-{k}" / "map.yaml"))
+    return states, folders
+
+
+def npz_levels(path: Path) -> list[str]:
+    """Table rows: the arrays of ``path`` written at zlib level 6 (numpy's savez_compressed), 1 (dynmap's)
+    and stored (savez): file MB, CPU s to write and to read back every array."""
+    import io
+    import zipfile
+
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    rows = []
+    for label, comp, level in (
+        ("zlib level 6 (numpy's `savez_compressed`)", zipfile.ZIP_DEFLATED, 6),
+        ("zlib level 1 (dynmap)", zipfile.ZIP_DEFLATED, 1),
+        ("stored (numpy's `savez`)", zipfile.ZIP_STORED, None),
+    ):
+        buf = io.BytesIO()
+        t0 = time.process_time()
+        with zipfile.ZipFile(buf, "w", compression=comp, compresslevel=level, allowZip64=True) as zf:
+            for k, a in arrays.items():
+                with zf.open(f"{k}.npy", "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)
+        t_write = time.process_time() - t0
+        buf.seek(0)
+        t0 = time.process_time()
+        with np.load(buf) as z:
+            for k in z.files:
+                z[k]
+        t_read = time.process_time() - t0
+        rows.append(f"| {label} | {buf.getbuffer().nbytes / 1e6:.1f} | {t_write:.2f} | {t_read:.2f} |")
+    return rows
+
+
+def bench_merge() -> list[str]:
+    """Merging two 1000 x 1000 maps: the statistics in memory, and ``dynmap merge`` end to end."""
+    from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+    from dynmap_cli.core.merge import merge_states
+
+    states, folders = merge_inputs()
 
     def core() -> int:
         merged = merge_states(states)
@@ -315,70 +539,125 @@ def bench_merge() -> list[str]:
         return 0
 
     t_core, _ = best_of(3, core)
-    folders = []
-    for k, st in enumerate(states):
-        src = {"path": f"synthetic-{k}", "parameters": cfg.as_dict(), "report": {}}
-        events = (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
-        write_partial(Partial(st, events, [src]), CACHE / f"merge-in-{k}", overwrite=True)
-        folders.append(str(CACHE / f"merge-in-{k}" / "map.yaml"))
     cmd = [sys.executable, "-m", "dynmap_cli.cli", "-q", "merge", *folders, "-o", str(CACHE / "merge-out")]
-    runs = [_timed([*cmd, "--overwrite"]) for _ in range(2)]
-    t_cli, rss = min(r[0] for r in runs), max(r[1] for r in runs)
+    t_cli, c_cli, rss = best_measured(2, [*cmd, "--overwrite"])
+    merged = CACHE / "merge-out" / "map.stats.npz"
+    stats_mb = merged.stat().st_size / 1e6
+    with np.load(merged) as z:
+        raw_mb = sum(z[k].nbytes for k in z.files) / 1e6
     rows = [
         "## Merging two 1000 x 1000 maps",
         "",
-        "Two maps of 1000 x 1000 cells (50 x 50 m at 0.05 m) with random statistics, 40 patches of",
-        "20 x 20 changing cells each.",
+        f"Measured {_now()}, {load_note()}. Two maps of 1000 x 1000 cells (50 x 50 m at 0.05 m) with",
+        "random statistics, 40 patches of 20 x 20 changing cells each.",
         "",
-        "| what | wall s | peak RSS MB |",
-        "|---|---|---|",
-        f"| statistics in memory: `merge_states` + finalize (rates, dynamic) | {t_core:.2f} | - |",
+        "| what | wall s | CPU s | peak RSS MB |",
+        "|---|---|---|---|",
+        f"| statistics in memory: `merge_states` + finalize (rates, dynamic) | {t_core:.2f} | - | - |",
         f"| `dynmap merge a/map.yaml b/map.yaml -o out`: read both, merge, write map, stats, reports | "
-        f"{t_cli:.1f} | {rss:.0f} |",
+        f"{t_cli:.1f} | {c_cli:.1f} | {rss:.0f} |",
+        "",
+        f"The merged `map.stats.npz` is {stats_mb:.1f} MB (zlib level 1, docs/formats.md). Target: at most 2 s.",
+        "",
+        f"Its arrays ({raw_mb:.0f} MB) written and read back three ways (CPU s, in this process):",
+        "",
+        "| `map.stats.npz` | MB | write CPU s | read CPU s |",
+        "|---|---|---|---|",
+        *npz_levels(merged),
         "",
     ]
-    print(rows[-3], rows[-2], flush=True)
+    print(*rows, sep="\n", flush=True)
     return rows
 
 
+#: the benchmarks in the order of the page, and the start of each one's heading
+SECTIONS = {
+    "reader": "## Reader:",
+    "yaml": "## Map YAML:",
+    "startup": "## Startup:",
+    "process": "## `dynmap process`: the thesis configuration",
+    "scaling": "## Throughput with cores",
+    "batch": "## `dynmap batch`:",
+    "merge": "## Merging two",
+    "timeline": "## `dynmap process --timeline`:",
+}
+FOOTER = "Whole benchmark run:"
+
+
+def run_section(name: str) -> list[str]:
+    """The Markdown lines of one benchmark, measured now."""
+    if name == "timeline":
+        from benchmarks.timeline import bench_timeline
+
+        return bench_timeline()
+    funcs: dict[str, Callable[[], list[str]]] = {
+        "reader": bench_reader,
+        "yaml": bench_yaml,
+        "startup": bench_startup,
+        "process": bench_process,
+        "scaling": bench_scaling,
+        "batch": bench_batch,
+        "merge": bench_merge,
+    }
+    return funcs[name]()
+
+
+def splice_sections(text: str, new: dict[str, list[str]]) -> str:
+    """``text`` (a page this module wrote) with the sections of ``new`` in place of their old versions
+    (from their heading to the next heading or the footer); a section it does not hold goes in the order of
+    :data:`SECTIONS`."""
+    lines = text.split("\n")
+    order = list(SECTIONS)
+    for name, block in new.items():
+        start = next((i for i, line in enumerate(lines) if line.startswith(SECTIONS[name])), None)
+        if start is None:  # before the first later section the page holds, else before the footer
+            stops = (FOOTER, *(SECTIONS[n] for n in order[order.index(name) + 1 :]))
+            at = next((i for i, line in enumerate(lines) if line.startswith(stops)), len(lines))
+            lines[at:at] = block
+            continue
+        end = next(
+            (i for i in range(start + 1, len(lines)) if lines[i].startswith("## ") or lines[i].startswith(FOOTER)),
+            len(lines),
+        )
+        lines[start:end] = block
+    return "\n".join(lines)
+
+
 def main() -> None:
-    """Run every benchmark and write the Markdown report."""
+    """Run every benchmark (or those of ``--only``) and write the Markdown report."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--output", type=Path, default=Path("docs/benchmarks.md"))
     parser.add_argument(
         "--only",
-        choices=["reader", "process", "yaml", "batch", "merge", "timeline"],
+        choices=list(SECTIONS),
+        action="append",
         default=None,
-        help="Run one benchmark.",
+        help="Run this benchmark (repeatable) and put its section into the existing page in place of the old one.",
     )
     args = parser.parse_args()
     started = time.perf_counter()
+    if args.only:
+        new = {name: run_section(name) for name in SECTIONS if name in args.only}
+        args.output.write_text(splice_sections(args.output.read_text(encoding="utf-8"), new), encoding="utf-8")
+        print(f"wrote {args.output}")
+        return
     lines = [
         "# Benchmarks",
         "",
         "Written by `make bench` (`benchmarks/run.py`); numbers are wall times on the machine below,",
-        "best of three runs (two for `process`).",
+        "best of three runs (two for `process`) unless a section says otherwise. Each section names its",
+        "date and the machine's load; `python -m benchmarks.run --only NAME` measures one section again",
+        f"({', '.join(SECTIONS)}).",
         "",
-        f"- date: {datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')}",
+        f"- date: {_now()}",
         f"- machine: {machine()}",
+        f"- load at the start: {load_note()}",
         "",
     ]
-    if args.only in (None, "reader"):
-        lines += bench_reader()
-    if args.only in (None, "yaml"):
-        lines += bench_yaml()
-    if args.only in (None, "process"):
-        lines += bench_process()
-    if args.only in (None, "batch"):
-        lines += bench_batch()
-    if args.only in (None, "merge"):
-        lines += bench_merge()
-    if args.only in (None, "timeline"):
-        from benchmarks.timeline import bench_timeline
-
-        lines += bench_timeline()
+    for name in SECTIONS:
+        lines += run_section(name)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    lines += [f"Whole benchmark run: {time.perf_counter() - started:.0f} s, peak RSS {peak:.0f} MB.", ""]
+    lines += [f"{FOOTER} {time.perf_counter() - started:.0f} s, peak RSS {peak:.0f} MB; {load_note()} at the end.", ""]
     args.output.write_text("\n".join(lines), encoding="utf-8")
     print(f"wrote {args.output}")
 
