@@ -98,7 +98,7 @@ CASES: list[tuple[str, str, float, float | None, str, str]] = [
 REAL_LOG = DATA / "real" / "bags" / "leg_tracker" / "demos__demo_stationary_simple_environment.bag"
 
 
-def _merged_visits(folder: Path, tmp: Path) -> tuple[dict[str, Any], Any]:
+def _merged_visits(folder: Path, tmp: Path) -> tuple[dict[str, Any], Any, Any]:
     """The visit logs in ``folder``, each mapped alone, merged in time order as ``dynmap merge`` does."""
     cfg = build_config(estimator="markov")
     parts = []
@@ -108,8 +108,9 @@ def _merged_visits(folder: Path, tmp: Path) -> tuple[dict[str, Any], Any]:
         source = {"path": str(log), "parameters": cfg.as_dict(), "report": {}, "keys": [str(log)]}
         parts.append(Partial(r.live, r.live_events, [source]))
     parts.sort(key=lambda q: q.live.last_scan_ns or -1)
-    merged, _cfg = finish(functools.reduce(combine, parts))
-    return dict(merged.layers), merged.geometry
+    whole = functools.reduce(combine, parts)
+    merged, _cfg = finish(whole)
+    return dict(merged.layers), merged.geometry, whole.events
 
 
 def _one(job: tuple[str, str, float, float | None, str, int]) -> list[dict[str, Any]]:
@@ -121,12 +122,12 @@ def _one(job: tuple[str, str, float, float | None, str, int]) -> list[dict[str, 
         simulate_to(scenario, log, fmt="ros1", duration=duration, scan_rate=rate, seed=seed, split_visits=split)
         truth = json.loads(Path(f"{log}.truth.json").read_text())
         if split:
-            lay, geo = _merged_visits(log, Path(tmp))
+            lay, geo, events = _merged_visits(log, Path(tmp))
         else:  # what `dynmap process` maps, without writing the folder and its figures
             r = MappingRun([log], build_config(estimator="markov"), checkpoint=Checkpoint(Path(tmp) / "ckpt")).run()
             assert r.state is not None
-            lay, geo = dict(r.state.layers), r.state.geometry
-        areas, labels = find_areas(lay, geo, "markov", 86_400_000)
+            lay, geo, events = dict(r.state.layers), r.state.geometry, r.live_events
+        areas, labels = find_areas(lay, geo, "markov", 86_400_000, event_log=events)
         xs = geo.x0 + (np.arange(geo.width) + 0.5) * geo.resolution
         ys = geo.y0 + (np.arange(geo.height) + 0.5) * geo.resolution
         gx, gy = np.meshgrid(xs, ys)
@@ -161,6 +162,7 @@ def _one(job: tuple[str, str, float, float | None, str, int]) -> list[dict[str, 
                         high_s=iv[1],
                         covered=bool(iv[0] <= true <= iv[1]),
                         rel_width=(iv[1] - iv[0]) / true,
+                        dispersion=a.posterior.get("dispersion", 1.0),
                     )
             rows.append(row)
     done = ROWS / f"{case}_{seed}.json"
@@ -334,7 +336,7 @@ def real_areas(log: Path = REAL_LOG) -> list[dict[str, Any]] | None:
         out = Path(tmp) / "out"
         process([log], out, build_config(estimator="markov", fixed_frame="laser"))
         m = load_map(out / "map.yaml")
-        areas, _labels = find_areas(m.layers(), m.geometry, "markov", 86_400_000)
+        areas, _labels = find_areas(m.layers(), m.geometry, "markov", 86_400_000, event_log=m.events)
     return [a.as_dict() for a in areas]
 
 

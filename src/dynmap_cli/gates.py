@@ -38,7 +38,7 @@ def map_gates(
     """
     layers = m.layers()
     remove = int(m.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
-    areas, labels = find_areas(layers, m.geometry, m.made_by, remove)
+    areas, labels = find_areas(layers, m.geometry, m.made_by, remove, event_log=m.events)
     gates = []
     for a in areas:
         p = a.posterior

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from dynmap_cli.core.area_posterior import area_counts, rate_posterior
+from dynmap_cli.core.area_posterior import DISPERSION_RANGE, area_counts, dwell_dispersion, rate_posterior
 from dynmap_cli.core.areas import Area, find_areas
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.plan import crossing, gate_from_area
@@ -269,3 +269,87 @@ def test_the_report_table_shows_the_pairs_that_drive_the_estimate() -> None:
     assert "0.0 / 60.0; 4.0 of 10.0 pairs across gaps changed" in row
     plain = areas_table([_door(4, 300.0).as_dict()])[2]
     assert "| 4.0 / 300.0 |" in plain
+
+
+def _door_events(toggles: NDArray[np.float64], cells: int = 20) -> tuple[GridGeometry, dict[str, NDArray[Any]], Any]:
+    """A door leaf of ``cells`` cells in a row that each saw a change at every toggle (s), and its event log."""
+    geo = GridGeometry(0.05, 0.0, 0.0, cells + 2, 3)
+    dyn = np.zeros(geo.shape, bool)
+    dyn[1, 1 : cells + 1] = True
+    n = len(toggles)
+    seconds = float(toggles[-1]) + 6.0
+    ne = np.where(dyn, n - n // 2, 0)
+    nx = np.where(dyn, n // 2, 0)
+    tf = np.where(dyn, seconds / 2, 0.0)
+    xs, ys = geo.cell_center(np.arange(1, cells + 1), np.ones(cells, np.int64))
+    t = np.repeat(np.round(np.asarray(toggles) * 1e9).astype(np.int64), cells)
+    x = np.tile(np.asarray(xs, np.float32), n)
+    y = np.tile(np.asarray(ys, np.float32), n)
+    return geo, _layers(dyn, ne, nx, tf, tf.copy()), (t, x, y)
+
+
+def _width(toggles: NDArray[np.float64], *, with_log: bool = True) -> tuple[Area, float]:
+    geo, layers, events = _door_events(toggles)
+    areas, _ = find_areas(layers, geo, "markov", 86_400_000, event_log=events if with_log else None)
+    assert len(areas) == 1
+    a = areas[0]
+    lo, hi = a.time_until_change_interval_s or (math.nan, math.nan)
+    assert lo <= a.time_until_change_s <= hi
+    return a, (hi - lo) / a.time_until_change_s
+
+
+def test_near_periodic_dwells_give_a_narrower_interval_than_exponential_ones() -> None:
+    """Same changes, same observed time: dwells ±20% around 6 s are far more precise than exponential ones."""
+    rng = np.random.default_rng(3)
+    n = 30
+    regular = np.cumsum(6.0 * rng.uniform(0.8, 1.2, n))
+    expo = np.cumsum(rng.exponential(6.0, n))
+    expo *= regular[-1] / expo[-1]  # the same span: the same n and T for the posterior
+    a_reg, w_reg = _width(regular)
+    a_exp, w_exp = _width(expo)
+    assert a_reg.posterior is not None
+    assert a_exp.posterior is not None
+    assert a_reg.posterior["changes"] == a_exp.posterior["changes"] == n
+    assert a_reg.posterior["observed_s"] == a_exp.posterior["observed_s"]
+    assert a_reg.posterior["dispersion"] < 0.1
+    assert 0.5 < a_exp.posterior["dispersion"] < 2.0
+    assert w_reg < 0.4 * w_exp
+    # without the event log the interval is the Poisson count's, for both
+    _a, w_plain = _width(regular, with_log=False)
+    assert math.isclose(w_plain, _width(expo, with_log=False)[1], rel_tol=1e-9)
+    assert w_reg < 0.4 * w_plain
+
+
+def test_few_dwell_times_keep_the_dispersion_near_one() -> None:
+    """Five changes of a periodic door are too few to overrule the exponential prior much."""
+    a, _w = _width(np.array([6.0, 12.1, 17.9, 24.0, 30.1]))
+    assert a.posterior is not None
+    assert 0.6 <= a.posterior["dispersion"] <= 1.0
+    assert a.posterior["dwell_cycles"] == 2.0
+    # two changes bound one dwell, no cycle: φ = 1 exactly
+    b, _w = _width(np.array([6.0, 12.1]))
+    assert b.posterior is not None
+    assert b.posterior["dispersion"] == 1.0
+
+
+def test_dwell_dispersion_of_exponential_chains_is_about_one() -> None:
+    """Over many simulated chains of 40 exponential dwells of equal means φ scatters around 1, not below it."""
+    rng = np.random.default_rng(7)
+    phis = []
+    for _ in range(60):
+        geo, _, events = _door_events(np.cumsum(rng.exponential(10.0, 40)), cells=3)
+        labels = np.zeros(geo.shape, np.int32)
+        labels[1, 1:4] = 1
+        phis.append(float(dwell_dispersion(events, geo, labels, 1).phi[0]))
+    assert 0.85 < float(np.median(phis)) < 1.15
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.floats(0.0, 500.0),
+    t=st.floats(0.01, 1e5),
+    phi=st.floats(DISPERSION_RANGE[0], DISPERSION_RANGE[1]),
+)
+def test_the_point_lies_inside_its_interval_at_any_dispersion(n: float, t: float, phi: float) -> None:
+    med, lo, hi = rate_posterior(np.array([n]), np.array([t]), phi=np.array([phi]))
+    assert lo[0] <= med[0] <= hi[0]

@@ -35,7 +35,7 @@ def _analysis(m: LoadedMap) -> Analysis:
     """The areas of a map read back (with the removal time it was made with)."""
     remove = int(m.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
     profile = m.state.time_profile if m.state is not None else "none"
-    return Analysis.of(m.layers(), m.geometry, m.made_by, remove, time_profile=profile)
+    return Analysis.of(m.layers(), m.geometry, m.made_by, remove, time_profile=profile, event_log=m.events)
 
 
 def _minimal_result(m: LoadedMap, analysis: Analysis) -> RunResult:

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from dynmap_cli.core.area_posterior import area_counts, rate_posterior, time_until_change
+from dynmap_cli.core.area_posterior import area_counts, dwell_dispersion, rate_posterior, time_until_change
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov.pairs import changed_pairs
 from dynmap_cli.core.markov.posterior import pooled_pair_rates
@@ -130,6 +130,7 @@ def find_areas(
     remove_time: int,
     *,
     time_profile: str = "none",
+    event_log: tuple[NDArray[np.int64], NDArray[np.float32], NDArray[np.float32]] | None = None,
 ) -> tuple[list[Area], NDArray[np.int32]]:
     """Dynamic areas, largest first, and the label image (0 = none, else the area id).
 
@@ -141,6 +142,9 @@ def find_areas(
         remove_time: ``dynamic_remove_time`` (thesis).
         time_profile: the profile of the map's per-slot layers; the :data:`TIME_OF_DAY_AREAS`
             largest areas then get their ``time_of_day``.
+        event_log: the map's event log (stamps ns, x and y in m), from which the Markov areas'
+            dwell-time dispersion is estimated (:func:`~dynmap_cli.core.area_posterior.dwell_dispersion`);
+            None: φ = 1, the Poisson count's interval.
     """
     mask = dynamic_cells(layers, estimator, remove_time)
     labels, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
@@ -170,8 +174,10 @@ def find_areas(
         counts = area_counts(layers["n_entry"], layers["t_free"], layers["n_exit"], layers["t_occ"], labels, n)
         r_e = rate_posterior(counts.n_entry, counts.t_free)
         r_x = rate_posterior(counts.n_exit, counts.t_occ)
-        r_all = rate_posterior(counts.changes, counts.observed_s)
-        across, pooled = pooled_pair_rates(layers, labels, idx)  # areas that saw changes across gaps
+        dispersion = dwell_dispersion(event_log, geometry, labels, n)
+        r_all = rate_posterior(counts.changes, counts.observed_s, phi=dispersion.phi)
+        # the areas that saw changes across gaps: their watched part enters with the same dispersion
+        across, pooled = pooled_pair_rates(layers, labels, idx, phi=dispersion.phi)
         pair_n, pair_changed = area_pair_counts(layers, labels, idx)
     occ_mean = ndimage.mean(np.clip(layers["data"].astype(np.float64), 0, 100) / 100.0, labels, idx)
     areas = []
@@ -217,6 +223,8 @@ def find_areas(
                 "t_free_s": float(counts.t_free[k]),
                 "n_exit": float(counts.n_exit[k]),
                 "t_occ_s": float(counts.t_occ[k]),
+                "dispersion": float(dispersion.phi[k]),
+                "dwell_cycles": float(dispersion.cycles[k]),
             }
             if across[k]:
                 posterior = {
@@ -333,6 +341,7 @@ def walking_path_areas(
                 a.posterior = {
                     **a.posterior,
                     "counts": "median cell, a pass as two changes",
+                    "dispersion": 1.0,  # passes are arrivals (a Poisson count), not the dwells of a chain
                     "changes": float(changes[k]),
                     "passes": float(n_pass[k]) if math.isfinite(n_pass[k]) else 0.0,
                     "passes_observed_s": float(t_seen[k]) if math.isfinite(t_seen[k]) else float(observed[k]),

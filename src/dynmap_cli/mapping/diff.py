@@ -177,8 +177,8 @@ def diff_maps(
     # dynamic areas, matched by overlap
     remove_a = int(a.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
     remove_b = int(b.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
-    areas_a, lab_a = find_areas(pa, geo, a.made_by, remove_a)
-    areas_b, lab_b = find_areas(pb, geo, b.made_by, remove_b)
+    areas_a, lab_a = find_areas(pa, geo, a.made_by, remove_a, event_log=a.events)
+    areas_b, lab_b = find_areas(pb, geo, b.made_by, remove_b, event_log=b.events)
     big_a = [x for x in areas_a if x.area_m2 >= tol.min_area]
     big_b = [x for x in areas_b if x.area_m2 >= tol.min_area]
     ids_b = {x.id for x in big_b}

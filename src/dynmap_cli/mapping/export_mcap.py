@@ -107,7 +107,7 @@ def map_messages(map_yaml: str | Path) -> MapMessages:
     rates, extra = _stats_arrays(loaded)
     fields = grid_fields(data, dynamic, rates, extra)
     remove = int(loaded.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
-    areas, labels = find_areas(loaded.layers(), geo, loaded.made_by, remove)
+    areas, labels = find_areas(loaded.layers(), geo, loaded.made_by, remove, event_log=loaded.events)
     frame = map_frame(loaded.meta, report)
     messages = [
         (TOPIC_MAP, stamp, occupancy_grid_cdr(geo, yaw, data, stamp, frame)),

@@ -80,7 +80,7 @@ def predict_map(
     layers = m.layers()
     geo = m.geometry
     remove = int(m.meta.get("dynamic_remove_time", DEFAULT_REMOVE_TIME_MS))
-    analysis = Analysis.of(layers, geo, "markov", remove)
+    analysis = Analysis.of(layers, geo, "markov", remove, event_log=m.events)
     rates = rate_layers(layers)
     data = m.output["data"]
     occ = np.where(data >= 0, data.astype(np.float64) / 100.0, np.nan)

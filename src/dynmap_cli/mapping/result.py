@@ -156,9 +156,13 @@ class Analysis:
         remove_time: int,
         *,
         time_profile: str = "none",
+        event_log: Events | None = None,
     ) -> Analysis:
-        """Areas of the output layers (:func:`~dynmap_cli.core.areas.find_areas`) and the moved objects."""
-        areas, labels = find_areas(layers, geo, estimator, remove_time, time_profile=time_profile)
+        """Areas of the output layers (:func:`~dynmap_cli.core.areas.find_areas`) and the moved objects.
+
+        ``event_log``: the map's change events, from which an area's dwell-time dispersion is estimated.
+        """
+        areas, labels = find_areas(layers, geo, estimator, remove_time, time_profile=time_profile, event_log=event_log)
         if estimator != "markov" or "m_moved_to_ns" not in layers:
             return cls(tuple(areas), labels)
         moved, moved_labels = find_moved_areas(layers, geo, first_id=len(areas) + 1)

@@ -46,6 +46,7 @@ from dynmap_cli.mapping.folder import ProcessResult, write_map_folder
 from dynmap_cli.mapping.imports import grid_bounds, grid_problem, regrid, state_from_import
 from dynmap_cli.mapping.result import (
     Analysis,
+    Events,
     ImportInfo,
     MapInputs,
     MapSummary,
@@ -107,6 +108,14 @@ class _Read:
     grid_skips: Counter[str]
 
 
+def live_events(estimator: ThesisEstimator | MarkovEstimator, loaded: LoadedMap | None) -> Events:
+    """The change events of a run: those of the imported map (if it has any), then the run's own."""
+    live = estimator.event_log.arrays()
+    if loaded is not None and loaded.events is not None:
+        live = concat_events(loaded.events, live)
+    return live
+
+
 class MappingRun:
     """One run of ``dynmap process`` over ``inputs`` with ``cfg`` (see the module docstring).
 
@@ -152,7 +161,7 @@ class MappingRun:
         state, loaded, resumed = self.start()
         estimator, mapper = self.estimator(state, resumed)
         read = self.replay(mapper, estimator, resumed)
-        result, analysis = self.finish(mapper, read)
+        result, analysis = self.finish(mapper, read, live_events(estimator, loaded))
         return self.result(estimator, mapper, result, analysis, read, loaded, resumed, time.perf_counter() - started)
 
     # -- stages -------------------------------------------------------------------------------
@@ -292,8 +301,11 @@ class MappingRun:
                 grid_skips=grid_skips,
             )
 
-    def finish(self, mapper: Mapper, read: _Read) -> tuple[MapState, Analysis]:
-        """The map as of the end of the processed time, its areas (and the timeline's last frame)."""
+    def finish(self, mapper: Mapper, read: _Read, events: Events | None = None) -> tuple[MapState, Analysis]:
+        """The map as of the end of the processed time, its areas (and the timeline's last frame).
+
+        ``events``: the run's change events (those of an imported map first), which the areas read.
+        """
         cfg = self.cfg
         result = mapper.result(read.end_ns, share=True)
         mapper.release()  # no scan follows: the outputs get the per-scan work arrays' memory
@@ -303,6 +315,7 @@ class MappingRun:
             cfg.estimator,
             cfg.thesis.dynamic_remove_time,
             time_profile=result.time_profile,
+            event_log=events,
         )
         if self.timeline is not None:
             traffic = None

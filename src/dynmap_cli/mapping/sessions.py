@@ -248,7 +248,9 @@ def merged_result(part: Partial, live: MapState, result: MapState, cfg: ProcessC
         summary=MapSummary.of(
             result.geometry, layers["data"], dynamic_cells(layers, "markov", remove), int(layers["events"].sum())
         ),
-        analysis=Analysis.of(layers, result.geometry, "markov", remove, time_profile=result.time_profile),
+        analysis=Analysis.of(
+            layers, result.geometry, "markov", remove, time_profile=result.time_profile, event_log=part.events
+        ),
         sessions=tuple(sessions),
         scans=ScanCounts(None, used, {}),
         maps=MapInputs(0, {}, result.merges),

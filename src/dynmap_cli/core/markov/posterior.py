@@ -77,13 +77,21 @@ def combined_estimates(
 
 
 def pooled_pair_rates(
-    layers: dict[str, NDArray[Any]], labels: NDArray[Any], idx: NDArray[Any], *, level: float = 0.9
+    layers: dict[str, NDArray[Any]],
+    labels: NDArray[Any],
+    idx: NDArray[Any],
+    *,
+    level: float = 0.9,
+    phi: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
     """Per labelled area: whether it saw a change across a gap, and its pooled estimates (as :func:`pair_rates`).
 
     The area is its median cell (as :mod:`dynmap_cli.core.area_posterior`): each statistic
     (small-gap times and counts, pair counts and gap sums) is the median over the area's
     cells, estimated like one cell, so that one change seen in many cells counts once.
+    ``phi`` (one per area): the dispersion of the watched dwells
+    (:func:`~dynmap_cli.core.area_posterior.dwell_dispersion`); the small-gap counts and times
+    enter as n/φ and T/φ, the pairs across gaps, which carry no dwell times, as they are.
     """
 
     def total(a: NDArray[Any]) -> NDArray[np.float64]:
@@ -95,11 +103,12 @@ def pooled_pair_rates(
     summed = {k: total(v) for k, v in layers.items() if k.startswith("pair_")}
     has = total(changed_pairs(layers)) > 0
     counts, gaps = pair_stats(summed)
+    f = np.ones(n) if phi is None else np.asarray(phi, np.float64)
     est = pair_rates(
-        total(layers["n_entry"]),
-        total(layers["n_exit"]),
-        total(layers["t_free"]),
-        total(layers["t_occ"]),
+        total(layers["n_entry"]) / f,
+        total(layers["n_exit"]) / f,
+        total(layers["t_free"]) / f,
+        total(layers["t_occ"]) / f,
         counts,
         gaps,
         level=level,
