@@ -38,7 +38,7 @@ import numpy as np
 from benchmarks.scenarios import DATA, ROOT
 from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
-from dynmap_cli.core.area_posterior import rate_posterior, time_until_change
+from dynmap_cli.core.area_posterior import REGULAR_MIN_DOF, rate_posterior, time_until_change
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.mapping.checkpoint import Checkpoint
@@ -54,6 +54,8 @@ LEVEL_TARGET = (0.85, 0.95)
 FEW_TARGET = 0.80
 FEW = (2, 6)
 HEADER = "## Calibration of the 90% intervals"
+#: the fewest changes a cell for the regularity test of the dispersion: 2·(ν + 1) + 1, ν its least degrees of freedom
+REGULAR_CHANGES = round(2 * (REGULAR_MIN_DOF + 1) + 1)
 
 #: case, scenario, duration (s), scan rate (1/s; None: the scenario's), what, runs ("one log" or "visits merged")
 CASES: list[tuple[str, str, float, float | None, str, str]] = [
@@ -266,14 +268,16 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
         "interval of an observer of every change covers (Gamma(n + 1/2, T) with n the door's true changes and T "
         "the log's duration): where the areas cover as often, they lose nothing to what the laser cannot see, "
         "and a shortfall from 90% is the chance of these seeds' chains. The area's posterior counts its "
-        "median cell's changes and observed time (docs/markov.md). `patrol-1h-visits` is the log of "
+        "median cell's changes and observed time, and its interval follows the dispersion φ of the dwell times "
+        'its cells saw (docs/markov.md, "Dispersion"; φ: the median over the seeds). `patrol-1h-visits` is '
+        "the log of "
         "`patrol-1h` written as one log per visit (`--split-visits`), each visit mapped alone and the maps "
         "merged in time order as `dynmap merge` does.",
         "",
         "| case | what | door | found / runs | area changes (median, range) | true changes (median) "
-        "| area / true changes (median) | point / truth (median) | covered | oracle covered | mean width "
+        "| area / true changes (median) | point / truth (median) | φ | covered | oracle covered | mean width "
         "| few changes: doors | covered | mean width |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     what = {c: w for c, _s, _d, _r, w, _runs in CASES}
     for case in [c for c, *_ in CASES] + sorted({r["case"] for r in rows} - set(what)):
@@ -287,11 +291,12 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
             ratio = [r["point_s"] / r["true_s"] for r in hit if r.get("point_s") is not None]
             true_n = _median(mine, "true_changes")
             seen = [r["changes"] / r["true_changes"] for r in hit if r.get("true_changes")]
+            phi = _median(hit, "dispersion")
             lines.append(
                 f"| `{case}` | {what.get(case, '')} | {door} | {len(hit)} / {len(mine)} | {span} | "
                 f"{'-' if math.isnan(true_n) else f'{true_n:.0f}'} | "
                 f"{_x(float(np.median(seen))) if seen else '-'} | "
-                f"{_x(float(np.median(ratio))) if ratio else '-'} | {_pct(cov)} | {_pct(_oracle(hit))} | "
+                f"{_x(float(np.median(ratio))) if ratio else '-'} | {_x(phi)} | {_pct(cov)} | {_pct(_oracle(hit))} | "
                 f"{_x(width)} | {fn} | {_pct(fcov)} | {_x(fwidth)} |"
             )
     cov, width, n = _share(found)
@@ -299,7 +304,7 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
     markov = [r for r in found if r["case"].startswith(("doors-markov", "patrol"))]
     mcov, mwidth, mn = _share(markov)
     near = [r for r in found if not r["case"].startswith(("doors-markov", "patrol"))]
-    ncov, _nwidth, nn = _share(near)
+    ncov, nwidth, nn = _share(near)
     ok_all = LEVEL_TARGET[0] <= cov <= LEVEL_TARGET[1]
     ok_few = fcov >= FEW_TARGET
     lines += [
@@ -309,10 +314,12 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
         f"{len(rows) - n} door runs without an area.",
         f"- Few changes ({FEW[0]}-{FEW[1]} seen): {_pct(fcov)} of {fn} covered (target at least "
         f"{_pct(FEW_TARGET)}: {'met' if ok_few else 'NOT met'}), mean width {_x(fwidth)}.",
-        f"- Markov-chain doors only (`doors-markov` and `patrol`, the model the interval assumes): {_pct(mcov)} "
+        f"- Markov-chain doors only (`doors-markov` and `patrol`: exponential dwells): {_pct(mcov)} "
         f"of {mn} covered, mean width {_x(mwidth)}. The other doors change nearly periodically (±20%): "
-        f"{_pct(ncov)} of {nn} covered. Their counts vary less than a Markov chain's, so an interval made for "
-        "a chain covers them more often than 90%.",
+        f"{_pct(ncov)} of {nn} covered, mean width {_x(nwidth)}. Their counts vary far less than a Markov "
+        f"chain's; where an area saw enough of their dwells ({REGULAR_CHANGES} changes or more) φ narrows its "
+        "interval, with "
+        "fewer the interval stays about that of a chain.",
     ]
     equal, compared = _same_as_one_log(rows)
     if compared:

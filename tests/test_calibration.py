@@ -44,7 +44,7 @@ def test_section_counts_coverage_width_and_few_change_doors() -> None:
     ]
     text = "\n".join(section(rows, seeds=4))
     assert "| `doors-markov-120s` |" in text
-    assert "| door_a | 3 / 4 | 5 (3-30) | 6 | 0.83 | 1.10 | 67% | 67% | 1.17 | 2 | 50% | 1.50 |" in text
+    assert "| door_a | 3 / 4 | 5 (3-30) | 6 | 0.83 | 1.10 | - | 67% | 67% | 1.17 | 2 | 50% | 1.50 |" in text
     assert "- Overall: 67% of 3 found doors covered (target 85%-95%: NOT met)" in text
     assert "- Few changes (2-6 seen): 50% of 2 covered (target at least 80%: NOT met)" in text
     assert "1 door runs without an area" in text
