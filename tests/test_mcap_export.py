@@ -92,7 +92,7 @@ def _check_map(msg: Any, map_yaml: Path) -> None:
 
 def _check_areas(msg: Any, map_yaml: Path) -> None:
     m = load_map(map_yaml)
-    areas, labels = find_areas(m.layers(), m.geometry, m.made_by, 86_400_000)
+    areas, labels = find_areas(m.layers(), m.geometry, m.made_by, 86_400_000, event_log=m.events)
     assert len(areas) >= 2  # the two doors
     assert [e.id for e in msg.entities] == [f"area-{a.id}" for a in areas]
     for e, a in zip(msg.entities, areas, strict=True):
