@@ -38,7 +38,7 @@ import numpy as np
 from benchmarks.scenarios import DATA, ROOT
 from dynmap_cli.commands.process import process
 from dynmap_cli.config import build_config
-from dynmap_cli.core.area_posterior import rate_posterior, time_until_change
+from dynmap_cli.core.area_posterior import REGULAR_MIN_DOF, rate_posterior, time_until_change
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.io.mapfile import load_map
 from dynmap_cli.mapping.checkpoint import Checkpoint
@@ -54,6 +54,8 @@ LEVEL_TARGET = (0.85, 0.95)
 FEW_TARGET = 0.80
 FEW = (2, 6)
 HEADER = "## Calibration of the 90% intervals"
+#: the fewest changes a cell for the regularity test of the dispersion: 2·(ν + 1) + 1, ν its least degrees of freedom
+REGULAR_CHANGES = round(2 * (REGULAR_MIN_DOF + 1) + 1)
 
 #: case, scenario, duration (s), scan rate (1/s; None: the scenario's), what, runs ("one log" or "visits merged")
 CASES: list[tuple[str, str, float, float | None, str, str]] = [
@@ -98,7 +100,7 @@ CASES: list[tuple[str, str, float, float | None, str, str]] = [
 REAL_LOG = DATA / "real" / "bags" / "leg_tracker" / "demos__demo_stationary_simple_environment.bag"
 
 
-def _merged_visits(folder: Path, tmp: Path) -> tuple[dict[str, Any], Any]:
+def _merged_visits(folder: Path, tmp: Path) -> tuple[dict[str, Any], Any, Any]:
     """The visit logs in ``folder``, each mapped alone, merged in time order as ``dynmap merge`` does."""
     cfg = build_config(estimator="markov")
     parts = []
@@ -108,8 +110,9 @@ def _merged_visits(folder: Path, tmp: Path) -> tuple[dict[str, Any], Any]:
         source = {"path": str(log), "parameters": cfg.as_dict(), "report": {}, "keys": [str(log)]}
         parts.append(Partial(r.live, r.live_events, [source]))
     parts.sort(key=lambda q: q.live.last_scan_ns or -1)
-    merged, _cfg = finish(functools.reduce(combine, parts))
-    return dict(merged.layers), merged.geometry
+    whole = functools.reduce(combine, parts)
+    merged, _cfg = finish(whole)
+    return dict(merged.layers), merged.geometry, whole.events
 
 
 def _one(job: tuple[str, str, float, float | None, str, int]) -> list[dict[str, Any]]:
@@ -121,12 +124,12 @@ def _one(job: tuple[str, str, float, float | None, str, int]) -> list[dict[str, 
         simulate_to(scenario, log, fmt="ros1", duration=duration, scan_rate=rate, seed=seed, split_visits=split)
         truth = json.loads(Path(f"{log}.truth.json").read_text())
         if split:
-            lay, geo = _merged_visits(log, Path(tmp))
+            lay, geo, events = _merged_visits(log, Path(tmp))
         else:  # what `dynmap process` maps, without writing the folder and its figures
             r = MappingRun([log], build_config(estimator="markov"), checkpoint=Checkpoint(Path(tmp) / "ckpt")).run()
             assert r.state is not None
-            lay, geo = dict(r.state.layers), r.state.geometry
-        areas, labels = find_areas(lay, geo, "markov", 86_400_000)
+            lay, geo, events = dict(r.state.layers), r.state.geometry, r.live_events
+        areas, labels = find_areas(lay, geo, "markov", 86_400_000, event_log=events)
         xs = geo.x0 + (np.arange(geo.width) + 0.5) * geo.resolution
         ys = geo.y0 + (np.arange(geo.height) + 0.5) * geo.resolution
         gx, gy = np.meshgrid(xs, ys)
@@ -161,6 +164,7 @@ def _one(job: tuple[str, str, float, float | None, str, int]) -> list[dict[str, 
                         high_s=iv[1],
                         covered=bool(iv[0] <= true <= iv[1]),
                         rel_width=(iv[1] - iv[0]) / true,
+                        dispersion=a.posterior.get("dispersion", 1.0),
                     )
             rows.append(row)
     done = ROWS / f"{case}_{seed}.json"
@@ -264,14 +268,16 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
         "interval of an observer of every change covers (Gamma(n + 1/2, T) with n the door's true changes and T "
         "the log's duration): where the areas cover as often, they lose nothing to what the laser cannot see, "
         "and a shortfall from 90% is the chance of these seeds' chains. The area's posterior counts its "
-        "median cell's changes and observed time (docs/markov.md). `patrol-1h-visits` is the log of "
+        "median cell's changes and observed time, and its interval follows the dispersion φ of the dwell times "
+        'its cells saw (docs/markov.md, "Dispersion"; φ: the median over the seeds). `patrol-1h-visits` is '
+        "the log of "
         "`patrol-1h` written as one log per visit (`--split-visits`), each visit mapped alone and the maps "
         "merged in time order as `dynmap merge` does.",
         "",
         "| case | what | door | found / runs | area changes (median, range) | true changes (median) "
-        "| area / true changes (median) | point / truth (median) | covered | oracle covered | mean width "
+        "| area / true changes (median) | point / truth (median) | φ | covered | oracle covered | mean width "
         "| few changes: doors | covered | mean width |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     what = {c: w for c, _s, _d, _r, w, _runs in CASES}
     for case in [c for c, *_ in CASES] + sorted({r["case"] for r in rows} - set(what)):
@@ -285,11 +291,12 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
             ratio = [r["point_s"] / r["true_s"] for r in hit if r.get("point_s") is not None]
             true_n = _median(mine, "true_changes")
             seen = [r["changes"] / r["true_changes"] for r in hit if r.get("true_changes")]
+            phi = _median(hit, "dispersion")
             lines.append(
                 f"| `{case}` | {what.get(case, '')} | {door} | {len(hit)} / {len(mine)} | {span} | "
                 f"{'-' if math.isnan(true_n) else f'{true_n:.0f}'} | "
                 f"{_x(float(np.median(seen))) if seen else '-'} | "
-                f"{_x(float(np.median(ratio))) if ratio else '-'} | {_pct(cov)} | {_pct(_oracle(hit))} | "
+                f"{_x(float(np.median(ratio))) if ratio else '-'} | {_x(phi)} | {_pct(cov)} | {_pct(_oracle(hit))} | "
                 f"{_x(width)} | {fn} | {_pct(fcov)} | {_x(fwidth)} |"
             )
     cov, width, n = _share(found)
@@ -297,7 +304,7 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
     markov = [r for r in found if r["case"].startswith(("doors-markov", "patrol"))]
     mcov, mwidth, mn = _share(markov)
     near = [r for r in found if not r["case"].startswith(("doors-markov", "patrol"))]
-    ncov, _nwidth, nn = _share(near)
+    ncov, nwidth, nn = _share(near)
     ok_all = LEVEL_TARGET[0] <= cov <= LEVEL_TARGET[1]
     ok_few = fcov >= FEW_TARGET
     lines += [
@@ -307,10 +314,12 @@ def section(rows: list[dict[str, Any]], seeds: int = SEEDS, real: list[str] | No
         f"{len(rows) - n} door runs without an area.",
         f"- Few changes ({FEW[0]}-{FEW[1]} seen): {_pct(fcov)} of {fn} covered (target at least "
         f"{_pct(FEW_TARGET)}: {'met' if ok_few else 'NOT met'}), mean width {_x(fwidth)}.",
-        f"- Markov-chain doors only (`doors-markov` and `patrol`, the model the interval assumes): {_pct(mcov)} "
+        f"- Markov-chain doors only (`doors-markov` and `patrol`: exponential dwells): {_pct(mcov)} "
         f"of {mn} covered, mean width {_x(mwidth)}. The other doors change nearly periodically (±20%): "
-        f"{_pct(ncov)} of {nn} covered. Their counts vary less than a Markov chain's, so an interval made for "
-        "a chain covers them more often than 90%.",
+        f"{_pct(ncov)} of {nn} covered, mean width {_x(nwidth)}. Their counts vary far less than a Markov "
+        f"chain's; where an area saw enough of their dwells ({REGULAR_CHANGES} changes or more) φ narrows its "
+        "interval, with "
+        "fewer the interval stays about that of a chain.",
     ]
     equal, compared = _same_as_one_log(rows)
     if compared:
@@ -334,7 +343,7 @@ def real_areas(log: Path = REAL_LOG) -> list[dict[str, Any]] | None:
         out = Path(tmp) / "out"
         process([log], out, build_config(estimator="markov", fixed_frame="laser"))
         m = load_map(out / "map.yaml")
-        areas, _labels = find_areas(m.layers(), m.geometry, "markov", 86_400_000)
+        areas, _labels = find_areas(m.layers(), m.geometry, "markov", 86_400_000, event_log=m.events)
     return [a.as_dict() for a in areas]
 
 
