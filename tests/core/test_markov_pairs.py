@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,8 @@ from scipy import stats
 from dynmap_cli.cli import main
 from dynmap_cli.commands.merge import merge_maps
 from dynmap_cli.core.markov.moved import REMOVED, moved_layer
-from dynmap_cli.core.markov.pairs import NB, add_pairs, gap_bin, pair_rates, pair_stats
+from dynmap_cli.core.markov.pairs import MISFIT_LR, NB, add_pairs, gap_bin, pair_misfit, pair_rates, pair_stats
+from dynmap_cli.core.markov.posterior import mean_time_until_change
 from dynmap_cli.core.merge import ADDITIVE
 from dynmap_cli.core.state import GAP_EDGES_S, HEAD_TAIL, LAYERS, MOVED_TIMES, PAIR_LAYERS
 from dynmap_cli.io.mapfile import load_map
@@ -68,6 +70,97 @@ def test_pairs_and_small_gap_statistics_combine() -> None:
     est = pair_rates(40 * one, 20 * one, 2000 * one, 2000 * one, counts, mean_gap)[0]
     assert est[0] == pytest.approx(le, rel=0.15)
     assert est[1] == pytest.approx(lx, rel=0.15)
+
+
+def _watched_with_gaps(
+    changes: np.ndarray, end: float, windows: tuple[tuple[float, float], ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The statistics of one cell watched in a repeating schedule of (watched s, gap s), as the kernel keeps them.
+
+    ``changes``: the times the cell changed (it starts occupied).  Watched time goes to T_free or T_occ
+    and a change inside a watched stretch is counted; each gap gives one pair of the states at its two
+    ends.  Returns n_entry, n_exit, T_free, T_occ (shape (1,)) and the pair counts and mean gaps.
+    """
+
+    def state(t: float) -> int:
+        return 1 - int(np.searchsorted(changes, t, side="right")) % 2
+
+    ne = nx = 0
+    tf = to = 0.0
+    before: list[int] = []
+    after: list[int] = []
+    gaps: list[int] = []
+    t, k = 0.0, 0
+    while True:
+        watch, gap = windows[k % len(windows)]
+        stop = min(t + watch, end)
+        inside = changes[(changes > t) & (changes <= stop)]
+        edges = np.concatenate([[t], inside, [stop]])
+        for a, b in itertools.pairwise(edges):
+            if state(a + 1e-9) == 1:
+                to += b - a
+            else:
+                tf += b - a
+        for c in inside:
+            if state(c) == 1:  # occupied from c on: an entry
+                ne += 1
+            else:
+                nx += 1
+        if stop + gap >= end:
+            break
+        before.append(state(stop))
+        after.append(state(stop + gap))
+        gaps.append(round(gap * 1e9))
+        t, k = stop + gap, k + 1
+    layers = {name: np.zeros(1, dtype) for name, (dtype, _fill) in PAIR_LAYERS.items()}
+    n = len(gaps)
+    add_pairs(layers, np.zeros(n, np.int64), np.asarray(before), np.asarray(after), np.asarray(gaps, np.int64))
+    counts, mean_gap = pair_stats(layers)
+    one = np.ones(1)
+    return ne * one, nx * one, tf * one, to * one, counts, mean_gap
+
+
+#: a driving robot's view of a door: watched for a while, lost for 4 s, watched, lost for 13 s (drive-3600s)
+DRIVE_WINDOWS = ((12.0, 4.0), (9.0, 13.0))
+
+
+def test_a_door_on_a_schedule_keeps_its_watched_rate_across_short_gaps() -> None:
+    """A door that changes every 15 s ± 20 %, watched with gaps of 4 s and 13 s: its mean time within 5 %.
+
+    Such a door changes in about 85 % of the 13 s gaps, which no memoryless chain can do (at most half
+    of them for a door open half the time): the pairs contradict the chain, and with them the estimate
+    was 20 % short (12 s).  The watched changes alone need no model of the time nobody watched.
+    """
+    rng = np.random.default_rng(7)
+    end = 4 * 3600.0
+    changes = np.cumsum(15.0 * rng.uniform(0.8, 1.2, int(end / 12)))
+    changes = changes[changes < end]
+    true = end / changes.size
+    ne, nx, tf, to, counts, mean_gap = _watched_with_gaps(changes, end, DRIVE_WINDOWS)
+    assert counts[0, 1, 1] + counts[0, 1, 2] > 0.8 * counts[0, 1].sum()  # the door changed in most 13 s gaps
+    lr, groups = pair_misfit(ne[0], nx[0], tf[0], to[0], counts[0], mean_gap[0])
+    assert lr > MISFIT_LR[groups]
+    est = pair_rates(ne, nx, tf, to, counts, mean_gap)[0]
+    assert est[13] == 0.0  # the pairs are left out of the rate
+    assert mean_time_until_change(est[0], est[1]) == pytest.approx(true, rel=0.05)
+    assert est[11] < true < est[12]
+    # the watched changes alone: the small-gap estimate n / T of every other cell
+    assert est[0] == pytest.approx(ne[0] / tf[0], rel=1e-3)
+    assert est[1] == pytest.approx(nx[0] / to[0], rel=1e-3)
+
+
+def test_a_memoryless_door_watched_with_the_same_gaps_keeps_its_pairs() -> None:
+    """The same schedule on a two-state chain of the same mean time: the pairs fit it and stay in the estimate."""
+    rng = np.random.default_rng(11)
+    end = 4 * 3600.0
+    changes = np.cumsum(rng.exponential(15.0, int(end / 7)))
+    changes = changes[changes < end]
+    ne, nx, tf, to, counts, mean_gap = _watched_with_gaps(changes, end, DRIVE_WINDOWS)
+    lr, groups = pair_misfit(ne[0], nx[0], tf[0], to[0], counts[0], mean_gap[0])
+    assert lr < MISFIT_LR[groups]
+    est = pair_rates(ne, nx, tf, to, counts, mean_gap)[0]
+    assert est[13] == 1.0
+    assert mean_time_until_change(est[0], est[1]) == pytest.approx(end / changes.size, rel=0.15)
 
 
 @pytest.mark.parametrize(("n", "t"), [(4, 100.0), (21, 450.0), (60, 1200.0), (200, 4000.0)])

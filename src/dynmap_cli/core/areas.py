@@ -201,7 +201,7 @@ def find_areas(
             time_s, interval = time_until_change(rate)
             if across[k]:  # both kinds of evidence of the median cell: the posterior on the rate grid
                 _, _, e_lo, e_hi, x_lo, x_hi, e, x, wait_post, wait_plugin, t_med, t_lo, t_hi = (
-                    float(v) for v in pooled[k]
+                    float(v) for v in pooled[k][:13]
                 )
                 le, lx = (e, e_lo, e_hi), (x, x_lo, x_hi)  # the posterior medians inside their intervals
                 # the mean time until change's own posterior median and central interval

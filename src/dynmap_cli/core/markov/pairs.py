@@ -21,6 +21,7 @@ from typing import Any
 import numba
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2 as sps_chi2
 
 from dynmap_cli.core.state import GAP_EDGES_S, PAIR_COUNTS, PAIR_GAPS
 
@@ -220,6 +221,141 @@ def _weighted_quantile(v: NDArray[np.float64], w: NDArray[np.float64], q: float)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
+def _cell_rates(
+    ne: float,
+    nx: float,
+    tf: float,
+    to: float,
+    cnt: NDArray[np.float64],
+    gap: NDArray[np.float64],
+    grid: NDArray[np.float64],
+    qlo: float,
+    qhi: float,
+    prior_shape: float,
+    ll: NDArray[np.float64],
+    row: NDArray[np.float64],
+) -> float:
+    """The estimates of one cell (or area) into ``row`` (as :func:`pair_rates`); returns the maximum log-likelihood."""
+    g = grid.shape[0]
+    logg = np.log(grid)
+    best = -np.inf
+    bi = 0
+    bj = 0
+    for i in range(g):
+        for j in range(g):
+            v = _loglik(grid[i], grid[j], ne, nx, tf, to, cnt, gap)
+            ll[i, j] = v
+            if v > best:
+                best, bi, bj = v, i, j
+    # the mode, refined around the best grid point (steps of a fifth of the last each round)
+    x = logg[bi]
+    y = logg[bj]
+    step = logg[1] - logg[0]
+    for _r in range(4):
+        step /= 5.0
+        bx, by, bv = x, y, best
+        for di in range(-5, 6):
+            for dj in range(-5, 6):
+                v = _loglik(math.exp(x + di * step), math.exp(y + dj * step), ne, nx, tf, to, cnt, gap)
+                if v > bv:
+                    bx, by, bv = x + di * step, y + dj * step, v
+        x, y, best = bx, by, bv
+    row[0] = math.exp(x)
+    row[1] = math.exp(y)
+    # the posterior: prior λ^(shape - 1) per rate, λ the Jacobian of the log grid.  The coarse
+    # grid (a factor 1.25 a step) only locates it: a rate seen to change 50 times has a posterior
+    # about one step wide, whose quantiles a step apart would be off by up to half a step.  The
+    # posterior is therefore evaluated again on a fine grid (a third of a coarse step, FINE points
+    # per rate at least and most) over the coarse points within
+    # POST_SPAN log units of its top, one coarse step beyond on each side.
+    top = -np.inf
+    for i in range(g):
+        for j in range(g):
+            ll[i, j] += prior_shape * (logg[i] + logg[j])
+            top = max(top, ll[i, j])
+    i0, i1, j0, j1 = g - 1, 0, g - 1, 0
+    for i in range(g):
+        for j in range(g):
+            if ll[i, j] >= top - POST_SPAN:
+                i0, i1, j0, j1 = min(i0, i), max(i1, i), min(j0, j), max(j1, j)
+    coarse = logg[1] - logg[0]
+    ue = _fine_axis(max(logg[i0] - coarse, logg[0]), min(logg[i1] + coarse, logg[-1]), coarse)
+    ux = _fine_axis(max(logg[j0] - coarse, logg[0]), min(logg[j1] + coarse, logg[-1]), coarse)
+    fe, fx = ue.shape[0], ux.shape[0]
+    lf = np.empty((fe, fx), np.float64)
+    topf = -np.inf
+    for i in range(fe):
+        for j in range(fx):
+            v = _loglik(math.exp(ue[i]), math.exp(ux[j]), ne, nx, tf, to, cnt, gap)
+            lf[i, j] = v + prior_shape * (ue[i] + ux[j])
+            topf = max(topf, lf[i, j])
+    we = np.zeros(fe)
+    wx = np.zeros(fx)
+    wf = np.empty(fe * fx, np.float64)
+    tf_ = np.empty(fe * fx, np.float64)
+    for i in range(fe):
+        for j in range(fx):
+            w = math.exp(lf[i, j] - topf)
+            we[i] += w
+            wx[j] += w
+            le_, lx_ = math.exp(ue[i]), math.exp(ux[j])
+            wf[i * fx + j] = w
+            tf_[i * fx + j] = (le_ + lx_) / (2.0 * le_ * lx_)  # the mean time until change
+    row[2] = _cdf_quantile(we, ue, qlo)
+    row[3] = _cdf_quantile(we, ue, qhi)
+    row[4] = _cdf_quantile(wx, ux, qlo)
+    row[5] = _cdf_quantile(wx, ux, qhi)
+    row[6] = _cdf_quantile(we, ue, 0.5)
+    row[7] = _cdf_quantile(wx, ux, 0.5)
+    # E[1/λx] on the posterior (the expected wait for a blocked cell to clear)
+    gx = np.exp(ux)
+    row[8] = (wx / gx).sum() / wx.sum()
+    row[9] = 1.0 / ((wx * gx).sum() / wx.sum())  # 1 / E[λx], for comparison
+    # the posterior of the mean time until change itself: its median and central interval
+    order = np.argsort(tf_)
+    row[10] = _weighted_quantile(tf_[order], wf[order], 0.5)
+    row[11] = _weighted_quantile(tf_[order], wf[order], qlo)
+    row[12] = _weighted_quantile(tf_[order], wf[order], qhi)
+    return best
+
+
+#: the significance at which the pairs of a cell contradict the chain (see :func:`pair_misfit`)
+MISFIT_P = 1e-3
+#: the likelihood-ratio statistic beyond which they do, per number of (gap bin, state before) groups
+#: with pairs (the chi-square quantile of ``1 - MISFIT_P``; index 0 unused)
+MISFIT_LR = np.asarray([np.inf] + [float(sps_chi2.isf(MISFIT_P, k)) for k in range(1, 2 * NB + 1)], np.float64)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _xlogx_n(k: float, n: float) -> float:
+    """k·log(k / n), 0 when k is 0."""
+    return k * math.log(k / n) if k > 0.0 else 0.0
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _saturated(ne: float, nx: float, tf: float, to: float, cnt: NDArray[np.float64]) -> tuple[float, int]:
+    """The log-likelihood (terms of :func:`_loglik`) of the model that fits every group on its own.
+
+    The watched changes at their own rates n / T, and each (gap bin, state before) group of pairs
+    at its own share of changed pairs.  Returns it with the number of groups that have pairs.
+    """
+    s = 0.0
+    if tf > 0.0:
+        s += (_xlogx_n(ne, tf) - ne) if ne > 0.0 else 0.0
+    if to > 0.0:
+        s += (_xlogx_n(nx, to) - nx) if nx > 0.0 else 0.0
+    groups = 0
+    for b in range(cnt.shape[0]):
+        for d in range(2):
+            k0 = cnt[b, 2 * d]
+            k1 = cnt[b, 2 * d + 1]
+            if k0 + k1 > 0.0:
+                groups += 1
+                s += _xlogx_n(k0, k0 + k1) + _xlogx_n(k1, k0 + k1)
+    return s, groups
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _pair_rates(
     ne: NDArray[np.float64],
     nx: NDArray[np.float64],
@@ -231,94 +367,42 @@ def _pair_rates(
     qlo: float,
     qhi: float,
     prior_shape: float,
+    misfit_lr: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     n = ne.shape[0]
     g = grid.shape[0]
-    logg = np.log(grid)
-    out = np.empty((n, 13), np.float64)
+    out = np.empty((n, 14), np.float64)
     ll = np.empty((g, g), np.float64)
+    none = np.zeros((cnt.shape[1], 4), np.float64)
     for c in range(n):
-        best = -np.inf
-        bi = 0
-        bj = 0
-        for i in range(g):
-            for j in range(g):
-                v = _loglik(grid[i], grid[j], ne[c], nx[c], tf[c], to[c], cnt[c], gap[c])
-                ll[i, j] = v
-                if v > best:
-                    best, bi, bj = v, i, j
-        # the mode, refined around the best grid point (steps of a fifth of the last each round)
-        x = logg[bi]
-        y = logg[bj]
-        step = logg[1] - logg[0]
-        for _r in range(4):
-            step /= 5.0
-            bx, by, bv = x, y, best
-            for di in range(-5, 6):
-                for dj in range(-5, 6):
-                    v = _loglik(
-                        math.exp(x + di * step), math.exp(y + dj * step), ne[c], nx[c], tf[c], to[c], cnt[c], gap[c]
-                    )
-                    if v > bv:
-                        bx, by, bv = x + di * step, y + dj * step, v
-            x, y, best = bx, by, bv
-        out[c, 0] = math.exp(x)
-        out[c, 1] = math.exp(y)
-        # the posterior: prior λ^(shape - 1) per rate, λ the Jacobian of the log grid.  The coarse
-        # grid (a factor 1.25 a step) only locates it: a rate seen to change 50 times has a posterior
-        # about one step wide, whose quantiles a step apart would be off by up to half a step.  The
-        # posterior is therefore evaluated again on a fine grid (a third of a coarse step, FINE points
-        # per rate at least and most) over the coarse points within
-        # POST_SPAN log units of its top, one coarse step beyond on each side.
-        top = -np.inf
-        for i in range(g):
-            for j in range(g):
-                ll[i, j] += prior_shape * (logg[i] + logg[j])
-                top = max(top, ll[i, j])
-        i0, i1, j0, j1 = g - 1, 0, g - 1, 0
-        for i in range(g):
-            for j in range(g):
-                if ll[i, j] >= top - POST_SPAN:
-                    i0, i1, j0, j1 = min(i0, i), max(i1, i), min(j0, j), max(j1, j)
-        coarse = logg[1] - logg[0]
-        ue = _fine_axis(max(logg[i0] - coarse, logg[0]), min(logg[i1] + coarse, logg[-1]), coarse)
-        ux = _fine_axis(max(logg[j0] - coarse, logg[0]), min(logg[j1] + coarse, logg[-1]), coarse)
-        fe, fx = ue.shape[0], ux.shape[0]
-        lf = np.empty((fe, fx), np.float64)
-        topf = -np.inf
-        for i in range(fe):
-            for j in range(fx):
-                v = _loglik(math.exp(ue[i]), math.exp(ux[j]), ne[c], nx[c], tf[c], to[c], cnt[c], gap[c])
-                lf[i, j] = v + prior_shape * (ue[i] + ux[j])
-                topf = max(topf, lf[i, j])
-        we = np.zeros(fe)
-        wx = np.zeros(fx)
-        wf = np.empty(fe * fx, np.float64)
-        tf_ = np.empty(fe * fx, np.float64)
-        for i in range(fe):
-            for j in range(fx):
-                w = math.exp(lf[i, j] - topf)
-                we[i] += w
-                wx[j] += w
-                le_, lx_ = math.exp(ue[i]), math.exp(ux[j])
-                wf[i * fx + j] = w
-                tf_[i * fx + j] = (le_ + lx_) / (2.0 * le_ * lx_)  # the mean time until change
-        out[c, 2] = _cdf_quantile(we, ue, qlo)
-        out[c, 3] = _cdf_quantile(we, ue, qhi)
-        out[c, 4] = _cdf_quantile(wx, ux, qlo)
-        out[c, 5] = _cdf_quantile(wx, ux, qhi)
-        out[c, 6] = _cdf_quantile(we, ue, 0.5)
-        out[c, 7] = _cdf_quantile(wx, ux, 0.5)
-        # E[1/λx] on the posterior (the expected wait for a blocked cell to clear)
-        gx = np.exp(ux)
-        out[c, 8] = (wx / gx).sum() / wx.sum()
-        out[c, 9] = 1.0 / ((wx * gx).sum() / wx.sum())  # 1 / E[λx], for comparison
-        # the posterior of the mean time until change itself: its median and central interval
-        order = np.argsort(tf_)
-        out[c, 10] = _weighted_quantile(tf_[order], wf[order], 0.5)
-        out[c, 11] = _weighted_quantile(tf_[order], wf[order], qlo)
-        out[c, 12] = _weighted_quantile(tf_[order], wf[order], qhi)
+        best = _cell_rates(ne[c], nx[c], tf[c], to[c], cnt[c], gap[c], grid, qlo, qhi, prior_shape, ll, out[c])
+        sat, groups = _saturated(ne[c], nx[c], tf[c], to[c], cnt[c])
+        out[c, 13] = 1.0
+        # the pairs contradict the chain that the watched changes and they imply together (a door that
+        # changes on a schedule changes in more gaps than any memoryless chain can): with changes watched
+        # both ways, the rates are the watched ones, which need no model of the time nobody watched
+        if ne[c] >= 1.0 and nx[c] >= 1.0 and 2.0 * (sat - best) > misfit_lr[groups]:
+            _cell_rates(ne[c], nx[c], tf[c], to[c], none, gap[c], grid, qlo, qhi, prior_shape, ll, out[c])
+            out[c, 13] = 0.0
     return out
+
+
+def pair_misfit(
+    ne: float, nx: float, t_free: float, t_occ: float, counts: NDArray[np.float64], mean_gap: NDArray[np.float64]
+) -> tuple[float, int]:
+    """The likelihood-ratio statistic of one cell's chain against the saturated model, and its degrees of freedom.
+
+    ``counts`` (NB, 4) and ``mean_gap`` (NB,) as one row of :func:`pair_stats`.  The chain's
+    log-likelihood is at its maximum (:func:`pair_rates`, the pairs included); the saturated model
+    fits the watched rates and every (gap bin, state before) group of pairs on its own.
+    """
+    c = np.ascontiguousarray(counts, np.float64).reshape(1, NB, 4)
+    gp = np.ascontiguousarray(mean_gap, np.float64).reshape(1, NB)
+    ll = np.empty((GRID.shape[0], GRID.shape[0]), np.float64)
+    row = np.empty(14, np.float64)
+    best = _cell_rates(ne, nx, t_free, t_occ, c[0], gp[0], GRID, 0.05, 0.95, 0.5, ll, row)
+    sat, groups = _saturated(ne, nx, t_free, t_occ, c[0])
+    return 2.0 * (sat - best), groups
 
 
 def pair_rates(
@@ -336,10 +420,12 @@ def pair_rates(
 
     Inputs of N cells (or of N areas, each the sum of its cells' statistics):
     ``ne``, ``nx``, ``t_free``, ``t_occ`` shape (N,), ``counts`` (N, NB, 4),
-    ``mean_gap`` (N, NB) from :func:`pair_stats`.  Returns shape (N, 13): λe, λx,
+    ``mean_gap`` (N, NB) from :func:`pair_stats`.  Returns shape (N, 14): λe, λx,
     λe_lo, λe_hi, λx_lo, λx_hi, then the posterior medians of λe and λx, the
-    posterior mean of 1/λx (s), 1 / (posterior mean of λx) (s), and the posterior median,
-    low and high quantile of the mean time until change (λe + λx) / (2 λe λx) (s).  The
+    posterior mean of 1/λx (s), 1 / (posterior mean of λx) (s), the posterior median,
+    low and high quantile of the mean time until change (λe + λx) / (2 λe λx) (s), and
+    1 where the pairs are in the estimate, 0 where they contradict the chain and the
+    rates are the watched changes' alone (:func:`pair_misfit`, docs/markov.md).  The
     maximum is found on :data:`GRID` and refined; the posterior, with the Gamma(``prior_shape``, 0)
     prior of each rate, is located on :data:`GRID` and evaluated on a finer grid over its
     support (:data:`FINE` points per rate).
@@ -358,5 +444,6 @@ def pair_rates(
             lo,
             hi,
             prior_shape,
+            MISFIT_LR,
         )
     )

@@ -55,12 +55,12 @@ def combined_estimates(
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     """The cells that saw a change across a gap (flat indices) and their estimates from both kinds of evidence.
 
-    Returns (idx, est): est of shape (len(idx), 6) as from
+    Returns (idx, est): est of shape (len(idx), 14) as from
     :func:`~dynmap_cli.core.markov.pairs.pair_rates` (λe, λx, then the intervals).
     Every other cell keeps the small-gap estimate n / T.
     """
     if PAIR_COUNTS[0] not in layers:  # statistics without the pair layers (a subset of the layers)
-        return np.zeros(0, np.int64), np.zeros((0, 13), np.float64)
+        return np.zeros(0, np.int64), np.zeros((0, 14), np.float64)
     idx = np.flatnonzero(changed_pairs(layers).reshape(-1) > 0)
     counts, gaps = pair_stats({k: v.reshape(-1)[idx] for k, v in layers.items() if k.startswith("pair_")})
     est = pair_rates(
@@ -91,7 +91,7 @@ def pooled_pair_rates(
 
     n = len(idx)
     if PAIR_COUNTS[0] not in layers:  # statistics without the pair layers (a subset of the layers)
-        return np.zeros(n, np.bool_), np.full((n, 13), np.nan)
+        return np.zeros(n, np.bool_), np.full((n, 14), np.nan)
     summed = {k: total(v) for k, v in layers.items() if k.startswith("pair_")}
     has = total(changed_pairs(layers)) > 0
     counts, gaps = pair_stats(summed)
