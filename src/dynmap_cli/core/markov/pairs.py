@@ -21,7 +21,7 @@ from typing import Any
 import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2 as sps_chi2
+from scipy.special import chdtri  # the chi-square table without importing scipy.stats (startup)
 
 from dynmap_cli.core.state import GAP_EDGES_S, PAIR_COUNTS, PAIR_GAPS
 
@@ -323,7 +323,7 @@ def _cell_rates(
 MISFIT_P = 1e-3
 #: the likelihood-ratio statistic beyond which they do, per number of (gap bin, state before) groups
 #: with pairs (the chi-square quantile of ``1 - MISFIT_P``; index 0 unused)
-MISFIT_LR = np.asarray([np.inf] + [float(sps_chi2.isf(MISFIT_P, k)) for k in range(1, 2 * NB + 1)], np.float64)
+MISFIT_LR = np.asarray([np.inf] + [float(chdtri(k, MISFIT_P)) for k in range(1, 2 * NB + 1)], np.float64)
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
