@@ -730,7 +730,8 @@ def main() -> None:
         "",
         "Definitions: a door's cells are those whose centre lies within half a cell of the door leaf (its two "
         "ends less one cell), observed at least once; the estimate is the median over them of the cell's "
-        "time until change (Markov: observed time / changes; thesis: `dynamic`); recall is the share of them "
+        "time until change (Markov: the mean time until change from its watched changes and its observation "
+        'pairs across gaps, docs/markov.md "Revisits"; thesis: `dynamic`); recall is the share of them '
         "that are dynamic. Wall cells: within half a cell of a wall, observed, farther than 0.3 m from any "
         "door, box or path. Free space: observed, occupancy <= 19, farther than 0.5 m from walls and 0.5 m "
         "from paths. Targets (Markov, default parameters): relative error <= 10% for every door seen changing "
