@@ -332,6 +332,25 @@ def test_few_dwell_times_keep_the_dispersion_near_one() -> None:
     assert b.posterior["dispersion"] == 1.0
 
 
+def test_changes_of_cells_seen_across_a_gap_bound_no_dwells() -> None:
+    """Two sessions of a regular door with 20 s unwatched between them (a merge's seam): the seam's
+    'dwell' would make the door look irregular; the cells seen across the gap give no cycles, and the
+    area keeps φ = 1 (the chain's), never a fake long dwell."""
+    rng = np.random.default_rng(5)
+    first = np.cumsum(6.0 * rng.uniform(0.8, 1.2, 15))
+    second = first[-1] + 20.0 + np.cumsum(6.0 * rng.uniform(0.8, 1.2, 15))
+    labels = np.zeros((3, 22), np.int32)
+    labels[1, 1:21] = 1
+    geo, _l, events = _door_events(first)
+    alone = float(dwell_dispersion(events, geo, labels, 1).phi[0])
+    assert alone < 0.1  # one session: regular
+    geo, _l, events = _door_events(np.r_[first, second])
+    seam = np.zeros(geo.shape, bool)
+    assert dwell_dispersion(events, geo, labels, 1, unwatched=seam).phi[0] > 3 * alone  # the seam as a dwell
+    seam[1, 1:21] = True
+    assert dwell_dispersion(events, geo, labels, 1, unwatched=seam).phi[0] == 1.0
+
+
 def test_dwell_dispersion_of_exponential_chains_is_about_one() -> None:
     """Over many simulated chains of 40 exponential dwells of equal means φ scatters around 1, not below it."""
     rng = np.random.default_rng(7)

@@ -138,6 +138,7 @@ def dwell_dispersion(
     labels: NDArray[np.int32],
     n: int,
     *,
+    unwatched: NDArray[np.bool_] | None = None,
     prior: float = DISPERSION_PRIOR,
     bounds: tuple[float, float] = DISPERSION_RANGE,
     regular_z: float = REGULAR_Z,
@@ -160,6 +161,12 @@ def dwell_dispersion(
     - otherwise φ = (prior + ν·observed) / (prior + ν), the conjugate shrinkage toward 1;
 
     clamped to ``bounds``.  Without events, or with fewer than 3 changes a cell, φ = 1.
+
+    ``unwatched`` (the grid's shape) marks the cells that went unobserved for longer than the
+    largest small gap between two of their observations (an observation pair across a gap: a
+    revisit, or the seam of two merged sessions).  Their changes do not bound complete dwells (the
+    cell may have changed unseen in the gap, and the gap's time lies inside a "dwell"), so their
+    cycles are not used; an area with no other cell keeps φ = 1.
     """
     z = regular_z
     phi = np.ones(n)
@@ -175,6 +182,8 @@ def dwell_dispersion(
     cell = (iy * geometry.width + ix)[inside]
     lab = labels.reshape(-1)[cell]
     keep = lab > 0
+    if unwatched is not None:
+        keep &= ~unwatched.reshape(-1)[cell]
     cell, lab, t = cell[keep], lab[keep], t_ns[inside][keep]
     if cell.size == 0:
         return Dispersion(phi, observed, cycles)

@@ -174,7 +174,13 @@ def find_areas(
         counts = area_counts(layers["n_entry"], layers["t_free"], layers["n_exit"], layers["t_occ"], labels, n)
         r_e = rate_posterior(counts.n_entry, counts.t_free)
         r_x = rate_posterior(counts.n_exit, counts.t_occ)
-        dispersion = dwell_dispersion(event_log, geometry, labels, n)
+        # a cell with an observation pair across a gap was not watched between some of its changes
+        broken = None
+        if PAIR_COUNTS[0] in layers:
+            broken = np.zeros(geometry.shape, bool)
+            for name in PAIR_COUNTS:
+                broken |= layers[name] > 0
+        dispersion = dwell_dispersion(event_log, geometry, labels, n, unwatched=broken)
         r_all = rate_posterior(counts.changes, counts.observed_s, phi=dispersion.phi)
         # the areas that saw changes across gaps: their watched part enters with the same dispersion
         across, pooled = pooled_pair_rates(layers, labels, idx, phi=dispersion.phi)
