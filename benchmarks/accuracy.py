@@ -63,7 +63,7 @@ SCENARIOS = [
         3600.0,
         10.0,
         "robot driving a loop, drifting odometry corrected by map -> odom, "
-        "doors about 20 s and 60 s apart, two people, a crate removed at half time",
+        "doors about 5 s and 15 s apart, two people, a crate removed at half time",
     ),
     ("walking-120s", "walking", 120.0, 10.0, "standing robot, one person walking a path back and forth"),
     ("box-removed-60s", "box-removed", 60.0, 5.0, "standing robot, a box taken away at 30 s"),

@@ -786,7 +786,8 @@ def merge(
 ) -> None:
     """Fuse MAPS (map.yaml written by dynmap process, same fixed frame) by adding their statistics.
 
-    Exact and associative: the order and grouping of merges do not matter.
+    Exact and commutative: the order of the maps does not matter. Grouping does not either, but
+    for the navigation layer's clamped log-odds (docs/batch.md, "Exact and associative").
     """
     from dynmap_cli.commands.merge import merge_maps
 

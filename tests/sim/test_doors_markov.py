@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
+from pathlib import Path
 
+import numpy as np
+from click.testing import CliRunner
+
+from dynmap_cli.cli import main
 from dynmap_cli.sim.scenarios import MARKOV_DOORS, PATROL_DOORS, ground_truth, make_scenario
 
 
@@ -37,3 +41,14 @@ def test_the_patrol_doors_state_their_chain_mean() -> None:
         assert d["name"] == name
         assert d["model_mean_interval_s"] == (mean_closed + mean_open) / 2
         assert abs(d["true_mean_interval_s"] / d["model_mean_interval_s"] - 1) < 0.1
+
+
+def test_a_patrol_too_short_for_two_visits_is_one_clear_error(tmp_path: Path) -> None:
+    """The box of a patrol goes between two visits: fewer are refused, naming the file and the least duration."""
+    out = tmp_path / "p.bag"
+    result = CliRunner().invoke(main, ["simulate", "patrol", "-o", str(out), "--duration", "3"])
+    assert result.exit_code == 2
+    assert str(out) in result.output
+    assert "0 visits" in result.output
+    assert "--duration 112 or more" in result.output
+    assert not list(tmp_path.iterdir())

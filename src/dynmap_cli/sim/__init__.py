@@ -244,9 +244,12 @@ def simulate_to(
     check_simulated_output(out, overwrite=overwrite)
     if out.exists():
         shutil.rmtree(out) if out.is_dir() else out.unlink()
-    sc = make_scenario(
-        scenario, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed, solid_walls=solid_walls
-    )
+    try:
+        sc = make_scenario(
+            scenario, duration=duration, scan_rate=scan_rate, beams=beams, seed=seed, solid_walls=solid_walls
+        )
+    except ValueError as exc:
+        raise DynmapError(f"{out}: {exc}") from None
     truth = ground_truth(sc)
     if split_visits or split_days:
         if split_visits and split_days:

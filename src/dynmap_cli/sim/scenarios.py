@@ -438,6 +438,12 @@ def _patrol(duration: float | None, rng: np.random.Generator, kw: dict[str, Any]
     while t + PATROL_VISIT <= d:
         visits.append((round(t, 3), round(t + PATROL_VISIT, 3)))
         t += PATROL_EVERY * float(rng.uniform(0.8, 1.2))
+    if len(visits) < 2:
+        least = PATROL_EVERY * 1.2 + PATROL_VISIT
+        raise ValueError(
+            f"a patrol of {d:g} s has {len(visits)} visit{'' if len(visits) == 1 else 's'}; the box is taken away between two visits: "
+            f"give --duration {least:g} or more"
+        )
     # the box goes while the robot is away: half way between the visits around the middle
     k = len(visits) // 2
     gone = round((visits[k - 1][1] + visits[k][0]) / 2, 3)
