@@ -440,8 +440,9 @@ def _patrol(duration: float | None, rng: np.random.Generator, kw: dict[str, Any]
         t += PATROL_EVERY * float(rng.uniform(0.8, 1.2))
     if len(visits) < 2:
         least = PATROL_EVERY * 1.2 + PATROL_VISIT
+        plural = "" if len(visits) == 1 else "s"
         raise ValueError(
-            f"a patrol of {d:g} s has {len(visits)} visit{'' if len(visits) == 1 else 's'}; the box is taken away between two visits: "
+            f"a patrol of {d:g} s has {len(visits)} visit{plural}; the box is taken away between two visits: "
             f"give --duration {least:g} or more"
         )
     # the box goes while the robot is away: half way between the visits around the middle
