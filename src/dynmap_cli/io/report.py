@@ -438,6 +438,9 @@ def areas_table(areas: list[dict[str, Any]]) -> list[str]:
         counts = "-" if post is None else f"{_fmt(post['changes'], 1)} / {_fmt(post['observed_s'], 1)}"
         if post is not None and "pairs" in post:  # changes seen across gaps drive the estimate
             counts += f"; {_fmt(post['changed_pairs'], 1)} of {_fmt(post['pairs'], 1)} pairs across gaps changed"
+        phi = None if post is None else post.get("dispersion")
+        if phi is not None and phi != 1.0:  # the interval follows how regular the dwells are
+            counts += f"; dispersion {_fmt(phi, 3)}"
         rows.append(
             f"| {a['id']} | {a['kind']} | {a['cells']} | {_fmt(a['area_m2'], 3)} | "
             f"({a['centroid'][0]:.2f}, {a['centroid'][1]:.2f}) | {_fmt(a['time_until_change_s'])} | "
@@ -507,7 +510,9 @@ def moved_section(moved: Sequence[MovedArea]) -> dict[str, Any]:
 AREAS_NOTE = (
     "Time until change and its 90% interval are the area's posterior (median and 5-95% quantiles); it counts "
     "the area's changes and the seconds it was observed (its median cell's, not a sum over cells: one door "
-    "opening is one change however many cells saw it). Per-cell intervals are in map.stats.npz "
+    "opening is one change however many cells saw it). Where the area's dwells are more or less regular than a "
+    "memoryless door's, the interval is that of n/φ changes in T/φ seconds, with φ their dispersion (shown "
+    'where it is not 1; docs/markov.md, "Dispersion"). Per-cell intervals are in map.stats.npz '
     "(rate_lambda_e_lo, ...), one per cell."
 )
 
