@@ -297,7 +297,9 @@ def measure(out: Path, truth: dict[str, Any], estimator: str, scenario: str) -> 
                 "detected_seen": float(dyn[legs].mean()) if legs.any() else math.nan,
             }
         )
-    walls = _near(geo, [(a, b) for a, b in truth["walls"]], half) & observed & ~moving
+    # a wall's cells: within one cell of its faces (a solid wall's face cells lie up to a cell from the face line;
+    # half a cell would miss them), observed: the cells a wall seen a cell off makes dynamic are among them
+    walls = _near(geo, [(a, b) for a, b in truth["walls"]], geo.resolution + 1e-9) & observed & ~moving
     free = (o["data"] >= 0) & (o["data"] <= 19) & observed & ~moving & ~_near(geo, truth["walls"], 0.5)
     mv = code != 0
     return {
@@ -683,7 +685,7 @@ def main() -> None:
     parser.add_argument(
         "--reuse",
         action="store_true",
-        help="time-of-day: keep the maps already processed in the cache (only the measurement again)",
+        help="time-of-day, scenarios: keep the maps already processed in the cache (only the measurement again)",
     )
     args = parser.parse_args()
     from benchmarks import accuracy_poses, accuracy_tod
@@ -711,7 +713,10 @@ def main() -> None:
         results[name] = {}
         for run, opts in RUNS.items():
             out = CACHE / f"{name}-{run.split()[0]}{'-1' if 'min' in run else ''}"
-            r = process([log], out, build_config(**opts), overwrite=True).report
+            if args.reuse and (out / "report.json").is_file():
+                r = json.loads((out / "report.json").read_text())
+            else:
+                r = process([log], out, build_config(**opts), overwrite=True).report
             res = measure(out, truth, opts["estimator"], scenario)
             res["rtf"] = r["timing"]["realtime_factor"]
             results[name][run] = res
@@ -732,7 +737,7 @@ def main() -> None:
         "ends less one cell), observed at least once; the estimate is the median over them of the cell's "
         "time until change (Markov: the mean time until change from its watched changes and its observation "
         'pairs across gaps, docs/markov.md "Revisits"; thesis: `dynamic`); recall is the share of them '
-        "that are dynamic. Wall cells: within half a cell of a wall, observed, farther than 0.3 m from any "
+        "that are dynamic. Wall cells: within one cell of a wall's face, observed, farther than 0.3 m from any "
         "door, box or path. Free space: observed, occupancy <= 19, farther than 0.5 m from walls and 0.5 m "
         "from paths. Targets (Markov, default parameters): relative error <= 10% for every door seen changing "
         "at least 4 times, door-cell recall >= 0.9, wall false positives <= 0.5% of observed wall cells.",
