@@ -89,7 +89,8 @@ def test_a_full_disk_leaves_nothing_and_keeps_the_earlier_output(
     def full(*_a: Any, **_k: Any) -> None:
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(np, "savez_compressed", full)
+    # the statistics file's arrays are written by numpy's array writer (io/mapfile.write_npz): the disk fills there
+    monkeypatch.setattr(np.lib.format, "write_array", full)
     result = CliRunner().invoke(main, ["process", str(SAMPLES / "box_placed"), "-o", str(out), "--overwrite"])
     assert result.exit_code == 2
     assert "No space left on device" in result.output
