@@ -33,7 +33,7 @@ from scipy import ndimage
 
 from dynmap_cli.core.area_posterior import area_counts, dwell_dispersion, rate_posterior, time_until_change
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.markov.pairs import changed_pairs
+from dynmap_cli.core.markov.pairs import changed_pairs, total_pairs
 from dynmap_cli.core.markov.posterior import pooled_pair_rates
 from dynmap_cli.core.state import PAIR_COUNTS
 from dynmap_cli.core.timeofday import area_profile
@@ -175,11 +175,7 @@ def find_areas(
         r_e = rate_posterior(counts.n_entry, counts.t_free)
         r_x = rate_posterior(counts.n_exit, counts.t_occ)
         # a cell with an observation pair across a gap was not watched between some of its changes
-        broken = None
-        if PAIR_COUNTS[0] in layers:
-            broken = np.zeros(geometry.shape, bool)
-            for name in PAIR_COUNTS:
-                broken |= layers[name] > 0
+        broken = total_pairs(layers) > 0 if PAIR_COUNTS[0] in layers else None
         dispersion = dwell_dispersion(event_log, geometry, labels, n, unwatched=broken)
         r_all = rate_posterior(counts.changes, counts.observed_s, phi=dispersion.phi)
         # the areas that saw changes across gaps: their watched part enters with the same dispersion
@@ -282,10 +278,7 @@ def area_pair_counts(
     n = len(idx)
     if PAIR_COUNTS[0] not in layers:
         return np.zeros(n), np.zeros(n)
-    total = np.zeros(layers[PAIR_COUNTS[0]].shape, np.float64)
-    for name in PAIR_COUNTS:
-        total += layers[name]
-    med_all = np.asarray(ndimage.median(total, labels, idx), np.float64).reshape(n)
+    med_all = np.asarray(ndimage.median(total_pairs(layers), labels, idx), np.float64).reshape(n)
     med_changed = np.asarray(ndimage.median(changed_pairs(layers), labels, idx), np.float64).reshape(n)
     return med_all, med_changed
 

@@ -136,6 +136,14 @@ def pair_stats(layers: dict[str, NDArray[Any]]) -> tuple[NDArray[np.float64], ND
     return counts, mean_gap
 
 
+def total_pairs(layers: dict[str, NDArray[Any]]) -> NDArray[np.float64]:
+    """Each cell's observation pairs across gaps, of every gap bin and state pair."""
+    total = np.zeros(layers[PAIR_COUNTS[0]].shape, np.float64)
+    for name in PAIR_COUNTS:
+        total += layers[name]
+    return total
+
+
 #: cells summed at a time by :func:`changed_pairs` (its float64 work arrays stay this small)
 CHUNK_CELLS = 1 << 20
 
