@@ -12,6 +12,7 @@ from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS, cells_of, markov_s
 from dynmap_cli.core.markov.moved import moved_layer
 from dynmap_cli.core.markov.pairs import add_pairs, changed_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
+from dynmap_cli.core.markov.surface import beside_static_surface
 from dynmap_cli.core.raycast import polygon_spans
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
@@ -26,11 +27,14 @@ class MarkovParams:
     ``max_gap_ns``: the longest gap between two observations of a cell that still
     counts as watched time, in the integer nanoseconds of the replay clock (the
     configuration's ``max_gap`` seconds are converted where the run starts).
+    ``beside_surface``: cells beside a static surface are no rate cells (core/markov/surface.py; off only to
+    measure what the rule removes).
     """
 
     max_gap_ns: int = 1_000_000_000
     min_events: int = 2
     area_size: int = 3
+    beside_surface: bool = True
 
 
 class MarkovEstimator:
@@ -171,6 +175,9 @@ class MarkovEstimator:
         known = (lay["visits"] > 0) | (lay["data"] >= 0)
         ok_area = area_ok(known, self.p.area_size)
         del known
+        # a cell beside a static surface is that surface seen a cell off, no rate cell (core/markov/surface.py)
+        if self.p.beside_surface:
+            ok_area &= ~beside_static_surface(lay, state.geometry.resolution)
         # changes seen across gaps count as changes; such cells take the estimate of both kinds of evidence
         idx, est = combined_estimates(lay)
         extra = changed_pairs(lay).reshape(-1)[idx]

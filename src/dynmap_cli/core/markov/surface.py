@@ -1,0 +1,89 @@
+"""Static surfaces and the cells beside them (docs/markov.md, "A surface seen beside itself").
+
+A wall is hit in nearly every scan that sees it. The cell in front of its face
+is not, but now and then it is: a beam that meets the wall at a slant ends a
+little short (range noise), or the segment between two neighbouring hits cuts
+through it, and seen again after a gap from elsewhere it is confirmed occupied
+where it was free before. Each such cell collects changed observation pairs and
+watched flips and would become a strip of "dynamic" cells along every wall that
+the robot passes more than once, although nothing there moved.
+
+A *static surface* cell is one that
+
+- was seen by at least :data:`MIN_SCANS` scans and hit in at least :data:`SHARE` of them,
+- had no change counted while it was watched (``n_entry + n_exit == 0``),
+- and whose observation pairs across gaps changed in at most :data:`PAIR_SHARE` of them.
+
+A cell within :func:`reach_cells` of a static surface that is not one itself is
+*beside* it: its changes are that surface seen a cell off, and it is no rate
+cell. A door leaf is hit only while the door is closed and changes, so its cells
+are no static surface; only the leaf's end cells next to the frame lie beside one.
+
+The rule reads only additive statistics (hits, visits, the counted changes and the
+pair counts), so a merged or resumed map has the cells of one run.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from dynmap_cli.core.grid import row_blocks
+from dynmap_cli.core.markov.pairs import NB
+from dynmap_cli.core.state import PAIR_COUNTS
+
+#: a static surface was seen by at least this many scans ...
+MIN_SCANS = 10
+#: ... hit in at least this share of them ...
+SHARE = 0.8
+#: ... and at most this share of its observation pairs across gaps changed
+PAIR_SHARE = 0.1
+#: how far beside a surface a cell's changes are the surface seen a cell off (m; at least one cell)
+REACH_M = 0.05
+#: the layers the rule reads
+SURFACE_READS = ("visits", "hits", "n_entry", "n_exit", *PAIR_COUNTS)
+
+
+def reach_cells(resolution: float) -> int:
+    """The radius (cells) of the disc around a static surface whose cells lie beside it: at least 1."""
+    return max(1, int(REACH_M / resolution + 1e-9))
+
+
+def _disc(radius: int) -> NDArray[np.bool_]:
+    d = np.arange(-radius, radius + 1)
+    return np.asarray(d[:, None] ** 2 + d[None, :] ** 2 <= radius * radius + radius)
+
+
+def static_surface(layers: dict[str, NDArray[Any]]) -> NDArray[np.bool_]:
+    """The static surface cells (H, W) of the module docstring, ``BLOCK_ROWS`` rows at a time."""
+    shape = layers["visits"].shape
+    out = np.zeros(shape, bool)
+    have_pairs = PAIR_COUNTS[0] in layers
+    for rows in row_blocks(shape):
+        visits = layers["visits"][rows].astype(np.float64)
+        ok = (visits >= MIN_SCANS) & (layers["hits"][rows] >= SHARE * visits)
+        ok &= (layers["n_entry"][rows] == 0) & (layers["n_exit"][rows] == 0)
+        if have_pairs and ok.any():
+            total = np.zeros(visits.shape, np.float64)
+            changed = np.zeros(visits.shape, np.float64)
+            for b in range(NB):
+                for ds in ("00", "01", "10", "11"):
+                    part = layers[f"pair_{b}_{ds}"][rows]
+                    total += part
+                    if ds in ("01", "10"):
+                        changed += part
+            ok &= changed <= PAIR_SHARE * total
+        out[rows] = ok
+    return out
+
+
+def beside_static_surface(layers: dict[str, NDArray[Any]], resolution: float) -> NDArray[np.bool_]:
+    """The cells (H, W) within :func:`reach_cells` of a static surface that are not one themselves."""
+    static = static_surface(layers)
+    if not static.any():
+        return np.zeros(static.shape, bool)
+    near = ndimage.binary_dilation(static, structure=_disc(reach_cells(resolution)))
+    return np.asarray(near & ~static)

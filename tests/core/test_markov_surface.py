@@ -1,0 +1,123 @@
+"""A surface seen beside itself is no change (core/markov/surface.py), on layers built by hand."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.estimator import MarkovEstimator, MarkovParams
+from dynmap_cli.core.markov.surface import (
+    MIN_SCANS,
+    SHARE,
+    SURFACE_READS,
+    beside_static_surface,
+    reach_cells,
+    static_surface,
+)
+from dynmap_cli.core.merge import ADDITIVE
+from dynmap_cli.core.state import PAIR_COUNTS, MapState
+
+S = 1_000_000_000
+GEO = GridGeometry(0.05, 0.0, 0.0, 30, 20)
+WALL = 10  # the wall's row
+FRONT = 9  # the row in front of its face
+
+
+def _room() -> MapState:
+    """Every cell seen free by 200 scans for 100 s, a wall along row WALL hit by nearly all of them."""
+    state = MapState.empty(GEO)
+    lay = state.layers
+    lay["visits"][:] = 200
+    lay["t_free"][:] = 100.0
+    lay["hits"][WALL, :] = 196
+    lay["t_free"][WALL, :] = 0.0
+    lay["t_occ"][WALL, :] = 100.0
+    return state
+
+
+def _changed_pairs(lay: dict[str, NDArray[Any]], rows: Any, cols: Any, n: int) -> None:
+    """``n`` changed and ``n`` unchanged pairs across 60 s gaps at the cells."""
+    lay["pair_3_01"][rows, cols] = n // 2
+    lay["pair_3_10"][rows, cols] = n - n // 2
+    lay["pair_3_00"][rows, cols] = n
+    lay["pair_3_gap_ds"][rows, cols] = 3 * n * 600
+
+
+def _dynamic(state: MapState) -> NDArray[np.bool_]:
+    MarkovEstimator(MarkovParams(area_size=1)).finalize(state, 100 * S)
+    return np.asarray(state.layers["dynamic"] > 0)
+
+
+def test_the_cells_in_front_of_a_wall_that_change_across_gaps_are_not_dynamic() -> None:
+    state = _room()
+    _changed_pairs(state.layers, FRONT, slice(5, 25), 6)
+    assert static_surface(state.layers)[WALL].all()
+    beside = beside_static_surface(state.layers, GEO.resolution)
+    assert beside[FRONT].all()
+    assert beside[WALL + 1].all()
+    assert not beside[WALL].any()
+    assert not beside[: FRONT - 1].any()
+    assert not beside[WALL + 2 :].any()
+    assert not _dynamic(state)[FRONT].any()
+
+
+def test_the_same_changes_away_from_any_surface_are_dynamic() -> None:
+    state = _room()
+    _changed_pairs(state.layers, 3, slice(5, 25), 6)
+    assert _dynamic(state)[3, 5:25].all()
+
+
+def test_watched_flips_beside_a_wall_are_not_dynamic_either() -> None:
+    state = _room()
+    state.layers["n_entry"][FRONT, 5:25] = 4
+    state.layers["n_exit"][FRONT, 5:25] = 4
+    assert not _dynamic(state)[FRONT].any()
+    state = _room()
+    state.layers["n_entry"][3, 5:25] = 4
+    state.layers["n_exit"][3, 5:25] = 4
+    assert _dynamic(state)[3, 5:25].all()
+
+
+def test_a_door_leaf_is_no_static_surface() -> None:
+    """A leaf hit while closed (half the time) and changing: its cells stay dynamic, its ends next to a frame not."""
+    state = _room()
+    lay = state.layers
+    lay["hits"][WALL, 10:20] = 100  # the doorway in the wall: a leaf closed half of the time
+    lay["n_entry"][WALL, 10:20] = 5
+    lay["n_exit"][WALL, 10:20] = 5
+    lay["t_occ"][WALL, 10:20] = 50.0
+    lay["t_free"][WALL, 10:20] = 50.0
+    static = static_surface(lay)
+    assert not static[WALL, 10:20].any()
+    dyn = _dynamic(state)
+    assert dyn[WALL, 11:19].all()  # the leaf, but for its ends beside the frame
+    assert not dyn[WALL, 10]
+    assert not dyn[WALL, 19]
+
+
+def test_a_surface_needs_enough_scans_a_high_share_and_no_changes() -> None:
+    lay = _room().layers
+    lay["visits"][WALL, 0] = MIN_SCANS - 1
+    lay["hits"][WALL, 0] = MIN_SCANS - 1
+    lay["hits"][WALL, 1] = int(SHARE * 200) - 1
+    lay["n_exit"][WALL, 2] = 1
+    _changed_pairs(lay, WALL, 3, 4)  # half of its pairs changed
+    static = static_surface(lay)
+    assert not static[WALL, :4].any()
+    assert static[WALL, 4:].all()
+
+
+def test_the_reach_is_at_least_a_cell() -> None:
+    assert reach_cells(0.05) == 1
+    assert reach_cells(0.1) == 1
+    assert reach_cells(0.02) == 2
+    assert reach_cells(0.01) == 5
+
+
+def test_the_rule_reads_additive_layers_only() -> None:
+    """What the rule reads merges by adding (the pair counts: adding, plus the pair that joins two sessions,
+    which one log of the same sessions counts too), so merged sessions judge it as one log of them does."""
+    assert set(SURFACE_READS) <= set(ADDITIVE) | set(PAIR_COUNTS)
