@@ -264,6 +264,29 @@ def test_merged_visits_equal_one_log_of_the_same_visits(patrol: dict[str, Path],
             assert np.array_equal(merged[name], one[name]), name
 
 
+def test_merged_visits_have_the_dynamic_cells_of_one_log(patrol: dict[str, Path], tmp_path: Path) -> None:
+    """The finalized map too: the static-surface rule reads merged statistics as one log's."""
+    merge_maps([patrol["A"], patrol["B"], patrol["C"]], tmp_path / "M")
+    merged, one = load_map(tmp_path / "M" / "map.yaml"), load_map(patrol["one"])
+    assert np.count_nonzero(one.dynamic) > 0
+    assert np.array_equal(merged.dynamic > 0, one.dynamic > 0)
+
+
+def test_a_session_between_two_sessions_of_a_merged_map_is_refused(patrol: dict[str, Path], tmp_path: Path) -> None:
+    """The merged map of A and C already joins them; B between them cannot be merged into it exactly."""
+    merge_maps([patrol["A"], patrol["C"]], tmp_path / "AC")
+    res = CliRunner().invoke(
+        main, ["merge", str(tmp_path / "AC" / "map.yaml"), str(patrol["B"]), "-o", str(tmp_path / "X")]
+    )
+    assert res.exit_code != 0
+    msg = res.output.strip().splitlines()[-1]
+    assert str(patrol["B"]) in msg
+    assert "lies between two sessions of" in msg
+    assert "merge the maps of the sessions in one command" in msg
+    assert not (tmp_path / "X").exists()
+    merge_maps([patrol["A"], patrol["C"], patrol["B"]], tmp_path / "ACB")  # in one command it merges
+
+
 def test_merging_pairs_is_associative_and_commutative(patrol: dict[str, Path], tmp_path: Path) -> None:
     a, b, c = patrol["A"], patrol["B"], patrol["C"]
     merge_maps([a, b], tmp_path / "AB")

@@ -10,7 +10,13 @@ from pathlib import Path
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.outdir import check_output, output_lock
 from dynmap_cli.mapping.folder import ProcessResult
-from dynmap_cli.mapping.sessions import check_profile, combine, partial_from_map, write_partial
+from dynmap_cli.mapping.sessions import (
+    check_interleaved,
+    check_profile,
+    combine,
+    partial_from_map,
+    write_partial,
+)
 
 
 def merge_maps(
@@ -28,7 +34,8 @@ def merge_maps(
 
     Raises:
         DynmapError: a map cannot be read or merged, a session given twice (unless ``allow_duplicates``),
-            an output over an input, maps of different time profiles or time zones (or not those of
+            a map whose session lies between two sessions of a merged map given
+            with it, an output over an input, maps of different time profiles or time zones (or not those of
             ``time_profile`` / ``timezone`` when given), or the output cannot be written.
     """
     started = time.perf_counter()
@@ -40,6 +47,7 @@ def merge_maps(
         parts = sorted((partial_from_map(p) for p in paths), key=lambda q: q.live.last_scan_ns or -1)
         for q in parts:
             check_profile(q, time_profile, timezone)
+        check_interleaved(parts)
         part = functools.reduce(functools.partial(combine, allow_duplicates=allow_duplicates), parts)
         return write_partial(
             part, out, min_events=min_events, area_size=area_size, overwrite=overwrite, started=started

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -91,6 +92,45 @@ def partial_from_map(path: str | Path) -> Partial:
     keys = session_keys(m, report, cfg)
     source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": report, "keys": keys}
     return Partial(m.state, events, [source])
+
+
+def session_spans(source: dict[str, Any]) -> list[tuple[float, float]]:
+    """The (first, last) scan times (s) of the sessions in a map: those of a merged map's report, else its own."""
+    report = source.get("report") or {}
+    rows = report.get("sessions") if report.get("command") == "merge" else None
+    rows = rows or [report.get("time") or {}]
+    out = []
+    for row in rows:
+        a, b = row.get("processed_from"), row.get("processed_to")
+        if a is not None and b is not None:
+            out.append((float(a), float(b)))
+    return out
+
+
+def check_interleaved(parts: Sequence[Partial]) -> None:
+    """Refuse a map whose sessions lie between two sessions of a merged map given with it.
+
+    The merged map has already counted, at each cell, the pair that joined its two sessions; the one
+    between them would need that pair replaced by two (docs/markov.md, "Revisits"), which the merged
+    statistics cannot undo.
+
+    Raises:
+        DynmapError: naming both maps and the session's times.
+    """
+    spans = [[(src["path"], sp) for src in q.sources for sp in session_spans(src)] for q in parts]
+    for i, outer in enumerate(spans):
+        if len(outer) < 2:
+            continue
+        for j, inner in enumerate(spans):
+            if i == j:
+                continue
+            for path, (a, b) in inner:
+                if any(t1 < a for _p, (_t0, t1) in outer) and any(t0 > b for _p, (t0, _t1) in outer):
+                    raise DynmapError(
+                        f"{path}: its session ({a:.3f} .. {b:.3f} s) lies between two sessions of "
+                        f"{outer[0][0]}, whose statistics already join them, so the merge would not be exact; "
+                        "merge the maps of the sessions in one command"
+                    )
 
 
 def session_keys(m: LoadedMap, report: dict[str, Any], cfg: ProcessConfig | None = None) -> list[str]:
