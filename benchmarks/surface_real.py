@@ -45,6 +45,7 @@ def measure(out: Path) -> dict[str, int]:
     res: dict[str, int] = {"scans": int(state.scans), "observed": int((state.layers["visits"] > 0).sum())}
     res["static"] = int(static_surface(state.layers).sum())
     res["beside"] = int(beside_static_surface(state.layers, m.geometry.resolution).sum())
+    masks = {}
     for key, on in (("with", True), ("without", False)):
         s = state.copy(only=("dynamic", "dynamic_time", "dynamic_trend", "data", "events"))
         MarkovEstimator(MarkovParams(p.max_gap_ns, p.min_events, p.area_size, beside_surface=on)).finalize(s, end)
@@ -52,9 +53,8 @@ def measure(out: Path) -> dict[str, int]:
         areas, _labels = find_areas(s.layers, m.geometry, "markov", REMOVE_MS)
         res[f"dynamic_{key}"] = int(dyn.sum())
         res[f"areas_{key}"] = len(areas)
-        res[f"_mask_{key}"] = dyn  # type: ignore[assignment]
-    removed = res.pop("_mask_without") & ~res.pop("_mask_with")  # type: ignore[operator]
-    res["removed"] = int(np.count_nonzero(removed))
+        masks[key] = dyn
+    res["removed"] = int(np.count_nonzero(masks["without"] & ~masks["with"]))
     return res
 
 
