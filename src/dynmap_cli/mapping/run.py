@@ -353,6 +353,14 @@ class MappingRun:
         notes = dict(st.notes)
         if mapper.clock_jumps:
             notes["clock jumps (gaps over 10 min between scans)"] = mapper.clock_jumps
+        slow = getattr(estimator, "long_intervals", 0)
+        if slow and 2 * slow > getattr(estimator, "intervals", 0):
+            # most scans farther apart than --max-gap: the filter confirms few states, the map learns little
+            notes[
+                f"scan intervals longer than --max-gap {cfg.max_gap:g} s, most of them (the Markov filter "
+                "starts afresh after each, so few cells reach a state and little is learnt: a log that "
+                "scans this slowly needs a larger --max-gap)"
+            ] = slow
         return RunResult(
             command="process",
             inputs=tuple(read.paths),

@@ -50,9 +50,17 @@ class MarkovEstimator:
         self._far: NDArray[np.int32] = np.zeros(0, np.int32)
         self.event_log = EventLog()
         self._traffic = TrafficCells()
+        #: scan intervals in all, and those longer than ``max_gap`` (the filter starts afresh after each)
+        self.intervals = 0
+        self.long_intervals = 0
+        self._last_stamp: int | None = None
 
     def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Evidence of one scan: filtered state, observed time and changes."""
+        if self._last_stamp is not None:
+            self.intervals += 1
+            self.long_intervals += int(stamp_ns - self._last_stamp > self.p.max_gap_ns)
+        self._last_stamp = stamp_ns
         h, w = state.geometry.shape
         if self._near.size != h * w:
             self._near = np.zeros(h * w, np.int32)
