@@ -111,7 +111,7 @@ def _merged_visits(folder: Path, tmp: Path) -> tuple[dict[str, Any], Any, Any]:
         parts.append(Partial(r.live, r.live_events, [source]))
     parts.sort(key=lambda q: q.live.last_scan_ns or -1)
     whole = functools.reduce(combine, parts)
-    merged, _cfg = finish(whole)
+    merged, _cfg, _beside = finish(whole)
     return dict(merged.layers), merged.geometry, whole.events
 
 

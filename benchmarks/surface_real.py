@@ -88,6 +88,9 @@ def main() -> None:
     parser.add_argument("--reuse", action="store_true", help="keep the maps already in the cache")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs" / "markov.md")
     args = parser.parse_args()
+    text = args.doc.read_text(encoding="utf-8")  # before the runs: a wrong --doc fails at once
+    if BEGIN not in text or END not in text:
+        parser.error(f"{args.doc}: no {BEGIN} ... {END} markers to write the table between")
     lines = section(args.reuse)
     text = args.doc.read_text(encoding="utf-8")
     a, b = text.index(BEGIN), text.index(END) + len(END)

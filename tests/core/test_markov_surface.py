@@ -103,11 +103,37 @@ def test_a_surface_needs_enough_scans_a_high_share_and_no_changes() -> None:
     lay["visits"][WALL, 0] = MIN_SCANS - 1
     lay["hits"][WALL, 0] = MIN_SCANS - 1
     lay["hits"][WALL, 1] = int(SHARE * 200) - 1
-    lay["n_exit"][WALL, 2] = 1
+    lay["n_exit"][WALL, 2] = 2  # as many changes as a dynamic cell needs (--min-events 2)
     _changed_pairs(lay, WALL, 3, 4)  # half of its pairs changed
     static = static_surface(lay)
     assert not static[WALL, :4].any()
     assert static[WALL, 4:].all()
+
+
+def test_a_door_closed_most_of_the_time_that_changes_while_nobody_watches_is_no_surface() -> None:
+    """Hit in 94% of its scans and no change watched, but its pairs across gaps changed: it is dynamic, not a wall."""
+    state = _room()
+    lay = state.layers
+    lay["hits"][WALL, 10:20] = 188
+    lay["pair_3_11"][WALL, 10:20] = 250
+    lay["pair_3_10"][WALL, 10:20] = 7
+    lay["pair_3_01"][WALL, 10:20] = 7
+    lay["pair_3_gap_ds"][WALL, 10:20] = 264 * 600
+    assert not static_surface(lay)[WALL, 10:20].any()
+    dyn = _dynamic(state)
+    assert dyn[WALL, 11:19].all()
+
+
+def test_the_estimator_counts_the_cells_it_keeps_from_being_dynamic() -> None:
+    state = _room()
+    _changed_pairs(state.layers, FRONT, slice(5, 25), 6)
+    est = MarkovEstimator(MarkovParams(area_size=1))
+    est.finalize(state, 100 * S)
+    assert est.beside_surface_cells == 20
+    off = _room()
+    _changed_pairs(off.layers, FRONT, slice(5, 25), 6)
+    MarkovEstimator(MarkovParams(area_size=1, beside_surface=False)).finalize(off, 100 * S)
+    assert np.count_nonzero(off.layers["dynamic"][FRONT]) == 20
 
 
 def test_the_reach_is_at_least_a_cell() -> None:

@@ -30,6 +30,7 @@ from dynmap_cli.core.estimator import Estimator
 from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.markov.moved import moved_layers
+from dynmap_cli.core.markov.surface import BESIDE_NOTE
 from dynmap_cli.core.registration import PoseRefiner
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
@@ -353,6 +354,9 @@ class MappingRun:
         notes = dict(st.notes)
         if mapper.clock_jumps:
             notes["clock jumps (gaps over 10 min between scans)"] = mapper.clock_jumps
+        beside = getattr(estimator, "beside_surface_cells", 0)
+        if beside:
+            notes[BESIDE_NOTE] = beside
         slow = getattr(estimator, "long_intervals", 0)
         if slow and 2 * slow > getattr(estimator, "intervals", 0):
             # most scans farther apart than --max-gap: the filter confirms few states, the map learns little

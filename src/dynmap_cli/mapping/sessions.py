@@ -14,6 +14,7 @@ import numpy as np
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.markov import MarkovEstimator
+from dynmap_cli.core.markov.surface import BESIDE_NOTE
 from dynmap_cli.core.merge import merge_states
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, MapFileError
@@ -232,8 +233,8 @@ def combine(a: Partial, b: Partial, *, allow_duplicates: bool = False) -> Partia
 
 def finish(
     part: Partial, *, min_events: int | None = None, area_size: int | None = None
-) -> tuple[MapState, ProcessConfig]:
-    """The merged map (finalized by the Markov estimator) and the parameters used."""
+) -> tuple[MapState, ProcessConfig, int]:
+    """The merged map (finalized by the Markov estimator), the parameters used and the cells beside a surface."""
     first = config_from_dict(part.sources[0]["parameters"], source=part.sources[0]["path"])
     cfg = replace(
         first,
@@ -244,11 +245,14 @@ def finish(
         end=None,
     )
     result = part.live.copy()
-    MarkovEstimator(markov_params(cfg)).finalize(result, part.live.last_scan_ns or 0)
-    return result, cfg
+    est = MarkovEstimator(markov_params(cfg))
+    est.finalize(result, part.live.last_scan_ns or 0)
+    return result, cfg, est.beside_surface_cells
 
 
-def merged_result(part: Partial, live: MapState, result: MapState, cfg: ProcessConfig, wall: float) -> RunResult:
+def merged_result(
+    part: Partial, live: MapState, result: MapState, cfg: ProcessConfig, wall: float, beside: int = 0
+) -> RunResult:
     """The typed result of a merge: the sessions' scans and times added up."""
     sessions = []
     starts, ends, used, duration = [], [], 0, 0.0
@@ -275,6 +279,7 @@ def merged_result(part: Partial, live: MapState, result: MapState, cfg: ProcessC
     layers = result.layers
     remove = cfg.thesis.dynamic_remove_time
     return RunResult(
+        notes={BESIDE_NOTE: beside} if beside else None,
         command="merge",
         inputs=tuple(src["path"] for src in part.sources),
         estimator="markov",
@@ -319,8 +324,8 @@ def write_partial(
         DynmapError: the output cannot be written.
     """
     t0 = time.perf_counter() if started is None else started
-    result, cfg = finish(part, min_events=min_events, area_size=area_size)
-    run = merged_result(part, part.live, result, cfg, time.perf_counter() - t0)
+    result, cfg, beside = finish(part, min_events=min_events, area_size=area_size)
+    run = merged_result(part, part.live, result, cfg, time.perf_counter() - t0, beside)
     return write_map_folder(Path(out), run, overwrite=overwrite)
 
 

@@ -54,6 +54,8 @@ class MarkovEstimator:
         self.intervals = 0
         self.long_intervals = 0
         self._last_stamp: int | None = None
+        #: cells that the last :meth:`finalize` kept from being dynamic because they lie beside a static surface
+        self.beside_surface_cells = 0
 
     def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Evidence of one scan: filtered state, observed time and changes."""
@@ -184,8 +186,12 @@ class MarkovEstimator:
         ok_area = area_ok(known, self.p.area_size)
         del known
         # a cell beside a static surface is that surface seen a cell off, no rate cell (core/markov/surface.py)
-        if self.p.beside_surface:
-            ok_area &= ~beside_static_surface(lay, state.geometry.resolution)
+        beside = (
+            beside_static_surface(lay, state.geometry.resolution, self.p.min_events)
+            if self.p.beside_surface
+            else np.zeros(shape, bool)
+        )
+        self.beside_surface_cells = 0  # cells the rule keeps from being dynamic (a count for the report)
         # changes seen across gaps count as changes; such cells take the estimate of both kinds of evidence
         idx, est = combined_estimates(lay)
         extra = changed_pairs(lay).reshape(-1)[idx]
@@ -206,6 +212,8 @@ class MarkovEstimator:
             evidence = total > 0
             evidence.reshape(-1)[local] = True
             dyn = (n_all >= self.p.min_events) & ok_area[rows] & evidence
+            self.beside_surface_cells += int(np.count_nonzero(dyn & beside[rows]))
+            dyn &= ~beside[rows]
             with np.errstate(divide="ignore", invalid="ignore"):
                 mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
             mean_ms.reshape(-1)[local] = np.where(
@@ -215,7 +223,7 @@ class MarkovEstimator:
             flip = flip_all[rows]
             since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)
             dyn_time[rows] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)
-        del ok_area
+        del ok_area, beside
         lay["dynamic"] = dynamic
         walk = walking_path(lay, state.geometry.resolution)  # brief passes (traffic): dynamic where Markov is not
         if walk.any():

@@ -11,7 +11,9 @@ the robot passes more than once, although nothing there moved.
 A *static surface* cell is one that
 
 - was seen by at least :data:`MIN_SCANS` scans and hit in at least :data:`SHARE` of them,
-- had no change counted while it was watched (``n_entry + n_exit == 0``),
+- changed fewer than ``min_events`` times, watched or across gaps (``n_entry + n_exit`` plus the
+  changed observation pairs): it is not dynamic itself, so a door that is closed most of the
+  time and changes while nobody watches is no surface,
 - and whose observation pairs across gaps changed in at most :data:`PAIR_SHARE` of them.
 
 A cell within :func:`reach_cells` of a static surface that is not one itself is
@@ -43,6 +45,8 @@ SHARE = 0.8
 PAIR_SHARE = 0.1
 #: how far beside a surface a cell's changes are the surface seen a cell off (m; at least one cell)
 REACH_M = 0.05
+#: the report's note (``notes``) counting the cells the rule keeps from being dynamic
+BESIDE_NOTE = "cells not dynamic because they lie beside a static surface (a wall seen a cell off)"
 #: the layers the rule reads
 SURFACE_READS = ("visits", "hits", "n_entry", "n_exit", *PAIR_COUNTS)
 
@@ -57,7 +61,7 @@ def _disc(radius: int) -> NDArray[np.bool_]:
     return np.asarray(d[:, None] ** 2 + d[None, :] ** 2 <= radius * radius + radius)
 
 
-def static_surface(layers: dict[str, NDArray[Any]]) -> NDArray[np.bool_]:
+def static_surface(layers: dict[str, NDArray[Any]], min_events: int = 2) -> NDArray[np.bool_]:
     """The static surface cells (H, W) of the module docstring, ``BLOCK_ROWS`` rows at a time."""
     shape = layers["visits"].shape
     out = np.zeros(shape, bool)
@@ -65,7 +69,8 @@ def static_surface(layers: dict[str, NDArray[Any]]) -> NDArray[np.bool_]:
     for rows in row_blocks(shape):
         visits = layers["visits"][rows].astype(np.float64)
         ok = (visits >= MIN_SCANS) & (layers["hits"][rows] >= SHARE * visits)
-        ok &= (layers["n_entry"][rows] == 0) & (layers["n_exit"][rows] == 0)
+        changes = layers["n_entry"][rows].astype(np.float64) + layers["n_exit"][rows]
+        ok &= changes < min_events
         if have_pairs and ok.any():
             total = np.zeros(visits.shape, np.float64)
             changed = np.zeros(visits.shape, np.float64)
@@ -75,14 +80,14 @@ def static_surface(layers: dict[str, NDArray[Any]]) -> NDArray[np.bool_]:
                     total += part
                     if ds in ("01", "10"):
                         changed += part
-            ok &= changed <= PAIR_SHARE * total
+            ok &= (changed <= PAIR_SHARE * total) & (changes + changed < min_events)
         out[rows] = ok
     return out
 
 
-def beside_static_surface(layers: dict[str, NDArray[Any]], resolution: float) -> NDArray[np.bool_]:
+def beside_static_surface(layers: dict[str, NDArray[Any]], resolution: float, min_events: int = 2) -> NDArray[np.bool_]:
     """The cells (H, W) within :func:`reach_cells` of a static surface that are not one themselves."""
-    static = static_surface(layers)
+    static = static_surface(layers, min_events)
     if not static.any():
         return np.zeros(static.shape, bool)
     near = ndimage.binary_dilation(static, structure=_disc(reach_cells(resolution)))
