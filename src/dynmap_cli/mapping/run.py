@@ -29,6 +29,7 @@ from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.estimator import Estimator
 from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
+from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS
 from dynmap_cli.core.markov.moved import moved_layers
 from dynmap_cli.core.markov.surface import BESIDE_NOTE
 from dynmap_cli.core.registration import PoseRefiner
@@ -357,6 +358,14 @@ class MappingRun:
         beside = getattr(estimator, "beside_surface_cells", 0)
         if beside:
             notes[BESIDE_NOTE] = beside
+        beyond = getattr(estimator, "hits_beyond_reach", 0)
+        if beyond and 2 * beyond > getattr(estimator, "hits", 0):
+            # most hits lie where neighbouring beams are more than FREE_SPACING_CELLS apart: no cell is observed there
+            notes[
+                "hits beyond the free reach, most of them (neighbouring beams more than "
+                f"{FREE_SPACING_CELLS:g} cells apart there: the Markov estimator observes no cell that far out; "
+                "a coarser --resolution reaches farther)"
+            ] = beyond
         slow = getattr(estimator, "long_intervals", 0)
         if slow and 2 * slow > getattr(estimator, "intervals", 0):
             # most scans farther apart than --max-gap: the filter confirms few states, the map learns little

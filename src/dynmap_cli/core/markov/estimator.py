@@ -54,6 +54,9 @@ class MarkovEstimator:
         self.intervals = 0
         self.long_intervals = 0
         self._last_stamp: int | None = None
+        #: hits in all, and those beyond the free reach (where the estimator observes no cell)
+        self.hits = 0
+        self.hits_beyond_reach = 0
         #: cells that the last :meth:`finalize` kept from being dynamic because they lie beside a static surface
         self.beside_surface_cells = 0
 
@@ -76,6 +79,11 @@ class MarkovEstimator:
         if scan.end_x is not None and scan.end_y is not None and scan.end_x.size > 1:
             px, py = shadow_polygon(scan.origin, scan.end_x, scan.end_y)
             spans = polygon_spans(px, py, w, h)
+        reach2 = (FREE_SPACING_CELLS / max(scan.beam_spacing, 1e-6)) ** 2
+        if eh.size:
+            hx, hy = ex[eh] - scan.origin[0], ey[eh] - scan.origin[1]
+            self.hits += int(hx.size)
+            self.hits_beyond_reach += int(np.count_nonzero(hx * hx + hy * hy > reach2))
         before = self._slot_window(state, spans, scan.cur_hits) if self.clock is not None else None
         changed, pairs = markov_scan(
             spans,
@@ -94,7 +102,7 @@ class MarkovEstimator:
             eh,
             scan.origin[0],
             scan.origin[1],
-            (FREE_SPACING_CELLS / max(scan.beam_spacing, 1e-6)) ** 2,
+            reach2,
         )
         if pairs.size:
             add_pairs(lay, pairs[:, 0], pairs[:, 1], pairs[:, 2], pairs[:, 3])

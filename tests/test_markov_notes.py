@@ -1,4 +1,4 @@
-"""A log that scans more slowly than --max-gap learns little from the Markov filter, and the report says so."""
+"""What the Markov estimator could not learn from a log, said in the report's notes."""
 
 from __future__ import annotations
 
@@ -12,12 +12,16 @@ from dynmap_cli.cli import main
 NOTE = "scan intervals longer than --max-gap 1 s, most of them"
 
 
+REACH = "hits beyond the free reach, most of them"
+
+
 def _notes(tmp_path: Path, rate: str, *extra: str) -> dict[str, int]:
     run = CliRunner()
     log = tmp_path / f"doors-{rate}.bag"
-    res = run.invoke(main, ["simulate", "doors", "-o", str(log), "--duration", "60", "--scan-rate", rate])
-    assert res.exit_code == 0, res.output
-    out = tmp_path / f"out-{rate}-{len(extra)}"
+    if not log.exists():
+        res = run.invoke(main, ["simulate", "doors", "-o", str(log), "--duration", "60", "--scan-rate", rate])
+        assert res.exit_code == 0, res.output
+    out = tmp_path / f"out-{rate}-{'_'.join(extra)}"
     res = run.invoke(main, ["-q", "process", str(log), "-o", str(out), *extra])
     assert res.exit_code == 0, res.output
     notes = json.loads((out / "report.json").read_text()).get("notes") or {}
@@ -35,3 +39,12 @@ def test_a_log_scanning_every_two_seconds_gets_the_note(tmp_path: Path) -> None:
 def test_no_note_with_a_larger_max_gap_or_a_fast_log(tmp_path: Path) -> None:
     assert not any(k.startswith("scan intervals longer") for k in _notes(tmp_path, "0.5", "--max-gap", "3"))
     assert not any(k.startswith("scan intervals longer") for k in _notes(tmp_path, "10"))
+
+
+def test_cells_finer_than_the_beams_resolve_get_the_free_reach_note(tmp_path: Path) -> None:
+    """A 1.5 degree laser at 2.5 cm cells sees no cell free beyond 2.9 m; the doors are 3.8 m away."""
+    notes = _notes(tmp_path, "5", "--resolution", "0.025")
+    [(key, count)] = [(k, v) for k, v in notes.items() if k.startswith(REACH)]
+    assert count > 0
+    assert "a coarser --resolution reaches farther" in key
+    assert not any(k.startswith(REACH) for k in _notes(tmp_path, "5"))
