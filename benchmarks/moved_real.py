@@ -105,6 +105,19 @@ def picture(out: Path, image: Path, tiles: int = 4) -> bool:
     return True
 
 
+def processed(name: str, log: Path, opts: dict[str, Any], reuse: bool) -> Path | None:
+    """The cached map folder of one of :data:`LOGS`, processed with default options; None when the log is absent.
+
+    With ``reuse`` a map already in the cache is kept.
+    """
+    if not log.exists():
+        return None
+    out = CACHE / re.sub(r"\W+", "-", name)
+    if not (reuse and (out / "map.yaml").exists()):
+        process([log], out, build_config(estimator="markov", **opts), overwrite=True)
+    return out
+
+
 def section(reuse: bool, images: Path) -> list[str]:
     """The table of docs/markov.md."""
     shown: list[str] = []
@@ -116,12 +129,10 @@ def section(reuse: bool, images: Path) -> list[str]:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, log, opts in LOGS:
-        if not log.exists():
+        out = processed(name, log, opts, reuse)
+        if out is None:
             lines.append(f"| {name} | absent ({log.name}) | - | - | - | - | - | - | - |")
             continue
-        out = CACHE / re.sub(r"\W+", "-", name)
-        if not (reuse and (out / "map.yaml").exists()):
-            process([log], out, build_config(estimator="markov", **opts), overwrite=True)
         r = measure(out)
         lines.append(
             f"| {name} | {r['scans']} | {r['observed']:,} | {r['once']:,} | {r['held']:,} | {r['local']:,} | "

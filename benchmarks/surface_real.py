@@ -10,15 +10,12 @@ Writes the table into docs/markov.md between its markers. ``--reuse`` keeps maps
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.moved_real import CACHE, LOGS
+from benchmarks.moved_real import LOGS, processed
 from benchmarks.scenarios import ROOT
-from dynmap_cli.commands.process import process
-from dynmap_cli.config import build_config
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.markov.estimator import MarkovEstimator, MarkovParams
 from dynmap_cli.core.markov.surface import beside_static_surface, static_surface
@@ -67,12 +64,10 @@ def section(reuse: bool) -> list[str]:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, log, opts in LOGS:
-        if not log.exists():
+        out = processed(name, log, opts, reuse)
+        if out is None:
             lines.append(f"| {name} | absent ({log.name}) | - | - | - | - | - | - | - |")
             continue
-        out = CACHE / re.sub(r"\W+", "-", name)
-        if not (reuse and (out / "map.yaml").exists()):
-            process([log], out, build_config(estimator="markov", **opts), overwrite=True)
         r = measure(out)
         print(name, r, flush=True)
         lines.append(
@@ -88,7 +83,9 @@ def main() -> None:
     parser.add_argument("--reuse", action="store_true", help="keep the maps already in the cache")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs" / "markov.md")
     args = parser.parse_args()
-    text = args.doc.read_text(encoding="utf-8")  # before the runs: a wrong --doc fails at once
+    if not args.doc.is_file():  # before the runs: a wrong --doc fails at once
+        parser.error(f"{args.doc}: no such file")
+    text = args.doc.read_text(encoding="utf-8")
     if BEGIN not in text or END not in text:
         parser.error(f"{args.doc}: no {BEGIN} ... {END} markers to write the table between")
     lines = section(args.reuse)
