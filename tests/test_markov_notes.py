@@ -33,7 +33,7 @@ def test_a_log_scanning_every_two_seconds_gets_the_note(tmp_path: Path) -> None:
     notes = _notes(tmp_path, "0.5")
     [(key, count)] = [(k, v) for k, v in notes.items() if k.startswith(NOTE)]
     assert count == 29  # 30 scans, 29 intervals of 2 s
-    assert "needs a larger --max-gap" in key
+    assert "needs a --max-gap above most of its scan intervals" in key
 
 
 def test_no_note_with_a_larger_max_gap_or_a_fast_log(tmp_path: Path) -> None:
@@ -48,3 +48,24 @@ def test_cells_finer_than_the_beams_resolve_get_the_free_reach_note(tmp_path: Pa
     assert count > 0
     assert "a coarser --resolution reaches farther" in key
     assert not any(k.startswith(REACH) for k in _notes(tmp_path, "5"))
+
+
+def test_a_merge_adds_up_its_sessions_notes(tmp_path: Path) -> None:
+    """Two slow halves of one log merged keep what each could not learn."""
+    run = CliRunner()
+    log = tmp_path / "slow.bag"
+    res = run.invoke(main, ["simulate", "doors", "-o", str(log), "--duration", "60", "--scan-rate", "0.5"])
+    assert res.exit_code == 0, res.output
+    counts = []
+    for name, window in (("a", ["--end", "30"]), ("b", ["--start", "31"])):
+        res = run.invoke(main, ["-q", "process", str(log), "-o", str(tmp_path / name), *window])
+        assert res.exit_code == 0, res.output
+        notes = json.loads((tmp_path / name / "report.json").read_text())["notes"]
+        counts.append(next(v for k, v in notes.items() if k.startswith(NOTE)))
+    res = run.invoke(
+        main,
+        ["-q", "merge", str(tmp_path / "a" / "map.yaml"), str(tmp_path / "b" / "map.yaml"), "-o", str(tmp_path / "m")],
+    )
+    assert res.exit_code == 0, res.output
+    notes = json.loads((tmp_path / "m" / "report.json").read_text())["notes"]
+    assert next(v for k, v in notes.items() if k.startswith(NOTE)) == sum(counts)

@@ -285,6 +285,12 @@ def test_a_session_between_two_sessions_of_a_merged_map_is_refused(patrol: dict[
     assert "merge the maps of the sessions in one command" in msg
     assert not (tmp_path / "X").exists()
     merge_maps([patrol["A"], patrol["C"], patrol["B"]], tmp_path / "ACB")  # in one command it merges
+    # a session of the merged map itself, also one between two others, is a duplicate, and named as one
+    res = CliRunner().invoke(
+        main, ["merge", str(tmp_path / "ACB" / "map.yaml"), str(patrol["B"]), "-o", str(tmp_path / "Y")]
+    )
+    assert res.exit_code != 0
+    assert "holds a session that" in res.output
 
 
 def test_merging_pairs_is_associative_and_commutative(patrol: dict[str, Path], tmp_path: Path) -> None:

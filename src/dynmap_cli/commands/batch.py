@@ -15,6 +15,7 @@ import glob
 import gzip
 import hashlib
 import json
+import math
 import multiprocessing
 import os
 import re
@@ -753,7 +754,7 @@ def _run_batch(
             entries = _run_local(planned, cfg_dict, overwrite, salvage, jobs or os.cpu_count() or 1, done, figures)
         merged = merge_error = None
         if merge is not None:
-            maps = [str(Path(e.output) / "map.yaml") for e in entries if e.status != STATUS_FAILED]
+            maps = _time_order([str(Path(e.output) / "map.yaml") for e in entries if e.status != STATUS_FAILED])
             target = out / merge
             try:
                 if not maps:
@@ -774,6 +775,20 @@ def _run_batch(
     result = BatchResult(out, entries, merged, merge_error, time.perf_counter() - started, notes)
     _write_json(out / "batch.json", result.as_dict())
     return result
+
+
+def _time_order(maps: list[str]) -> list[str]:
+    """The maps in the order of their last scan (``report.json``), as ``dynmap merge`` takes them.
+
+    The observation pairs that join sessions are then between neighbours in time (docs/markov.md, "Revisits").
+    """
+
+    def last(m: str) -> float:
+        t = (read_report(Path(m).parent) or {}).get("time") or {}
+        value = t.get("processed_to")
+        return float(value) if isinstance(value, int | float) else -math.inf
+
+    return sorted(maps, key=last)
 
 
 def format_table(result: BatchResult) -> str:

@@ -372,7 +372,7 @@ class MappingRun:
             notes[
                 f"scan intervals longer than --max-gap {cfg.max_gap:g} s, most of them (the Markov filter "
                 "starts afresh after each, so few cells reach a state and little is learnt: a log that "
-                "scans this slowly needs a larger --max-gap)"
+                "scans this slowly needs a --max-gap above most of its scan intervals; dynmap info shows the rate)"
             ] = slow
         return RunResult(
             command="process",

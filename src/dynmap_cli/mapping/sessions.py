@@ -95,16 +95,20 @@ def partial_from_map(path: str | Path) -> Partial:
     return Partial(m.state, events, [source])
 
 
-def session_spans(source: dict[str, Any]) -> list[tuple[float, float]]:
-    """The (first, last) scan times (s) of the sessions in a map: those of a merged map's report, else its own."""
+def session_spans(source: dict[str, Any]) -> list[tuple[float, float, list[str]]]:
+    """The (first, last) scan times (s) and keys of the sessions in a map: a merged map's report's, else its own.
+
+    A map processed from one log is one session from its first scan to its last, whatever gaps it holds.
+    """
     report = source.get("report") or {}
     rows = report.get("sessions") if report.get("command") == "merge" else None
-    rows = rows or [report.get("time") or {}]
+    if not rows:
+        rows = [{**(report.get("time") or {}), "keys": source.get("keys", [])}]
     out = []
     for row in rows:
         a, b = row.get("processed_from"), row.get("processed_to")
         if a is not None and b is not None:
-            out.append((float(a), float(b)))
+            out.append((float(a), float(b), [str(k) for k in row.get("keys") or []]))
     return out
 
 
@@ -122,11 +126,14 @@ def check_interleaved(parts: Sequence[Partial]) -> None:
     for i, outer in enumerate(spans):
         if len(outer) < 2:
             continue
+        keys = [k for _p, (_a, _b, ks) in outer for k in ks]
         for j, inner in enumerate(spans):
             if i == j:
                 continue
-            for path, (a, b) in inner:
-                if any(t1 < a for _p, (_t0, t1) in outer) and any(t0 > b for _p, (t0, _t1) in outer):
+            for path, (a, b, own) in inner:
+                if any(same_session(k, key) for k in own for key in keys):
+                    continue  # the same session in both: the duplicate check names it
+                if any(t1 < a for _p, (_t0, t1, _k) in outer) and any(t0 > b for _p, (t0, _t1, _k) in outer):
                     raise DynmapError(
                         f"{path}: its session ({a:.3f} .. {b:.3f} s) lies between two sessions of "
                         f"{outer[0][0]}, whose statistics already join them, so the merge would not be exact; "
@@ -250,6 +257,18 @@ def finish(
     return result, cfg, est.beside_surface_cells
 
 
+def _merged_notes(part: Partial, beside: int) -> dict[str, int] | None:
+    """The sessions' notes added up (what each could not use or learn), and the merged map's own count."""
+    total: dict[str, int] = {}
+    for src in part.sources:
+        for why, n in ((src.get("report") or {}).get("notes") or {}).items():
+            if why != BESIDE_NOTE and isinstance(n, int):
+                total[why] = total.get(why, 0) + n
+    if beside:
+        total[BESIDE_NOTE] = beside
+    return total or None
+
+
 def merged_result(
     part: Partial, live: MapState, result: MapState, cfg: ProcessConfig, wall: float, beside: int = 0
 ) -> RunResult:
@@ -279,7 +298,7 @@ def merged_result(
     layers = result.layers
     remove = cfg.thesis.dynamic_remove_time
     return RunResult(
-        notes={BESIDE_NOTE: beside} if beside else None,
+        notes=_merged_notes(part, beside),
         command="merge",
         inputs=tuple(src["path"] for src in part.sources),
         estimator="markov",

@@ -46,7 +46,10 @@ PAIR_SHARE = 0.1
 #: how far beside a surface a cell's changes are the surface seen a cell off (m; at least one cell)
 REACH_M = 0.05
 #: the report's note (``notes``) counting the cells the rule keeps from being dynamic
-BESIDE_NOTE = "cells not dynamic because they lie beside a static surface (a wall seen a cell off)"
+BESIDE_NOTE = (
+    "cells not dynamic because they lie beside a static surface (that surface seen a cell off: a wall, "
+    "or the end of a door leaf next to a leaf cell hit nearly always)"
+)
 #: the layers the rule reads
 SURFACE_READS = ("visits", "hits", "n_entry", "n_exit", *PAIR_COUNTS)
 
