@@ -349,3 +349,25 @@ def test_a_statistics_file_from_before_the_pairs_reads_without_them(patrol: dict
     lay = _layers(dst / "map.yaml")
     for name in PAIRS:
         assert (lay[name] == LAYERS[name][1]).all(), name
+
+
+def test_batch_merge_joins_visits_in_time_order_whatever_their_names(patrol: dict[str, Path], tmp_path: Path) -> None:
+    """Visits named out of time order (a, c, b = the first, second, third: in name order the second lies between
+    the others, which joined in that order would count a pair across it) merge as ``merge`` does."""
+    from dynmap_cli.commands.batch import run_batch
+    from dynmap_cli.config import build_config
+
+    bags = sorted(patrol["bags"].glob("visit_*.bag"))[:3]
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    for name, bag in zip("acb", bags, strict=True):
+        (logs / f"{name}.bag").write_bytes(bag.read_bytes())
+    res = run_batch([str(logs)], tmp_path / "out", build_config(estimator="markov"), jobs=1, merge="all")
+    assert res.merged is not None
+    maps = [tmp_path / "out" / name / "map.yaml" for name in "abc"]
+    merge_maps(maps, tmp_path / "M")
+    got, want = _layers(tmp_path / "out" / "all" / "map.yaml"), _layers(tmp_path / "M" / "map.yaml")
+    changed = sum(want[f"pair_{b}_01"].sum() + want[f"pair_{b}_10"].sum() for b in range(NB))
+    assert sum(want[f"pair_{b}_00"].sum() + want[f"pair_{b}_11"].sum() for b in range(NB)) + changed > 0
+    for name in PAIRS:
+        assert np.array_equal(got[name], want[name]), name
