@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -118,6 +119,13 @@ def processed(name: str, log: Path, opts: dict[str, Any], reuse: bool) -> Path |
     return out
 
 
+def each_log(reuse: bool, columns: int) -> Iterator[tuple[str, Path | str]]:
+    """Each of :data:`LOGS` as (name, its processed map folder), or (name, the table row of an absent log)."""
+    for name, log, opts in LOGS:
+        out = processed(name, log, opts, reuse)
+        yield (name, out) if out is not None else (name, f"| {name} | absent ({log.name}) |" + " - |" * columns)
+
+
 def section(reuse: bool, images: Path) -> list[str]:
     """The table of docs/markov.md."""
     shown: list[str] = []
@@ -128,10 +136,9 @@ def section(reuse: bool, images: Path) -> list[str]:
         "static-surface test |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, log, opts in LOGS:
-        out = processed(name, log, opts, reuse)
-        if out is None:
-            lines.append(f"| {name} | absent ({log.name}) | - | - | - | - | - | - | - |")
+    for name, out in each_log(reuse, 7):
+        if isinstance(out, str):
+            lines.append(out)
             continue
         r = measure(out)
         lines.append(

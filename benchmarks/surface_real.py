@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.moved_real import LOGS, processed
+from benchmarks.moved_real import each_log
 from benchmarks.scenarios import ROOT
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.markov.estimator import MarkovEstimator, MarkovParams
@@ -63,10 +63,9 @@ def section(reuse: bool) -> list[str]:
         "| with it | dynamic areas without the rule | with it |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, log, opts in LOGS:
-        out = processed(name, log, opts, reuse)
-        if out is None:
-            lines.append(f"| {name} | absent ({log.name}) | - | - | - | - | - | - | - |")
+    for name, out in each_log(reuse, 7):
+        if isinstance(out, str):
+            lines.append(out)
             continue
         r = measure(out)
         print(name, r, flush=True)
