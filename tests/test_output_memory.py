@@ -18,12 +18,13 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 from PIL import Image
+from scipy import ndimage
 
 from dynmap_cli.core import grid
 from dynmap_cli.core.grid import GridGeometry, row_blocks
-from dynmap_cli.core.markov import MarkovEstimator, MarkovParams, rate_layers
+from dynmap_cli.core.markov import MarkovEstimator, MarkovParams, rate_layers, surface
 from dynmap_cli.core.markov import pairs as pairs_module
-from dynmap_cli.core.markov.pairs import changed_pairs
+from dynmap_cli.core.markov.pairs import changed_pairs, total_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
 from dynmap_cli.core.occupancy import NAVIGATION_LAYERS, nav_occupancy
 from dynmap_cli.core.state import LAYERS, PAIR_COUNTS, PAIR_GAPS, MapState
@@ -85,6 +86,15 @@ def _finalize_whole_grid(est: MarkovEstimator, state: MapState, end_ns: int) -> 
     evidence = total > 0
     evidence.reshape(-1)[idx] = True
     dyn = (n_all >= est.p.min_events) & area_ok(known, est.p.area_size) & evidence
+    # cells beside a static surface (core/markov/surface.py), as one whole-grid expression
+    pairs = total_pairs(lay)
+    changed = changed_pairs(lay)
+    static = (lay["visits"] >= surface.MIN_SCANS) & (lay["hits"] >= surface.SHARE * lay["visits"].astype(np.float64))
+    static &= (n + changed < est.p.min_events) & (changed <= surface.PAIR_SHARE * pairs)
+    r = surface.reach_cells(state.geometry.resolution)
+    d = np.arange(-r, r + 1)
+    disc = d[:, None] ** 2 + d[None, :] ** 2 <= r * r + r
+    dyn &= ~(ndimage.binary_dilation(static, structure=disc) & ~static)
     with np.errstate(divide="ignore", invalid="ignore"):
         mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
         both = np.floor(1000.0 * mean_time_until_change(est_rates[:, 0], est_rates[:, 1]) + 0.5)
