@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -119,36 +119,40 @@ def processed(name: str, log: Path, opts: dict[str, Any], reuse: bool) -> Path |
     return out
 
 
-def each_log(reuse: bool, columns: int) -> Iterator[tuple[str, Path | str]]:
-    """Each of :data:`LOGS` as (name, its processed map folder), or (name, the table row of an absent log)."""
+def log_table(begin: str, header: str, reuse: bool, row: Callable[[str, Path], str]) -> list[str]:
+    """A table of :data:`LOGS` under ``begin``: ``header`` (a Markdown row), then ``row(name, map folder)`` of
+    each processed log, or a row saying it is absent."""
+    columns = header.count("|") - 1
+    lines = [begin, header, "|" + "---|" * columns]
     for name, log, opts in LOGS:
         out = processed(name, log, opts, reuse)
-        yield (name, out) if out is not None else (name, f"| {name} | absent ({log.name}) |" + " - |" * columns)
+        lines.append(
+            row(name, out) if out is not None else f"| {name} | absent ({log.name}) |" + " - |" * (columns - 2)
+        )
+    return lines
 
 
 def section(reuse: bool, images: Path) -> list[str]:
     """The table of docs/markov.md."""
     shown: list[str] = []
-    lines = [
-        BEGIN,
-        "| log | scans | observed cells | changed once | and held (rules 1-3) | and not explained one cell off "
-        "(rule 4) | moved-object cells (rule 5) | moved-object areas | moved-object cells without rule 4's "
-        "static-surface test |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, out in each_log(reuse, 7):
-        if isinstance(out, str):
-            lines.append(out)
-            continue
+
+    def row(name: str, out: Path) -> str:
         r = measure(out)
-        lines.append(
-            f"| {name} | {r['scans']} | {r['observed']:,} | {r['once']:,} | {r['held']:,} | {r['local']:,} | "
-            f"{r['moved']:,} | {r['areas']} | {r['moved_no_surface']:,} |"
-        )
         print(name, r, flush=True)
         image = images / f"moved-real-{out.name}.png"
         if picture(out, image):
             shown.append(f"![{name}: the largest moved-object areas]({image.parent.name}/{image.name})")
+        return (
+            f"| {name} | {r['scans']} | {r['observed']:,} | {r['once']:,} | {r['held']:,} | {r['local']:,} | "
+            f"{r['moved']:,} | {r['areas']} | {r['moved_no_surface']:,} |"
+        )
+
+    header = (
+        "| log | scans | observed cells | changed once | and held (rules 1-3) | and not explained one cell off "
+        "(rule 4) | moved-object cells (rule 5) | moved-object areas | moved-object cells without rule 4's "
+        "static-surface test |"
+    )
+    lines = log_table(BEGIN, header, reuse, row)
     if shown:
         lines += [
             "",

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.moved_real import each_log
+from benchmarks.moved_real import log_table
 from benchmarks.scenarios import ROOT
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.markov.estimator import MarkovEstimator, MarkovParams
@@ -57,23 +57,20 @@ def measure(out: Path) -> dict[str, int]:
 
 def section(reuse: bool) -> list[str]:
     """The table of docs/markov.md."""
-    lines = [
-        BEGIN,
-        "| log | scans | observed cells | static-surface cells | cells beside one | dynamic cells without the rule "
-        "| with it | dynamic areas without the rule | with it |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, out in each_log(reuse, 7):
-        if isinstance(out, str):
-            lines.append(out)
-            continue
+
+    def row(name: str, out: Path) -> str:
         r = measure(out)
         print(name, r, flush=True)
-        lines.append(
+        return (
             f"| {name} | {r['scans']} | {r['observed']:,} | {r['static']:,} | {r['beside']:,} | "
             f"{r['dynamic_without']:,} | {r['dynamic_with']:,} | {r['areas_without']} | {r['areas_with']} |"
         )
-    return [*lines, END]
+
+    header = (
+        "| log | scans | observed cells | static-surface cells | cells beside one | dynamic cells without the rule "
+        "| with it | dynamic areas without the rule | with it |"
+    )
+    return [*log_table(BEGIN, header, reuse, row), END]
 
 
 def main() -> None:

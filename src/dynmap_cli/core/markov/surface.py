@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from dynmap_cli.core.grid import row_blocks
-from dynmap_cli.core.markov.pairs import NB
+from dynmap_cli.core.markov.pairs import changed_pairs, total_pairs
 from dynmap_cli.core.state import PAIR_COUNTS
 
 #: a static surface was seen by at least this many scans ...
@@ -75,15 +75,9 @@ def static_surface(layers: dict[str, NDArray[Any]], min_events: int = 2) -> NDAr
         changes = layers["n_entry"][rows].astype(np.float64) + layers["n_exit"][rows]
         ok &= changes < min_events
         if have_pairs and ok.any():
-            total = np.zeros(visits.shape, np.float64)
-            changed = np.zeros(visits.shape, np.float64)
-            for b in range(NB):
-                for ds in ("00", "01", "10", "11"):
-                    part = layers[f"pair_{b}_{ds}"][rows]
-                    total += part
-                    if ds in ("01", "10"):
-                        changed += part
-            ok &= (changed <= PAIR_SHARE * total) & (changes + changed < min_events)
+            block = {name: layers[name][rows] for name in PAIR_COUNTS}
+            changed = changed_pairs(block)
+            ok &= (changed <= PAIR_SHARE * total_pairs(block)) & (changes + changed < min_events)
         out[rows] = ok
     return out
 
