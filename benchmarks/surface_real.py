@@ -1,10 +1,13 @@
-"""A surface seen beside itself on real logs: what the rule of ``core/markov/surface.py`` takes away.
+"""Walls seen a cell off on real logs: what the rules of ``core/markov/surface.py`` and
+``core/markov/nearhit.py`` take away.
 
 Processes the logs of :mod:`benchmarks.moved_real` (CARMEN logs of ``../shared/data/real/carmen`` with
 GMapping-corrected poses, the leg_tracker stationary demo) with the default (Markov) estimator, into the
-same cache, and finalizes each map's statistics twice, with the rule and without it, then counts the
-dynamic cells and areas of both, the static-surface cells and the dynamic cells the rule takes away.
-Writes the table into docs/markov.md between its markers. ``--reuse`` keeps maps already in the cache.
+same cache, and finalizes each map's statistics three times: without either rule, with the static-surface
+rule alone, and with both (the default). It counts the dynamic cells and areas of each, the dynamic cells
+next to a wall (within :data:`WALL_M` of a cell hit in at least half of the at least 10 scans that saw
+it), the static-surface cells and the cells explained by their hit. Writes the table into docs/markov.md
+between its markers. ``--reuse`` keeps maps already in the cache.
 """
 
 from __future__ import annotations
@@ -13,11 +16,13 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 
 from benchmarks.moved_real import log_table
 from benchmarks.scenarios import ROOT
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.markov.estimator import MarkovEstimator, MarkovParams
+from dynmap_cli.core.markov.nearhit import explained_by_hit
 from dynmap_cli.core.markov.surface import beside_static_surface, static_surface
 from dynmap_cli.io.mapfile import load_map
 
@@ -25,6 +30,20 @@ BEGIN = "<!-- surface-real: written by python -m benchmarks.surface_real -->"
 END = "<!-- /surface-real -->"
 #: a day: the thesis estimator's remove time does not apply to Markov maps (any value above the log's length)
 REMOVE_MS = 86_400_000
+#: a dynamic cell within this distance (m) of a wall cell (hit in at least half of >= 10 scans) is next to a wall
+WALL_M = 0.1
+#: the three finalizations: (static-surface rule, near-hit rule)
+RULES = {"none": (False, False), "surface": (True, False), "both": (True, True)}
+
+
+def next_to_wall(layers: dict[str, np.ndarray], resolution: float) -> np.ndarray:
+    """Cells within :data:`WALL_M` of a cell hit in at least half of the at least 10 scans that saw it."""
+    visits = layers["visits"].astype(np.float64)
+    wall = (visits >= 10) & (layers["hits"] >= 0.5 * visits)
+    r = max(1, round(WALL_M / resolution))
+    d = np.arange(-r, r + 1)
+    disc = d[:, None] ** 2 + d[None, :] ** 2 <= r * r
+    return np.asarray(ndimage.binary_dilation(wall, structure=disc))
 
 
 def measure(out: Path) -> dict[str, int]:
@@ -42,16 +61,17 @@ def measure(out: Path) -> dict[str, int]:
     res: dict[str, int] = {"scans": int(state.scans), "observed": int((state.layers["visits"] > 0).sum())}
     res["static"] = int(static_surface(state.layers).sum())
     res["beside"] = int(beside_static_surface(state.layers, m.geometry.resolution).sum())
-    masks = {}
-    for key, on in (("with", True), ("without", False)):
+    res["explained"] = int(explained_by_hit(state.layers).sum())
+    wall = next_to_wall(state.layers, m.geometry.resolution)
+    for key, (surface, near) in RULES.items():
         s = state.copy(only=("dynamic", "dynamic_time", "dynamic_trend", "data", "events"))
-        MarkovEstimator(MarkovParams(p.max_gap_ns, p.min_events, p.area_size, beside_surface=on)).finalize(s, end)
+        params = MarkovParams(p.max_gap_ns, p.min_events, p.area_size, beside_surface=surface, near_hit=near)
+        MarkovEstimator(params).finalize(s, end)
         dyn = s.layers["dynamic"] > 0
         areas, _labels = find_areas(s.layers, m.geometry, "markov", REMOVE_MS)
         res[f"dynamic_{key}"] = int(dyn.sum())
+        res[f"wall_{key}"] = int(np.count_nonzero(dyn & wall))
         res[f"areas_{key}"] = len(areas)
-        masks[key] = dyn
-    res["removed"] = int(np.count_nonzero(masks["without"] & ~masks["with"]))
     return res
 
 
@@ -61,14 +81,21 @@ def section(reuse: bool) -> list[str]:
     def row(name: str, out: Path) -> str:
         r = measure(out)
         print(name, r, flush=True)
+        three = " | ".join
         return (
-            f"| {name} | {r['scans']} | {r['observed']:,} | {r['static']:,} | {r['beside']:,} | "
-            f"{r['dynamic_without']:,} | {r['dynamic_with']:,} | {r['areas_without']} | {r['areas_with']} |"
+            f"| {name} | {r['scans']} | {r['observed']:,} | {r['static']:,} | {r['beside']:,} | {r['explained']:,} | "
+            + three(f"{r['dynamic_' + k]:,}" for k in RULES)
+            + " | "
+            + three(f"{r['wall_' + k]:,}" for k in RULES)
+            + " | "
+            + three(str(r["areas_" + k]) for k in RULES)
+            + " |"
         )
 
     header = (
-        "| log | scans | observed cells | static-surface cells | cells beside one | dynamic cells without the rule "
-        "| with it | dynamic areas without the rule | with it |"
+        "| log | scans | observed cells | static-surface cells | cells beside one | cells explained by their hit "
+        "| dynamic cells: no rule | surface rule | both | of them next to a wall: no rule | surface rule | both "
+        "| dynamic areas: no rule | surface rule | both |"
     )
     return [*log_table(BEGIN, header, reuse, row), END]
 

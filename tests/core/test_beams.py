@@ -174,6 +174,25 @@ def test_grid_reaches_no_farther_than_the_no_return_range() -> None:
     assert (known == 0).any()
 
 
+def test_trace_rays_counts_passes_of_hit_beams_and_the_near_ones() -> None:
+    w, h = 8, 3
+    visits, hits, clear = (np.zeros(w * h, np.uint32) for _ in range(3))
+    mark = np.zeros(w * h, np.int32)
+    lo = np.zeros(w * h, np.float32)
+    passes, near, steps = np.zeros(w * h, np.uint32), np.zeros(w * h, np.uint32), 3
+    # two hit beams end in cell 6, one in cell 2; one beam without a return runs to cell 7
+    ends = np.array([6.5, 6.2, 2.5, 7.5]), np.array([1.5, 1.5, 1.5, 1.5])
+    hit = np.array([True, True, True, False])
+    trace_rays(0.5, 1.5, *ends, hit, w, h, visits, hits, clear, lo, mark, 3, passes, near, steps)
+    row_p, row_n = passes.reshape(h, w)[1].tolist(), near.reshape(h, w)[1].tolist()
+    # once per hit beam; not cell 2 (hit in this scan), not the cell just before a hit (1 and 5), not
+    # the no-return beam; near: the end at most 3 steps beyond (cell 0 of the beam to cell 2, cells 3
+    # and 4 of those to cell 6)
+    assert row_p == [3, 2, 0, 2, 2, 0, 0, 0]
+    assert row_n == [1, 0, 0, 2, 2, 0, 0, 0]
+    assert passes.reshape(h, w)[[0, 2]].sum() == 0
+
+
 def test_trace_rays_counts_the_line_and_its_end() -> None:
     w, h = 6, 3
     visits = np.zeros(w * h, np.uint32)
@@ -181,15 +200,18 @@ def test_trace_rays_counts_the_line_and_its_end() -> None:
     clear = np.zeros(w * h, np.uint32)
     mark = np.zeros(w * h, np.int32)
     lo = np.zeros(w * h, np.float32)
+    pa, na = np.zeros(w * h, np.uint32), np.zeros(w * h, np.uint32)  # pass counts
     ends = np.array([4.5, 5.5, 4.2]), np.array([1.5, 1.5, 1.5])
-    trace_rays(0.5, 1.5, *ends, np.array([True, False, True]), w, h, visits, hits, clear, lo, mark, 3)
+    trace_rays(0.5, 1.5, *ends, np.array([True, False, True]), w, h, visits, hits, clear, lo, mark, 3, pa, na, 4)
     assert visits.reshape(h, w)[1].tolist() == [1, 1, 1, 0, 1, 0]  # once per scan; no evidence just before the hit
     assert hits.reshape(h, w)[1].tolist() == [0, 0, 0, 0, 1, 0]  # two beams end in one cell: one hit this scan
     # only cells no hit beam saw in this scan, and not beyond the hit cell: a no-return beam stops at it
     assert clear.reshape(h, w)[1].tolist() == [0, 0, 0, 1, 0, 0]
     np.testing.assert_allclose(lo.reshape(h, w)[1], [-0.4, -0.4, -0.4, 0, 0.85, 0])
     for k in range(2, 11):
-        trace_rays(0.5, 1.5, *ends, np.array([True, False, True]), w, h, visits, hits, clear, lo, mark, 3 * k)
+        trace_rays(
+            0.5, 1.5, *ends, np.array([True, False, True]), w, h, visits, hits, clear, lo, mark, 3 * k, pa, na, 4
+        )
     assert visits.reshape(h, w)[1].tolist() == [10, 10, 10, 0, 10, 0]
     np.testing.assert_allclose(lo.reshape(h, w)[1], [-3.5, -3.5, -3.5, 0, 3.5, 0])  # clamped
     assert visits.reshape(h, w)[[0, 2]].sum() == 0
@@ -202,7 +224,25 @@ def test_trace_rays_diagonal_is_bresenham() -> None:
     clear = np.zeros(w * h, np.uint32)
     mark = np.zeros(w * h, np.int32)
     lo = np.zeros(w * h, np.float32)
-    trace_rays(0.5, 0.5, np.array([4.5]), np.array([2.5]), np.array([True]), w, h, visits, hits, clear, lo, mark, 3)
+    pa, na = np.zeros(w * h, np.uint32), np.zeros(w * h, np.uint32)  # pass counts
+    trace_rays(
+        0.5,
+        0.5,
+        np.array([4.5]),
+        np.array([2.5]),
+        np.array([True]),
+        w,
+        h,
+        visits,
+        hits,
+        clear,
+        lo,
+        mark,
+        3,
+        pa,
+        na,
+        4,
+    )
     cells = sorted((int(c) // w, int(c) % w) for c in np.flatnonzero(visits))  # (iy, ix)
     assert cells == [(0, 0), (0, 1), (1, 2), (2, 4)]  # one cell per x step, y steps at half way; (1, 3) skipped
     assert hits.reshape(h, w)[2, 4] == 1

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from dynmap_cli.core.beams import NO_RETURN_RANGE, BeamStats, classify
 from dynmap_cli.core.estimator import Estimator, LaserScanMaps
 from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.markov.nearhit import near_steps
 from dynmap_cli.core.occupancy import trace_rays
 from dynmap_cli.core.raycast import (
     counting_map,
@@ -269,6 +270,9 @@ class Mapper:
             state.layers["ray_logodds"].reshape(-1),
             self._ray_mark,
             self._ray_code,
+            state.layers["ray_passes"].reshape(-1),
+            state.layers["ray_near_passes"].reshape(-1),
+            near_steps(geo.resolution),
         )
         self._ray_code += 3
         self.estimator.on_scan(state, maps, t_ns)

@@ -34,7 +34,22 @@ from dynmap_cli.core.state import LAYERS, SLOT_PREFIX, MapState
 from dynmap_cli.core.timeofday import SlotClock, add_slot_pairs, slot_layer_specs
 from dynmap_cli.errors import DynmapError
 
-ADDITIVE = ("visits", "hits", "ray_visits", "ray_hits", "t_occ", "t_free", "n_entry", "n_exit", "events", "n_pass")
+#: additive counts that saturate at their dtype's maximum instead of refusing the merge (core/occupancy.PASS_MAX)
+SATURATING = ("ray_passes", "ray_near_passes")
+ADDITIVE = (
+    "visits",
+    "hits",
+    "ray_visits",
+    "ray_hits",
+    "ray_passes",
+    "ray_near_passes",
+    "t_occ",
+    "t_free",
+    "n_entry",
+    "n_exit",
+    "events",
+    "n_pass",
+)
 #: per-cell filter state, taken from the session that observed the cell last
 LATEST = (
     "m_logodds",
@@ -119,6 +134,8 @@ def merge_states(
         total: NDArray[Any] = np.zeros(geo.shape, np.float64 if np.issubdtype(dtype, np.floating) else np.uint64)
         for p in placed:
             total = total + p[k]
+        if k in SATURATING:
+            total = np.minimum(total, np.iinfo(dtype).max)
         if not np.issubdtype(dtype, np.floating) and total.max(initial=0) > np.iinfo(dtype).max:
             raise DynmapError(f"the merged {k!r} count overflows {np.dtype(dtype).name}")
         out.layers[k] = total.astype(dtype)

@@ -35,6 +35,9 @@ from dynmap_cli.core.grid import row_blocks
 L_OCC = 0.85
 L_FREE = -0.4
 L_CLAMP = 3.5
+#: the pass counts (``ray_passes``, ``ray_near_passes``) saturate here: a cell beside a sensor that stands
+#: for days is passed by many beams of every scan, and their share is what counts
+PASS_MAX = 4_294_967_295
 
 
 @numba.njit(cache=True, nogil=True)
@@ -52,6 +55,9 @@ def _line(
     count: NDArray[np.uint32],
     logodds: NDArray[np.float32],
     step: float,
+    passes: NDArray[np.uint32],
+    near_passes: NDArray[np.uint32],
+    near_steps: int,
 ) -> bool:
     """Bresenham from (x0, y0) to (x1, y1), end cell and the last ``skip`` cells before it left out.
 
@@ -59,6 +65,9 @@ def _line(
     ``±L_CLAMP``) when its mark is below ``since`` (not yet seen in this scan).
     With ``step == 0`` (a beam without a return) the line stops at the first
     cell the layer holds occupied (log-odds above 0); returns whether it stopped.
+    A hit beam (``step != 0``) also counts its pass of every cell no beam of this scan
+    hit (``passes += 1``; ``near_passes += 1`` when the end lies at most ``near_steps``
+    steps beyond), once per beam.
     """
     dx = abs(x1 - x0)
     dy = abs(y1 - y0)
@@ -68,11 +77,15 @@ def _line(
     y = y0
     n = max(dx, dy)
     err = n // 2
-    for _ in range(n - skip):
+    for i in range(n - skip):
         if 0 <= x < width and 0 <= y < height:
             c = y * width + x
             if step == 0.0 and logodds[c] > 0.0:
                 return True  # a beam without a return stops at a cell held occupied: what lies beyond is unseen
+            if step != 0.0 and mark[c] != code + 1 and passes[c] < PASS_MAX:  # saturating counts
+                passes[c] += 1
+                if n - i <= near_steps:
+                    near_passes[c] += 1
             if mark[c] < since:
                 mark[c] = code
                 count[c] += 1
@@ -108,6 +121,9 @@ def trace_rays(
     ray_logodds: NDArray[np.float32],
     mark: NDArray[np.int32],
     code: int,
+    ray_passes: NDArray[np.uint32],
+    ray_near_passes: NDArray[np.uint32],
+    near_steps: int,
 ) -> None:
     """Count one scan's beams into the flat (H*W,) counters; coordinates in grid units.
 
@@ -136,6 +152,11 @@ def trace_rays(
             hit beam passes; beams without a return leave it alone).
         mark: int32 (H*W,) scratch marks; every value must be below ``code``.
         code: this scan's code (a multiple of 3, larger than the last scan's + 2).
+        ray_passes: uint32 counts, updated in place: passes of hit beams through a cell no beam of the
+            scan hit, once per beam (core/markov/nearhit.py).
+        ray_near_passes: uint32 counts, updated in place: those of them whose beam ends at most
+            ``near_steps`` steps beyond the cell.
+        near_steps: see ``ray_near_passes`` (:func:`near_steps`).
     """
     x0 = math.floor(ox)
     y0 = math.floor(oy)
@@ -167,6 +188,9 @@ def trace_rays(
                 ray_visits,
                 ray_logodds,
                 L_FREE,
+                ray_passes,
+                ray_near_passes,
+                near_steps,
             )
     for b in range(nb):  # beams without a return: cells no hit beam saw in this scan
         if not hit[b]:
@@ -174,7 +198,24 @@ def trace_rays(
             y1 = math.floor(end_y[b])
             if x1 == x0 and y1 == y0:
                 continue
-            if _line(x0, y0, x1, y1, 0, width, height, mark, code, code + 2, ray_clear, ray_logodds, 0.0):
+            if _line(
+                x0,
+                y0,
+                x1,
+                y1,
+                0,
+                width,
+                height,
+                mark,
+                code,
+                code + 2,
+                ray_clear,
+                ray_logodds,
+                0.0,
+                ray_passes,
+                ray_near_passes,
+                0,
+            ):
                 continue
             if (
                 0 <= x1 < width

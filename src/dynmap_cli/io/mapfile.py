@@ -385,6 +385,8 @@ _LATER_LAYERS = (
     "ray_hits",
     "ray_clear",
     "ray_logodds",
+    "ray_passes",
+    "ray_near_passes",
     "n_pass",
     "tr_start_ns",
     *PAIR_LAYERS,

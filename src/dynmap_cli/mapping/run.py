@@ -31,7 +31,6 @@ from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS
 from dynmap_cli.core.markov.moved import moved_layers
-from dynmap_cli.core.markov.surface import BESIDE_NOTE
 from dynmap_cli.core.registration import PoseRefiner
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
@@ -355,9 +354,8 @@ class MappingRun:
         notes = dict(st.notes)
         if mapper.clock_jumps:
             notes["clock jumps (gaps over 10 min between scans)"] = mapper.clock_jumps
-        beside = getattr(estimator, "beside_surface_cells", 0)
-        if beside:
-            notes[BESIDE_NOTE] = beside
+        if isinstance(estimator, MarkovEstimator):
+            notes.update(estimator.kept_notes())
         beyond = getattr(estimator, "hits_beyond_reach", 0)
         if beyond and 2 * beyond > getattr(estimator, "hits", 0):
             # most hits lie where neighbouring beams are more than FREE_SPACING_CELLS apart: no cell is observed there

@@ -14,6 +14,7 @@ import numpy as np
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.markov import MarkovEstimator
+from dynmap_cli.core.markov.nearhit import NEAR_NOTE
 from dynmap_cli.core.markov.surface import BESIDE_NOTE
 from dynmap_cli.core.merge import merge_states
 from dynmap_cli.core.state import MapState
@@ -37,6 +38,8 @@ from dynmap_cli.mapping.result import (
 from dynmap_cli.mapping.run import markov_params
 
 NS = 1_000_000_000
+#: the notes a merge counts again on the merged statistics instead of adding up the sessions' counts
+FINALIZE_NOTES = (BESIDE_NOTE, NEAR_NOTE)
 
 
 def load_session(path: str | Path) -> LoadedMap:
@@ -240,8 +243,11 @@ def combine(a: Partial, b: Partial, *, allow_duplicates: bool = False) -> Partia
 
 def finish(
     part: Partial, *, min_events: int | None = None, area_size: int | None = None
-) -> tuple[MapState, ProcessConfig, int]:
-    """The merged map (finalized by the Markov estimator), the parameters used and the cells beside a surface."""
+) -> tuple[MapState, ProcessConfig, dict[str, int]]:
+    """The merged map (finalized by the Markov estimator), its parameters and the notes of its rules.
+
+    The notes count the cells the rules kept from being dynamic (:meth:`MarkovEstimator.kept_notes`).
+    """
     first = config_from_dict(part.sources[0]["parameters"], source=part.sources[0]["path"])
     cfg = replace(
         first,
@@ -254,23 +260,27 @@ def finish(
     result = part.live.copy()
     est = MarkovEstimator(markov_params(cfg))
     est.finalize(result, part.live.last_scan_ns or 0)
-    return result, cfg, est.beside_surface_cells
+    return result, cfg, est.kept_notes()
 
 
-def _merged_notes(part: Partial, beside: int) -> dict[str, int] | None:
-    """The sessions' notes added up (what each could not use or learn), and the merged map's own count."""
+def _merged_notes(part: Partial, kept: dict[str, int]) -> dict[str, int] | None:
+    """The sessions' notes added up (what each could not use or learn), and the merged map's own counts."""
     total: dict[str, int] = {}
     for src in part.sources:
         for why, n in ((src.get("report") or {}).get("notes") or {}).items():
-            if why != BESIDE_NOTE and isinstance(n, int):
+            if why not in FINALIZE_NOTES and isinstance(n, int):
                 total[why] = total.get(why, 0) + n
-    if beside:
-        total[BESIDE_NOTE] = beside
+    total.update(kept)
     return total or None
 
 
 def merged_result(
-    part: Partial, live: MapState, result: MapState, cfg: ProcessConfig, wall: float, beside: int = 0
+    part: Partial,
+    live: MapState,
+    result: MapState,
+    cfg: ProcessConfig,
+    wall: float,
+    kept: dict[str, int] | None = None,
 ) -> RunResult:
     """The typed result of a merge: the sessions' scans and times added up."""
     sessions = []
@@ -298,7 +308,7 @@ def merged_result(
     layers = result.layers
     remove = cfg.thesis.dynamic_remove_time
     return RunResult(
-        notes=_merged_notes(part, beside),
+        notes=_merged_notes(part, kept or {}),
         command="merge",
         inputs=tuple(src["path"] for src in part.sources),
         estimator="markov",
@@ -343,8 +353,8 @@ def write_partial(
         DynmapError: the output cannot be written.
     """
     t0 = time.perf_counter() if started is None else started
-    result, cfg, beside = finish(part, min_events=min_events, area_size=area_size)
-    run = merged_result(part, part.live, result, cfg, time.perf_counter() - t0, beside)
+    result, cfg, kept = finish(part, min_events=min_events, area_size=area_size)
+    run = merged_result(part, part.live, result, cfg, time.perf_counter() - t0, kept)
     return write_map_folder(Path(out), run, overwrite=overwrite)
 
 

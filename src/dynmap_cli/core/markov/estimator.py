@@ -10,9 +10,10 @@ from numpy.typing import NDArray
 from dynmap_cli.core.grid import row_blocks
 from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS, cells_of, markov_scan, shadow_polygon
 from dynmap_cli.core.markov.moved import moved_layer
+from dynmap_cli.core.markov.nearhit import NEAR_NOTE, explained_by_hit
 from dynmap_cli.core.markov.pairs import add_pairs, changed_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
-from dynmap_cli.core.markov.surface import beside_static_surface
+from dynmap_cli.core.markov.surface import BESIDE_NOTE, beside_static_surface
 from dynmap_cli.core.raycast import polygon_spans
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
@@ -29,12 +30,15 @@ class MarkovParams:
     configuration's ``max_gap`` seconds are converted where the run starts).
     ``beside_surface``: cells beside a static surface are no rate cells (core/markov/surface.py; off only to
     measure what the rule removes).
+    ``near_hit``: cells seen free only just in front of a hit are no rate cells (core/markov/nearhit.py;
+    off only to measure what the rule removes).
     """
 
     max_gap_ns: int = 1_000_000_000
     min_events: int = 2
     area_size: int = 3
     beside_surface: bool = True
+    near_hit: bool = True
 
 
 class MarkovEstimator:
@@ -59,6 +63,8 @@ class MarkovEstimator:
         self.hits_beyond_reach = 0
         #: cells that the last :meth:`finalize` kept from being dynamic because they lie beside a static surface
         self.beside_surface_cells = 0
+        #: ... and those it kept from being dynamic because they were seen free only just in front of a hit
+        self.near_hit_cells = 0
 
     def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Evidence of one scan: filtered state, observed time and changes."""
@@ -182,6 +188,11 @@ class MarkovEstimator:
     def on_tick(self, state: MapState, area: NDArray[np.int64], period_ms: int) -> None:
         """The Markov estimator has no clock of its own."""
 
+    def kept_notes(self) -> dict[str, int]:
+        """The report's notes of the cells the last :meth:`finalize` kept from being dynamic (non-zero counts)."""
+        counts = {BESIDE_NOTE: self.beside_surface_cells, NEAR_NOTE: self.near_hit_cells}
+        return {why: n for why, n in counts.items() if n}
+
     def finalize(self, state: MapState, end_ns: int) -> None:
         """Write ``dynamic``, ``dynamic_time`` and ``dynamic_trend`` with their Markov meanings (spec §4).
 
@@ -200,6 +211,10 @@ class MarkovEstimator:
             else np.zeros(shape, bool)
         )
         self.beside_surface_cells = 0  # cells the rule keeps from being dynamic (a count for the report)
+        # a cell seen free only by beams that end just behind it is a surface seen a cell off (core/markov/nearhit.py)
+        near = explained_by_hit(lay) if self.p.near_hit else np.zeros(shape, bool)
+        near &= ~beside
+        self.near_hit_cells = 0
         # changes seen across gaps count as changes; such cells take the estimate of both kinds of evidence
         idx, est = combined_estimates(lay)
         extra = changed_pairs(lay).reshape(-1)[idx]
@@ -222,6 +237,8 @@ class MarkovEstimator:
             dyn = (n_all >= self.p.min_events) & ok_area[rows] & evidence
             self.beside_surface_cells += int(np.count_nonzero(dyn & beside[rows]))
             dyn &= ~beside[rows]
+            self.near_hit_cells += int(np.count_nonzero(dyn & near[rows]))
+            dyn &= ~near[rows]
             with np.errstate(divide="ignore", invalid="ignore"):
                 mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
             mean_ms.reshape(-1)[local] = np.where(
@@ -236,7 +253,10 @@ class MarkovEstimator:
         walk = walking_path(lay, state.geometry.resolution)  # brief passes (traffic): dynamic where Markov is not
         if walk.any():
             fill = walk & (dynamic == 0)
+            self.near_hit_cells += int(np.count_nonzero(fill & near))
+            fill &= ~near
             dynamic[fill] = walking_dynamic_ms(lay, walk)[fill]
+        del near
         lay["dynamic_time"] = dyn_time
         # a cell that changed once and held its new state is a moved object, not a rate (core/markov/moved.py)
         dynamic[moved_layer(lay, state.geometry.resolution) != 0] = 0
