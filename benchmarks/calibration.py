@@ -359,7 +359,10 @@ def real_lines(areas: list[dict[str, Any]] | None, log: Path = REAL_LOG) -> list
         if a["time_until_change_interval_s"][0] <= a["time_until_change_s"] <= a["time_until_change_interval_s"][1]
     ]
     rates_inside = sum(
-        all(r is None or not math.isfinite(r[0]) or r[1] <= r[0] <= r[2] for r in (a["lambda_e"], a["lambda_x"]))
+        all(
+            r is None or r[0] is None or not math.isfinite(r[0]) or r[1] <= r[0] <= r[2]
+            for r in (a["lambda_e"], a["lambda_x"])
+        )
         for a in areas
     )
     lines = [

@@ -1,5 +1,5 @@
 """Walls seen a cell off on real logs: what the rules of ``core/markov/surface.py`` and
-``core/markov/nearhit.py`` take away.
+``core/nearhit.py`` take away.
 
 Processes the logs of :mod:`benchmarks.moved_real` (CARMEN logs of ``../shared/data/real/carmen`` with
 GMapping-corrected poses, the leg_tracker stationary demo) with the default (Markov) estimator, into the
@@ -22,8 +22,8 @@ from benchmarks.moved_real import log_table
 from benchmarks.scenarios import ROOT
 from dynmap_cli.core.areas import find_areas
 from dynmap_cli.core.markov.estimator import MarkovEstimator, MarkovParams
-from dynmap_cli.core.markov.nearhit import explained_by_hit
 from dynmap_cli.core.markov.surface import beside_static_surface, static_surface
+from dynmap_cli.core.nearhit import explained_by_hit
 from dynmap_cli.io.mapfile import load_map
 
 BEGIN = "<!-- surface-real: written by python -m benchmarks.surface_real -->"

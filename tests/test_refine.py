@@ -42,6 +42,9 @@ def test_refine_poses_reports_its_corrections(noisy: Path, tmp_path: Path) -> No
     assert 0.0 < rot["p95"] <= rot["max"] < 6.0
     # fewer dynamic cells where the walls are: the wall stays where the map has it
     assert refined["map"]["dynamic_cells"] < plain["map"]["dynamic_cells"]
+    # a localiser's poses do not drift: every scan is matched against the map of the whole log
+    assert c["matched_against"] == "the whole log"
+    assert c["prior"] == "input"
 
 
 def test_odometry_only_gets_the_note(noisy: Path, tmp_path: Path) -> None:
@@ -49,6 +52,9 @@ def test_odometry_only_gets_the_note(noisy: Path, tmp_path: Path) -> None:
     assert r["notes"].get(ODOMETRY_NOTE) == r["scans"]["used"]
     r = _run(noisy, tmp_path / "odom-refined", "--fixed-frame", "odom", "--end", "10", "--refine-poses")
     assert ODOMETRY_NOTE not in r["notes"]
+    # odometry drifts: its scans are matched against the scans before them, the prior follows the last correction
+    assert r["refine_poses"]["matched_against"] == "the scans before"
+    assert r["refine_poses"]["prior"] == "previous"
     r = _run(noisy, tmp_path / "map", "--end", "10")
     assert ODOMETRY_NOTE not in r["notes"]
 

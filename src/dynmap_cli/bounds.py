@@ -33,8 +33,9 @@ MAX_MEMORY_LIMIT = 1 << 30
 #: Peak bytes per grid cell of ``dynmap process`` (``python -m benchmarks.cellcost``: the peak RSS of 4 M and
 #: 16 M cell runs, the difference over 12 M cells, measured 306 and 311, with a margin of 3 %; measured 277 and
 #: 298 since the output stage works in row blocks), plus the 16 bytes of the two int64 layers of the
-#: moved-object change times (``m_moved_from_ns``, ``m_moved_to_ns``) added since: kept at the larger figure.
-BYTES_PER_CELL = {"markov": 332, "thesis": 337}
+#: moved-object change times (``m_moved_from_ns``, ``m_moved_to_ns``) added since, and the 8 of the two uint32
+#: pass counts of the ray trace (``ray_passes``, ``ray_near_passes``): kept at the larger figure.
+BYTES_PER_CELL = {"markov": 340, "thesis": 345}
 #: A text log line longer than this is refused (a CARMEN line of 1081 beams is about 10 KB).
 MAX_LINE_CHARS = 1 << 20
 #: A ROS 1 chunk that decompresses to more than this is skipped (rosbag writes 768 KiB chunks).

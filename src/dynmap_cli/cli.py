@@ -348,7 +348,7 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
         type=click.IntRange(min=1),
         default=None,
         metavar="MB",
-        help="Refuse grids whose cells would cost more than this at peak (MB, default 8192; about 320 bytes per cell).",
+        help="Refuse grids whose cells would cost more than this at peak (MB, default 8192; about 340 bytes per cell).",
     ),
     click.option("--start", type=float, default=None, help="Seconds after the log start to begin mapping."),
     click.option("--end", type=float, default=None, help="Seconds after the log start to stop mapping."),

@@ -46,6 +46,20 @@ def refiner(enabled: bool, resolution: float) -> PoseRefiner | None:
     return PoseRefiner(RefineParams(resolution=min(0.1, max(0.025, resolution)))) if enabled else None
 
 
+def reference(ref: PoseRefiner, item: PosedScan, replay: Replay) -> bool:
+    """The first pass of ``--refine-poses``: the scan's hits at its input pose join the matcher's fixed map.
+
+    Returns False (and adds nothing) when the poses come from odometry alone: they drift, and their
+    scans are matched against the map of the scans before them instead.
+    """
+    if _odometry_only(replay):
+        return False
+    s = item.scan
+    local = s.angle_min + s.angle_increment * np.arange(s.beams, dtype=np.float64)
+    ref.add_reference(item.pose, local, s.ranges, s.range_min, s.range_max)
+    return True
+
+
 def refined(ref: PoseRefiner | None, item: PosedScan, replay: Replay) -> PosedScan:
     """The scan with its refined pose (the same scan without a refiner).
 
@@ -76,10 +90,14 @@ def pose_report(replay: Replay, ref: PoseRefiner | None) -> dict[str, Any]:
             "scans_in_gaps": replay.stats.skipped.get(IN_GAP, 0),
         }
     if ref is not None:
-        out["refine_poses"] = {**ref.corrections.summary(), "prior": ref.p.anchor}
+        out["refine_poses"] = {
+            **ref.corrections.summary(),
+            "prior": ref.p.anchor,
+            "matched_against": "the whole log" if ref.fixed else "the scans before",
+        }
     if ref is None and _odometry_only(replay):
         replay.stats.notes[ODOMETRY_NOTE] = replay.stats.scans_used
     return out
 
 
-__all__ = ["ODOMETRY_NOTE", "check_options", "pose_report", "refined", "refiner", "trajectory"]
+__all__ = ["ODOMETRY_NOTE", "check_options", "pose_report", "reference", "refined", "refiner", "trajectory"]

@@ -10,8 +10,8 @@ from numpy.typing import NDArray
 
 from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
-from dynmap_cli.core.markov.nearhit import MIN_PASSES, NEAR_NOTE, NEAR_SHARE, explained_by_hit, near_steps
 from dynmap_cli.core.merge import ADDITIVE, merge_states
+from dynmap_cli.core.nearhit import MIN_PASSES, NEAR_NOTE, NEAR_SHARE, explained_by_hit, near_steps
 from dynmap_cli.core.state import MapState
 from dynmap_cli.sim.world import Door, World, cast
 

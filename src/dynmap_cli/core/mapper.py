@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from dynmap_cli.core.beams import NO_RETURN_RANGE, BeamStats, classify
 from dynmap_cli.core.estimator import Estimator, LaserScanMaps
 from dynmap_cli.core.grid import GridGeometry
-from dynmap_cli.core.markov.nearhit import near_steps
+from dynmap_cli.core.nearhit import near_steps
 from dynmap_cli.core.occupancy import trace_rays
 from dynmap_cli.core.raycast import (
     counting_map,

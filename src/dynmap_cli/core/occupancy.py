@@ -153,7 +153,7 @@ def trace_rays(
         mark: int32 (H*W,) scratch marks; every value must be below ``code``.
         code: this scan's code (a multiple of 3, larger than the last scan's + 2).
         ray_passes: uint32 counts, updated in place: passes of hit beams through a cell no beam of the
-            scan hit, once per beam (core/markov/nearhit.py).
+            scan hit, once per beam (core/nearhit.py).
         ray_near_passes: uint32 counts, updated in place: those of them whose beam ends at most
             ``near_steps`` steps beyond the cell.
         near_steps: see ``ray_near_passes`` (:func:`near_steps`).

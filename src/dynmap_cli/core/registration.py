@@ -14,12 +14,23 @@ The predicted pose is the input pose corrected by the last correction found
 (``offset``), so that a drift or a localiser's jump that persists is followed
 and the search window stays small.  A scan whose best pose scores no better than
 the prediction, or matches too few of its points, keeps the prediction.
+
+Poses of a localiser or an external trajectory jitter around the truth without
+drifting. For them the map to match against is better made first, from every
+scan of the log at its input pose (:meth:`PoseRefiner.add_reference`, then
+:meth:`PoseRefiner.freeze`): the jitter averages out, so each wall's ridge lies
+where the wall is, and each scan is then matched against that fixed map. A map
+made of the scans refined so far instead follows the errors of the scans before
+(on the simulated localiser noise of ``drive-noise-600s``: median error 3.4 cm
+before, 3.4 cm after matching against the map so far, 0.75 cm after matching
+against the map of the whole log; docs/dependencies.md). Odometry drifts, and the
+map of its poses is smeared, so odometry-only poses keep the map so far.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numba
 import numpy as np
@@ -49,7 +60,7 @@ class RefineParams:
     max_points: int = 180
     max_range: float = 20.0
     sigma_coarse: float = 2.0  # cells
-    sigma_fine: float = 1.0  # cells
+    sigma_fine: float = 0.5  # cells
     count_floor: float = 2.0  # hits of a wall cell (per cell along it) that make a full ridge at least
     min_match: float = 0.1  # mean likelihood of the points at the best pose (fine field)
     min_points: int = 20
@@ -63,6 +74,13 @@ class RefineParams:
     prior_weight: float = 0.05  # per point, at one prior_xy / prior_yaw from the anchor
     prior_xy: float = 0.05
     prior_yaw: float = math.radians(0.5)
+
+
+#: the parameters that change when scans are matched against the fixed map of the whole log
+#: (:meth:`PoseRefiner.freeze`): a narrow fine field (its ridges are sharp where the jitter averaged out), a
+#: weak prior (it only holds the pose along a featureless corridor) and every better pose taken
+FIXED_PRIOR_WEIGHT = 0.005
+FIXED_MIN_GAIN = 0.0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -82,6 +100,48 @@ def _lookup(fld: NDArray[np.float32], gx: float, gy: float) -> float:
     return float(a * (1.0 - fv) + b * fv)
 
 
+#: the log of a field value below which a point counts nothing (the log field's floor)
+LOG_FLOOR = math.log(1e-9)
+
+
+@numba.njit(cache=True, nogil=True)
+def _lookup_logquad(logfld: NDArray[np.float32], gx: float, gy: float) -> float:
+    """The field's value at grid coordinates from its log, interpolated biquadratically; 0 outside.
+
+    ``logfld`` holds the log of the field at the cell centres (index + 0.5). The 3 x 3 centres around
+    the point are interpolated with quadratic Lagrange weights, and the result exponentiated. A straight
+    wall's density is a Gaussian of the distance to its line, whose log is a quadratic in x and y, so
+    the interpolation peaks exactly where the wall is. A bilinear lookup of the field itself is
+    piecewise linear, and its maximum lies at a cell centre: a matcher on it pulls every wall onto the
+    centres of the cells (up to half a cell; Catmull-Rom still 0.11 cell at sigma = 1 cell).
+    """
+    u = gx - 0.5
+    v = gy - 0.5
+    i = round(u)
+    j = round(v)
+    h, w = logfld.shape
+    if i < 1 or j < 1 or i + 1 >= w or j + 1 >= h:
+        return 0.0
+    t = u - i
+    wu0 = 0.5 * t * (t - 1.0)
+    wu1 = 1.0 - t * t
+    wu2 = 0.5 * t * (t + 1.0)
+    t = v - j
+    wv0 = 0.5 * t * (t - 1.0)
+    wv1 = 1.0 - t * t
+    wv2 = 0.5 * t * (t + 1.0)
+    total = 0.0
+    for dj, wv in ((-1, wv0), (0, wv1), (1, wv2)):
+        r = j + dj
+        total += wv * (logfld[r, i - 1] * wu0 + logfld[r, i] * wu1 + logfld[r, i + 1] * wu2)
+    return math.exp(total) if total > LOG_FLOOR else 0.0  # above 1 between centres: the ridge peaks there
+
+
+def _quad_weights(t: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+    """The quadratic Lagrange weights of the centres at -1, 0, 1 (numpy; the reference of :func:`_lookup_logquad`)."""
+    return 0.5 * t * (t - 1), 1 - t * t, 0.5 * t * (t + 1)
+
+
 @numba.njit(cache=True, nogil=True)
 def search(
     fld: NDArray[np.float32],
@@ -97,6 +157,7 @@ def search(
     dys: NDArray[np.float64],
     dths: NDArray[np.float64],
     prior: NDArray[np.float64],
+    logquad: bool = False,
 ) -> NDArray[np.float64]:
     """The best of the candidate poses ``pose + (dx, dy, dth)``, every combination of the three arrays.
 
@@ -118,6 +179,7 @@ def search(
         dys: offsets in y (m) tried.
         dths: offsets in yaw (rad) tried.
         prior: float64 (6,): ax, ay, ayaw, w, st, sth (w = 0: no prior).
+        logquad: ``fld`` is the log of the field, looked up by :func:`_lookup_logquad` instead of bilinearly.
 
     Returns:
         float64 (4,): best dx, dy, dth and the score there (first best on ties, in the
@@ -144,8 +206,12 @@ def search(
                 ex = pose_x + dxs[i] - ax
                 ey = pose_y + dys[j] - ay
                 total = -pen_th - w * (ex * ex + ey * ey) / (st * st)
-                for m in range(n):
-                    total += _lookup(fld, bx + rx[m] * inv, by + ry[m] * inv)
+                if logquad:
+                    for m in range(n):
+                        total += _lookup_logquad(fld, bx + rx[m] * inv, by + ry[m] * inv)
+                else:
+                    for m in range(n):
+                        total += _lookup(fld, bx + rx[m] * inv, by + ry[m] * inv)
                 if total > best[3]:
                     best[0] = dxs[i]
                     best[1] = dys[j]
@@ -166,6 +232,7 @@ def search_reference(
     dys: NDArray[np.float64],
     dths: NDArray[np.float64],
     prior: NDArray[np.float64],
+    logquad: bool = False,
 ) -> NDArray[np.float64]:
     """:func:`search` in plain numpy (the reference of its test)."""
     h, w = fld.shape
@@ -180,6 +247,20 @@ def search_reference(
                 u = (pose[0] + dx - ox + c * px - s * py) / res - 0.5
                 v = (pose[1] + dy - oy + s * px + c * py) / res - 0.5
                 i0, j0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+                if logquad:
+                    ic, jc = np.round(u).astype(np.int64), np.round(v).astype(np.int64)
+                    ok = (ic >= 1) & (jc >= 1) & (ic + 1 < w) & (jc + 1 < h)
+                    ic, jc, tu, tv = ic[ok], jc[ok], (u - np.round(u))[ok], (v - np.round(v))[ok]
+                    wu, wv = _quad_weights(tu), _quad_weights(tv)
+                    lg = sum(
+                        wv[a] * wu[b] * fld[jc + a - 1, ic + b - 1].astype(np.float64)
+                        for a in range(3)
+                        for b in range(3)
+                    )
+                    total = float(np.where(lg > LOG_FLOOR, np.exp(np.minimum(lg, 30.0)), 0.0).sum()) - penalty
+                    if total > best[3]:
+                        best[:] = (dx, dy, dth, total)
+                    continue
                 ok = (i0 >= 0) & (j0 >= 0) & (i0 + 1 < w) & (j0 + 1 < h)
                 i0, j0, fu, fv = i0[ok], j0[ok], (u - np.floor(u))[ok], (v - np.floor(v))[ok]
                 a = fld[j0, i0] * (1 - fu) + fld[j0, i0 + 1] * fu
@@ -190,21 +271,55 @@ def search_reference(
     return best
 
 
-class HitMap:
-    """Hit counts on a grid that grows to hold what is added (float32, row 0 = lowest y).
+@numba.njit(cache=True, nogil=True)
+def _splat(
+    dens: NDArray[np.float32],
+    x0: float,
+    y0: float,
+    res: float,
+    wx: NDArray[np.float64],
+    wy: NDArray[np.float64],
+    sigma: float,
+    reach: int,
+) -> None:
+    """Add a 2D Gaussian of ``sigma`` cells (unit integral) at each world point to ``dens``.
 
-    A hit is shared among the four cells around it in proportion to its distance to their centres
-    (bilinear), so that the field made of the counts peaks where the hits are, not at cell centres.
+    The Gaussian covers the square of ``reach`` cells around the point's nearest cell centre.
+    """
+    h, w = dens.shape
+    r = reach
+    norm = 1.0 / (2.0 * math.pi * sigma * sigma)
+    inv2 = 1.0 / (2.0 * sigma * sigma)
+    for k in range(wx.shape[0]):
+        u = (wx[k] - x0) / res - 0.5  # cell centres at integers
+        v = (wy[k] - y0) / res - 0.5
+        ic = round(u)
+        jc = round(v)
+        for j in range(max(jc - r, 0), min(jc + r + 1, h)):
+            dy = j - v
+            for i in range(max(ic - r, 0), min(ic + r + 1, w)):
+                dx = i - u
+                dens[j, i] += norm * math.exp(-(dx * dx + dy * dy) * inv2)
+
+
+class HitMap:
+    """Kernel densities of the hits on a grid that grows to hold what is added (float32, row 0 = lowest y).
+
+    Each hit adds a Gaussian of each of ``sigmas`` (cells) centred where the hit is, so each layer
+    samples at the cell centres a smooth density that peaks where the walls are. Counting hits per
+    cell (or sharing each among its four nearest cells) and smoothing the counts would not: the
+    smoothed counts of a wall off the cell centres peak nearer the centre that got the larger share.
     """
 
-    def __init__(self, resolution: float) -> None:
+    def __init__(self, resolution: float, sigmas: tuple[float, ...] = (2.0, 1.0)) -> None:
         self.res = resolution
+        self.sigmas = sigmas
         self.x0 = 0.0
         self.y0 = 0.0
-        self.counts = np.zeros((0, 0), np.float32)
+        self.layers = [np.zeros((0, 0), np.float32) for _ in sigmas]
 
     def _fit(self, xmin: float, ymin: float, xmax: float, ymax: float) -> None:
-        h, w = self.counts.shape
+        h, w = self.layers[0].shape
         inside = xmin >= self.x0 and ymin >= self.y0 and xmax < self.x0 + w * self.res
         if w and inside and ymax < self.y0 + h * self.res:
             return
@@ -216,42 +331,43 @@ class HitMap:
         ny0 = math.floor((ymin - pad) / self.res) * self.res
         nw = math.ceil((xmax + pad - nx0) / self.res)
         nh = math.ceil((ymax + pad - ny0) / self.res)
-        grown = np.zeros((nh, nw), np.float32)
-        if w:
-            di = round((self.x0 - nx0) / self.res)
-            dj = round((self.y0 - ny0) / self.res)
-            grown[dj : dj + h, di : di + w] = self.counts
-        self.counts, self.x0, self.y0 = grown, nx0, ny0
+        di = round((self.x0 - nx0) / self.res)
+        dj = round((self.y0 - ny0) / self.res)
+        for k, old in enumerate(self.layers):
+            grown = np.zeros((nh, nw), np.float32)
+            if w:
+                grown[dj : dj + h, di : di + w] = old
+            self.layers[k] = grown
+        self.x0, self.y0 = nx0, ny0
 
     def add(self, wx: NDArray[np.float64], wy: NDArray[np.float64]) -> None:
-        """Count one hit at each world point."""
+        """Add one hit at each world point."""
         if wx.size == 0:
             return
         self._fit(float(wx.min()), float(wy.min()), float(wx.max()), float(wy.max()))
-        u = (wx - self.x0) / self.res - 0.5  # cell centres at integers: a hit is shared by its 4 nearest cells
-        v = (wy - self.y0) / self.res - 0.5
-        i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
-        fu, fv = (u - i).astype(np.float32), (v - j).astype(np.float32)
-        w = self.counts.shape[1]
-        for di, dj, wt in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)), (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
-            np.add.at(self.counts.reshape(-1), (j + dj) * w + (i + di), wt)
+        wx, wy = np.ascontiguousarray(wx, np.float64), np.ascontiguousarray(wy, np.float64)
+        for k, (layer, sigma) in enumerate(zip(self.layers, self.sigmas, strict=True)):
+            # the last (fine) layer is read through its log (_lookup_logquad): its tails must hold for two
+            # cells more than the 3 sigma a bilinear lookup needs
+            reach = math.ceil(3.0 * sigma) + (2 if k == len(self.layers) - 1 else 0)
+            _splat(layer, self.x0, self.y0, self.res, wx, wy, sigma, reach)
 
-    def window(self, cx: float, cy: float, half: float) -> tuple[NDArray[np.float32], float, float]:
-        """The hit counts in the square of half-size ``half`` around (cx, cy), and its origin."""
-        h, w = self.counts.shape
+    def window(self, cx: float, cy: float, half: float) -> tuple[list[NDArray[np.float32]], float, float]:
+        """Each layer's densities in the square of half-size ``half`` around (cx, cy), and its origin."""
+        h, w = self.layers[0].shape
         i0 = max(0, math.floor((cx - half - self.x0) / self.res))
         j0 = max(0, math.floor((cy - half - self.y0) / self.res))
         i1 = min(w, math.ceil((cx + half - self.x0) / self.res))
         j1 = min(h, math.ceil((cy + half - self.y0) / self.res))
         if i1 <= i0 or j1 <= j0:
-            return np.zeros((0, 0), np.float32), cx, cy
-        return self.counts[j0:j1, i0:i1], self.x0 + i0 * self.res, self.y0 + j0 * self.res
+            return [np.zeros((0, 0), np.float32) for _ in self.layers], cx, cy
+        return [layer[j0:j1, i0:i1] for layer in self.layers], self.x0 + i0 * self.res, self.y0 + j0 * self.res
 
 
 @dataclass
 class _Field:
     coarse: NDArray[np.float32]
-    fine: NDArray[np.float32]
+    fine_log: NDArray[np.float32]  # the log of the fine field (LOG_FLOOR where it is below e^LOG_FLOOR)
     ox: float
     oy: float
     cx: float
@@ -289,11 +405,30 @@ class PoseRefiner:
 
     def __init__(self, params: RefineParams | None = None) -> None:
         self.p = params or RefineParams()
-        self.hits = HitMap(self.p.resolution)
+        self.hits = HitMap(self.p.resolution, (self.p.sigma_coarse, self.p.sigma_fine))
         self.offset: Pose = (0.0, 0.0, 0.0)
         self.scans = 0
         self.corrections = Corrections()
         self._field: _Field | None = None
+        #: whether the map is the fixed map of the whole log (:meth:`freeze`), no longer grown by refined scans
+        self.fixed = False
+        #: scans whose hits made the fixed map
+        self.reference_scans = 0
+
+    def add_reference(
+        self, pose: Pose, local_angles: NDArray[np.float64], ranges: NDArray[np.floating], rmin: float, rmax: float
+    ) -> None:
+        """Add a scan's hits at its input pose to the map (the first pass over a log, before :meth:`freeze`)."""
+        px, py = self._points(local_angles, ranges, rmin, rmax)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        self.hits.add(pose[0] + c * px - s * py, pose[1] + s * px + c * py)
+        self.reference_scans += 1
+
+    def freeze(self) -> None:
+        """Match the scans from now on against the map made so far, which no longer grows."""
+        self.fixed = True
+        self.p = replace(self.p, prior_weight=FIXED_PRIOR_WEIGHT, min_gain=FIXED_MIN_GAIN)
+        self._field = None
 
     def _points(
         self, local_angles: NDArray[np.float64], ranges: NDArray[np.floating], rmin: float, rmax: float
@@ -306,24 +441,24 @@ class PoseRefiner:
 
     def _make_field(self, cx: float, cy: float, reach: float) -> _Field | None:
         half = reach + self.p.field_move + self.p.search_xy + 4 * self.p.sigma_coarse * self.p.resolution
-        counts, ox, oy = self.hits.window(cx, cy, half)
-        if not counts.any():
+        layers, ox, oy = self.hits.window(cx, cy, half)
+        if not layers[0].any():
             return None
         fields = []
-        for sigma in (self.p.sigma_coarse, self.p.sigma_fine):
-            # smoothed hits, divided by their local maximum: every wall's ridge is 1 whatever its hit count
-            g = ndimage.gaussian_filter(counts, sigma, mode="constant", truncate=3.0)
+        for sigma, g in zip(self.hits.sigmas, layers, strict=True):
+            # hit densities divided by their local maximum: every wall's ridge is 1 whatever its hit count
             top = ndimage.maximum_filter(g, size=2 * math.ceil(3 * sigma) + 1, mode="constant")
             floor = np.float32(self.p.count_floor / (math.sqrt(2 * math.pi) * sigma))
             fields.append((g / np.maximum(top, floor)).astype(np.float32))
         coarse, fine = fields
-        return _Field(coarse, fine, ox, oy, cx, cy, self.scans, reach)
+        fine_log = np.log(np.maximum(fine, np.float32(math.exp(LOG_FLOOR)))).astype(np.float32)
+        return _Field(coarse, fine_log, ox, oy, cx, cy, self.scans, reach)
 
     def _field_at(self, cx: float, cy: float, reach: float) -> _Field | None:
         f = self._field
         stale = (
             f is None
-            or self.scans - f.made_at >= self.p.field_every
+            or (not self.fixed and self.scans - f.made_at >= self.p.field_every)
             or math.hypot(cx - f.cx, cy - f.cy) > self.p.field_move
             or reach > f.reach
         )
@@ -347,7 +482,7 @@ class PoseRefiner:
         predicted = _compose(self.offset, pose)
         refined = predicted
         why = None
-        if self.scans < self.p.min_scans:
+        if not self.fixed and self.scans < self.p.min_scans:
             why = "first scans of the map"
         elif px.size < self.p.min_points:
             why = f"fewer than {self.p.min_points} hits"
@@ -366,8 +501,9 @@ class PoseRefiner:
             self.corrections.translation.append(math.hypot(refined[0] - pose[0], refined[1] - pose[1]))
             dyaw = math.atan2(math.sin(refined[2] - pose[2]), math.cos(refined[2] - pose[2]))
             self.corrections.rotation.append(math.degrees(dyaw))
-        c, s = math.cos(refined[2]), math.sin(refined[2])
-        self.hits.add(refined[0] + c * px - s * py, refined[1] + s * px + c * py)
+        if not self.fixed:
+            c, s = math.cos(refined[2]), math.sin(refined[2])
+            self.hits.add(refined[0] + c * px - s * py, refined[1] + s * px + c * py)
         self.scans += 1
         return refined
 
@@ -383,7 +519,7 @@ class PoseRefiner:
         prior = np.array([ax, ay, ath, p.prior_weight * n, p.prior_xy, p.prior_yaw])
         zero = np.zeros(1)
         o = (fld.ox, fld.oy, res, sx, sy, *predicted)
-        base = search(fld.fine, *o, zero, zero, zero, prior)[3]
+        base = search(fld.fine_log, *o, zero, zero, zero, prior, True)[3]
         xy = np.arange(-p.search_xy, p.search_xy + 1e-9, res)
         yaw_step = math.radians(0.5)
         ths = np.arange(-p.search_yaw, p.search_yaw + 1e-9, yaw_step)
@@ -392,7 +528,7 @@ class PoseRefiner:
         for div in (4, 16):  # finer steps around the best, on the narrow field
             fine_xy = np.arange(-4, 5) * (res / div)
             fine_th = np.arange(-5, 6) * (yaw_step * 4 / (5 * div))
-            b = search(fld.fine, *o, dx + fine_xy, dy + fine_xy, dth + fine_th, prior)
+            b = search(fld.fine_log, *o, dx + fine_xy, dy + fine_xy, dth + fine_th, prior, True)
             dx, dy, dth = b[0], b[1], b[2]
         score = b[3]
         if score / n < p.min_match:

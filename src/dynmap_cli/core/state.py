@@ -33,7 +33,7 @@ LAYERS: dict[str, tuple[type[np.generic], float]] = {
     "ray_clear": (np.uint32, 0),  # beams without a return that passed through the cell
     "ray_logodds": (np.float32, 0),  # clamped log-odds of the navigation layer (core/occupancy.py)
     "ray_passes": (np.uint32, 0),  # hit beams that passed the cell where no beam of their scan hit (per beam)
-    "ray_near_passes": (np.uint32, 0),  # those ending at most NEAR_M beyond it (core/markov/nearhit.py)
+    "ray_near_passes": (np.uint32, 0),  # those ending at most NEAR_M beyond it (core/nearhit.py)
     "laser_prev": (np.int8, -1),  # tri-state map of the latest scan: -1 unobserved, 0 free, 1 hit
     "events": (np.uint32, 0),  # change events counted (after the area rule)
     # Markov estimator (spec §4): filtered state and additive sufficient statistics

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from dynmap_cli.core.grid import row_blocks
+from dynmap_cli.core.nearhit import explained_by_hit
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import LaserScanMaps
 
@@ -204,14 +205,16 @@ def _disk(radius_cells: int) -> NDArray[np.bool_]:
     return np.asarray(x * x + y * y <= r * r + r)
 
 
-def walking_path(layers: dict[str, NDArray[Any]], resolution: float) -> NDArray[np.bool_]:
+def walking_path(layers: dict[str, NDArray[Any]], resolution: float, near_hit: bool = True) -> NDArray[np.bool_]:
     """Walking-path cells (H, W): traffic cells joined by a closing, grown over the legs' far side.
 
     Traffic cells have at least ``MIN_PASSES`` passes; they are closed with a
     disk of radius ``CLOSE_M`` and grown by ``GROW_M``, keeping only observed
     cells hit in at most ``MAX_HIT_SHARE`` of the scans that saw them (never a
-    wall); connected parts (8-neighbourhood) with fewer than
-    ``MIN_AREA_PASSES`` passes in all are dropped.
+    wall) and not explained by their hit (seen free only just in front of one,
+    core/nearhit.py: a wall seen a cell off); connected parts
+    (8-neighbourhood) with fewer than ``MIN_AREA_PASSES`` passes in all are dropped.
+    ``near_hit=False`` keeps the explained cells (only to measure what that rule removes).
     """
     passes = layers["n_pass"]
     seed = passes >= MIN_PASSES
@@ -221,6 +224,8 @@ def walking_path(layers: dict[str, NDArray[Any]], resolution: float) -> NDArray[
     for rows in row_blocks(passes.shape):  # no whole-grid float64 work array
         visits = layers["visits"][rows].astype(np.float64)
         allowed[rows] = (visits > 0) & (layers["hits"][rows] <= MAX_HIT_SHARE * visits)
+    if near_hit:
+        allowed &= ~explained_by_hit(layers)
     close = round(CLOSE_M / resolution)
     pad = close + 1
     padded = np.pad(seed, pad)

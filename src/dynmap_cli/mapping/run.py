@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from dynmap_cli import refine
-from dynmap_cli.bags import Bag, open_bag
+from dynmap_cli.bags import Bag, Selection, open_bag
 from dynmap_cli.bounds import BYTES_PER_CELL, memory_budget_mb
 from dynmap_cli.config import ProcessConfig
 from dynmap_cli.core.areas import dynamic_cells
@@ -58,7 +59,7 @@ from dynmap_cli.mapping.result import (
     Topics,
     concat_events,
 )
-from dynmap_cli.records import Record
+from dynmap_cli.records import Grid, Record
 from dynmap_cli.replay import PosedScan, Replay
 
 NS = 1_000_000_000
@@ -91,6 +92,18 @@ def slot_clock(cfg: ProcessConfig) -> LocalClock | None:
 def markov_params(cfg: ProcessConfig) -> MarkovParams:
     """The Markov estimator's parameters of ``cfg`` (``max_gap`` from seconds to nanoseconds)."""
     return MarkovParams(max_gap_ns=round(cfg.max_gap * 1e9), min_events=cfg.min_events, area_size=cfg.markov_area_size)
+
+
+@dataclass
+class _Opened:
+    """An opened log: its topics, the scan count, the first stamp and the replay's items."""
+
+    bag: Bag
+    sel: Selection
+    total: int | None
+    log_start: int
+    replay: Replay
+    items: Iterable[PosedScan | tuple[int, Grid]]
 
 
 @dataclass
@@ -161,6 +174,7 @@ class MappingRun:
         started = time.perf_counter()
         state, loaded, resumed = self.start()
         estimator, mapper = self.estimator(state, resumed)
+        self.reference_pass()
         read = self.replay(mapper, estimator, resumed)
         result, analysis = self.finish(mapper, read, live_events(estimator, loaded))
         return self.result(estimator, mapper, result, analysis, read, loaded, resumed, time.perf_counter() - started)
@@ -221,13 +235,11 @@ class MappingRun:
             mapper.restore(resumed.beams, resumed.external_maps, resumed.events)
         return estimator, mapper
 
-    def replay(self, mapper: Mapper, estimator: Estimator, resumed: Resumed | None) -> _Read:
-        """The log through the replay into the mapper."""
+    @contextmanager
+    def _opened(self) -> Iterator[_Opened]:
+        """The log opened, its first record read and the replay that poses its scans."""
         cfg = self.cfg
         tol_ns = round(cfg.tf_tolerance * NS)
-        skip_to = resumed.stamp_ns if resumed is not None else None
-        next_ckpt: int | None = None
-        grid_skips: Counter[str] = Counter()
         with open_bag(
             self.inputs,
             scan_topic=cfg.scan_topic,
@@ -256,7 +268,34 @@ class MappingRun:
             )
             stop_after = None if replay.end_ns is None else replay.end_ns + tol_ns
             total = topics_info[sel.scan].count if sel.scan else None
-            for item in replay.feed(_until(first, records, stop_after, cfg.clock)):
+            yield _Opened(
+                bag, sel, total, log_start, replay, replay.feed(_until(first, records, stop_after, cfg.clock))
+            )
+
+    def reference_pass(self) -> None:
+        """With ``--refine-poses`` on poses that do not drift: the matcher's map of the whole log first.
+
+        Every scan's hits at its input pose (refine.py, :func:`~dynmap_cli.refine.reference`); poses from
+        odometry alone drift, and their scans are matched against the map so far instead.
+        """
+        if self.pose_refiner is None:
+            return
+        with self._opened() as o:
+            for item in o.items:
+                check_signal()
+                if isinstance(item, PosedScan) and not refine.reference(self.pose_refiner, item, o.replay):
+                    return
+        self.pose_refiner.freeze()
+
+    def replay(self, mapper: Mapper, estimator: Estimator, resumed: Resumed | None) -> _Read:
+        """The log through the replay into the mapper."""
+        cfg = self.cfg
+        skip_to = resumed.stamp_ns if resumed is not None else None
+        next_ckpt: int | None = None
+        grid_skips: Counter[str] = Counter()
+        with self._opened() as o:
+            bag, sel, total, log_start, replay = o.bag, o.sel, o.total, o.log_start, o.replay
+            for item in o.items:
                 check_signal()  # a stop signal whose exception a library's cleanup swallowed
                 if self.progress is not None:
                     self.progress(replay.stats.records.get("Scan", 0), total)

@@ -14,9 +14,9 @@ import numpy as np
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.markov import MarkovEstimator
-from dynmap_cli.core.markov.nearhit import NEAR_NOTE
 from dynmap_cli.core.markov.surface import BESIDE_NOTE
 from dynmap_cli.core.merge import merge_states
+from dynmap_cli.core.nearhit import NEAR_NOTE
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, MapFileError
 from dynmap_cli.io.fingerprint import content_key, file_fingerprint

@@ -10,10 +10,10 @@ from numpy.typing import NDArray
 from dynmap_cli.core.grid import row_blocks
 from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS, cells_of, markov_scan, shadow_polygon
 from dynmap_cli.core.markov.moved import moved_layer
-from dynmap_cli.core.markov.nearhit import NEAR_NOTE, explained_by_hit
 from dynmap_cli.core.markov.pairs import add_pairs, changed_pairs
 from dynmap_cli.core.markov.posterior import combined_estimates, mean_time_until_change
 from dynmap_cli.core.markov.surface import BESIDE_NOTE, beside_static_surface
+from dynmap_cli.core.nearhit import NEAR_NOTE, explained_by_hit
 from dynmap_cli.core.raycast import polygon_spans
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import EventLog, LaserScanMaps, area_ok
@@ -30,7 +30,7 @@ class MarkovParams:
     configuration's ``max_gap`` seconds are converted where the run starts).
     ``beside_surface``: cells beside a static surface are no rate cells (core/markov/surface.py; off only to
     measure what the rule removes).
-    ``near_hit``: cells seen free only just in front of a hit are no rate cells (core/markov/nearhit.py;
+    ``near_hit``: cells seen free only just in front of a hit are no rate cells (core/nearhit.py;
     off only to measure what the rule removes).
     """
 
@@ -211,7 +211,7 @@ class MarkovEstimator:
             else np.zeros(shape, bool)
         )
         self.beside_surface_cells = 0  # cells the rule keeps from being dynamic (a count for the report)
-        # a cell seen free only by beams that end just behind it is a surface seen a cell off (core/markov/nearhit.py)
+        # a cell seen free only by beams that end just behind it is a surface seen a cell off (core/nearhit.py)
         near = explained_by_hit(lay) if self.p.near_hit else np.zeros(shape, bool)
         near &= ~beside
         self.near_hit_cells = 0
@@ -250,11 +250,10 @@ class MarkovEstimator:
             dyn_time[rows] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)
         del ok_area, beside
         lay["dynamic"] = dynamic
-        walk = walking_path(lay, state.geometry.resolution)  # brief passes (traffic): dynamic where Markov is not
+        # brief passes (traffic): dynamic where Markov is not, never where a pose error explains the free evidence
+        walk = walking_path(lay, state.geometry.resolution, self.p.near_hit)  # no explained cell (core/traffic.py)
         if walk.any():
             fill = walk & (dynamic == 0)
-            self.near_hit_cells += int(np.count_nonzero(fill & near))
-            fill &= ~near
             dynamic[fill] = walking_dynamic_ms(lay, walk)[fill]
         del near
         lay["dynamic_time"] = dyn_time
