@@ -6,7 +6,10 @@ and 0.5 degrees, new errors 4 times a second, now and then a jump) and written
 as a TUM trajectory; ``dynmap process LOG --poses PERTURBED.tum`` runs without
 and with ``--refine-poses``, each is exported (``--grey``) and compared, as in
 ``make realmaps``, with the reference grid built from the unperturbed poses.
-Writes its own section of ``docs/realmaps.md`` between the markers below.
+A third run refines the unperturbed poses: how far the matcher's consensus lies
+from the poses the reference is built on, which no refinement of perturbed poses
+can be expected to beat on these figures. Writes its own section of
+``docs/realmaps.md`` between the markers below.
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ class Perturbed:
     refined: dict[str, float]
     corrections: dict[str, object]
     seconds: tuple[float, float]
+    #: the unperturbed poses refined, against the same reference
+    floor: dict[str, float]
 
     def meets(self) -> bool:
         """Whether the refined export meets the real-logs targets."""
@@ -71,9 +76,14 @@ def measure(log: Path, work: Path) -> Perturbed:
     traj = work / f"{name}.tum"
     n = perturbed_trajectory(log, traj)
     figs, secs, corr = {}, [], {}
-    for tag, extra in (("plain", []), ("refined", ["--refine-poses"])):
+    runs = (
+        ("plain", ["--poses", str(traj)]),
+        ("refined", ["--poses", str(traj), "--refine-poses"]),
+        ("floor", ["--refine-poses"]),
+    )
+    for tag, extra in runs:
         out, nav = work / f"{name}-{tag}", work / f"{name}-{tag}-nav"
-        _, s1 = run_child(["--quiet", "process", str(log), "-o", str(out), "--poses", str(traj), "--overwrite", *extra])
+        _, s1 = run_child(["--quiet", "process", str(log), "-o", str(out), "--overwrite", *extra])
         _, s2 = run_child(["--quiet", "export", str(out / "map.yaml"), "-o", str(nav), "--grey", "--overwrite"])
         secs.append(s1 + s2)
         exp, ex0, ey0 = trinary_of_export(nav / "map.yaml")
@@ -83,7 +93,7 @@ def measure(log: Path, work: Path) -> Perturbed:
         figs[tag] = compare(a, b)
         if tag == "refined":
             corr = json.loads((out / "report.json").read_text())["refine_poses"]
-    return Perturbed(name, n, figs["plain"], figs["refined"], corr, (secs[0], secs[1]))
+    return Perturbed(name, n, figs["plain"], figs["refined"], corr, (secs[0], secs[1]), figs["floor"])
 
 
 def section(results: list[Perturbed]) -> list[str]:
@@ -96,11 +106,17 @@ def section(results: list[Perturbed]) -> list[str]:
         f"(`dynmap simulate --pose-noise amcl`: {100 * MODELS['amcl'].sigma_xy:.0f} cm and "
         f"{MODELS['amcl'].sigma_yaw * 57.29578:.1f} deg per axis, new errors {MODELS['amcl'].rate:g} times a second, "
         "now and then a jump) and given as `--poses FILE`; the export is compared with the reference built "
-        "from the unperturbed poses (same figures and targets as above: wall recall >= 0.95, leaks <= 1%).",
+        "from the unperturbed poses (same figures and targets as above: wall recall >= 0.95, leaks <= 1%). "
+        "The last figures refine the unperturbed poses themselves, against the same reference: the leaks the "
+        "matcher's own consensus makes where it disagrees with the poses the reference is built on (a "
+        "few centimetres: the corrected logs' poses are a scan matcher's too), and the export's wall cells "
+        "(fewer than the export walls of the first table, made from the unperturbed poses without refinement: "
+        "thinner walls).",
         "",
         "| log | scans | recall, perturbed | leaks, perturbed | recall, refined | leaks, refined | "
-        "precision, refined | correction median / p95 / max (cm) | (deg) | s (plain, refined) | targets |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "precision, refined | correction median / p95 / max (cm) | (deg) | s (plain, refined) | targets "
+        "| unperturbed refined: leaks | export walls: unperturbed refined, perturbed refined, reference |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         tr, rot = r.corrections.get("translation_m"), r.corrections.get("rotation_deg")
@@ -109,7 +125,9 @@ def section(results: list[Perturbed]) -> list[str]:
         lines.append(
             f"| {r.name} | {r.scans} | {r.plain['wall_recall']:.3f} | {100 * r.plain['leaks']:.2f}% | "
             f"{r.refined['wall_recall']:.3f} | {100 * r.refined['leaks']:.2f}% | {r.refined['wall_precision']:.3f} | "
-            f"{cm} | {deg} | {r.seconds[0]:.0f}, {r.seconds[1]:.0f} | {'met' if r.meets() else 'NOT met'} |"
+            f"{cm} | {deg} | {r.seconds[0]:.0f}, {r.seconds[1]:.0f} | {'met' if r.meets() else 'NOT met'} | "
+            f"{100 * r.floor['leaks']:.2f}% | {r.floor['export_walls']:,.0f}, {r.refined['export_walls']:,.0f}, "
+            f"{r.refined['ref_walls']:,.0f} |"
         )
     lines += ["", END]
     return lines

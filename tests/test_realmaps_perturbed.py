@@ -17,9 +17,11 @@ def test_refinement_on_perturbed_intel(tmp_path: Path) -> None:
     r = measure(log, tmp_path)
     traj = read_tum(tmp_path / "intel-corrected.tum")
     assert len(traj.stamps) == r.scans
-    # the perturbation leaks walls (measured 2.5%); refinement removes part of it (1.4%), keeping the walls
+    # the perturbation leaks walls (measured 2.5%); refinement removes part of it (1.5%), keeping the walls;
+    # the unperturbed poses refined leak less again (0.9%): the matcher's consensus against the log's poses
     assert r.plain["leaks"] > TARGETS["leaks"]
     assert r.refined["leaks"] < 0.75 * r.plain["leaks"]
+    assert r.floor["leaks"] < r.refined["leaks"]
     assert r.refined["wall_recall"] >= TARGETS["wall_recall"]
     assert r.refined["wall_recall"] >= r.plain["wall_recall"]
     tr = r.corrections["translation_m"]

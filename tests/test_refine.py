@@ -43,7 +43,7 @@ def test_refine_poses_reports_its_corrections(noisy: Path, tmp_path: Path) -> No
     # fewer dynamic cells where the walls are: the wall stays where the map has it
     assert refined["map"]["dynamic_cells"] < plain["map"]["dynamic_cells"]
     # a localiser's poses do not drift: every scan is matched against the map of the whole log
-    assert c["matched_against"] == "the whole log"
+    assert c["matched_against"] == "every scan of the run"
     assert c["prior"] == "input"
 
 
@@ -68,3 +68,34 @@ def test_refine_poses_refuses_checkpoints(noisy: Path, tmp_path: Path) -> None:
             "(the matcher's map is not saved in the checkpoint)"
         ]
         assert not (tmp_path / "o").exists()
+
+
+def test_a_refinement_that_follows_a_drift_says_it_closes_no_loop() -> None:
+    from dynmap_cli.core.registration import PoseRefiner
+    from dynmap_cli.refine import DRIFT_NOTE_M, pose_report
+    from dynmap_cli.replay import Replay
+
+    def notes(corrections: list[float], fixed: bool) -> dict[str, int]:
+        replay = Replay(
+            fixed_frame="odom",
+            tf_tolerance_ns=0,
+            laser_offset=(0.0, 0.0, 0.0),
+            clock="log",
+            start_ns=None,
+            end_ns=None,
+            initial_pose=None,
+        )
+        ref = PoseRefiner()
+        ref.fixed = fixed
+        ref.corrections.translation = corrections
+        ref.corrections.rotation = [0.0] * len(corrections)
+        report = pose_report(replay, ref)
+        assert report["refine_poses"]["matched_against"] == ("every scan of the run" if fixed else "the scans before")
+        return replay.stats.notes
+
+    drift = [n for n in notes([0.1, DRIFT_NOTE_M + 0.3], fixed=False) if "closes no loop" in n]
+    assert len(drift) == 1
+    assert "0.80 m" in drift[0]
+    assert "--poses" in drift[0]
+    assert not any("closes no loop" in n for n in notes([0.1, 0.3], fixed=False))
+    assert not any("closes no loop" in n for n in notes([0.1, 0.9], fixed=True))  # a fixed map follows no drift

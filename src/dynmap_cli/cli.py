@@ -413,7 +413,12 @@ _PROCESS_OPTIONS: list[Callable[[F], F]] = [
     metavar="FILE",
     help="Scan poses from this trajectory (TUM: timestamp tx ty tz qx qy qz qw), interpolated at the scans.",
 )
-@click.option("--refine-poses", is_flag=True, help="Correct small pose errors by matching each scan to the map so far.")
+@click.option(
+    "--refine-poses",
+    is_flag=True,
+    help="Correct small pose errors (a few cm and degrees) by matching each scan to a map of the log's scans "
+    "(all of them when the poses do not drift; the scans before when they come from odometry alone).",
+)
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty output folder.")
 @topic_options
 def process(

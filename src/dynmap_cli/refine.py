@@ -19,6 +19,11 @@ ODOMETRY_NOTE = (
 )
 
 
+#: a refinement of odometry-only poses whose corrections reach this far (m) gets a note: it followed a drift
+#: that no loop closed (the search itself reaches 0.2 m past the last correction)
+DRIFT_NOTE_M = 0.5
+
+
 def check_options(refine_poses: bool, *, checkpoint: bool, resume: bool) -> None:
     """Refuse what refinement cannot do: its map of hits is not part of a checkpoint.
 
@@ -93,8 +98,15 @@ def pose_report(replay: Replay, ref: PoseRefiner | None) -> dict[str, Any]:
         out["refine_poses"] = {
             **ref.corrections.summary(),
             "prior": ref.p.anchor,
-            "matched_against": "the whole log" if ref.fixed else "the scans before",
+            "matched_against": "every scan of the run" if ref.fixed else "the scans before",
         }
+        tr = ref.corrections.summary().get("translation_m")
+        if not ref.fixed and isinstance(tr, dict) and float(tr["max"]) > DRIFT_NOTE_M:
+            replay.stats.notes[
+                f"refinement followed odometry drift of up to {float(tr['max']):.2f} m: matching against the scans "
+                "before closes no loop, so a place seen again after a loop may appear twice; give a SLAM "
+                "trajectory with --poses"
+            ] = replay.stats.scans_used
     if ref is None and _odometry_only(replay):
         replay.stats.notes[ODOMETRY_NOTE] = replay.stats.scans_used
     return out

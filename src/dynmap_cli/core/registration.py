@@ -1,14 +1,14 @@
 """Scan-to-map registration for ``--refine-poses``: a correlative matcher.
 
-Each scan is matched against the hits of the scans before it (already refined)
-before the mapper sees it.  The map of hits is turned into a likelihood field
-around the sensor (``exp(-d^2 / 2 sigma^2)`` of the distance ``d`` to the
-nearest hit, scipy's exact Euclidean distance transform); the scan's end points
-are scored on it for every pose of a grid over x, y and yaw around the
-predicted pose, coarse (a wide field, one-cell and half-degree steps) then finer
-around the best (a narrow field, quarter- and sixteenth-cell steps, bilinear
-lookups).  The search runs in a small numba kernel (:func:`search`), tested
-against a plain numpy version.
+Each scan is matched against a map of hits before the mapper sees it. The map
+holds kernel densities of the hits (:class:`HitMap`: a Gaussian per hit, centred
+where it is), divided by their local maximum around the sensor; the scan's end
+points are scored on it for every pose of a grid over x, y and yaw around the
+predicted pose, coarse (a wide field, one-cell and half-degree steps, bilinear
+lookups) then finer around the best (a narrow field, quarter- and sixteenth-cell
+steps, looked up through its log biquadratically: :func:`_lookup_logquad`). The
+search runs in a small numba kernel (:func:`search`), tested against a plain
+numpy version.
 
 The predicted pose is the input pose corrected by the last correction found
 (``offset``), so that a drift or a localiser's jump that persists is followed
@@ -22,9 +22,10 @@ scan of the log at its input pose (:meth:`PoseRefiner.add_reference`, then
 where the wall is, and each scan is then matched against that fixed map. A map
 made of the scans refined so far instead follows the errors of the scans before
 (on the simulated localiser noise of ``drive-noise-600s``: median error 3.4 cm
-before, 3.4 cm after matching against the map so far, 0.75 cm after matching
-against the map of the whole log; docs/dependencies.md). Odometry drifts, and the
-map of its poses is smeared, so odometry-only poses keep the map so far.
+before, 2.1 cm after matching against the scans before, 0.7 cm after matching
+against the map of every scan; docs/dependencies.md). Odometry drifts, and the
+map of its poses is smeared, so odometry-only poses are matched against the scans
+before them: that follows a drift, but closes no loop.
 """
 
 from __future__ import annotations
