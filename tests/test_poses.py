@@ -127,6 +127,8 @@ def test_process_with_poses_counts_scans_outside(drive: Path, tmp_path: Path) ->
     assert r["poses"]["scans_outside"] == outside
     assert r["poses"]["scans_in_gaps"] == 0
     assert r["poses"]["poses"] == len(ts)
+    md = (tmp_path / "o" / "report.md").read_text()
+    assert f"poses from the trajectory {traj} (TUM, {len(ts)} poses): {outside} scans outside it, 0 in its gaps" in md
     assert 45 <= outside <= 50  # scans after 15.1 s of a 5 Hz log
     assert r["scans"]["used"] + outside == r["scans"]["in_log"]
     # the true poses of the trajectory give the same walls as the log's own (exact) TF

@@ -45,6 +45,14 @@ def test_refine_poses_reports_its_corrections(noisy: Path, tmp_path: Path) -> No
     # a localiser's poses do not drift: every scan is matched against the map of the whole log
     assert c["matched_against"] == "every scan of the run"
     assert c["prior"] == "input"
+    # the people's reports say it too, with the corrections
+    md = (tmp_path / "refined" / "report.md").read_text()
+    line = next(x for x in md.splitlines() if "poses refined" in x)
+    assert "matched against every scan of the run" in line
+    assert f"{c['scans_refined']} scans refined" in line
+    assert f"{100 * tr['median']:.1f} / {100 * tr['p95']:.1f} / {100 * tr['max']:.1f} cm" in line
+    assert "poses refined" in (tmp_path / "refined" / "report.html").read_text()
+    assert "poses refined" not in (tmp_path / "plain" / "report.md").read_text()
 
 
 def test_odometry_only_gets_the_note(noisy: Path, tmp_path: Path) -> None:

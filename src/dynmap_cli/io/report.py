@@ -535,6 +535,32 @@ def _dash(v: object) -> str:
     return "-" if v is None else str(v)
 
 
+def pose_lines(r: dict[str, Any]) -> list[str]:
+    """What ``--poses`` and ``--refine-poses`` did, one line each (none without them)."""
+    out = []
+    p = r.get("poses")
+    if p:
+        out.append(
+            f"poses from the trajectory {p['file']} ({p['format'].upper()}, {p['poses']} poses): "
+            f"{p['scans_outside']} scans outside it, {p['scans_in_gaps']} in its gaps"
+        )
+    c = r.get("refine_poses")
+    if c:
+        tr, rot = c.get("translation_m"), c.get("rotation_deg")
+        size = (
+            f"; corrections median / p95 / max {100 * tr['median']:.1f} / {100 * tr['p95']:.1f} / "
+            f"{100 * tr['max']:.1f} cm, {rot['median']:.2f} / {rot['p95']:.2f} / {rot['max']:.2f} deg"
+            if isinstance(tr, dict) and isinstance(rot, dict)
+            else ""
+        )
+        kept = sum(c["scans_kept"].values())
+        out.append(
+            f"poses refined (--refine-poses, matched against {c['matched_against']}): {c['scans_refined']} "
+            f"scans refined, {kept} kept as they were{size}"
+        )
+    return out
+
+
 def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) -> str:
     """``report.md``: the numbers of ``report.json`` for people."""
     m, s, t = r["map"], r["scans"], r["timing"]
@@ -545,6 +571,7 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         f"- topics: scan {_code(r['topics']['scan'])}, odometry {_code(r['topics']['odom'])}, "
         f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map {_code(r['topics']['map'])}",
         f"- fixed frame: {_code(r['fixed_frame'])}, poses from: {r['pose_source'] or '-'}",
+        *(f"- {line}" for line in pose_lines(r)),
         f"- processed: {r['time']['duration_s']:.1f} s of log",
         f"- estimator: {r['estimator']}",
         "",
@@ -675,6 +702,7 @@ figure {{ display: inline-block; margin: 1em; vertical-align: top; }} img {{ max
 <li>input: {esc(", ".join(r["inputs"]))} ({esc(r["format"])}, {esc(r["storage"])})</li>
 <li>estimator: {esc(r["estimator"])}; fixed frame <code>{esc(str(r["fixed_frame"] or "-"))}</code>;
 poses from {esc(str(r["pose_source"]))}</li>
+{"".join(f"<li>{esc(line)}</li>" for line in pose_lines(r))}
 <li>processed {r["time"]["duration_s"]:.1f} s of log; scans used {s["used"]} of {s["in_log"]},
 skipped {s["skipped_total"]}</li>
 <li>map {m["width"]} x {m["height"]} cells at {m["resolution"]} m; {m["known_cells"]} known,
