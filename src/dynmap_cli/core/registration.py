@@ -78,8 +78,8 @@ class RefineParams:
 
 
 #: the parameters that change when scans are matched against the fixed map of the whole log
-#: (:meth:`PoseRefiner.freeze`): a narrow fine field (its ridges are sharp where the jitter averaged out), a
-#: weak prior (it only holds the pose along a featureless corridor) and every better pose taken
+#: (:meth:`PoseRefiner.freeze`): a weak prior (it only holds the pose along a featureless corridor) and every
+#: better pose taken (the map is not made of the matcher's own corrections, so there is no grain to follow)
 FIXED_PRIOR_WEIGHT = 0.005
 FIXED_MIN_GAIN = 0.0
 
@@ -312,7 +312,7 @@ class HitMap:
     smoothed counts of a wall off the cell centres peak nearer the centre that got the larger share.
     """
 
-    def __init__(self, resolution: float, sigmas: tuple[float, ...] = (2.0, 1.0)) -> None:
+    def __init__(self, resolution: float, sigmas: tuple[float, ...] = (2.0, 0.5)) -> None:
         self.res = resolution
         self.sigmas = sigmas
         self.x0 = 0.0
