@@ -58,6 +58,9 @@ def test_refine_poses_reports_its_corrections(noisy: Path, tmp_path: Path) -> No
 def test_odometry_only_gets_the_note(noisy: Path, tmp_path: Path) -> None:
     r = _run(noisy, tmp_path / "odom", "--fixed-frame", "odom", "--end", "10")
     assert r["notes"].get(ODOMETRY_NOTE) == r["scans"]["used"]
+    html = (tmp_path / "odom" / "report.html").read_text()
+    assert "Used, but worth knowing" in html  # the notes are in the HTML report too
+    assert "try --refine-poses or --poses FILE" in html
     r = _run(noisy, tmp_path / "odom-refined", "--fixed-frame", "odom", "--end", "10", "--refine-poses")
     assert ODOMETRY_NOTE not in r["notes"]
     # odometry drifts: its scans are matched against the scans before them, the prior follows the last correction

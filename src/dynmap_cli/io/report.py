@@ -676,6 +676,7 @@ def report_html(r: dict[str, Any], figures: dict[str, Path]) -> str:
             f"<figcaption>{html.escape(titles.get(name, name))}</figcaption></figure>"
         )
     skipped = "".join(f"<li>{n} {html.escape(why)}</li>" for why, n in s["skipped"].items())
+    notes = "".join(f"<li>{n} {html.escape(why)}</li>" for why, n in (r.get("notes") or {}).items())
     areas = r.get("areas", [])
     table = _md_to_html_table(areas_table(areas[:50])) if areas else "<p>No dynamic area.</p>"
     if len(areas) > 50:
@@ -710,6 +711,7 @@ skipped {s["skipped_total"]}</li>
 <li>wall time {r["timing"]["wall_s"]} s, {r["timing"]["realtime_factor"]}x real time</li>
 </ul>
 {"<h2>Skipped scans</h2><ul>" + skipped + "</ul>" if skipped else ""}
+{"<h2>Used, but worth knowing</h2><ul>" + notes + "</ul>" if notes else ""}
 <h2>Dynamic areas ({len(areas)})</h2>
 {"<p>" + esc(AREAS_NOTE) + "</p>" if areas and r.get("estimator") == "markov" else ""}
 {table}
