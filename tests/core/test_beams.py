@@ -256,6 +256,15 @@ def test_nav_occupancy_rules() -> None:
     assert nav_occupancy(visits, clear, lo).tolist() == [-1, 0, 70, 40, 50]
 
 
+def test_a_cell_only_beams_without_a_return_passed_is_unknown_beside_an_occupied_cell() -> None:
+    # row 0: a wall cell hit (p 0.70), a cell cleared only beside it, one no beam reached, one cleared far off;
+    # row 1: cells passed by hit beams beside the wall stay free
+    visits = np.array([[4, 0, 0, 0], [1, 1, 0, 0]], np.uint32)
+    clear = np.array([[0, 2, 0, 2], [0, 0, 0, 2]], np.uint32)
+    lo = np.array([[0.85, 0.0, 0.0, 0.0], [-3.0, -3.0, 0.0, 0.0]], np.float32)
+    assert nav_occupancy(visits, clear, lo).tolist() == [[70, -1, -1, 0], [5, 5, -1, 0]]
+
+
 def test_the_markov_estimator_takes_the_rep117_evidence() -> None:
     # one scan per 0.1 s from a still sensor: beams to the east hit a wall at 4 m, beams to the north
     # are NaN, to the west below range_min, to the south +Inf (no return)

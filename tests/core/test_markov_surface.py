@@ -10,7 +10,9 @@ from numpy.typing import NDArray
 from dynmap_cli.core.grid import GridGeometry
 from dynmap_cli.core.markov.estimator import MarkovEstimator, MarkovParams
 from dynmap_cli.core.markov.surface import (
+    EDGE_SHARE,
     MIN_SCANS,
+    RARE_SHARE,
     SHARE,
     SURFACE_READS,
     beside_static_surface,
@@ -147,3 +149,37 @@ def test_the_rule_reads_additive_layers_only() -> None:
     """What the rule reads merges by adding (the pair counts: adding, plus the pair that joins two sessions,
     which one log of the same sessions counts too), so merged sessions judge it as one log of them does."""
     assert set(SURFACE_READS) <= set(ADDITIVE) | set(PAIR_COUNTS)
+
+
+def _wall_end() -> MapState:
+    """The wall of :func:`_room` ending at column 15: its end cell, half covered, hit in 60% of its scans.
+
+    The cells past the end were seen as the room's; the cell just past the end was hit by 3 of its 200 scans
+    (the wall's end seen a cell off) and changed twice, watched.
+    """
+    state = _room()
+    lay = state.layers
+    lay["hits"][WALL, 16:] = 0
+    lay["t_free"][WALL, 16:] = 100.0
+    lay["t_occ"][WALL, 16:] = 0.0
+    lay["hits"][WALL, 15] = 120
+    lay["hits"][WALL, 16] = 3
+    lay["n_entry"][WALL, 16] = 1
+    lay["n_exit"][WALL, 16] = 1
+    return state
+
+
+def test_a_cell_beside_a_walls_end_hit_now_and_then_is_not_dynamic() -> None:
+    state = _wall_end()
+    assert not static_surface(state.layers)[WALL, 15]  # under SHARE: no surface of the strict rule
+    assert static_surface(state.layers, share=EDGE_SHARE)[WALL, 15]
+    assert beside_static_surface(state.layers, GEO.resolution)[WALL, 16]
+    assert not _dynamic(state)[WALL, 16]
+
+
+def test_a_cell_beside_a_walls_end_hit_more_often_keeps_its_changes() -> None:
+    """A door leaf's end next to its frame is hit whenever the door is closed: well above RARE_SHARE."""
+    state = _wall_end()
+    state.layers["hits"][WALL, 16] = int(RARE_SHARE * 200) + 1
+    assert not beside_static_surface(state.layers, GEO.resolution)[WALL, 16]
+    assert _dynamic(state)[WALL, 16]

@@ -234,7 +234,8 @@ def nav_occupancy(
 
     ``round(100 * p)`` with p = 1 - 1 / (1 + exp(l)) where a hit beam reached the
     cell (occupied from 65 in a trinary export, free up to 19); 0 (free) where only
-    beams without a return passed; -1 where no beam reached.  Beams without a
+    beams without a return passed, unless the cell touches an occupied one
+    (:func:`_unknown_beside_walls`); -1 where no beam reached.  Beams without a
     return never lower a hit cell: such a beam through a wall is glass, a gap, or
     a pose error, and a planner must not drive through it.
     """
@@ -243,7 +244,30 @@ def nav_occupancy(
     out = np.empty(ray_logodds.shape, np.int8)
     for rows in row_blocks(out.shape):  # per cell: the float64 work arrays stay a few rows
         out[rows] = _nav_occupancy(ray_visits[rows], ray_clear[rows], ray_logodds[rows])
+    if out.ndim == 2:
+        _unknown_beside_walls(out, ray_visits)
     return out
+
+
+#: the level (0..100) from which the trinary export calls a cell occupied (``io/outputs.OCCUPIED_THRESH``)
+OCCUPIED_LEVEL = 65
+
+
+def _unknown_beside_walls(out: NDArray[np.int8], ray_visits: NDArray[np.uint32]) -> None:
+    """Cells only beams without a return passed, next to an occupied cell (8-neighbourhood), become unknown.
+
+    No hit beam saw such a cell free. A beam without a return that passes right beside a
+    wall is that wall's edge seen at a slant, a line slipping between two diagonal wall
+    cells, or a wall seen a cell off under a pose error; calling the cell free would open
+    a gap in the wall (``out`` changed in place).
+    """
+    occupied = out >= OCCUPIED_LEVEL
+    if not occupied.any():
+        return
+    beside = ndimage.binary_dilation(occupied, structure=np.ones((3, 3), bool))
+    beside &= out == 0
+    beside &= ray_visits == 0
+    out[beside] = -1
 
 
 def _nav_occupancy(

@@ -41,6 +41,10 @@ from dynmap_cli.core.state import PAIR_COUNTS
 MIN_SCANS = 10
 #: ... hit in at least this share of them ...
 SHARE = 0.8
+#: a surface's edge (a wall's end, half of its cell covered) is hit in at least this share of its scans ...
+EDGE_SHARE = 0.5
+#: ... and the cells beside it that it explains were hit in at most this share of theirs
+RARE_SHARE = 0.02
 #: ... and at most this share of its observation pairs across gaps changed
 PAIR_SHARE = 0.1
 #: how far beside a surface a cell's changes are the surface seen a cell off (m; at least one cell)
@@ -64,14 +68,17 @@ def _disc(radius: int) -> NDArray[np.bool_]:
     return np.asarray(d[:, None] ** 2 + d[None, :] ** 2 <= radius * radius + radius)
 
 
-def static_surface(layers: dict[str, NDArray[Any]], min_events: int = 2) -> NDArray[np.bool_]:
-    """The static surface cells (H, W) of the module docstring, ``BLOCK_ROWS`` rows at a time."""
+def static_surface(layers: dict[str, NDArray[Any]], min_events: int = 2, share: float = SHARE) -> NDArray[np.bool_]:
+    """The static surface cells (H, W) of the module docstring, ``BLOCK_ROWS`` rows at a time.
+
+    ``share``: the least share of its scans a surface cell was hit in (:data:`EDGE_SHARE` for the edges).
+    """
     shape = layers["visits"].shape
     out = np.zeros(shape, bool)
     have_pairs = PAIR_COUNTS[0] in layers
     for rows in row_blocks(shape):
         visits = layers["visits"][rows].astype(np.float64)
-        ok = (visits >= MIN_SCANS) & (layers["hits"][rows] >= SHARE * visits)
+        ok = (visits >= MIN_SCANS) & (layers["hits"][rows] >= share * visits)
         changes = layers["n_entry"][rows].astype(np.float64) + layers["n_exit"][rows]
         ok &= changes < min_events
         if have_pairs and ok.any():
@@ -83,9 +90,20 @@ def static_surface(layers: dict[str, NDArray[Any]], min_events: int = 2) -> NDAr
 
 
 def beside_static_surface(layers: dict[str, NDArray[Any]], resolution: float, min_events: int = 2) -> NDArray[np.bool_]:
-    """The cells (H, W) within :func:`reach_cells` of a static surface that are not one themselves."""
+    """The cells (H, W) within :func:`reach_cells` of a static surface that are not one themselves.
+
+    Also the cells within reach of a surface's edge (hit in at least :data:`EDGE_SHARE` of its scans) that
+    were hit in at most :data:`RARE_SHARE` of theirs: a wall's end, whose cell the wall half covers, seen a
+    cell off now and then (a door leaf's end cell next to the frame is hit whenever the door is closed).
+    """
+    disc = _disc(reach_cells(resolution))
     static = static_surface(layers, min_events)
-    if not static.any():
-        return np.zeros(static.shape, bool)
-    near = ndimage.binary_dilation(static, structure=_disc(reach_cells(resolution)))
+    near = ndimage.binary_dilation(static, structure=disc) if static.any() else np.zeros(static.shape, bool)
+    edge = static_surface(layers, min_events, EDGE_SHARE)
+    if edge.any():
+        rare = np.empty(edge.shape, bool)
+        for rows in row_blocks(edge.shape):
+            visits = layers["visits"][rows].astype(np.float64)
+            rare[rows] = layers["hits"][rows] <= RARE_SHARE * visits
+        near |= ndimage.binary_dilation(edge, structure=disc) & rare & ~edge
     return np.asarray(near & ~static)
