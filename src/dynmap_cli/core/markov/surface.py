@@ -21,6 +21,12 @@ A cell within :func:`reach_cells` of a static surface that is not one itself is
 cell. A door leaf is hit only while the door is closed and changes, so its cells
 are no static surface; only the leaf's end cells next to the frame lie beside one.
 
+A wall's end, which its cell half covers, is hit in fewer of its scans: a cell that
+is a static surface but for being hit in only :data:`EDGE_SHARE` of its scans is a
+surface's *edge*, and a cell within reach of one that was hit in at most
+:data:`RARE_SHARE` of its own scans lies beside it as well (a door leaf's end cell
+next to its frame is hit whenever the door is closed, and keeps its changes).
+
 The rule reads only additive statistics (hits, visits, the counted changes and the
 pair counts), so a merged or resumed map has the cells of one run.
 """
