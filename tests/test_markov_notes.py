@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 from click.testing import CliRunner
@@ -69,3 +70,31 @@ def test_a_merge_adds_up_its_sessions_notes(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     notes = json.loads((tmp_path / "m" / "report.json").read_text())["notes"]
     assert next(v for k, v in notes.items() if k.startswith(NOTE)) == sum(counts)
+
+
+def test_a_merge_says_when_a_session_lacks_layers_of_a_newer_dynmap(tmp_path: Path) -> None:
+    """A session written before the pass counts merges, and the report says what it lacked."""
+    run = CliRunner()
+    log = tmp_path / "doors.bag"
+    res = run.invoke(main, ["simulate", "doors", "-o", str(log), "--duration", "40"])
+    assert res.exit_code == 0, res.output
+    for name, window in (("a", ["--end", "20"]), ("b", ["--start", "20"])):
+        res = run.invoke(main, ["-q", "process", str(log), "-o", str(tmp_path / name), *window])
+        assert res.exit_code == 0, res.output
+    stats = tmp_path / "b" / "map.stats.npz"
+    old = tmp_path / "old.npz"
+    with zipfile.ZipFile(stats) as src, zipfile.ZipFile(old, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename not in ("state_ray_passes.npy", "state_ray_near_passes.npy"):
+                dst.writestr(item, src.read(item))
+    old.replace(stats)
+    res = run.invoke(
+        main,
+        ["-q", "merge", str(tmp_path / "a" / "map.yaml"), str(tmp_path / "b" / "map.yaml"), "-o", str(tmp_path / "m")],
+    )
+    assert res.exit_code == 0, res.output
+    notes = json.loads((tmp_path / "m" / "report.json").read_text())["notes"]
+    said = [(k, v) for k, v in notes.items() if k.startswith("sessions written by an older dynmap")]
+    assert len(said) == 1
+    assert said[0][1] == 1
+    assert "ray_near_passes, ray_passes" in said[0][0]

@@ -103,8 +103,8 @@ def pose_report(replay: Replay, ref: PoseRefiner | None) -> dict[str, Any]:
         tr = ref.corrections.summary().get("translation_m")
         if not ref.fixed and isinstance(tr, dict) and float(tr["max"]) > DRIFT_NOTE_M:
             replay.stats.notes[
-                f"refinement followed odometry drift of up to {float(tr['max']):.2f} m: matching against the scans "
-                "before closes no loop, so a place seen again after a loop may appear twice; give a SLAM "
+                f"scans refined along odometry that drifted up to {float(tr['max']):.2f} m: matching against the "
+                "scans before closes no loop, so a place seen again after a loop may appear twice; give a SLAM "
                 "trajectory with --poses"
             ] = replay.stats.scans_used
     if ref is None and _odometry_only(replay):

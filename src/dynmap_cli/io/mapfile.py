@@ -198,6 +198,8 @@ class LoadedMap:
     output: dict[str, NDArray[Any]] | None = None
     origin_yaw: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)  # the run's info from map.stats.npz (parameters, version)
+    #: state layers the statistics were written without (by a dynmap before them), loaded empty
+    absent_layers: tuple[str, ...] = ()
 
     @property
     def made_by(self) -> str:
@@ -371,6 +373,7 @@ def load_map(
         if npz.exists():
             loaded.state, loaded.output = load_state(npz, max_cells=max_cells, only=layers)
             loaded.info = load_info(npz)
+            loaded.absent_layers = absent_layers(npz)
             if loaded.state.geometry.shape != shape:
                 raise MapFileError(f"{npz}: its grid disagrees with {path.name}")
     return loaded
@@ -393,6 +396,13 @@ _LATER_LAYERS = (
     *HEAD_TAIL,
     *MOVED_TIMES,
 )
+
+
+def absent_layers(npz: Path) -> tuple[str, ...]:
+    """The layers of :data:`_LATER_LAYERS` that ``npz`` lacks (it was written before them); only its index is read."""
+    with zipfile.ZipFile(npz) as z:
+        names = {n.removesuffix(".npy") for n in z.namelist()}
+    return tuple(name for name in _LATER_LAYERS if f"state_{name}" not in names)
 
 
 #: zlib level of the arrays in ``map.stats.npz`` and checkpoints: level 1 writes a 1000 x 1000 map's

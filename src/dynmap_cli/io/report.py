@@ -535,6 +535,13 @@ def _dash(v: object) -> str:
     return "-" if v is None else str(v)
 
 
+def pose_source_text(source: str | None) -> str:
+    """``report.json`` ``pose_source`` for people: ``poses`` is the trajectory of ``--poses``."""
+    if not source:
+        return "-"
+    return "the trajectory file (--poses)" if source == "poses" else source
+
+
 def pose_lines(r: dict[str, Any]) -> list[str]:
     """What ``--poses`` and ``--refine-poses`` did, one line each (none without them)."""
     out = []
@@ -570,7 +577,7 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         f"- input: {', '.join(r['inputs'])} ({r['format']}, {r['storage']})",
         f"- topics: scan {_code(r['topics']['scan'])}, odometry {_code(r['topics']['odom'])}, "
         f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map {_code(r['topics']['map'])}",
-        f"- fixed frame: {_code(r['fixed_frame'])}, poses from: {r['pose_source'] or '-'}",
+        f"- fixed frame: {_code(r['fixed_frame'])}, poses from: {pose_source_text(r['pose_source'])}",
         *(f"- {line}" for line in pose_lines(r)),
         f"- processed: {r['time']['duration_s']:.1f} s of log",
         f"- estimator: {r['estimator']}",
@@ -631,8 +638,8 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         "",
         "## Timing",
         "",
-        f"- wall time {_dash(t['wall_s'])} s, {_dash(t['scans_per_s'])} scans/s, "
-        f"{_dash(t['realtime_factor'])}x real time",
+        f"- wall time {_dash(t['wall_s'])} s (reading, replay and the finished map; writing the outputs "
+        f"comes after), {_dash(t['scans_per_s'])} scans/s, {_dash(t['realtime_factor'])}x real time",
         "",
         "## Parameters",
         "",
@@ -702,13 +709,14 @@ figure {{ display: inline-block; margin: 1em; vertical-align: top; }} img {{ max
 <ul>
 <li>input: {esc(", ".join(r["inputs"]))} ({esc(r["format"])}, {esc(r["storage"])})</li>
 <li>estimator: {esc(r["estimator"])}; fixed frame <code>{esc(str(r["fixed_frame"] or "-"))}</code>;
-poses from {esc(str(r["pose_source"]))}</li>
+poses from {esc(pose_source_text(r["pose_source"]))}</li>
 {"".join(f"<li>{esc(line)}</li>" for line in pose_lines(r))}
 <li>processed {r["time"]["duration_s"]:.1f} s of log; scans used {s["used"]} of {s["in_log"]},
 skipped {s["skipped_total"]}</li>
 <li>map {m["width"]} x {m["height"]} cells at {m["resolution"]} m; {m["known_cells"]} known,
 {m["dynamic_cells"]} dynamic ({m["dynamic_area_m2"]:.2f} m²)</li>
-<li>wall time {r["timing"]["wall_s"]} s, {r["timing"]["realtime_factor"]}x real time</li>
+<li>wall time {r["timing"]["wall_s"]} s (reading, replay and the finished map; writing the outputs comes
+after), {r["timing"]["realtime_factor"]}x real time</li>
 </ul>
 {"<h2>Skipped scans</h2><ul>" + skipped + "</ul>" if skipped else ""}
 {"<h2>Used, but worth knowing</h2><ul>" + notes + "</ul>" if notes else ""}

@@ -40,6 +40,12 @@ from dynmap_cli.mapping.run import markov_params
 NS = 1_000_000_000
 #: the notes a merge counts again on the merged statistics instead of adding up the sessions' counts
 FINALIZE_NOTES = (BESIDE_NOTE, NEAR_NOTE)
+#: the note of a merge that took sessions written before some statistics layers (a count of sessions)
+OLD_SESSION_NOTE = (
+    "sessions written by an older dynmap without the statistics layers {layers}: they were merged as "
+    "empty, so what reads them (the navigation layer, the near-hit rule, traffic, changes across gaps) "
+    "has only the other sessions' evidence"
+)
 
 
 def load_session(path: str | Path) -> LoadedMap:
@@ -94,7 +100,13 @@ def partial_from_map(path: str | Path) -> Partial:
     events = m.events or (np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros(0, np.float32))
     report = read_report(m.path.parent) or {}
     keys = session_keys(m, report, cfg)
-    source = {"path": str(m.path), "parameters": cfg.as_dict(), "report": report, "keys": keys}
+    source = {
+        "path": str(m.path),
+        "parameters": cfg.as_dict(),
+        "report": report,
+        "keys": keys,
+        "absent_layers": list(m.absent_layers),
+    }
     return Partial(m.state, events, [source])
 
 
@@ -271,6 +283,10 @@ def _merged_notes(part: Partial, kept: dict[str, int]) -> dict[str, int] | None:
             if why not in FINALIZE_NOTES and isinstance(n, int):
                 total[why] = total.get(why, 0) + n
     total.update(kept)
+    absent = sorted({name for src in part.sources for name in src.get("absent_layers") or ()})
+    if absent:
+        shown = ", ".join(absent[:4]) + (f" and {len(absent) - 4} more" if len(absent) > 4 else "")
+        total[OLD_SESSION_NOTE.format(layers=shown)] = sum(1 for src in part.sources if src.get("absent_layers"))
     return total or None
 
 
