@@ -671,6 +671,14 @@ def write_patrol_only(docs: Path) -> None:
     print(f"wrote the patrol section of {path}")
 
 
+def _between(text: str, begin: str, end: str) -> list[str]:
+    """The lines from ``begin`` through ``end`` in ``text`` (empty when the markers are not there)."""
+    lines = text.splitlines()
+    if begin not in lines or end not in lines:
+        return []
+    return lines[lines.index(begin) : lines.index(end) + 1]
+
+
 def main() -> None:
     """Simulate, process, measure, write docs/accuracy.md."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -681,6 +689,13 @@ def main() -> None:
         choices=["poses", "time-of-day", "moved", "scenarios"],
         help="measure and rewrite only this section (scenarios: the tables of the simulated scenarios, "
         "from the top of the file through the false positives, and what the numbers say)",
+    )
+    parser.add_argument(
+        "--skip",
+        choices=["poses"],
+        action="append",
+        default=[],
+        help="leave this section as it is in the full run (to measure it in another process)",
     )
     parser.add_argument(
         "--reuse",
@@ -704,6 +719,8 @@ def main() -> None:
     if args.patrol_only:
         write_patrol_only(args.docs)
         return
+    doc_text = (args.docs / "accuracy.md").read_text(encoding="utf-8") if (args.docs / "accuracy.md").exists() else ""
+    kept_poses = _between(doc_text, accuracy_poses.BEGIN, accuracy_poses.END)
     images = args.docs / "images"
     images.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, Any]] = {}
@@ -822,7 +839,11 @@ def main() -> None:
     lines += [*moved_lines({**{n: results[n] for n in MOVED_SCENARIOS}, **noisy_moved()}), ""]
     lines += summary_lines(results)
     (args.docs / "accuracy.md").write_text("\n".join(lines), encoding="utf-8")
-    accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
+    if "poses" in args.skip:
+        if kept_poses:  # the section as it was measured
+            accuracy_poses.splice(args.docs / "accuracy.md", kept_poses)
+    else:
+        accuracy_poses.splice(args.docs / "accuracy.md", accuracy_poses.section(accuracy_poses.run()))
     accuracy_tod.splice(args.docs / "accuracy.md", accuracy_tod.section(accuracy_tod.run()))
     print(f"wrote {args.docs / 'accuracy.md'}")
     shutil.rmtree(CACHE / "tmp", ignore_errors=True)

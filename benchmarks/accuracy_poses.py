@@ -27,7 +27,7 @@ from dynmap_cli.sim.localisation import MODELS
 BEGIN = "<!-- poses: written by python -m benchmarks.accuracy --section poses -->"
 END = "<!-- /poses -->"
 #: name, scenario, duration (s), scan rate, noise model
-NOISY = [("drive-noise-600s", "drive", 600.0, 10.0, "amcl")]
+NOISY = [("drive-noise-600s", "drive", 600.0, 10.0, "amcl"), ("drive-noise-3600s", "drive", 3600.0, 10.0, "amcl")]
 RUNS = {"markov": False, "markov --refine-poses": True}
 
 
@@ -84,7 +84,10 @@ def section(results: dict[str, dict[str, Any]]) -> list[str]:
         f"{m.rate:g} times a second, a jump of {m.jump_sigmas:g} sigma with probability {m.jump_probability:g} "
         "per update). Targets: wall false positives <= 0.5%, door errors <= 10% (doors seen changing at least "
         "4 times), no dynamic area along a static wall (an area of `report.json` whose centroid is within "
-        "0.3 m of a wall and farther than 0.5 m from every door, box and path).",
+        "0.3 m of a wall and farther than 0.5 m from every door, box and path). The drive of 600 s sees "
+        "the east door change about 40 times: the spread of a rate estimated from 40 changes is about "
+        "16% (1/sqrt(40)), more than the door target; the drive of 3600 s is the driving scenario of "
+        "`drive-3600s` with the noise on.",
         "",
         "| scenario | run | wall cells | wall false positives | largest door error | lowest door recall | "
         "areas along a wall | corrections median / p95 / max (cm) | (deg) | real-time factor | targets met |",

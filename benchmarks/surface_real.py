@@ -59,8 +59,9 @@ def measure(out: Path) -> dict[str, int]:
     )
     end = int(state.last_scan_ns or 0)
     res: dict[str, int] = {"scans": int(state.scans), "observed": int((state.layers["visits"] > 0).sum())}
-    res["static"] = int(static_surface(state.layers).sum())
-    res["beside"] = int(beside_static_surface(state.layers, m.geometry.resolution).sum())
+    static = static_surface(state.layers)
+    res["static"] = int(static.sum())
+    res["beside"] = int((beside_static_surface(state.layers, m.geometry.resolution) & ~static).sum())
     res["explained"] = int(explained_by_hit(state.layers).sum())
     wall = next_to_wall(state.layers, m.geometry.resolution)
     for key, (surface, near) in RULES.items():

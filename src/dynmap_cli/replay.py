@@ -40,6 +40,10 @@ def inverse(a: Pose) -> Pose:
     return (-(c * x + s * y), -(-s * x + c * y), -th)
 
 
+#: the reason counted for a scan before --start or after --end
+OUTSIDE_WINDOW = "outside --start/--end"
+
+
 def _interp(t: int, t0: int, p0: Pose, t1: int, p1: Pose) -> Pose:
     f = (t - t0) / (t1 - t0) if t1 != t0 else 0.0
     dyaw = math.atan2(math.sin(p1[2] - p0[2]), math.cos(p1[2] - p0[2]))
@@ -300,7 +304,7 @@ class Replay:
                 if self._in_window(t):
                     self.pending.append((t, rec))
                 else:
-                    st.skipped["outside --start/--end"] += 1
+                    st.skipped[OUTSIDE_WINDOW] += 1
             elif isinstance(rec, Grid):
                 yield from self._resolve(t - self.tolerance - 1)
                 if self._in_window(t):

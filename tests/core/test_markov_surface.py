@@ -60,7 +60,7 @@ def test_the_cells_in_front_of_a_wall_that_change_across_gaps_are_not_dynamic() 
     beside = beside_static_surface(state.layers, GEO.resolution)
     assert beside[FRONT].all()
     assert beside[WALL + 1].all()
-    assert not beside[WALL].any()
+    assert beside[WALL].all()  # the surface itself is no rate cell either
     assert not beside[: FRONT - 1].any()
     assert not beside[WALL + 2 :].any()
     assert not _dynamic(state)[FRONT].any()
@@ -183,3 +183,19 @@ def test_a_cell_beside_a_walls_end_hit_more_often_keeps_its_changes() -> None:
     state.layers["hits"][WALL, 16] = int(RARE_SHARE * 200) + 1
     assert not beside_static_surface(state.layers, GEO.resolution)[WALL, 16]
     assert _dynamic(state)[WALL, 16]
+
+
+def test_a_wall_with_a_changed_pair_now_and_then_is_a_static_surface() -> None:
+    """Two changed pairs of 150 on a wall hit in 92% of its scans: pose noise, not a door (that one: 5%)."""
+    state = _room()
+    lay = state.layers
+    lay["hits"][WALL, :] = 184
+    lay["pair_3_11"][WALL, :] = 148
+    lay["pair_3_10"][WALL, :] = 1
+    lay["pair_3_01"][WALL, :] = 1
+    lay["pair_3_gap_ds"][WALL, :] = 150 * 600
+    assert static_surface(lay)[WALL].all()
+    assert not _dynamic(state)[WALL].any()
+    lay["pair_3_10"][WALL, :] = 3  # 4 of 152: more than NOISE_PAIR_SHARE
+    lay["pair_3_01"][WALL, :] = 1
+    assert not static_surface(lay)[WALL].any()

@@ -138,6 +138,8 @@ def _layers(passes: NDArray[np.uint32], hits_share: float = 0.0) -> dict[str, ND
         "hits": np.floor(visits * hits_share).astype(np.uint32),
         "t_occ": np.zeros(passes.shape),
         "t_free": np.full(passes.shape, 36.0),
+        "n_entry": np.zeros(passes.shape, np.uint32),
+        "n_exit": np.zeros(passes.shape, np.uint32),
     }
 
 
@@ -153,6 +155,11 @@ def test_speckles_of_one_path_become_one_walking_path() -> None:
     assert path[30, 5:53].all()
     assert not path[:20].any()  # a closing and a small growth, not a flood
     assert not walking_path(_layers(passes, hits_share=0.5), RES).any()  # static cells are never a path
+    beside = _layers(passes)
+    beside["hits"][31, :] = 95  # a wall along the path's row 30, hit in 95% of its scans: a static surface
+    walk = walking_path(beside, RES)
+    assert not walk[30:33].any()  # the path's cells beside it are that wall seen a cell off
+    assert walking_path(beside, RES, surface=False)[30, 5:53].all()
     single = np.zeros((60, 60), np.uint32)
     single[10, 10] = 1  # one stray pass is not a path
     assert not walking_path(_layers(single), RES).any()

@@ -205,7 +205,13 @@ def _disk(radius_cells: int) -> NDArray[np.bool_]:
     return np.asarray(x * x + y * y <= r * r + r)
 
 
-def walking_path(layers: dict[str, NDArray[Any]], resolution: float, near_hit: bool = True) -> NDArray[np.bool_]:
+def walking_path(
+    layers: dict[str, NDArray[Any]],
+    resolution: float,
+    near_hit: bool = True,
+    surface: bool = True,
+    min_events: int = 2,
+) -> NDArray[np.bool_]:
     """Walking-path cells (H, W): traffic cells joined by a closing, grown over the legs' far side.
 
     Traffic cells have at least ``MIN_PASSES`` passes; they are closed with a
@@ -214,7 +220,9 @@ def walking_path(layers: dict[str, NDArray[Any]], resolution: float, near_hit: b
     wall) and not explained by their hit (seen free only just in front of one,
     core/nearhit.py: a wall seen a cell off); connected parts
     (8-neighbourhood) with fewer than ``MIN_AREA_PASSES`` passes in all are dropped.
-    ``near_hit=False`` keeps the explained cells (only to measure what that rule removes).
+    ``near_hit=False`` keeps the explained cells (only to measure what that rule removes). The cells
+    that lie beside a static surface (core/markov/surface.py, with ``min_events``) are left out as
+    well: a brief occupancy there is that surface seen a cell off (``surface=False`` keeps them).
     """
     passes = layers["n_pass"]
     seed = passes >= MIN_PASSES
@@ -226,6 +234,10 @@ def walking_path(layers: dict[str, NDArray[Any]], resolution: float, near_hit: b
         allowed[rows] = (visits > 0) & (layers["hits"][rows] <= MAX_HIT_SHARE * visits)
     if near_hit:
         allowed &= ~explained_by_hit(layers)
+    if surface and allowed.any():
+        from dynmap_cli.core.markov.surface import beside_static_surface  # noqa: PLC0415 - markov imports traffic
+
+        allowed &= ~beside_static_surface(layers, resolution, min_events)
     close = round(CLOSE_M / resolution)
     pad = close + 1
     padded = np.pad(seed, pad)

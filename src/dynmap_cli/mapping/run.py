@@ -19,7 +19,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from dynmap_cli import refine
@@ -60,7 +60,7 @@ from dynmap_cli.mapping.result import (
     concat_events,
 )
 from dynmap_cli.records import Grid, Record
-from dynmap_cli.replay import PosedScan, Replay
+from dynmap_cli.replay import OUTSIDE_WINDOW, PosedScan, Replay
 
 NS = 1_000_000_000
 DEFAULT_RESOLUTION = 0.05
@@ -104,6 +104,8 @@ class _Opened:
     log_start: int
     replay: Replay
     items: Iterable[PosedScan | tuple[int, Grid]]
+    #: set when reading stopped at --end (the records after it were not read)
+    stopped: list[bool] = field(default_factory=lambda: [False])
 
 
 @dataclass
@@ -268,8 +270,15 @@ class MappingRun:
             )
             stop_after = None if replay.end_ns is None else replay.end_ns + tol_ns
             total = topics_info[sel.scan].count if sel.scan else None
+            stopped = [False]
             yield _Opened(
-                bag, sel, total, log_start, replay, replay.feed(_until(first, records, stop_after, cfg.clock))
+                bag,
+                sel,
+                total,
+                log_start,
+                replay,
+                replay.feed(_until(first, records, stop_after, cfg.clock, stopped)),
+                stopped,
             )
 
     def reference_pass(self) -> None:
@@ -327,6 +336,10 @@ class MappingRun:
                     mapper.add_slam_map(stamp, regrid(grid, geo))
             _check_used(bag, replay, mapper)
             stats = replay.stats
+            if o.stopped[0] and total is not None:  # the scans after --end, not read: outside the window too
+                unread = total - stats.records.get("Scan", 0)
+                if unread > 0:
+                    stats.skipped[OUTSIDE_WINDOW] += unread
             end_ns = stats.last_ns if replay.end_ns is None else min(stats.last_ns or 0, replay.end_ns)
             return _Read(
                 replay=replay,
@@ -458,11 +471,17 @@ class MappingRun:
         )
 
 
-def _until(first: Record, records: Iterator[Record], stop_after: int | None, clock: str) -> Iterator[Record]:
-    """``first``, then ``records`` up to ``stop_after`` (everything that can still matter for scans before --end)."""
+def _until(
+    first: Record, records: Iterator[Record], stop_after: int | None, clock: str, stopped: list[bool]
+) -> Iterator[Record]:
+    """``first``, then ``records`` up to ``stop_after`` (everything that can still matter for scans before --end).
+
+    ``stopped[0]`` is set when a record past ``stop_after`` ended the reading.
+    """
     yield first
     for rec in records:
         if stop_after is not None and (rec.header_stamp if clock == "header" else rec.stamp) > stop_after:
+            stopped[0] = True
             break
         yield rec
 

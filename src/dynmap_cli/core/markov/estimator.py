@@ -251,7 +251,8 @@ class MarkovEstimator:
         del ok_area, beside
         lay["dynamic"] = dynamic
         # brief passes (traffic): dynamic where Markov is not, never where a pose error explains the free evidence
-        walk = walking_path(lay, state.geometry.resolution, self.p.near_hit)  # no explained cell (core/traffic.py)
+        # no explained cell, none beside a static surface (core/traffic.py)
+        walk = walking_path(lay, state.geometry.resolution, self.p.near_hit, self.p.beside_surface, self.p.min_events)
         if walk.any():
             fill = walk & (dynamic == 0)
             dynamic[fill] = walking_dynamic_ms(lay, walk)[fill]

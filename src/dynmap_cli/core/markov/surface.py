@@ -11,15 +11,18 @@ the robot passes more than once, although nothing there moved.
 A *static surface* cell is one that
 
 - was seen by at least :data:`MIN_SCANS` scans and hit in at least :data:`SHARE` of them,
-- changed fewer than ``min_events`` times, watched or across gaps (``n_entry + n_exit`` plus the
-  changed observation pairs): it is not dynamic itself, so a door that is closed most of the
-  time and changes while nobody watches is no surface,
+- was seen changing fewer than ``min_events`` times while watched (``n_entry + n_exit``),
+- changed fewer than ``min_events`` times watched and across gaps together (plus the changed
+  observation pairs), or in at most :data:`NOISE_PAIR_SHARE` of its pairs across gaps: a
+  wall under a localiser's pose errors shows a changed pair now and then, a door that is
+  closed most of the time and changes while nobody watches far more often,
 - and whose observation pairs across gaps changed in at most :data:`PAIR_SHARE` of them.
 
-A cell within :func:`reach_cells` of a static surface that is not one itself is
-*beside* it: its changes are that surface seen a cell off, and it is no rate
-cell. A door leaf is hit only while the door is closed and changes, so its cells
-are no static surface; only the leaf's end cells next to the frame lie beside one.
+A static surface is no rate cell (its few changes are pose noise), and a cell within
+:func:`reach_cells` of a static surface that is not one itself is *beside* it: its
+changes are that surface seen a cell off, and it is no rate cell either. A door
+leaf is hit only while the door is closed and changes, so its cells are no static
+surface; only the leaf's end cells next to the frame lie beside one.
 
 A wall's end, which its cell half covers, is hit in fewer of its scans: a cell that
 is a static surface but for being hit in only :data:`EDGE_SHARE` of its scans is a
@@ -53,12 +56,16 @@ EDGE_SHARE = 0.5
 RARE_SHARE = 0.02
 #: ... and at most this share of its observation pairs across gaps changed
 PAIR_SHARE = 0.1
+#: ... or, changed in at least ``min_events`` of them, in at most this share: a wall watched for an hour
+#: under a localiser's pose errors shows a changed pair now and then (2 of 150 in ``drive-noise-3600s``), a
+#: door closed most of the time that changes while nobody watches far more often (docs/markov.md)
+NOISE_PAIR_SHARE = 0.02
 #: how far beside a surface a cell's changes are the surface seen a cell off (m; at least one cell)
 REACH_M = 0.05
 #: the report's note (``notes``) counting the cells the rule keeps from being dynamic
 BESIDE_NOTE = (
-    "cells not dynamic because they lie beside a static surface (that surface seen a cell off: a wall, "
-    "or the end of a door leaf next to a leaf cell hit nearly always)"
+    "cells not dynamic because they are a static surface or lie beside one (that surface seen a cell off: "
+    "a wall, or the end of a door leaf next to a leaf cell hit nearly always)"
 )
 #: the layers the rule reads
 SURFACE_READS = ("visits", "hits", "n_entry", "n_exit", *PAIR_COUNTS)
@@ -90,13 +97,15 @@ def static_surface(layers: dict[str, NDArray[Any]], min_events: int = 2, share: 
         if have_pairs and ok.any():
             block = {name: layers[name][rows] for name in PAIR_COUNTS}
             changed = changed_pairs(block)
-            ok &= (changed <= PAIR_SHARE * total_pairs(block)) & (changes + changed < min_events)
+            pairs = total_pairs(block)
+            few = (changes + changed < min_events) | (changed <= NOISE_PAIR_SHARE * pairs)
+            ok &= (changed <= PAIR_SHARE * pairs) & few
         out[rows] = ok
     return out
 
 
 def beside_static_surface(layers: dict[str, NDArray[Any]], resolution: float, min_events: int = 2) -> NDArray[np.bool_]:
-    """The cells (H, W) within :func:`reach_cells` of a static surface that are not one themselves.
+    """The static surfaces and the cells (H, W) within :func:`reach_cells` of one: none is a rate cell.
 
     Also the cells within reach of a surface's edge (hit in at least :data:`EDGE_SHARE` of its scans) that
     were hit in at most :data:`RARE_SHARE` of theirs: a wall's end, whose cell the wall half covers, seen a
@@ -112,4 +121,4 @@ def beside_static_surface(layers: dict[str, NDArray[Any]], resolution: float, mi
             visits = layers["visits"][rows].astype(np.float64)
             rare[rows] = layers["hits"][rows] <= RARE_SHARE * visits
         near |= ndimage.binary_dilation(edge, structure=disc) & rare & ~edge
-    return np.asarray(near & ~static)
+    return np.asarray(near | static)
