@@ -89,12 +89,19 @@ def _finalize_whole_grid(est: MarkovEstimator, state: MapState, end_ns: int) -> 
     # cells beside a static surface (core/markov/surface.py), as one whole-grid expression
     pairs = total_pairs(lay)
     changed = changed_pairs(lay)
-    static = (lay["visits"] >= surface.MIN_SCANS) & (lay["hits"] >= surface.SHARE * lay["visits"].astype(np.float64))
-    static &= (n + changed < est.p.min_events) & (changed <= surface.PAIR_SHARE * pairs)
+    visits = lay["visits"].astype(np.float64)
+    few = (n < est.p.min_events) & (changed <= surface.PAIR_SHARE * pairs)
+    few &= (n + changed < est.p.min_events) | (changed <= surface.NOISE_PAIR_SHARE * pairs)
+    seen = visits >= surface.MIN_SCANS
+    static = seen & (lay["hits"] >= surface.SHARE * visits) & few
+    edge = seen & (lay["hits"] >= surface.EDGE_SHARE * visits) & few
     r = surface.reach_cells(state.geometry.resolution)
     d = np.arange(-r, r + 1)
     disc = d[:, None] ** 2 + d[None, :] ** 2 <= r * r + r
-    dyn &= ~(ndimage.binary_dilation(static, structure=disc) & ~static)
+    rare = lay["hits"] <= surface.RARE_SHARE * visits
+    beside = ndimage.binary_dilation(static, structure=disc)
+    beside |= ndimage.binary_dilation(edge, structure=disc) & rare & ~edge
+    dyn &= ~(beside | static)  # a static surface and the cells beside one are no rate cells
     with np.errstate(divide="ignore", invalid="ignore"):
         mean_ms = np.where(dyn, np.floor(1000.0 * total / np.maximum(n, 1) + 0.5), 0)
         both = np.floor(1000.0 * mean_time_until_change(est_rates[:, 0], est_rates[:, 1]) + 0.5)
@@ -167,11 +174,15 @@ def test_nav_occupancy_in_blocks() -> None:
     whole = np.where(lay["ray_visits"] > 0, np.floor(100.0 * p + 0.5), np.where(lay["ray_clear"] > 0, 0, -1)).astype(
         np.int8
     )
+    per_cell = whole.copy()
+    # on a grid, a cell only beams without a return cleared, next to an occupied one, is unknown
+    near_wall = ndimage.binary_dilation(whole >= 65, structure=np.ones((3, 3), bool))
+    whole[near_wall & (whole == 0) & (lay["ray_visits"] == 0)] = -1
     got = nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"])
     assert got.dtype == np.int8
     np.testing.assert_array_equal(got, whole)
-    flat = nav_occupancy(lay["ray_visits"][3], lay["ray_clear"][3], lay["ray_logodds"][3])  # any shape
-    np.testing.assert_array_equal(flat, whole[3])
+    flat = nav_occupancy(lay["ray_visits"][3], lay["ray_clear"][3], lay["ray_logodds"][3])  # any shape: per cell
+    np.testing.assert_array_equal(flat, per_cell[3])
 
 
 @pytest.mark.usefixtures("small_blocks")

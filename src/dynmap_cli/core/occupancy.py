@@ -235,7 +235,7 @@ def nav_occupancy(
     ``round(100 * p)`` with p = 1 - 1 / (1 + exp(l)) where a hit beam reached the
     cell (occupied from 65 in a trinary export, free up to 19); 0 (free) where only
     beams without a return passed, unless the cell touches an occupied one
-    (:func:`_unknown_beside_walls`); -1 where no beam reached.  Beams without a
+    (:func:`_unknown_beside_walls`, on a 2-D grid); -1 where no beam reached.  Beams without a
     return never lower a hit cell: such a beam through a wall is glass, a gap, or
     a pose error, and a planner must not drive through it.
     """
