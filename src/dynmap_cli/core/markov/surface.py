@@ -50,16 +50,16 @@ from dynmap_cli.core.state import PAIR_COUNTS
 MIN_SCANS = 10
 #: ... hit in at least this share of them ...
 SHARE = 0.8
-#: a surface's edge (a wall's end, half of its cell covered) is hit in at least this share of its scans ...
-EDGE_SHARE = 0.5
-#: ... and the cells beside it that it explains were hit in at most this share of theirs
-RARE_SHARE = 0.02
 #: ... and at most this share of its observation pairs across gaps changed
 PAIR_SHARE = 0.1
 #: ... or, changed in at least ``min_events`` of them, in at most this share: a wall watched for an hour
 #: under a localiser's pose errors shows a changed pair now and then (2 of 150 in ``drive-noise-3600s``), a
 #: door closed most of the time that changes while nobody watches far more often (docs/markov.md)
 NOISE_PAIR_SHARE = 0.02
+#: a surface's edge (a wall's end, half of its cell covered) is hit in at least this share of its scans ...
+EDGE_SHARE = 0.5
+#: ... and the cells beside it that it explains were hit in at most this share of theirs
+RARE_SHARE = 0.02
 #: how far beside a surface a cell's changes are the surface seen a cell off (m; at least one cell)
 REACH_M = 0.05
 #: the report's note (``notes``) counting the cells the rule keeps from being dynamic
