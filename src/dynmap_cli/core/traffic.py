@@ -211,6 +211,7 @@ def walking_path(
     near_hit: bool = True,
     surface: bool = True,
     min_events: int = 2,
+    excluded: NDArray[np.bool_] | None = None,
 ) -> NDArray[np.bool_]:
     """Walking-path cells (H, W): traffic cells joined by a closing, grown over the legs' far side.
 
@@ -223,6 +224,8 @@ def walking_path(
     ``near_hit=False`` keeps the explained cells (only to measure what that rule removes). The cells
     that lie beside a static surface (core/markov/surface.py, with ``min_events``) are left out as
     well: a brief occupancy there is that surface seen a cell off (``surface=False`` keeps them).
+    ``excluded``: those two masks together, when the caller has them already (``near_hit`` and
+    ``surface`` are then not read).
     """
     passes = layers["n_pass"]
     seed = passes >= MIN_PASSES
@@ -232,9 +235,11 @@ def walking_path(
     for rows in row_blocks(passes.shape):  # no whole-grid float64 work array
         visits = layers["visits"][rows].astype(np.float64)
         allowed[rows] = (visits > 0) & (layers["hits"][rows] <= MAX_HIT_SHARE * visits)
-    if near_hit:
+    if excluded is not None:
+        allowed &= ~excluded
+    elif near_hit:
         allowed &= ~explained_by_hit(layers)
-    if surface and allowed.any():
+    if excluded is None and surface and allowed.any():
         from dynmap_cli.core.markov.surface import beside_static_surface  # noqa: PLC0415 - markov imports traffic
 
         allowed &= ~beside_static_surface(layers, resolution, min_events)

@@ -248,11 +248,13 @@ class MarkovEstimator:
             flip = flip_all[rows]
             since = np.where(flip >= 0, np.floor((end_ns - flip) / 1e6 + 0.5), 0)
             dyn_time[rows] = np.clip(since, 0, np.iinfo(np.uint32).max).astype(np.uint32)
-        del ok_area, beside
+        del ok_area
         lay["dynamic"] = dynamic
-        # brief passes (traffic): dynamic where Markov is not, never where a pose error explains the free evidence
-        # no explained cell, none beside a static surface (core/traffic.py)
-        walk = walking_path(lay, state.geometry.resolution, self.p.near_hit, self.p.beside_surface, self.p.min_events)
+        # brief passes (traffic): dynamic where Markov is not, never where a pose error explains the free evidence:
+        # no cell explained by its hit, none beside a static surface (core/traffic.py)
+        near |= beside
+        del beside
+        walk = walking_path(lay, state.geometry.resolution, excluded=near)
         if walk.any():
             fill = walk & (dynamic == 0)
             dynamic[fill] = walking_dynamic_ms(lay, walk)[fill]
