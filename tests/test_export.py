@@ -96,7 +96,7 @@ def nav(source: tuple[Path, NDArray[np.int8], NDArray[np.uint32]]) -> NDArray[np
     m = load_map(source[0])
     assert m.state is not None
     lay = m.state.layers
-    out = nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"])
+    out = nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"], lay["ray_hits"])
     assert (out == -1).any()
     assert (out >= 65).any()
     assert (out <= 19).any()

@@ -170,6 +170,8 @@ def test_traffic_rates_in_blocks() -> None:
 @pytest.mark.usefixtures("small_blocks")
 def test_nav_occupancy_in_blocks() -> None:
     lay = _state(5).layers
+    some = np.random.default_rng(15).integers(0, 2, lay["ray_visits"].shape)
+    lay["ray_hits"][:] = np.minimum(lay["ray_visits"], some)
     p = 1.0 - 1.0 / (1.0 + np.exp(lay["ray_logodds"].astype(np.float64)))
     whole = np.where(lay["ray_visits"] > 0, np.floor(100.0 * p + 0.5), np.where(lay["ray_clear"] > 0, 0, -1)).astype(
         np.int8
@@ -177,10 +179,13 @@ def test_nav_occupancy_in_blocks() -> None:
     per_cell = whole.copy()
     # on a grid, a cell only beams without a return cleared, next to an occupied one, is unknown
     near_wall = ndimage.binary_dilation(whole >= 65, structure=np.ones((3, 3), bool))
-    whole[near_wall & (whole == 0) & (lay["ray_visits"] == 0)] = -1
-    got = nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"])
+    # and so is a free cell next to one that a hit beam ended in (the surface seen a cell off)
+    doubt = (lay["ray_visits"] == 0) | (lay["ray_hits"] > 0)
+    whole[near_wall & (whole >= 0) & (whole <= 19) & doubt] = -1
+    got = nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"], lay["ray_hits"])
     assert got.dtype == np.int8
     np.testing.assert_array_equal(got, whole)
+    assert (near_wall & (per_cell >= 0) & (per_cell <= 19) & (lay["ray_hits"] > 0)).any()  # the rule is exercised
     flat = nav_occupancy(lay["ray_visits"][3], lay["ray_clear"][3], lay["ray_logodds"][3])  # any shape: per cell
     np.testing.assert_array_equal(flat, per_cell[3])
 

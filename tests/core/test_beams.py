@@ -265,6 +265,18 @@ def test_a_cell_only_beams_without_a_return_passed_is_unknown_beside_an_occupied
     assert nav_occupancy(visits, clear, lo).tolist() == [[70, -1, -1, 0], [5, 5, -1, 0]]
 
 
+def test_a_free_cell_a_hit_beam_ended_in_is_unknown_beside_an_occupied_cell() -> None:
+    # row 0: a wall cell (p 0.70), a cell beside it hit once and passed by many beams (p 0.08: free by its log-odds),
+    # a cell beside the first that no beam hit (free), one hit once far from the wall (free);
+    # row 1: passed only, beside the wall (free)
+    visits = np.array([[4, 9, 6, 0, 9], [5, 5, 0, 0, 0]], np.uint32)
+    hits = np.array([[3, 1, 0, 0, 1], [0, 0, 0, 0, 0]], np.uint32)
+    clear = np.zeros((2, 5), np.uint32)
+    lo = np.array([[0.85, -2.4, -2.4, 0.0, -2.4], [-3.0, -3.0, 0.0, 0.0, 0.0]], np.float32)
+    assert nav_occupancy(visits, clear, lo).tolist() == [[70, 8, 8, -1, 8], [5, 5, -1, -1, -1]]
+    assert nav_occupancy(visits, clear, lo, hits).tolist() == [[70, -1, 8, -1, 8], [5, 5, -1, -1, -1]]
+
+
 def test_the_markov_estimator_takes_the_rep117_evidence() -> None:
     # one scan per 0.1 s from a still sensor: beams to the east hit a wall at 4 m, beams to the north
     # are NaN, to the west below range_min, to the south +Inf (no return)

@@ -228,14 +228,18 @@ def trace_rays(
 
 
 def nav_occupancy(
-    ray_visits: NDArray[np.uint32], ray_clear: NDArray[np.uint32], ray_logodds: NDArray[np.float32]
+    ray_visits: NDArray[np.uint32],
+    ray_clear: NDArray[np.uint32],
+    ray_logodds: NDArray[np.float32],
+    ray_hits: NDArray[np.uint32] | None = None,
 ) -> NDArray[np.int8]:
     """The navigation occupancy 0..100 / -1 of the ray layers, any shape.
 
     ``round(100 * p)`` with p = 1 - 1 / (1 + exp(l)) where a hit beam reached the
     cell (occupied from 65 in a trinary export, free up to 19); 0 (free) where only
-    beams without a return passed, unless the cell touches an occupied one
-    (:func:`_unknown_beside_walls`, on a 2-D grid); -1 where no beam reached.  Beams without a
+    beams without a return passed; -1 where no beam reached.  On a 2-D grid a free cell
+    next to an occupied one is unknown where no hit beam saw it, or where a hit beam ended
+    in it (``ray_hits``, when given): :func:`_unknown_beside_walls`.  Beams without a
     return never lower a hit cell: such a beam through a wall is glass, a gap, or
     a pose error, and a planner must not drive through it.
     """
@@ -245,28 +249,41 @@ def nav_occupancy(
     for rows in row_blocks(out.shape):  # per cell: the float64 work arrays stay a few rows
         out[rows] = _nav_occupancy(ray_visits[rows], ray_clear[rows], ray_logodds[rows])
     if out.ndim == 2:
-        _unknown_beside_walls(out, ray_visits)
+        _unknown_beside_walls(out, ray_visits, ray_hits)
     return out
 
 
 #: the level (0..100) from which the trinary export calls a cell occupied (``io/outputs.OCCUPIED_THRESH``)
 OCCUPIED_LEVEL = 65
+#: the highest level the trinary export calls free (p below ``io/outputs.FREE_THRESH`` = 0.196)
+FREE_LEVEL = 19
 
 
-def _unknown_beside_walls(out: NDArray[np.int8], ray_visits: NDArray[np.uint32]) -> None:
-    """Cells only beams without a return passed, next to an occupied cell (8-neighbourhood), become unknown.
+def _unknown_beside_walls(
+    out: NDArray[np.int8], ray_visits: NDArray[np.uint32], ray_hits: NDArray[np.uint32] | None = None
+) -> None:
+    """Free cells next to an occupied cell (8-neighbourhood) become unknown where the free is in doubt.
 
-    No hit beam saw such a cell free. A beam without a return that passes right beside a
-    wall is that wall's edge seen at a slant, a line slipping between two diagonal wall
-    cells, or a wall seen a cell off under a pose error; calling the cell free would open
-    a gap in the wall (``out`` changed in place).
+    Two kinds (``out`` changed in place):
+
+    - only beams without a return passed the cell: no hit beam saw it free. A beam without a
+      return that passes right beside a wall is that wall's edge seen at a slant, a line
+      slipping between two diagonal wall cells, or a wall seen a cell off under a pose error;
+    - a beam ended in the cell with a hit at least once (``ray_hits``), yet the beams that
+      passed it outweigh that: the wall's surface seen a cell off under a pose error of
+      about a cell, which puts the surface in this cell for some scans and in its
+      neighbour for others.
+
+    Calling either free would open a gap in the wall or shave its surface.
     """
     occupied = out >= OCCUPIED_LEVEL
     if not occupied.any():
         return
     beside = ndimage.binary_dilation(occupied, structure=np.ones((3, 3), bool))
-    beside &= out == 0
-    beside &= ray_visits == 0
+    doubt = ray_visits == 0
+    if ray_hits is not None:
+        doubt |= ray_hits > 0
+    beside &= (out >= 0) & (out <= FREE_LEVEL) & doubt
     out[beside] = -1
 
 
@@ -279,7 +296,7 @@ def _nav_occupancy(
 
 
 #: the state layers :func:`shown_occupancy` reads
-NAVIGATION_LAYERS = ("ray_visits", "ray_clear", "ray_logodds")
+NAVIGATION_LAYERS = ("ray_visits", "ray_clear", "ray_logodds", "ray_hits")
 
 
 def shown_occupancy(layers: Mapping[str, NDArray[Any]], data: NDArray[np.int8]) -> NDArray[np.int8]:
@@ -289,7 +306,7 @@ def shown_occupancy(layers: Mapping[str, NDArray[Any]], data: NDArray[np.int8]) 
     some cell, else the thesis ``data``.
     """
     if "ray_visits" in layers and (layers["ray_visits"].any() or layers["ray_clear"].any()):
-        return nav_occupancy(layers["ray_visits"], layers["ray_clear"], layers["ray_logodds"])
+        return nav_occupancy(layers["ray_visits"], layers["ray_clear"], layers["ray_logodds"], layers.get("ray_hits"))
     return data
 
 
