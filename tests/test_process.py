@@ -72,12 +72,21 @@ def test_non_empty_output_is_refused_and_overwrite_replaces(tmp_path: Path) -> N
     (out / "keep.txt").write_text("x")
     code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(out), "--end", "5")
     assert code == 2
-    assert "not empty (use --overwrite" in err
+    # a folder dynmap did not write: --overwrite would not help, so the message does not suggest it
+    assert "not empty and dynmap did not write it (it holds keep.txt); choose another folder" in err
+    assert "--overwrite" not in err
     assert (out / "keep.txt").exists()
     # --overwrite replaces only a folder dynmap wrote (docs/robustness.md)
     code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(out), "--end", "5", "--overwrite")
     assert code == 2
     assert "keep.txt" in err
+    # a folder dynmap wrote: refused without --overwrite, which is named, and replaced with it
+    done = tmp_path / "done"
+    assert run("process", str(SAMPLES / "box_placed"), "-o", str(done), "--end", "5")[0] == 0
+    code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(done), "--end", "5")
+    assert code == 2
+    assert "not empty (use --overwrite to replace it)" in err
+    assert run("process", str(SAMPLES / "box_placed"), "-o", str(done), "--end", "5", "--overwrite")[0] == 0
     (out / "keep.txt").unlink()
     out.rmdir()
     code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(out), "--end", "5")

@@ -154,6 +154,12 @@ def check_output(out: Path, *, overwrite: bool, inputs: Iterable[str | Path] = (
     if out.exists() and not out.is_dir():
         raise DynmapError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
+        if not overwrite and read_manifest(out) is None:
+            # --overwrite would not help: it replaces only a folder dynmap wrote
+            raise DynmapError(
+                f"{out}: output folder is not empty and dynmap did not write it "
+                f"(it holds {_files(out)[0] if _files(out) else 'folders'}); choose another folder"
+            )
         if not overwrite:
             raise DynmapError(f"{out}: output folder is not empty (use --overwrite to replace it)")
         if read_manifest(out) is None:
