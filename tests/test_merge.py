@@ -71,6 +71,9 @@ def test_merge_command(sessions: dict[str, Path], tmp_path: Path) -> None:
     md = (tmp_path / "F" / "report.md").read_text()
     assert "None" not in md
     assert "- topics: scan -, odometry -" in md
+    # it is the merge's report, and it read no beams (not "beams: 0")
+    assert md.startswith("# dynmap merge report\n")
+    assert "- beams: none read (`merge` reads maps, not logs; each session's report counts its own)" in md
 
 
 def test_merge_refuses_maps_without_statistics(sessions: dict[str, Path], tmp_path: Path) -> None:

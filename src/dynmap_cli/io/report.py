@@ -572,7 +572,7 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
     """``report.md``: the numbers of ``report.json`` for people."""
     m, s, t = r["map"], r["scans"], r["timing"]
     lines = [
-        "# dynmap process report",
+        f"# dynmap {r.get('command', 'process')} report",
         "",
         f"- input: {', '.join(r['inputs'])} ({r['format']}, {r['storage']})",
         f"- topics: scan {_code(r['topics']['scan'])}, odometry {_code(r['topics']['odom'])}, "
@@ -588,10 +588,15 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
     ]
     lines += [f"  - {n} {why}" for why, n in sorted(s["skipped"].items(), key=lambda kv: -kv[1])]
     b = r["beams"]
+    command = r.get("command", "process")
     lines += [
-        f"- beams: {b['beams']}, with a hit: {b['hits']}, NaN: {b['nan']}, inf: {b['inf']}, "
-        f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}"
-        + (f", no return (free space only, REP 117): {b['no_return']}" if "no_return" in b else ""),
+        (
+            f"- beams: {b['beams']}, with a hit: {b['hits']}, NaN: {b['nan']}, inf: {b['inf']}, "
+            f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}"
+            + (f", no return (free space only, REP 117): {b['no_return']}" if "no_return" in b else "")
+        )
+        if command == "process"
+        else f"- beams: none read (`{command}` reads maps, not logs; each session's report counts its own)",
         f"- messages read: {', '.join(f'{k} {v}' for k, v in sorted(r['messages'].items()))}",
     ]
     if r["tf_problems"]:
