@@ -180,7 +180,7 @@ def test_nav_occupancy_in_blocks() -> None:
     # on a grid, a cell only beams without a return cleared, next to an occupied one, is unknown
     near_wall = ndimage.binary_dilation(whole >= 65, structure=np.ones((3, 3), bool))
     # and so is a free cell next to one that a hit beam ended in (the surface seen a cell off)
-    doubt = (lay["ray_visits"] == 0) | (lay["ray_hits"] > 0)
+    doubt = (lay["ray_visits"] == 0) | ((lay["ray_hits"] > 0) & (lay["ray_hits"] >= 0.02 * lay["ray_visits"]))
     whole[near_wall & (whole >= 0) & (whole <= 19) & doubt] = -1
     got = nav_occupancy(lay["ray_visits"], lay["ray_clear"], lay["ray_logodds"], lay["ray_hits"])
     assert got.dtype == np.int8

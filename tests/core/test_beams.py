@@ -265,16 +265,17 @@ def test_a_cell_only_beams_without_a_return_passed_is_unknown_beside_an_occupied
     assert nav_occupancy(visits, clear, lo).tolist() == [[70, -1, -1, 0], [5, 5, -1, 0]]
 
 
-def test_a_free_cell_a_hit_beam_ended_in_is_unknown_beside_an_occupied_cell() -> None:
-    # row 0: a wall cell (p 0.70), a cell beside it hit once and passed by many beams (p 0.08: free by its log-odds),
+def test_a_free_cell_hit_more_than_rarely_is_unknown_beside_an_occupied_cell() -> None:
+    # row 0: a wall cell (p 0.70), a cell beside it hit once among 9 beams (p 0.08: free by its log-odds),
     # a cell beside the first that no beam hit (free), one hit once far from the wall (free);
-    # row 1: passed only, beside the wall (free)
-    visits = np.array([[4, 9, 6, 0, 9], [5, 5, 0, 0, 0]], np.uint32)
-    hits = np.array([[3, 1, 0, 0, 1], [0, 0, 0, 0, 0]], np.uint32)
+    # row 1, beside the wall: hit 2 times among 60 beams (over 2 %: unknown), hit once among 60 (under 2 %: a
+    # stray hit, free); then passed only, away from the wall (free)
+    visits = np.array([[4, 9, 6, 0, 9], [60, 60, 5, 0, 0]], np.uint32)
+    hits = np.array([[3, 1, 0, 0, 1], [2, 1, 0, 0, 0]], np.uint32)
     clear = np.zeros((2, 5), np.uint32)
-    lo = np.array([[0.85, -2.4, -2.4, 0.0, -2.4], [-3.0, -3.0, 0.0, 0.0, 0.0]], np.float32)
-    assert nav_occupancy(visits, clear, lo).tolist() == [[70, 8, 8, -1, 8], [5, 5, -1, -1, -1]]
-    assert nav_occupancy(visits, clear, lo, hits).tolist() == [[70, -1, 8, -1, 8], [5, 5, -1, -1, -1]]
+    lo = np.array([[0.85, -2.4, -2.4, 0.0, -2.4], [-3.0, -3.0, -3.0, 0.0, 0.0]], np.float32)
+    assert nav_occupancy(visits, clear, lo).tolist() == [[70, 8, 8, -1, 8], [5, 5, 5, -1, -1]]
+    assert nav_occupancy(visits, clear, lo, hits).tolist() == [[70, -1, 8, -1, 8], [-1, 5, 5, -1, -1]]
 
 
 def test_the_markov_estimator_takes_the_rep117_evidence() -> None:

@@ -238,8 +238,8 @@ def nav_occupancy(
     ``round(100 * p)`` with p = 1 - 1 / (1 + exp(l)) where a hit beam reached the
     cell (occupied from 65 in a trinary export, free up to 19); 0 (free) where only
     beams without a return passed; -1 where no beam reached.  On a 2-D grid a free cell
-    next to an occupied one is unknown where no hit beam saw it, or where a hit beam ended
-    in it (``ray_hits``, when given): :func:`_unknown_beside_walls`.  Beams without a
+    next to an occupied one is unknown where no hit beam saw it, or where hit beams ended
+    in it more than rarely (``ray_hits``, when given): :func:`_unknown_beside_walls`.  Beams without a
     return never lower a hit cell: such a beam through a wall is glass, a gap, or
     a pose error, and a planner must not drive through it.
     """
@@ -257,6 +257,9 @@ def nav_occupancy(
 OCCUPIED_LEVEL = 65
 #: the highest level the trinary export calls free (p below ``io/outputs.FREE_THRESH`` = 0.196)
 FREE_LEVEL = 19
+#: a free cell beside a wall hit by at least this share of the beams that reached it is in doubt
+#: (:func:`_unknown_beside_walls`; the share below which ``core/markov/surface.py`` calls a hit rare)
+HIT_SHARE = 0.02
 
 
 def _unknown_beside_walls(
@@ -269,10 +272,11 @@ def _unknown_beside_walls(
     - only beams without a return passed the cell: no hit beam saw it free. A beam without a
       return that passes right beside a wall is that wall's edge seen at a slant, a line
       slipping between two diagonal wall cells, or a wall seen a cell off under a pose error;
-    - a beam ended in the cell with a hit at least once (``ray_hits``), yet the beams that
-      passed it outweigh that: the wall's surface seen a cell off under a pose error of
-      about a cell, which puts the surface in this cell for some scans and in its
-      neighbour for others.
+    - beams ended in the cell with a hit (``ray_hits``) more than rarely, in at least
+      ``HIT_SHARE`` of the beams that reached it, yet the beams that passed it outweigh
+      that: the wall's surface seen a cell off under a pose error of about a cell, which
+      puts the surface in this cell for some scans and in its neighbour for others. A
+      stray hit among many beams (a person passing, a spurious reading) is no such doubt.
 
     Calling either free would open a gap in the wall or shave its surface.
     """
@@ -282,7 +286,7 @@ def _unknown_beside_walls(
     beside = ndimage.binary_dilation(occupied, structure=np.ones((3, 3), bool))
     doubt = ray_visits == 0
     if ray_hits is not None:
-        doubt |= ray_hits > 0
+        doubt |= (ray_hits > 0) & (ray_hits >= HIT_SHARE * ray_visits.astype(np.float64))
     beside &= (out >= 0) & (out <= FREE_LEVEL) & doubt
     out[beside] = -1
 
