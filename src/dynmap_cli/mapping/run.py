@@ -65,6 +65,9 @@ from dynmap_cli.replay import OUTSIDE_WINDOW, PosedScan, Replay
 NS = 1_000_000_000
 DEFAULT_RESOLUTION = 0.05
 
+#: the note of a CARMEN log whose lines' stamps went back (or past the year 2116): each raised to the one before
+STAMPS_RAISED_NOTE = "CARMEN lines with a stamp lower than the line before (or past the year 2116), raised to it"
+
 
 def max_range(cfg: ProcessConfig) -> float | None:
     """The range up to which hits are used: the smaller of --max-range and --max-urange, if any."""
@@ -336,6 +339,9 @@ class MappingRun:
                     mapper.add_slam_map(stamp, regrid(grid, geo))
             _check_used(bag, replay, mapper)
             stats = replay.stats
+            raised = getattr(bag.backend, "stamps_raised", 0) if bag.format == "carmen" else 0
+            if raised:  # the reader keeps the lines in file order: a stamp that goes back takes the one before
+                stats.notes[STAMPS_RAISED_NOTE] = raised
             if o.stopped[0] and total is not None:  # the scans after --end, not read: outside the window too
                 unread = total - stats.records.get("Scan", 0)
                 if unread > 0:
