@@ -283,7 +283,8 @@ def write_doc(results: list[Result], path: Path, failed: list[str] | None = None
         "- wall precision: export-occupied cells with a reference-occupied cell within one cell (target >= 0.9);",
         "- leaks: reference-occupied cells that the export calls free (target <= 1%);",
         "- free agreement: reference-free cells that the export calls free (no target: the export clears",
-        "  along beams without a return up to `--no-return-range`, which the reference ignores);",
+        "  along beams without a return up to `--no-return-range`, which the reference ignores, and shows",
+        "  unknown a free cell beside a wall that hit beams ended in, in at least 2% of its beams: docs/algorithm.md);",
         "- peak RSS: the larger of `process` and `export` (target < 1.5 GB); time: both commands.",
         "",
         "| log | scans | wall recall | wall precision | leaks | free agreement | reference walls | "
