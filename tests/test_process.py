@@ -87,6 +87,22 @@ def test_non_empty_output_is_refused_and_overwrite_replaces(tmp_path: Path) -> N
     assert code == 2
     assert "not empty (use --overwrite to replace it)" in err
     assert run("process", str(SAMPLES / "box_placed"), "-o", str(done), "--end", "5", "--overwrite")[0] == 0
+    # a folder dynmap wrote with a file of the user's in it: that file is named, and --overwrite is not suggested
+    (done / "README.txt").write_text("mine")
+    for extra in ((), ("--overwrite",)):
+        code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(done), "--end", "5", *extra)
+        assert code == 2
+        assert "README.txt is not one of its files; move it away first" in err
+        assert "use --overwrite" not in err
+    assert (done / "README.txt").read_text() == "mine"
+    # a manifest that is not one: said so, not that there is none
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "dynmap-manifest.json").write_text("not json")
+    (junk / "a.txt").write_text("x")
+    code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(junk), "--end", "5", "--overwrite")
+    assert code == 2
+    assert "its dynmap-manifest.json is unreadable (it holds a.txt and 1 more)" in err
     (out / "keep.txt").unlink()
     out.rmdir()
     code, _, err = run("process", str(SAMPLES / "box_placed"), "-o", str(out), "--end", "5")

@@ -154,25 +154,32 @@ def check_output(out: Path, *, overwrite: bool, inputs: Iterable[str | Path] = (
     if out.exists() and not out.is_dir():
         raise DynmapError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
-        if not overwrite and read_manifest(out) is None:
-            # --overwrite would not help: it replaces only a folder dynmap wrote
-            raise DynmapError(
-                f"{out}: output folder is not empty and dynmap did not write it "
-                f"(it holds {_files(out)[0] if _files(out) else 'folders'}); choose another folder"
-            )
-        if not overwrite:
-            raise DynmapError(f"{out}: output folder is not empty (use --overwrite to replace it)")
+        files = _files(out)
+        held = _held(files)
         if read_manifest(out) is None:
+            what = f"its {MANIFEST} is unreadable" if (out / MANIFEST).exists() else f"this one has no {MANIFEST}"
+            if not overwrite:  # --overwrite would not help: it replaces only a folder dynmap wrote
+                raise DynmapError(
+                    f"{out}: output folder is not empty and dynmap did not write it (it holds {held}); "
+                    "choose another folder"
+                )
             raise DynmapError(
-                f"{out}: --overwrite replaces only a folder dynmap wrote, and this one has no {MANIFEST} "
-                f"(it holds {_files(out)[0] if _files(out) else 'folders'}); move it away or choose another folder"
+                f"{out}: --overwrite replaces only a folder dynmap wrote, and {what} (it holds {held}); "
+                "move it away or choose another folder"
             )
         foreign = foreign_file(out)
         if foreign is not None:
-            raise DynmapError(
-                f"{out}: --overwrite replaces only what dynmap wrote, and {foreign} is not one of its files; "
-                "move it away first"
-            )
+            lead = "--overwrite replaces only what dynmap wrote" if overwrite else "output folder is not empty"
+            raise DynmapError(f"{out}: {lead}, and {foreign} is not one of its files; move it away first")
+        if not overwrite:
+            raise DynmapError(f"{out}: output folder is not empty (use --overwrite to replace it)")
+
+
+def _held(files: list[str]) -> str:
+    """What a folder holds, for a message: its first file and how many more, or that it holds only folders."""
+    if not files:
+        return "folders only"
+    return files[0] if len(files) == 1 else f"{files[0]} and {len(files) - 1} more"
 
 
 def _leftovers(parent: Path, name: str, kind: str) -> list[Path]:
