@@ -73,7 +73,12 @@ def test_merge_command(sessions: dict[str, Path], tmp_path: Path) -> None:
     assert "- topics: scan -, odometry -" in md
     # it is the merge's report, and it read no beams (not "beams: 0")
     assert md.startswith("# dynmap merge report\n")
-    assert "- beams: none read (`merge` reads maps, not logs; each session's report counts its own)" in md
+    assert "- beams: none read (merge reads maps, not logs; each session's report counts its own)" in md
+    assert f"- session 1: {sessions['A']}" in md  # each session: its map, logs, window and scans
+    page = (tmp_path / "F" / "report.html").read_text()
+    assert "<h1>dynmap merge report</h1>" in page
+    assert "None" not in page  # no field of a log's run (scans in the log, real-time factor) shows as None
+    assert "beams: none read" in page
 
 
 def test_merge_refuses_maps_without_statistics(sessions: dict[str, Path], tmp_path: Path) -> None:

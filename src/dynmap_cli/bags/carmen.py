@@ -44,6 +44,11 @@ from dynmap_cli.errors import BagError
 from dynmap_cli.records import Odometry, Pose2D, Record, Scan
 
 CARMEN_RANGE_MAX = 80.0
+#: the note of ``report.json`` counting the raised stamps of a log's lines (all of the log's lines, whatever
+#: part of it a run maps: a fact of the file, counted once per log when sessions are merged)
+STAMPS_RAISED_NOTE = (
+    "CARMEN lines in the log with a stamp lower than the line before (or past the year 2116), raised to it"
+)
 #: stamps beyond this (ns, 2**62: year 2116) are garbage in some classic logs, raised like a stamp that goes back
 MAX_STAMP_NS = 2**62
 #: readings within this of the log's maximum belong to its cap (loggers jitter a cap by about 0.1 m)

@@ -568,6 +568,35 @@ def pose_lines(r: dict[str, Any]) -> list[str]:
     return out
 
 
+def beams_line(r: dict[str, Any]) -> str:
+    """The beam counts of a run over a log; a merged map read none (each session's report counts its own)."""
+    command = r.get("command", "process")
+    if command != "process":
+        return f"beams: none read ({command} reads maps, not logs; each session's report counts its own)"
+    b = r["beams"]
+    return (
+        f"beams: {b['beams']}, with a hit: {b['hits']}, NaN: {b['nan']}, inf: {b['inf']}, "
+        f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}"
+        + (f", no return (free space only, REP 117): {b['no_return']}" if "no_return" in b else "")
+    )
+
+
+def session_lines(r: dict[str, Any]) -> list[str]:
+    """One line per session of a merged map: its map, its logs, its window and scans (none for a run over a log)."""
+    out = []
+    for k, sn in enumerate(r.get("sessions") or [], 1):
+        window = (
+            f"{sn['processed_from']:.1f} to {sn['processed_to']:.1f} s"
+            if isinstance(sn.get("processed_from"), (int, float)) and isinstance(sn.get("processed_to"), (int, float))
+            else "-"
+        )
+        out.append(
+            f"session {k}: {sn.get('map')} (from {', '.join(sn.get('inputs') or []) or '-'}; log time {window}; "
+            f"{sn.get('scans')} scans)"
+        )
+    return out
+
+
 def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) -> str:
     """``report.md``: the numbers of ``report.json`` for people."""
     m, s, t = r["map"], r["scans"], r["timing"]
@@ -575,6 +604,7 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         f"# dynmap {r.get('command', 'process')} report",
         "",
         f"- input: {', '.join(r['inputs'])} ({r['format']}, {r['storage']})",
+        *(f"- {line}" for line in session_lines(r)),
         f"- topics: scan {_code(r['topics']['scan'])}, odometry {_code(r['topics']['odom'])}, "
         f"tf {', '.join('`' + x + '`' for x in r['topics']['tf']) or '-'}, map {_code(r['topics']['map'])}",
         f"- fixed frame: {_code(r['fixed_frame'])}, poses from: {pose_source_text(r['pose_source'])}",
@@ -587,16 +617,8 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         f"- in the log: {_dash(s['in_log'])}, used: {s['used']}, skipped: {s['skipped_total']}",
     ]
     lines += [f"  - {n} {why}" for why, n in sorted(s["skipped"].items(), key=lambda kv: -kv[1])]
-    b = r["beams"]
-    command = r.get("command", "process")
     lines += [
-        (
-            f"- beams: {b['beams']}, with a hit: {b['hits']}, NaN: {b['nan']}, inf: {b['inf']}, "
-            f"below range_min: {b['below_min']}, beyond range limit: {b['beyond_max']}"
-            + (f", no return (free space only, REP 117): {b['no_return']}" if "no_return" in b else "")
-        )
-        if command == "process"
-        else f"- beams: none read (`{command}` reads maps, not logs; each session's report counts its own)",
+        f"- {beams_line(r)}",
         f"- messages read: {', '.join(f'{k} {v}' for k, v in sorted(r['messages'].items()))}",
     ]
     if r["tf_problems"]:
@@ -710,18 +732,20 @@ body {{ font-family: sans-serif; margin: 2em; max-width: 70em; }}
 table {{ border-collapse: collapse; }} td, th {{ border: 1px solid #ccc; padding: 0.2em 0.5em; }}
 figure {{ display: inline-block; margin: 1em; vertical-align: top; }} img {{ max-width: 100%; }}
 </style></head><body>
-<h1>dynmap report</h1>
+<h1>dynmap {esc(str(r.get("command", "process")))} report</h1>
 <ul>
-<li>input: {esc(", ".join(r["inputs"]))} ({esc(r["format"])}, {esc(r["storage"])})</li>
+<li>input: {esc(", ".join(r["inputs"]))} ({esc(str(r["format"]))}, {esc(str(r["storage"]))})</li>
+{"".join(f"<li>{esc(line)}</li>" for line in session_lines(r))}
 <li>estimator: {esc(r["estimator"])}; fixed frame <code>{esc(str(r["fixed_frame"] or "-"))}</code>;
 poses from {esc(pose_source_text(r["pose_source"]))}</li>
 {"".join(f"<li>{esc(line)}</li>" for line in pose_lines(r))}
-<li>processed {r["time"]["duration_s"]:.1f} s of log; scans used {s["used"]} of {s["in_log"]},
+<li>processed {r["time"]["duration_s"]:.1f} s of log; scans used {s["used"]} of {_dash(s["in_log"])},
 skipped {s["skipped_total"]}</li>
+<li>{esc(beams_line(r))}</li>
 <li>map {m["width"]} x {m["height"]} cells at {m["resolution"]} m; {m["known_cells"]} known,
 {m["dynamic_cells"]} dynamic ({m["dynamic_area_m2"]:.2f} m²)</li>
-<li>wall time {r["timing"]["wall_s"]} s (reading, replay and the finished map; writing the outputs comes
-after), {r["timing"]["realtime_factor"]}x real time</li>
+<li>wall time {_dash(r["timing"]["wall_s"])} s (reading, replay and the finished map; writing the outputs comes
+after), {_dash(r["timing"]["realtime_factor"])}x real time</li>
 </ul>
 {"<h2>Skipped scans</h2><ul>" + skipped + "</ul>" if skipped else ""}
 {"<h2>Used, but worth knowing</h2><ul>" + notes + "</ul>" if notes else ""}

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from dynmap_cli import refine
 from dynmap_cli.bags import Bag, Selection, open_bag
+from dynmap_cli.bags.carmen import STAMPS_RAISED_NOTE
 from dynmap_cli.bounds import BYTES_PER_CELL, memory_budget_mb
 from dynmap_cli.config import ProcessConfig
 from dynmap_cli.core.areas import dynamic_cells
@@ -64,9 +65,6 @@ from dynmap_cli.replay import OUTSIDE_WINDOW, PosedScan, Replay
 
 NS = 1_000_000_000
 DEFAULT_RESOLUTION = 0.05
-
-#: the note of a CARMEN log whose lines' stamps went back (or past the year 2116): each raised to the one before
-STAMPS_RAISED_NOTE = "CARMEN lines with a stamp lower than the line before (or past the year 2116), raised to it"
 
 
 def max_range(cfg: ProcessConfig) -> float | None:
@@ -565,4 +563,4 @@ def process_to_folder(
         return result
 
 
-__all__ = ["DEFAULT_RESOLUTION", "MappingRun", "make_estimator", "max_range", "process_to_folder"]
+__all__ = ["DEFAULT_RESOLUTION", "STAMPS_RAISED_NOTE", "MappingRun", "make_estimator", "max_range", "process_to_folder"]

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from dynmap_cli.bags.carmen import STAMPS_RAISED_NOTE
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.markov import MarkovEstimator
@@ -36,6 +37,7 @@ from dynmap_cli.mapping.result import (
     Timing,
 )
 from dynmap_cli.mapping.run import markov_params
+from dynmap_cli.replay import OUTSIDE_WINDOW
 
 NS = 1_000_000_000
 #: the notes a merge counts again on the merged statistics instead of adding up the sessions' counts
@@ -278,10 +280,16 @@ def finish(
 def _merged_notes(part: Partial, kept: dict[str, int]) -> dict[str, int] | None:
     """The sessions' notes added up (what each could not use or learn), and the merged map's own counts."""
     total: dict[str, int] = {}
+    per_log: dict[tuple[str, ...], int] = {}  # a fact of the log file: once per log, not once per session of it
     for src in part.sources:
-        for why, n in ((src.get("report") or {}).get("notes") or {}).items():
-            if why not in FINALIZE_NOTES and isinstance(n, int):
+        report = src.get("report") or {}
+        for why, n in (report.get("notes") or {}).items():
+            if why == STAMPS_RAISED_NOTE and isinstance(n, int):
+                per_log[tuple(report.get("inputs") or ())] = n
+            elif why not in FINALIZE_NOTES and isinstance(n, int):
                 total[why] = total.get(why, 0) + n
+    if per_log:
+        total[STAMPS_RAISED_NOTE] = sum(per_log.values())
     total.update(kept)
     absent = sorted({name for src in part.sources for name in src.get("absent_layers") or ()})
     if absent:
@@ -301,10 +309,15 @@ def merged_result(
     """The typed result of a merge: the sessions' scans and times added up."""
     sessions = []
     starts, ends, used, duration = [], [], 0, 0.0
+    skipped: dict[str, int] = {}  # what each session skipped in its window: they add up
     for src in part.sources:
         prev = src["report"]
         t = prev.get("time") or {}
         scans = int((prev.get("scans") or {}).get("used") or 0)
+        for why, n in ((prev.get("scans") or {}).get("skipped") or {}).items():
+            # outside a session's --start/--end lie the scans of the other sessions: no skip of the merged map
+            if isinstance(n, int) and why != OUTSIDE_WINDOW:
+                skipped[why] = skipped.get(why, 0) + n
         sessions.append(
             Session(
                 map=src["path"],
@@ -342,7 +355,7 @@ def merged_result(
             layers, result.geometry, "markov", remove, time_profile=result.time_profile, event_log=part.events
         ),
         sessions=tuple(sessions),
-        scans=ScanCounts(None, used, {}),
+        scans=ScanCounts(None, used, skipped),
         maps=MapInputs(0, {}, result.merges),
         time=TimeSpan(
             min(starts) if starts else None,
