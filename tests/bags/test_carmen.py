@@ -94,3 +94,25 @@ def test_carmen_by_content(tmp_path: Path) -> None:
     path = tmp_path / "noext"
     path.write_text(LOG)
     assert detect_format(path) == "carmen"
+
+
+def _stamps_of(tmp_path: Path, stamps: list[float]) -> tuple[list[float], int]:
+    text = "".join(f"ODOM {0.01 * i} 0 0 0 0 0 {t} host {t}\n" for i, t in enumerate(stamps))
+    with open_bag(_write(tmp_path, text, gz=False, name=f"s{len(list(tmp_path.iterdir()))}")) as bag:
+        got = [r.stamp / 1e9 for r in bag.records(topics={"ODOM"})]
+        return got, bag.backend.stamps_raised  # type: ignore[attr-defined]
+
+
+def test_a_lone_stamp_far_ahead_takes_the_stamp_before_it(tmp_path: Path) -> None:
+    # one line 100000 s ahead, the next back where the log was: that line is the bad one, not all the rest
+    got, raised = _stamps_of(tmp_path, [1000.0, 1000.5, 100000.0, 1001.0, 1001.5])
+    assert got == [1000.0, 1000.5, 1000.5, 1001.0, 1001.5]
+    assert raised == 1
+    # a pause in the recording: the log goes on from the new stamp (a line a little behind it is raised)
+    got, raised = _stamps_of(tmp_path, [1000.0, 1000.5, 1300.0, 1299.8, 1300.5])
+    assert got == [1000.0, 1000.5, 1300.0, 1300.0, 1300.5]
+    assert raised == 1
+    # the first line has no line before it to be a spike against (zero stamps after it are raised to it)
+    got, raised = _stamps_of(tmp_path, [1000.0, 0.0, 1002.0, 0.0])
+    assert got == [1000.0, 1000.0, 1002.0, 1002.0]
+    assert raised == 2

@@ -14,7 +14,9 @@ Lines read: ``FLASER``/``RLASER`` (front/rear laser with the pose of the scan),
 - ``RLASER`` is the same for the rear laser, which looks backwards (yaw + pi).
 - The clock is the ``timestamp`` field.  Lines are in recorded order; a stamp
   lower than the previous line's (zero or quantised stamps in some classic
-  logs) is raised to it and counted in ``stamps_raised``.  When most laser
+  logs) is raised to it and counted in ``stamps_raised``; so is a lone stamp
+  more than ``SPIKE_NS`` ahead of the line before whose next line goes back to
+  between the two (it takes the stamp of the line before).  When most laser
   lines repeat the stamp of the one before (stamps printed with six significant
   digits), the lines of each run of one stamp are spread evenly up to the next
   stamp (:meth:`CarmenBackend.quantised`).
@@ -47,10 +49,14 @@ CARMEN_RANGE_MAX = 80.0
 #: the note of ``report.json`` counting the raised stamps of a log's lines (all of the log's lines, whatever
 #: part of it a run maps: a fact of the file, counted once per log when sessions are merged)
 STAMPS_RAISED_NOTE = (
-    "CARMEN lines in the log with a stamp lower than the line before (or past the year 2116), raised to it"
+    "CARMEN lines in the log with a stamp out of order (lower than the line before, a lone stamp far ahead of "
+    "both neighbours, or past the year 2116), set to the stamp of the line before"
 )
 #: stamps beyond this (ns, 2**62: year 2116) are garbage in some classic logs, raised like a stamp that goes back
 MAX_STAMP_NS = 2**62
+#: a stamp this far (ns) ahead of the line before, whose next line goes back to between the two, is a lone bad
+#: stamp: it takes the stamp of the line before (raising every later line to it would stretch the rest of the log)
+SPIKE_NS = 60 * 10**9
 #: readings within this of the log's maximum belong to its cap (loggers jitter a cap by about 0.1 m)
 CAP_WIDTH = 0.5
 #: a cap holds at least this many times the readings per CAP_WIDTH of the 5 m below it ...
@@ -267,6 +273,8 @@ class CarmenBackend:
         last = 0
         raised = 0
         lineno = 0
+        held: tuple[str, int, tuple[int, list[str]]] | None = None
+        seen = False  # a line was yielded (the first line has none before it to be a spike against)
         rep = self.salvage[0] if self.salvage else None
         if rep is not None:
             rep.stopped, rep.messages = None, 0
@@ -294,14 +302,23 @@ class CarmenBackend:
                         raise BagError(f"{self.path}: line {lineno}: bad timestamp {short(fields[-3])}") from err
                     if abs(stamp) >= 2**63:
                         raise BagError(f"{self.path}: line {lineno}: timestamp {short(fields[-3])} is out of range")
-                    if stamp < last or stamp > MAX_STAMP_NS:  # lower than the line before, or past year 2116
-                        stamp = last
-                        raised += 1
-                    last = stamp
-                    if topics is None or head in topics:
-                        if rep is not None:
-                            rep.messages += 1
-                        yield RawMessage(head, stamp, (lineno, fields))
+                    if stamp > MAX_STAMP_NS:  # past the year 2116: garbage
+                        stamp = -1
+                    if held is not None:
+                        # the line before is yielded once this one shows whether its stamp was a lone spike
+                        h_head, h_stamp, h_item = held
+                        # a lone spike: far ahead of the line before, and the next line comes back nearer to that
+                        # one than to it (a pause in the recording goes on from the new stamp instead)
+                        spike = seen and h_stamp - last > SPIKE_NS and last <= stamp and stamp - last < h_stamp - stamp
+                        if h_stamp < last or spike:
+                            h_stamp = last
+                            raised += 1
+                        last, seen = h_stamp, True
+                        if topics is None or h_head in topics:
+                            if rep is not None:
+                                rep.messages += 1
+                            yield RawMessage(h_head, h_stamp, h_item)
+                    held = (head, stamp, (lineno, fields))
         except (OSError, EOFError, gzip.BadGzipFile, zlib.error, UnicodeDecodeError) as err:
             if rep is None:
                 raise BagError(
@@ -309,6 +326,15 @@ class CarmenBackend:
                     "--salvage reads a damaged log as far as it goes"
                 ) from err
             rep.stopped = f"damaged or cut-off log after line {lineno}: {type(err).__name__}: {err}"
+        if held is not None:  # the last line read (also of a log salvaged up to its damage)
+            h_head, h_stamp, h_item = held
+            if h_stamp < last:
+                h_stamp = last
+                raised += 1
+            if topics is None or h_head in topics:
+                if rep is not None:
+                    rep.messages += 1
+                yield RawMessage(h_head, h_stamp, h_item)
         self.stamps_raised = raised
 
     def decode(self, message: RawMessage) -> list[Record]:

@@ -231,7 +231,10 @@ def log_info(
         if bag.format == "carmen":
             raised = getattr(bag.backend, "stamps_raised", 0)
             if raised:
-                warnings.append(f"{raised} lines had a stamp lower than the line before; raised to it")
+                warnings.append(
+                    f"{raised} lines had a stamp out of order (lower than the line before, a lone stamp far ahead, "
+                    "or past the year 2116); set to the stamp of the line before"
+                )
         use = {
             "scan_topic": selection.scan,
             "odom_topic": selection.odom,
