@@ -36,9 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
 
-from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.grid import GridGeometry, labelled_median
 from dynmap_cli.core.markov import PRIOR_SHAPE
 
 #: probability inside the reported intervals
@@ -79,7 +78,7 @@ def area_counts(
     nx, to = n_exit.astype(np.float64), t_occ.astype(np.float64)
 
     def med(v: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.asarray(ndimage.median(v, labels, idx), np.float64).reshape(n)
+        return np.asarray(labelled_median(v, labels, idx), np.float64).reshape(n)
 
     return AreaCounts(med(ne + nx), med(tf + to), med(ne), med(tf), med(nx), med(to))
 

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from dynmap_cli.core.area_posterior import area_counts, dwell_dispersion, rate_posterior, time_until_change
-from dynmap_cli.core.grid import GridGeometry
+from dynmap_cli.core.grid import GridGeometry, labelled_median
 from dynmap_cli.core.markov.pairs import changed_pairs, total_pairs
 from dynmap_cli.core.markov.posterior import pooled_pair_rates
 from dynmap_cli.core.state import PAIR_COUNTS
@@ -167,8 +167,8 @@ def find_areas(
     sums = {k: ndimage.sum_labels(events, labels, idx) for k in ("events",)}
     # a cell's changes: those seen within small gaps and those seen across gaps (docs/markov.md, "Revisits")
     across_changes = changed_pairs(layers) if PAIR_COUNTS[0] in layers else np.zeros_like(events)
-    med_changes = ndimage.median(events + across_changes, labels, idx)
-    med_time = ndimage.median(dyn_s, labels, idx)
+    med_changes = labelled_median(events + across_changes, labels, idx)
+    med_time = labelled_median(dyn_s, labels, idx)
     markov = estimator == "markov" and "t_occ" in layers
     if markov:
         counts = area_counts(layers["n_entry"], layers["t_free"], layers["n_exit"], layers["t_occ"], labels, n)
@@ -278,8 +278,8 @@ def area_pair_counts(
     n = len(idx)
     if PAIR_COUNTS[0] not in layers:
         return np.zeros(n), np.zeros(n)
-    med_all = np.asarray(ndimage.median(total_pairs(layers), labels, idx), np.float64).reshape(n)
-    med_changed = np.asarray(ndimage.median(changed_pairs(layers), labels, idx), np.float64).reshape(n)
+    med_all = np.asarray(labelled_median(total_pairs(layers), labels, idx), np.float64).reshape(n)
+    med_changed = np.asarray(labelled_median(changed_pairs(layers), labels, idx), np.float64).reshape(n)
     return med_all, med_changed
 
 
@@ -304,16 +304,16 @@ def walking_path_areas(
     idx = np.arange(1, n + 1)
     share = ndimage.mean(walking.astype(np.float64), labels, idx)
     passes = layers["n_entry"].astype(np.float64) + layers["n_exit"] + 2.0 * layers["n_pass"]
-    changes = np.asarray(ndimage.median(passes, labels, idx), np.float64).reshape(n)
+    changes = np.asarray(labelled_median(passes, labels, idx), np.float64).reshape(n)
     observed = np.asarray(
-        ndimage.median(layers["t_occ"].astype(np.float64) + layers["t_free"], labels, idx), np.float64
+        labelled_median(layers["t_occ"].astype(np.float64) + layers["t_free"], labels, idx), np.float64
     ).reshape(n)
     # the passes of the cells that saw one: the closing and growth of the path (traffic) add cells
     # where the laser never sees the legs, which would make the median cell one without passes
     seen = np.where(layers["n_pass"] > 0, labels, 0)
-    n_pass = np.asarray(ndimage.median(layers["n_pass"].astype(np.float64), seen, idx), np.float64).reshape(n)
+    n_pass = np.asarray(labelled_median(layers["n_pass"].astype(np.float64), seen, idx), np.float64).reshape(n)
     t_seen = np.asarray(
-        ndimage.median(layers["t_occ"].astype(np.float64) + layers["t_free"], seen, idx), np.float64
+        labelled_median(layers["t_occ"].astype(np.float64) + layers["t_free"], seen, idx), np.float64
     ).reshape(n)
     for a in areas:
         if share[a.id - 1] >= WALKING_SHARE:

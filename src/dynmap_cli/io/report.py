@@ -581,13 +581,20 @@ def beams_line(r: dict[str, Any]) -> str:
     )
 
 
+def _utc(stamp_s: float) -> str:
+    """A log stamp (s since 1970) as UTC date and time to the tenth of a second."""
+    t = dt.datetime.fromtimestamp(stamp_s, tz=dt.UTC)
+    return t.strftime("%Y-%m-%d %H:%M:%S.") + f"{t.microsecond // 100000}"
+
+
 def session_lines(r: dict[str, Any]) -> list[str]:
     """One line per session of a merged map: its map, its logs, its window and scans (none for a run over a log)."""
     out = []
     for k, sn in enumerate(r.get("sessions") or [], 1):
+        a, b = sn.get("processed_from"), sn.get("processed_to")
         window = (
-            f"{sn['processed_from']:.1f} to {sn['processed_to']:.1f} s"
-            if isinstance(sn.get("processed_from"), (int, float)) and isinstance(sn.get("processed_to"), (int, float))
+            f"{_utc(a)} to {_utc(b)} UTC ({b - a:.1f} s)"
+            if isinstance(a, (int, float)) and isinstance(b, (int, float))
             else "-"
         )
         out.append(

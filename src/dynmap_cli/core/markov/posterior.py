@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage, special
+from scipy import special
 
+from dynmap_cli.core.grid import labelled_median
 from dynmap_cli.core.markov.pairs import changed_pairs, pair_rates, pair_stats
 from dynmap_cli.core.state import PAIR_COUNTS
 
@@ -97,7 +98,7 @@ def pooled_pair_rates(
     """
 
     def total(a: NDArray[Any]) -> NDArray[np.float64]:
-        return np.asarray(ndimage.median(a.astype(np.float64), labels, idx), dtype=np.float64).reshape(len(idx))
+        return np.asarray(labelled_median(a.astype(np.float64), labels, idx), dtype=np.float64).reshape(len(idx))
 
     n = len(idx)
     if PAIR_COUNTS[0] not in layers:  # statistics without the pair layers (a subset of the layers)
