@@ -581,12 +581,6 @@ def beams_line(r: dict[str, Any]) -> str:
     )
 
 
-def _utc(stamp_s: float) -> str:
-    """A log stamp (s since 1970) as UTC date and time to the tenth of a second."""
-    t = dt.datetime.fromtimestamp(stamp_s, tz=dt.UTC)
-    return t.strftime("%Y-%m-%d %H:%M:%S.") + f"{t.microsecond // 100000}"
-
-
 def session_lines(r: dict[str, Any]) -> list[str]:
     """One line per session of a merged map: its map, its logs, its window and scans (none for a run over a log)."""
     out = []
