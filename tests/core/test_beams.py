@@ -33,6 +33,14 @@ def test_nan_is_no_information() -> None:
     assert (d, hit, st.nan, st.hits) == (0.0, False, 1, 0)
 
 
+def test_a_reading_of_zero_or_less_is_invalid_whatever_range_min_says() -> None:
+    for r in (0.0, -1.0):
+        d, hit, st = _one(r, range_min=0.0)
+        assert (d, hit, st.below_min, st.hits, st.no_return) == (0.0, False, 1, 0, 0)
+    d, hit, st = _one(0.5, range_min=0.0)  # a short reading is a hit
+    assert (d, hit, st.hits) == (0.5, True, 1)
+
+
 def test_negative_inf_is_too_close_and_no_information() -> None:
     d, hit, st = _one(-math.inf)
     assert (d, hit, st.neg_inf, st.inf, st.no_return) == (0.0, False, 1, 1, 0)

@@ -5,12 +5,15 @@ reading                                    kind               evidence
 =========================================  =================  ==========================================
 NaN                                        invalid            none (counted in ``nan``)
 -Inf                                       invalid            none: too close (counted in ``neg_inf``)
-finite, below ``range_min``                invalid            none (counted in ``below_min``)
+finite, below ``range_min``, or <= 0       invalid            none (counted in ``below_min``)
 +Inf                                       no return          free up to the no-return length
 finite, at or above ``range_max``          no return          free up to the no-return length
 ``range_min`` .. ``max_range``             hit                free up to the end cell, the end cell hit
 above ``max_range``, below ``range_max``   beyond max range   free up to the no-return length
 =========================================  =================  ==========================================
+
+A reading of 0 or less is no distance (drivers and loggers whose ``range_min`` is 0 write 0
+for a failed reading): invalid whatever ``range_min`` says.
 
 The no-return length is ``min(no_return_range, max_range, range_max)``: a
 no-return reading only says that nothing was within ``range_max``, and is
@@ -92,9 +95,9 @@ def classify(
         pos_inf = np.isposinf(r)
         neg_inf = np.isneginf(r)
         finite = np.isfinite(r)
-        below = finite & (r < range_min)
-        no_ret = pos_inf | (finite & (r >= range_max))
-        valid = finite & (r >= range_min) & (r < range_max)
+        below = finite & ((r < range_min) | (r <= 0.0))
+        no_ret = pos_inf | (finite & (r >= range_max) & ~below)
+        valid = finite & ~below & (r < range_max)
         hit = valid & (r <= limit)
         beyond = valid & (r > limit)
     dist = np.where(hit, r, np.where(no_ret | beyond, free_len, 0.0))

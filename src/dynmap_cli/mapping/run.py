@@ -65,6 +65,8 @@ from dynmap_cli.replay import OUTSIDE_WINDOW, PosedScan, Replay
 
 NS = 1_000_000_000
 DEFAULT_RESOLUTION = 0.05
+#: the skip reason of a scan read and posed whose beams are all NaN, -Inf or below range_min (REP 117)
+NO_VALID_BEAM = "no valid beam (all NaN, -Inf or below range_min)"
 
 
 def max_range(cfg: ProcessConfig) -> float | None:
@@ -314,9 +316,13 @@ class MappingRun:
                         continue  # mapped before the checkpoint; the replay still saw it (TF, odometry)
                     item = refine.refined(self.pose_refiner, item, replay)  # noqa: PLW2901 (the scan, its refined pose)
                     s = item.scan
+                    before = mapper.skipped_scans
                     mapper.add_scan(
                         item.stamp, (item.pose[0], item.pose[1]), item.beam_angles(), s.ranges, s.range_min, s.range_max
                     )
+                    if mapper.skipped_scans > before:  # read and posed, but not a beam of evidence (REP 117): not used
+                        replay.stats.scans_used -= 1
+                        replay.stats.skipped[NO_VALID_BEAM] += 1
                     if self.timeline is not None:
                         self.timeline.scan(item.stamp, item.pose, mapper.state, replay.fixed_frame)
                     if self.every_ns is not None:
