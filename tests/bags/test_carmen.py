@@ -112,6 +112,13 @@ def test_a_lone_stamp_far_ahead_takes_the_stamp_before_it(tmp_path: Path) -> Non
     got, raised = _stamps_of(tmp_path, [1000.0, 1000.5, 1300.0, 1299.8, 1300.5])
     assert got == [1000.0, 1000.5, 1300.0, 1300.0, 1300.5]
     assert raised == 1
+    # logs that write an ODOM line stamped 0 after every laser line: the next line that does not go back decides
+    got, raised = _stamps_of(tmp_path, [1000.0, 0.0, 1000.5, 0.0, 100000.0, 0.0, 1001.0, 0.0])
+    assert got == [1000.0, 1000.0, 1000.5, 1000.5, 1000.5, 1000.5, 1001.0, 1001.0]
+    assert raised == 5  # four zeros and the spike
+    # a stamp far ahead as the last line: nothing shows it was one, it is kept
+    got, raised = _stamps_of(tmp_path, [1000.0, 1000.5, 100000.0])
+    assert got == [1000.0, 1000.5, 100000.0]
     # the first line has no line before it to be a spike against (zero stamps after it are raised to it)
     got, raised = _stamps_of(tmp_path, [1000.0, 0.0, 1002.0, 0.0])
     assert got == [1000.0, 1000.0, 1002.0, 1002.0]

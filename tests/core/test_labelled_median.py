@@ -29,12 +29,13 @@ def test_the_same_medians_as_ndimage() -> None:
     assert labelled_median(values, mask, 1) == ndimage.median(values, mask, 1)
 
 
-def test_few_cells_with_large_labels_and_none_at_all() -> None:
+def test_few_cells_with_large_labels_and_labels_without_cells() -> None:
     values = np.arange(100, dtype=np.float64).reshape(10, 10)
     labels = np.zeros((10, 10), np.int32)
     labels[2, 3] = 900  # more than the cells kept: ndimage takes its other path
     labels[7, 1:4] = 77
-    idx = np.array([77, 900, 5])  # 5: no cell
-    np.testing.assert_array_equal(labelled_median(values, labels, idx), ndimage.median(values, labels, idx))
-    empty = np.zeros((10, 10), np.int32)
-    np.testing.assert_array_equal(labelled_median(values, empty, [1, 2]), ndimage.median(values, empty, [1, 2]))
+    np.testing.assert_array_equal(labelled_median(values, labels, [77, 900]), ndimage.median(values, labels, [77, 900]))
+    # a label without a cell has no median (ndimage gives some cell's value there)
+    np.testing.assert_array_equal(labelled_median(values, labels, np.array([77, 5])), [72.0, np.nan])
+    assert np.isnan(labelled_median(values, labels, 5))
+    np.testing.assert_array_equal(labelled_median(values, np.zeros((10, 10), np.int32), [1, 2]), [np.nan, np.nan])

@@ -57,6 +57,8 @@ MAX_STAMP_NS = 2**62
 #: a stamp this far (ns) ahead of the line before, whose next line goes back to between the two, is a lone bad
 #: stamp: it takes the stamp of the line before (raising every later line to it would stretch the rest of the log)
 SPIKE_NS = 60 * 10**9
+#: at most this many lines going back after a stamp far ahead are held while it is decided (memory bound)
+SPIKE_WAIT = 1000
 #: readings within this of the log's maximum belong to its cap (loggers jitter a cap by about 0.1 m)
 CAP_WIDTH = 0.5
 #: a cap holds at least this many times the readings per CAP_WIDTH of the 5 m below it ...
@@ -269,15 +271,49 @@ class CarmenBackend:
         return self._quantised
 
     def _lines(self, topics: set[str] | None = None) -> Iterator[RawMessage]:
-        """Laser and odometry lines in file order, split into fields."""
+        """Laser and odometry lines in file order, split into fields, with their stamps set in order.
+
+        A stamp lower than the one before is raised to it. A line more than ``SPIKE_NS`` ahead
+        of the line before waits for the next line that does not go back below that one (the
+        zero-stamped ODOM lines of some logs do, and are raised either way): when that line
+        comes back nearer to the line before than to it, the line was a lone bad stamp and
+        takes the stamp of the line before; else the log goes on from it (a pause).
+        """
         last = 0
         raised = 0
         lineno = 0
-        held: tuple[str, int, tuple[int, list[str]]] | None = None
-        seen = False  # a line was yielded (the first line has none before it to be a spike against)
+        seen = False  # a line was given out (the first line has none before it to be a spike against)
+        # a line far ahead of ``last`` and the lines after it that go back below ``last``, waiting to be decided
+        spike: tuple[str, int, tuple[int, list[str]]] | None = None
+        after: list[tuple[str, int, tuple[int, list[str]]]] = []
         rep = self.salvage[0] if self.salvage else None
         if rep is not None:
             rep.stopped, rep.messages = None, 0
+
+        def give(line: tuple[str, int, tuple[int, list[str]]]) -> Iterator[RawMessage]:
+            nonlocal last, raised, seen
+            head, stamp, item = line
+            if stamp < last:
+                stamp = last
+                raised += 1
+            last, seen = stamp, True
+            if topics is None or head in topics:
+                if rep is not None:
+                    rep.messages += 1
+                yield RawMessage(head, stamp, item)
+
+        def decide(next_stamp: int | None) -> Iterator[RawMessage]:
+            nonlocal spike, after, raised
+            assert spike is not None
+            head, stamp, item = spike
+            if next_stamp is not None and next_stamp - last < stamp - next_stamp:  # back near the line before
+                stamp = last
+                raised += 1
+            yield from give((head, stamp, item))
+            for line in after:
+                yield from give(line)
+            spike, after = None, []
+
         try:
             with _open_text(self.path) as f:
                 while line := read_line(f, self.path, lineno + 1, BagError):
@@ -304,21 +340,16 @@ class CarmenBackend:
                         raise BagError(f"{self.path}: line {lineno}: timestamp {short(fields[-3])} is out of range")
                     if stamp > MAX_STAMP_NS:  # past the year 2116: garbage
                         stamp = -1
-                    if held is not None:
-                        # the line before is yielded once this one shows whether its stamp was a lone spike
-                        h_head, h_stamp, h_item = held
-                        # a lone spike: far ahead of the line before, and the next line comes back nearer to that
-                        # one than to it (a pause in the recording goes on from the new stamp instead)
-                        spike = seen and h_stamp - last > SPIKE_NS and last <= stamp and stamp - last < h_stamp - stamp
-                        if h_stamp < last or spike:
-                            h_stamp = last
-                            raised += 1
-                        last, seen = h_stamp, True
-                        if topics is None or h_head in topics:
-                            if rep is not None:
-                                rep.messages += 1
-                            yield RawMessage(h_head, h_stamp, h_item)
-                    held = (head, stamp, (lineno, fields))
+                    current = (head, stamp, (lineno, fields))
+                    if spike is not None:
+                        if stamp < last and len(after) < SPIKE_WAIT:
+                            after.append(current)  # goes back below the line before the spike: raised anyway
+                            continue
+                        yield from decide(stamp if stamp >= last else None)
+                    if seen and stamp - last > SPIKE_NS:
+                        spike = current
+                        continue
+                    yield from give(current)
         except (OSError, EOFError, gzip.BadGzipFile, zlib.error, UnicodeDecodeError) as err:
             if rep is None:
                 raise BagError(
@@ -326,15 +357,8 @@ class CarmenBackend:
                     "--salvage reads a damaged log as far as it goes"
                 ) from err
             rep.stopped = f"damaged or cut-off log after line {lineno}: {type(err).__name__}: {err}"
-        if held is not None:  # the last line read (also of a log salvaged up to its damage)
-            h_head, h_stamp, h_item = held
-            if h_stamp < last:
-                h_stamp = last
-                raised += 1
-            if topics is None or h_head in topics:
-                if rep is not None:
-                    rep.messages += 1
-                yield RawMessage(h_head, h_stamp, h_item)
+        if spike is not None:  # the log ends after it: nothing shows it was a lone bad stamp
+            yield from decide(None)
         self.stamps_raised = raised
 
     def decode(self, message: RawMessage) -> list[Record]:

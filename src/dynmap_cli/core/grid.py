@@ -213,20 +213,21 @@ def resample_nearest(arr: NDArray[Any], src: GridGeometry, dst_res: float) -> tu
 def labelled_median(values: Any, labels: NDArray[Any], index: Any) -> Any:
     """``scipy.ndimage.median(values, labels, index)``, sorting only the cells that carry one of the labels.
 
-    The median of each label is over the same cells, so the result is the same; ndimage sorts the
-    whole grid per call, which on a large grid with small areas is nearly all of the time.
+    The median of each label is over the same cells, so it is the same; ndimage sorts the whole
+    grid per call, which on a large grid with small areas is nearly all of the time. A label
+    without a cell has no median: NaN (ndimage returns some cell's value there). Integer labels
+    and positive ``index`` only; anything else goes to ndimage as it is.
     """
     idx = np.asarray(index)
     lab = np.asarray(labels)
     vals = np.asarray(values)
-    if idx.size and lab.shape == vals.shape and np.issubdtype(lab.dtype, np.integer) and idx.min() > 0:
-        keep = lab > 0
-        if keep.any():
-            kept = lab[keep]
-            flat = idx.reshape(-1)
-            present = np.isin(flat, kept)
-            out = np.zeros(flat.shape, np.float64)  # a label without cells: 0, as ndimage gives on a grid
-            if present.any():
-                out[present] = np.asarray(ndimage.median(vals[keep], kept, flat[present]), np.float64).reshape(-1)
-            return out.reshape(idx.shape) if idx.ndim else np.float64(out[0])
-    return ndimage.median(values, labels, index)
+    if not (idx.size and lab.shape == vals.shape and np.issubdtype(lab.dtype, np.integer) and idx.min() > 0):
+        return ndimage.median(values, labels, index)
+    keep = lab > 0
+    kept = lab[keep]
+    flat = idx.reshape(-1)
+    present = np.isin(flat, kept)
+    out = np.full(flat.shape, np.nan)
+    if present.any():
+        out[present] = np.asarray(ndimage.median(vals[keep], kept, flat[present]), np.float64).reshape(-1)
+    return out.reshape(idx.shape) if idx.ndim else np.float64(out[0])
