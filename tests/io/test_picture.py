@@ -195,11 +195,11 @@ def test_map_png_grey_is_the_navigation_layer_with_its_beam_gaps_filled() -> Non
     dyn[0, 7] = 5000
     norm = time_norm(np.array([5.0]), 600_000)
     filled = fill_beam_gaps(nav, data)
-    # gaps up to 2 cells from a ray: the thesis map, but for its free beside the occupied ray cell (unknown, as in
-    # the export: the update area calls a wall's cells seen at a slant free)
-    assert filled.tolist() == [[100, -1, 0, 0, 0, 0, -1, -1]]
-    data[0, 1] = 100  # an occupied value of the thesis map is taken beside it
-    assert fill_beam_gaps(nav, data).tolist() == [[100, 100, 0, 0, 0, 0, -1, -1]]
+    # gaps up to 2 cells from a ray: the thesis map, but for its free within 2 cells of the occupied ray cell
+    # (unknown, as in the export: the update area calls a wall's cells seen at a slant free)
+    assert filled.tolist() == [[100, -1, -1, 0, 0, 0, -1, -1]]  # and none within 2 cells of it (no free line
+    data[0, 1] = 100  # behind a wall); an occupied value of the thesis map is taken beside it
+    assert fill_beam_gaps(nav, data).tolist() == [[100, 100, -1, 0, 0, 0, -1, -1]]
     data[0, 1] = 0
     shown = picture_rgb(data, dyn, norm, REMOVE, nav)
     assert shown[0, :7].tolist() == picture_rgb(filled, dyn, norm, REMOVE)[0, :7].tolist()

@@ -324,17 +324,19 @@ def fill_beam_gaps(nav: NDArray[np.int8], data: NDArray[np.int8], cells: int = G
     A ray-traced layer leaves the cells between diverging beams unseen; the thesis map
     (``data``) fills them from its update areas. Farther from every beam (no-return
     fans outside a building, the rooms a sensor never looked into) the cell stays as
-    ``nav`` says: unknown. Next to a cell ``nav`` holds occupied only an occupied value
-    of ``data`` is taken: the update area calls a wall's cells seen at a slant free, and
-    the cells :func:`nav_occupancy` leaves unknown beside walls stay unknown in the
-    picture as in the export. Both arrays (H, W) int8, 0..100 / -1; ``nav`` is not changed.
+    ``nav`` says: unknown. Within ``cells`` of a cell ``nav`` holds occupied only an
+    occupied value of ``data`` is taken: the update area calls a wall's cells seen at a
+    slant free, the cells :func:`nav_occupancy` leaves unknown beside walls stay unknown
+    in the picture as in the export, and no line of free cells is drawn behind a wall
+    one unknown cell off it. Both arrays (H, W) int8, 0..100 / -1; ``nav`` is not changed.
     """
     known = nav >= 0
     near = ndimage.binary_dilation(known, structure=np.ones((3, 3), dtype=bool), iterations=cells)
     fill = near & ~known & (data >= 0)
     walls = nav >= OCCUPIED_LEVEL
     if walls.any():
-        fill &= (data >= OCCUPIED_LEVEL) | ~ndimage.binary_dilation(walls, structure=np.ones((3, 3), bool))
+        near_walls = ndimage.binary_dilation(walls, structure=np.ones((3, 3), bool), iterations=cells)
+        fill &= (data >= OCCUPIED_LEVEL) | ~near_walls
     out = nav.copy()
     out[fill] = data[fill]
     return out

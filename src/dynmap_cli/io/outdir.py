@@ -159,8 +159,9 @@ def check_output(out: Path, *, overwrite: bool, inputs: Iterable[str | Path] = (
         if read_manifest(out) is None:
             what = f"its {MANIFEST} is unreadable" if (out / MANIFEST).exists() else f"this one has no {MANIFEST}"
             if not overwrite:  # --overwrite would not help: it replaces only a folder dynmap wrote
+                unreadable = f"its {MANIFEST} is unreadable; " if (out / MANIFEST).exists() else ""
                 raise DynmapError(
-                    f"{out}: output folder is not empty and dynmap did not write it (it holds {held}); "
+                    f"{out}: output folder is not empty and dynmap did not write it ({unreadable}it holds {held}); "
                     "choose another folder"
                 )
             raise DynmapError(

@@ -586,11 +586,12 @@ def session_lines(r: dict[str, Any]) -> list[str]:
     out = []
     for k, sn in enumerate(r.get("sessions") or [], 1):
         a, b = sn.get("processed_from"), sn.get("processed_to")
-        window = (
-            f"{_utc(a)} to {_utc(b)} UTC ({b - a:.1f} s)"
-            if isinstance(a, (int, float)) and isinstance(b, (int, float))
-            else "-"
-        )
+        if not (isinstance(a, (int, float)) and isinstance(b, (int, float))):
+            window = "-"
+        elif a < WALL_CLOCK_FROM_S:  # a log clock counting from about 0 (a CARMEN log, a simulator): no date
+            window = f"{a:.1f} to {b:.1f} s ({b - a:.1f} s)"
+        else:
+            window = f"{_utc(a)} to {_utc(b)} UTC ({b - a:.1f} s)"
         out.append(
             f"session {k}: {sn.get('map')} (from {', '.join(sn.get('inputs') or []) or '-'}; log time {window}; "
             f"{sn.get('scans')} scans)"
@@ -620,7 +621,7 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
     lines += [f"  - {n} {why}" for why, n in sorted(s["skipped"].items(), key=lambda kv: -kv[1])]
     lines += [
         f"- {beams_line(r)}",
-        f"- messages read: {', '.join(f'{k} {v}' for k, v in sorted(r['messages'].items()))}",
+        f"- messages read: {', '.join(f'{k} {v}' for k, v in sorted(r['messages'].items())) or '-'}",
     ]
     if r["tf_problems"]:
         lines += ["- TF problems (transforms ignored):"] + [f"  - {n} x {why}" for why, n in r["tf_problems"].items()]
@@ -726,8 +727,9 @@ def report_html(r: dict[str, Any], figures: dict[str, Path]) -> str:
         table = _md_to_html_table(moved_table(mv, _log_start(r)))
         body = f"<p>{esc(MOVED_NOTE)}</p>{table}" if mv else "<p>No moved object.</p>"
         moved = f"<h2>Moved objects ({len(mv)})</h2>\n{body}"
+    title = esc(f"dynmap {r.get('command', 'process')} report: {', '.join(r['inputs'])}")
     return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>dynmap report: {esc(", ".join(r["inputs"]))}</title>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
 <style>
 body {{ font-family: sans-serif; margin: 2em; max-width: 70em; }}
 table {{ border-collapse: collapse; }} td, th {{ border: 1px solid #ccc; padding: 0.2em 0.5em; }}
