@@ -159,6 +159,9 @@ def test_map_topic_input(tmp_path: Path) -> None:
     assert r["maps"]["used"] == 30
     assert r["maps"]["merges"] == 30
     assert r["map"]["known_cells"] > 1000
+    # the counts of the layer map.png and the grey export show, beside those of the thesis map
+    nav = r["map"]["navigation"]
+    assert nav["known_cells"] >= nav["occupied_cells"] + nav["free_cells"] > 1000
 
 
 def _layers(out: Path) -> dict[str, np.ndarray]:
@@ -286,3 +289,29 @@ def test_map_topic_whose_size_and_origin_change(tmp_path: Path) -> None:
     assert at(-0.98, -1.52) == -1
     # unknown in the second message: the first message's 0 stays
     assert at(-0.98, -0.98) == 0
+
+
+def test_the_report_counts_the_navigation_layer_it_draws(tmp_path: Path) -> None:
+    import html
+
+    from dynmap_cli.core.occupancy import shown_occupancy
+
+    out = tmp_path / "o"
+    r = process([SAMPLES / "box_placed"], out, build_config(end=20.0)).report
+    m = load_map(out / "map.yaml")
+    assert m.state is not None
+    assert m.output is not None
+    nav = shown_occupancy(m.state.layers, m.output["data"])
+    want = {
+        "known_cells": int((nav >= 0).sum()),
+        "occupied_cells": int((nav >= 65).sum()),
+        "free_cells": int(((nav >= 0) & (nav <= 19)).sum()),
+    }
+    assert r["map"]["navigation"] == want
+    line = f"{want['known_cells']} known, {want['occupied_cells']} occupied (>= 65), {want['free_cells']} free (<= 19)"
+    assert f"- navigation layer (map.png, export --grey): {line}" in (out / "report.md").read_text()
+    assert html.escape(line) in (out / "report.html").read_text()
+    # drawn again from the folder: the same counts
+    res = CliRunner().invoke(main, ["report", str(out / "map.yaml")])
+    assert res.exit_code == 0, res.output
+    assert json.loads((out / "report.json").read_text())["map"]["navigation"] == want

@@ -568,6 +568,17 @@ def pose_lines(r: dict[str, Any]) -> list[str]:
     return out
 
 
+def navigation_lines(m: dict[str, Any]) -> list[str]:
+    """The navigation layer's counts of a ``map`` section (none for a map without its ray layers)."""
+    nv = m.get("navigation")
+    if not isinstance(nv, dict):
+        return []
+    return [
+        f"navigation layer (map.png, export --grey): {nv['known_cells']} known, "
+        f"{nv['occupied_cells']} occupied (>= 65), {nv['free_cells']} free (<= 19)"
+    ]
+
+
 def beams_line(r: dict[str, Any]) -> str:
     """The beam counts of a run over a log; a merged map read none (each session's report counts its own)."""
     command = r.get("command", "process")
@@ -641,7 +652,8 @@ def report_markdown(r: dict[str, Any], figures: dict[str, str] | None = None) ->
         "",
         f"- {m['width']} x {m['height']} cells at {m['resolution']} m, "
         f"origin ({m['origin'][0]:.2f}, {m['origin'][1]:.2f})",
-        f"- known cells: {m['known_cells']}, occupied (>= 65): {m['occupied_cells']}",
+        f"- known cells: {m['known_cells']}, occupied (>= 65): {m['occupied_cells']} (the thesis map `data`)",
+        *(f"- {line}" for line in navigation_lines(m)),
         f"- dynamic cells: {m['dynamic_cells']} ({m['dynamic_area_m2']:.2f} m²), change events: {m['events']}",
         f"- slam-map merges: {r['maps']['merges']}",
         "",
@@ -747,6 +759,7 @@ skipped {s["skipped_total"]}</li>
 <li>{esc(beams_line(r))}</li>
 <li>map {m["width"]} x {m["height"]} cells at {m["resolution"]} m; {m["known_cells"]} known,
 {m["dynamic_cells"]} dynamic ({m["dynamic_area_m2"]:.2f} m²)</li>
+{"".join(f"<li>{esc(line)}</li>" for line in navigation_lines(m))}
 <li>wall time {_dash(r["timing"]["wall_s"])} s (reading, replay and the finished map; writing the outputs comes
 after), {_dash(r["timing"]["realtime_factor"])}x real time</li>
 </ul>

@@ -27,6 +27,17 @@ def map_section(m: MapSummary) -> dict[str, Any]:
         "dynamic_cells": m.dynamic_cells,
         "dynamic_area_m2": float(m.dynamic_cells * geo.resolution**2),
         "events": m.events,
+        **(
+            {}
+            if m.navigation is None
+            else {
+                "navigation": {
+                    "known_cells": m.navigation[0],
+                    "occupied_cells": m.navigation[1],
+                    "free_cells": m.navigation[2],
+                }
+            }
+        ),
     }
 
 

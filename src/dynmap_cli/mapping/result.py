@@ -127,11 +127,30 @@ class MapSummary:
     occupied_cells: int
     dynamic_cells: int
     events: int
+    #: the navigation layer's counts (map.png, ``export --grey``): known, occupied (>= 65), free (<= 19); None
+    #: for a map without its ray layers (or a report written before them)
+    navigation: tuple[int, int, int] | None = None
 
     @classmethod
-    def of(cls, geo: GridGeometry, data: NDArray[np.int8], dynamic: NDArray[np.bool_], events: int) -> MapSummary:
-        """Counted from the occupancy ``data`` (H, W) and the ``dynamic`` mask (H, W)."""
-        return cls(geo, int((data >= 0).sum()), int((data >= 65).sum()), int(dynamic.sum()), events)
+    def of(
+        cls,
+        geo: GridGeometry,
+        data: NDArray[np.int8],
+        dynamic: NDArray[np.bool_],
+        events: int,
+        navigation: NDArray[np.int8] | None = None,
+    ) -> MapSummary:
+        """Counted from the occupancy ``data`` (H, W), the ``dynamic`` mask (H, W) and the ``navigation`` layer."""
+        nav = (
+            None
+            if navigation is None or navigation is data
+            else (
+                int((navigation >= 0).sum()),
+                int((navigation >= 65).sum()),
+                int(((navigation >= 0) & (navigation <= 19)).sum()),
+            )
+        )
+        return cls(geo, int((data >= 0).sum()), int((data >= 65).sum()), int(dynamic.sum()), events, nav)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from dynmap_cli.core.mapper import Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.markov.kernel import FREE_SPACING_CELLS
 from dynmap_cli.core.markov.moved import moved_layers
+from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.registration import PoseRefiner
 from dynmap_cli.core.state import MapState
 from dynmap_cli.core.thesis import ThesisEstimator
@@ -450,6 +451,7 @@ class MappingRun:
                 layers["data"],
                 dynamic_cells(layers, cfg.estimator, cfg.thesis.dynamic_remove_time),
                 int(layers["events"].sum()),
+                shown_occupancy(layers, layers["data"]),
             ),
             analysis=analysis,
             format=read.format,

@@ -18,6 +18,7 @@ from dynmap_cli.core.markov import MarkovEstimator
 from dynmap_cli.core.markov.surface import BESIDE_NOTE
 from dynmap_cli.core.merge import merge_states
 from dynmap_cli.core.nearhit import NEAR_NOTE
+from dynmap_cli.core.occupancy import shown_occupancy
 from dynmap_cli.core.state import MapState
 from dynmap_cli.errors import DynmapError, MapFileError
 from dynmap_cli.io.fingerprint import content_key, file_fingerprint
@@ -349,7 +350,11 @@ def merged_result(
         live_events=part.events,
         shown_events=part.events,
         summary=MapSummary.of(
-            result.geometry, layers["data"], dynamic_cells(layers, "markov", remove), int(layers["events"].sum())
+            result.geometry,
+            layers["data"],
+            dynamic_cells(layers, "markov", remove),
+            int(layers["events"].sum()),
+            shown_occupancy(layers, layers["data"]),
         ),
         analysis=Analysis.of(
             layers, result.geometry, "markov", remove, time_profile=result.time_profile, event_log=part.events

@@ -67,6 +67,7 @@ def stored_result(m: LoadedMap, analysis: Analysis, report: dict[str, Any], *, s
             int(section["occupied_cells"]),
             int(section["dynamic_cells"]),
             int(section["events"]),
+            _navigation(section.get("navigation")),
         ),
         analysis=analysis,
         format=report["format"],
@@ -114,6 +115,13 @@ def rebuilt_report(m: LoadedMap, analysis: Analysis, stored: Any, *, source: str
     if "outputs" in stored:
         report["outputs"] = stored["outputs"]
     return report
+
+
+def _navigation(section: Any) -> tuple[int, int, int] | None:
+    """The navigation layer's counts of a stored ``map`` section (None when it has none)."""
+    if not isinstance(section, dict):
+        return None
+    return (int(section["known_cells"]), int(section["occupied_cells"]), int(section["free_cells"]))
 
 
 __all__ = ["POSE_SECTIONS", "WRITER_SECTIONS", "rebuilt_report", "stored_result"]
