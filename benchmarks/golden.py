@@ -67,7 +67,15 @@ def record(out: Path, logs: tuple[str, ...] = LOGS) -> None:
         (out / "diff.json").write_bytes(diff.stdout)
         (out / "diff.rc").write_text(f"{diff.returncode}\n")
     _dynmap(
-        "plan", str(out / "doors-markov" / "map.yaml"), "--start", "0.5,0.5", "--goal", "3,2", "-o", str(out / "plan")
+        # through door_b (the doors lie in the wall at y = 2): a plan with one gate
+        "plan",
+        str(out / "doors-markov" / "map.yaml"),
+        "--start",
+        "0.5,0.5",
+        "--goal",
+        "2,2.8",
+        "-o",
+        str(out / "plan"),
     )
 
 
