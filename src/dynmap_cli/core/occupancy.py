@@ -284,11 +284,14 @@ def _unknown_beside_walls(
     if not occupied.any():
         return
     beside = ndimage.binary_dilation(occupied, structure=np.ones((3, 3), bool))
-    doubt = ray_visits == 0
+    beside &= (out >= 0) & (out <= FREE_LEVEL)
+    ys, xs = np.nonzero(beside)  # the free cells beside walls: the counts are read for these only
+    visits = ray_visits[ys, xs]
+    doubt = visits == 0
     if ray_hits is not None:
-        doubt |= (ray_hits > 0) & (ray_hits >= HIT_SHARE * ray_visits.astype(np.float64))
-    beside &= (out >= 0) & (out <= FREE_LEVEL) & doubt
-    out[beside] = -1
+        hits = ray_hits[ys, xs]
+        doubt |= (hits > 0) & (hits >= HIT_SHARE * visits.astype(np.float64))
+    out[ys[doubt], xs[doubt]] = -1
 
 
 def _nav_occupancy(

@@ -157,13 +157,14 @@ def check_output(out: Path, *, overwrite: bool, inputs: Iterable[str | Path] = (
         files = _files(out)
         held = _held(files)
         if read_manifest(out) is None:
-            what = f"its {MANIFEST} is unreadable" if (out / MANIFEST).exists() else f"this one has no {MANIFEST}"
+            unreadable = (out / MANIFEST).exists()
             if not overwrite:  # --overwrite would not help: it replaces only a folder dynmap wrote
-                unreadable = f"its {MANIFEST} is unreadable; " if (out / MANIFEST).exists() else ""
+                why = f"its {MANIFEST} is unreadable; " if unreadable else ""
                 raise DynmapError(
-                    f"{out}: output folder is not empty and dynmap did not write it ({unreadable}it holds {held}); "
+                    f"{out}: output folder is not empty and dynmap did not write it ({why}it holds {held}); "
                     "choose another folder"
                 )
+            what = f"its {MANIFEST} is unreadable" if unreadable else f"this one has no {MANIFEST}"
             raise DynmapError(
                 f"{out}: --overwrite replaces only a folder dynmap wrote, and {what} (it holds {held}); "
                 "move it away or choose another folder"
