@@ -10,6 +10,7 @@ decompressor with an output limit, and the memory a grid costs at peak.
 from __future__ import annotations
 
 import ctypes
+import io
 import re
 import resource
 import stat
@@ -20,6 +21,7 @@ from typing import IO, Any
 
 import numpy as np
 import yaml
+from numpy.typing import NDArray
 
 from dynmap_cli.errors import DynmapError
 
@@ -135,16 +137,8 @@ def require_regular_file(path: Path, what: str, error: type[DynmapError]) -> Non
         raise error(f"{path}: the {what} is {kind}; dynmap reads regular files only")
 
 
-class _StrictLoader(yaml.SafeLoader):
-    """The safe loader without aliases (no billion laughs) and without duplicate keys."""
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()  # type: ignore[no-untyped-call]
-            raise yaml.constructor.ConstructorError(
-                None, None, "YAML aliases (*name) are not accepted here", event.start_mark
-            )
-        return super().compose_node(parent, index)
+class _NoDuplicateKeys(yaml.constructor.SafeConstructor):
+    """Refuses a key given twice in one mapping (PyYAML keeps the last)."""
 
     def construct_mapping(self, node: Any, deep: bool = False) -> dict[Hashable, Any]:
         seen: set[Any] = set()
@@ -160,6 +154,41 @@ class _StrictLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+class _StrictLoader(_NoDuplicateKeys, yaml.SafeLoader):
+    """The safe loader without aliases (no billion laughs) and without duplicate keys."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()  # type: ignore[no-untyped-call]
+            raise yaml.constructor.ConstructorError(
+                None, None, "YAML aliases (*name) are not accepted here", event.start_mark
+            )
+        return super().compose_node(parent, index)
+
+
+#: libyaml's parser when PyYAML has it (several times faster: a map's YAML, a session's info)
+_CSafeLoader: Any = getattr(yaml, "CSafeLoader", None)
+#: flow collections ([ or {) up to which a text goes to libyaml: its composer recurses in C, without
+#: Python's recursion limit, so deeply nested text takes the pure-Python loader and its limit
+C_LOADER_MAX_FLOWS = 10_000
+
+if _CSafeLoader is not None:
+
+    class _StrictCLoader(_NoDuplicateKeys, _CSafeLoader):  # type: ignore[misc]
+        """libyaml's safe loader without duplicate keys; for texts without anchors or aliases only."""
+
+
+def _loader_for(text: str) -> Any:
+    """``_StrictCLoader`` for a text without anchors (&), aliases (*) and deep flow nesting, else ``_StrictLoader``.
+
+    Without an anchor there is nothing an alias could repeat; a text with either character (also in a
+    string or a comment) takes the pure-Python loader, which names an alias as refused.
+    """
+    if _CSafeLoader is None or "&" in text or "*" in text or text.count("[") + text.count("{") > C_LOADER_MAX_FLOWS:
+        return _StrictLoader
+    return _StrictCLoader
+
+
 def load_yaml(text: str) -> Any:
     """``yaml.safe_load`` that refuses aliases and duplicate keys.
 
@@ -167,7 +196,7 @@ def load_yaml(text: str) -> Any:
         yaml.YAMLError: not valid YAML, an alias, or a key given twice (the message is short).
     """
     try:
-        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=_loader_for(text))  # noqa: S506 - SafeLoader subclasses
     except RecursionError:
         raise yaml.YAMLError("nested too deeply") from None
     except ValueError as err:  # an integer of more digits than Python converts (sys.get_int_max_str_digits)
@@ -182,6 +211,52 @@ def yaml_problem(err: yaml.YAMLError) -> str:
     return cut(str(err), 300)
 
 
+#: a ``.npy`` header as numpy writes it (``numpy.lib.format``); any other form is read by numpy's own parser
+_NPY_HEADER = re.compile(
+    r"\{'descr': '(?P<descr>[<>|=]?[a-zA-Z]\d*)', 'fortran_order': (?P<fortran>True|False), "
+    r"'shape': \((?P<shape>(?:\d+, ?)*\d*)\), \}\s*"
+)
+#: bytes read at a time into an array (numpy reads zip members 256 KiB at a time)
+NPY_CHUNK = 1 << 22
+
+
+def _npy_header(f: IO[bytes], name: str) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
+    """Shape, Fortran order and dtype from the ``.npy`` header at the start of ``f`` (left just past it).
+
+    Raises:
+        ValueError: not an ``.npy`` header, another version, or a dtype holding Python objects.
+    """
+    magic = f.read(8)
+    if len(magic) < 8 or magic[:6] != b"\x93NUMPY":
+        raise ValueError(f"member {short(name)} is not an .npy array")
+    version = (magic[6], magic[7])
+    if version == (1, 0):
+        size = int.from_bytes(f.read(2), "little")
+    elif version in ((2, 0), (3, 0)):
+        size = int.from_bytes(f.read(4), "little")
+    else:
+        raise ValueError(f"member {short(name)} has npy version {version}")
+    raw = f.read(size)
+    if len(raw) < size:
+        raise ValueError(f"member {short(name)} is cut off in its header")
+    header = raw.decode("utf8" if version == (3, 0) else "latin1")
+    found = _NPY_HEADER.fullmatch(header)
+    if found is not None:
+        shape = tuple(int(n) for n in found["shape"].replace(" ", "").split(",") if n)
+        fortran = found["fortran"] == "True"
+        dtype = np.dtype(found["descr"])
+    else:  # numpy's own (safe) parser for any other spelling
+        head_size = len(raw).to_bytes(2 if version == (1, 0) else 4, "little")
+        head = io.BytesIO(magic + head_size + raw)
+        np.lib.format.read_magic(head)
+        reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        got_shape, fortran, dtype = reader(head)
+        shape = tuple(int(n) for n in got_shape)
+    if dtype.hasobject:
+        raise ValueError(f"member {short(name)} holds Python objects; refused")
+    return shape, fortran, dtype
+
+
 def npz_members(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype[Any]]]:
     """Shape and dtype of each array of an npz, read from the ``.npy`` headers (nothing is decompressed past them).
 
@@ -193,15 +268,59 @@ def npz_members(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype[Any]]]:
         for info in z.infolist():
             name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
             with z.open(info) as f:
-                version = np.lib.format.read_magic(f)
-                if version == (1, 0):
-                    shape, _order, dtype = np.lib.format.read_array_header_1_0(f)
-                elif version == (2, 0):
-                    shape, _order, dtype = np.lib.format.read_array_header_2_0(f)
-                else:
-                    raise ValueError(f"member {short(info.filename)} has npy version {version}")
-            out[name] = (tuple(int(n) for n in shape), dtype)
+                shape, _fortran, dtype = _npy_header(f, info.filename)
+            out[name] = (shape, dtype)
     return out
+
+
+class NpzArrays:
+    """The arrays of an npz, each read when asked for; ``np.load(path, allow_pickle=False)`` for dynmap's files.
+
+    ``name in z``, ``z[name]`` and ``z.files`` as on numpy's ``NpzFile``. Each member is
+    read straight into its array (no copy of the whole member in memory), its header
+    parsed without ``ast``: reading a small map's 90 members took half the time of
+    numpy's reader. The zip's CRC of each member is checked as it is read.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._zip = zipfile.ZipFile(path)
+        self._infos = {
+            (i.filename[:-4] if i.filename.endswith(".npy") else i.filename): i for i in self._zip.infolist()
+        }
+        self.files = list(self._infos)
+
+    def __enter__(self) -> NpzArrays:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the zip file."""
+        self._zip.close()
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._infos
+
+    def __getitem__(self, name: str) -> NDArray[Any]:
+        info = self._infos.get(name)
+        if info is None:
+            raise KeyError(f"{name} is not a file in the archive")
+        with self._zip.open(info) as f:
+            shape, fortran, dtype = _npy_header(f, info.filename)
+            count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+            out = np.empty(count, dtype=dtype)
+            view = memoryview(out.view(np.uint8))  # type: ignore[arg-type]
+            done = 0
+            while done < view.nbytes:
+                n = f.readinto(view[done : done + NPY_CHUNK])  # type: ignore[attr-defined]
+                if not n:
+                    raise ValueError(f"member {short(info.filename)} is cut off")
+                done += n
+            f.read(1)  # to its end: zipfile checks the CRC there
+        if fortran:
+            return out.reshape(shape[::-1]).transpose()
+        return out.reshape(shape)
 
 
 def npz_bytes(members: dict[str, tuple[tuple[int, ...], np.dtype[Any]]]) -> int:

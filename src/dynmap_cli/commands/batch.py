@@ -318,14 +318,7 @@ def _run_local(
             done(entry)
             out.append(entry)
         return out
-    # workers fork from a server that has imported dynmap once (fast start, no state of this process:
-    # no signal handlers, no threads); spawn where fork is not available
-    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    ctx = multiprocessing.get_context(method)
-    if method == "forkserver":
-        ctx.set_forkserver_preload(
-            ["dynmap_cli.commands.batch", "dynmap_cli.mapping.run", "dynmap_cli.core.markov", "dynmap_cli.io.report"]
-        )
+    ctx = _context()
     results: dict[str, Entry] = {}
     queue = list(jobs)
     pool: list[_Worker] = []
@@ -358,6 +351,21 @@ def _run_local(
             w.stop()
         raise
     return [results[j.name] for j in jobs]
+
+
+def _context() -> Any:
+    """The multiprocessing context of the workers.
+
+    Workers fork from a server that has imported dynmap once (fast start, no state of this process:
+    no signal handlers, no threads); spawn where fork is not available.
+    """
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    ctx = multiprocessing.get_context(method)
+    if method == "forkserver":
+        ctx.set_forkserver_preload(
+            ["dynmap_cli.commands.batch", "dynmap_cli.mapping.run", "dynmap_cli.core.markov", "dynmap_cli.io.report"]
+        )
+    return ctx
 
 
 def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figures: bool = True) -> None:

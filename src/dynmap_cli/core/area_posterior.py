@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import special
 
 from dynmap_cli.core.grid import GridGeometry, labelled_median
 from dynmap_cli.core.markov import PRIOR_SHAPE
@@ -101,12 +102,12 @@ def rate_posterior(
     ok = t > 0
     shape = np.maximum(n, 0.0) / phi + PRIOR_SHAPE
     scale = phi / np.where(ok, t, 1.0)
-    from scipy import stats as sps  # noqa: PLC0415 (scipy.stats only where intervals are computed)
-
     lo_q, hi_q = (1 - level) / 2, 1 - (1 - level) / 2
     out = []
     for q in (0.5, lo_q, hi_q):
-        out.append(np.where(ok, sps.gamma.ppf(q, shape) * scale, np.nan))
+        # scipy.stats.gamma.ppf(q, a) is gammaincinv(a, q) (a >= PRIOR_SHAPE > 0 here): scipy.special alone
+        # spares the import of scipy.stats (about a second of CPU in every run that reports areas)
+        out.append(np.where(ok, special.gammaincinv(shape, q) * scale, np.nan))
     return out[0], out[1], out[2]
 
 

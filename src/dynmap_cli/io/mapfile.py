@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from dynmap_cli.bounds import (
     DEFAULT_MAX_CELLS,
+    NpzArrays,
     cut,
     load_yaml,
     npz_bytes,
@@ -371,8 +372,7 @@ def load_map(
         if folder not in npz.parents:
             raise MapFileError(f"{path}: stats {short(stats)} points outside the map's folder; refused")
         if npz.exists():
-            loaded.state, loaded.output = load_state(npz, max_cells=max_cells, only=layers)
-            loaded.info = load_info(npz)
+            loaded.state, loaded.output, loaded.info = read_state(npz, max_cells=max_cells, only=layers)
             loaded.absent_layers = absent_layers(npz)
             if loaded.state.geometry.shape != shape:
                 raise MapFileError(f"{npz}: its grid disagrees with {path.name}")
@@ -474,7 +474,7 @@ def load_info(path: Path) -> dict[str, Any]:
     """
     check_npz(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with NpzArrays(path) as z:
             info = load_yaml(str(z["info"])) if "info" in z else {}
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
         raise MapFileError(f"{path}: cannot read the map statistics ({_problem(err)})") from err
@@ -486,7 +486,22 @@ def load_info(path: Path) -> dict[str, Any]:
 def load_state(
     path: Path, *, max_cells: int = DEFAULT_MAX_CELLS, checkpoint: bool = False, only: Collection[str] | None = None
 ) -> tuple[MapState, dict[str, NDArray[Any]]]:
-    """The live state saved by :func:`save_state`, and the output layers (with ``events_t/x/y``, ``estimator``).
+    """The live state and the output layers of :func:`read_state` (which see).
+
+    Raises:
+        MapFileError: as :func:`read_state`.
+    """
+    state, output, _info = read_state(path, max_cells=max_cells, checkpoint=checkpoint, only=only)
+    return state, output
+
+
+def read_state(
+    path: Path, *, max_cells: int = DEFAULT_MAX_CELLS, checkpoint: bool = False, only: Collection[str] | None = None
+) -> tuple[MapState, dict[str, NDArray[Any]], dict[str, Any]]:
+    """The live state saved by :func:`save_state`, its output layers and its ``info`` mapping.
+
+    The output layers come with ``events_t/x/y`` and ``estimator``; ``info`` is what
+    :func:`load_info` returns, read with the rest in one pass over the npz.
 
     With ``only``, the state holds only those layers and the ones the checks below read
     (``CHECKED_LAYERS``): a reader that needs a few layers (the grey export) does not pay for
@@ -498,7 +513,7 @@ def load_state(
     """
     members = check_npz(path, max_cells, checkpoint=checkpoint)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with NpzArrays(path) as z:
             if int(z["version"]) != STATE_VERSION:
                 raise MapFileError(f"{path}: stats version {int(z['version'])} is not {STATE_VERSION}")
             g = z["geometry"]
@@ -541,7 +556,9 @@ def load_state(
             check_event_values(path, output["events_x"], output["events_y"])
             check_rates(path, z, layers, geo.shape)
             info = load_yaml(str(z["info"])) if "info" in z else {}
-            output["estimator"] = np.array(str((info or {}).get("estimator", "thesis")))
+            if not isinstance(info, dict):
+                info = {}
+            output["estimator"] = np.array(str(info.get("estimator", "thesis")))
             t = [int(v) for v in z["timing"]]
             if len(t) != len(_TIMING):
                 raise MapFileError(f"{path}: 'timing' has {len(t)} values, not {len(_TIMING)}")
@@ -565,7 +582,7 @@ def load_state(
         time_profile=profile,
         timezone=timezone,
     )
-    return state, output
+    return state, output, info
 
 
 def _slot_layers(path: Path, z: Any, layers: dict[str, NDArray[Any]], shape: tuple[int, ...]) -> tuple[str, str]:

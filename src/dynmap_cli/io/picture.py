@@ -21,21 +21,19 @@ is drawn from the same layers for people:
 
 from __future__ import annotations
 
+import functools
 import io
+import itertools
 import math
 from pathlib import Path
 from typing import Any
 
 import matplotlib
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Colormap, ListedColormap, LogNorm
-from matplotlib.figure import Figure
 from matplotlib.patches import Patch
-from matplotlib.textpath import TextPath
 from numpy.typing import NDArray
-from PIL import Image
+from PIL import Image, ImageDraw, ImageFont
 
 from dynmap_cli.core import areas as _areas
 from dynmap_cli.core.grid import GridGeometry
@@ -203,7 +201,12 @@ def render_map_png(
     remove_time: int,
     occupancy: NDArray[np.int8] | None = None,
 ) -> bytes:
-    """``map.png`` as bytes (see the module docstring and :func:`picture_rgb`)."""
+    """``map.png`` as bytes (see the module docstring and :func:`picture_rgb`).
+
+    Drawn with Pillow: the cells, their frame, metre ticks, the title, the legend and the
+    colour bar, text in matplotlib's DejaVu Sans. A matplotlib figure of the same page took
+    about ten times as long (its text layout), most of a small log's whole run.
+    """
     dyn = dynamic_mask(data, dynamic, remove_time)
     norm = time_norm(dynamic[dyn].astype(np.float64) / 1000.0, dynamic_time_max)
     rgb = picture_rgb(data, dynamic, norm, remove_time, occupancy)
@@ -213,51 +216,186 @@ def render_map_png(
     k = text_scale(w_px, h_px)
     left, right, bottom, top = page_margins(w_px, h_px)
     title = map_title(geo, int(dyn.sum()))
-    title_pt = 10 * k
-    title_px = TextPath((0, 0), title, size=title_pt).get_extents().width * DPI / 72.0
+    title_font = _font(10 * k)
+    title_px = title_font.getlength(title)
     fig_w = max(w_px + left + right, left + math.ceil(title_px) + round(12 * k))  # the title is never cut off
     fig_h = max(h_px + bottom + top, round(400 * k))
-    fig = Figure(figsize=(fig_w / DPI, fig_h / DPI), dpi=DPI, facecolor="white")
-    canvas = FigureCanvasAgg(fig)
-    map_bottom = fig_h - top - h_px
-    ax = fig.add_axes((left / fig_w, map_bottom / fig_h, w_px / fig_w, h_px / fig_h))
-    ax.patch.set_alpha(0.0)
-    for spine in ax.spines.values():
-        spine.set_visible(False)  # a one-pixel frame is drawn around the cells below
-    ax.set_xlim(geo.x0, geo.x1)
-    ax.set_ylim(geo.y0, geo.y1)
-    ax.set_xlabel("x (m)", fontsize=10 * k)
-    ax.set_ylabel("y (m)", fontsize=10 * k)
-    ax.tick_params(labelsize=10 * k, length=3.5 * k, width=0.8 * k, pad=3.5 * k)
+    page = Image.new("RGB", (fig_w, fig_h), "white")
+    draw = ImageDraw.Draw(page)
     # left-aligned over the cells: a narrow map's title runs on to the right instead of off the page
-    fig.text(left / fig_w, (fig_h - top / 2) / fig_h, title, fontsize=title_pt, ha="left", va="center")
-    side = (left + w_px + 14 * k) / fig_w
-    fig.legend(
-        handles=legend_handles(),
-        loc="upper left",
-        bbox_to_anchor=(side, (fig_h - top) / fig_h),
-        frameon=False,
-        fontsize=9 * k,
-        handlelength=1.2,
-    )
-    bar_top = fig_h - top - 120 * k
+    draw.text((left, top / 2), title, fill="black", font=title_font, anchor="lm")
+    _metre_axes(draw, page, geo, (left, top, w_px, h_px), k)
+    side = left + w_px + 14 * k
+    _legend(draw, (side, top), k)
+    bar_top = top + 120 * k  # from the top of the page
     if dyn.any():
-        bar_h = min(360 * k, bar_top - bottom)
-        cax = fig.add_axes((side + 4 * k / fig_w, (bar_top - bar_h) / fig_h, 18 * k / fig_w, bar_h / fig_h))
-        bar = fig.colorbar(ScalarMappable(norm=norm, cmap=change_cmap()), cax=cax)
-        ticks = time_ticks(norm)
-        bar.set_ticks(ticks, labels=[tick_label(t) for t in ticks])
-        bar.minorticks_off()
-        bar.ax.tick_params(labelsize=10 * k, length=3.5 * k, width=0.8 * k)
-        bar.set_label("time until change (s)\nlight: often, dark: seldom", fontsize=9 * k)
+        bar_h = min(360 * k, fig_h - bottom - bar_top)
+        _colour_bar(draw, page, norm, (round(side + 4 * k), round(bar_top), round(18 * k), round(bar_h)), k)
     else:  # no scale to show: a colour bar would claim times that no cell has
-        fig.text(side, (bar_top - 10 * k) / fig_h, "no dynamic cells", fontsize=9 * k, va="top")
-    canvas.draw()  # type: ignore[no-untyped-call]
-    page = np.asarray(canvas.buffer_rgba())[..., :3].copy()  # type: ignore[no-untyped-call]  # top row first
+        draw.text((side, bar_top + 10 * k), "no dynamic cells", fill="black", font=_font(9 * k), anchor="la")
+    out = np.asarray(page).copy()
     # the cells go in as they are (no resampling), top row = highest y, in a dark frame
-    page[top - 1 : top + h_px + 1, left - 1 : left + w_px + 1] = FRAME_GREY
-    page[top : top + h_px, left : left + w_px] = cells[::-1]
-    return encode_png(page)
+    out[top - 1 : top + h_px + 1, left - 1 : left + w_px + 1] = FRAME_GREY
+    out[top : top + h_px, left : left + w_px] = cells[::-1]
+    return encode_png(out)
+
+
+#: the typeface of map.png's text: matplotlib's own DejaVu Sans, so map.png reads as the report's figures
+FONT_FILE = "DejaVuSans.ttf"
+
+
+@functools.lru_cache(maxsize=32)
+def _font(points: float) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
+    """DejaVu Sans at ``points`` (at ``DPI``); Pillow's built-in font where that file cannot be read."""
+    px = max(1, round(points * DPI / 72.0))
+    try:
+        return ImageFont.truetype(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / FONT_FILE), px)
+    except OSError:
+        return ImageFont.load_default(px)
+
+
+def _px(points: float) -> int:
+    return max(1, round(points * DPI / 72.0))
+
+
+def nice_ticks(lo: float, hi: float, most: int) -> list[float]:
+    """Ticks on ``lo..hi`` at the smallest step of 1, 2, 2.5 or 5 x 10^n that gives at most ``most`` intervals."""
+    span = hi - lo
+    if not (math.isfinite(span) and span > 0):
+        return [lo]
+    most = max(1, most)
+    e = math.floor(math.log10(span / most))
+    for power in (e, e + 1, e + 2):
+        for m in (1.0, 2.0, 2.5, 5.0):
+            step = m * 10.0**power
+            first = math.ceil(lo / step - 1e-9)
+            last = math.floor(hi / step + 1e-9)
+            if last - first <= most:
+                return [round(n * step, 10) for n in range(first, last + 1)]
+    return [lo, hi]
+
+
+def tick_text(values: list[float]) -> list[str]:
+    """Tick labels with as many decimals as the step needs (0, 2.5, 5.0 ...), minus as U+2212."""
+    step = min((abs(b - a) for a, b in itertools.pairwise(values)), default=1.0)
+    decimals = 0
+    while decimals < 6 and abs(step * 10**decimals - round(step * 10**decimals)) > 1e-6:
+        decimals += 1
+    return [f"{v:.{decimals}f}".replace("-", "\u2212") if v != 0 else f"{0:.{decimals}f}" for v in values]
+
+
+def _metre_axes(
+    draw: ImageDraw.ImageDraw, page: Image.Image, geo: GridGeometry, box: tuple[int, int, int, int], k: float
+) -> None:
+    """Ticks of x and y in metres below and left of the cells, and the axis names."""
+    left, top, w_px, h_px = box
+    font = _font(10 * k)
+    size_pt = 10 * k
+    tick, pad = _px(3.5 * k), _px(3.5 * k)
+    width = max(1, round(0.8 * k * DPI / 72.0))
+    base = top + h_px + 1  # the row below the frame
+    xs = nice_ticks(geo.x0, geo.x1, _tick_room(w_px, size_pt * 3))
+    label_bottom = base
+    for v, text in zip(xs, tick_text(xs), strict=True):
+        x = left + (v - geo.x0) / (geo.x1 - geo.x0) * w_px
+        draw.line([(x, base), (x, base + tick)], fill="black", width=width)
+        draw.text((x, base + tick + pad), text, fill="black", font=font, anchor="mt")
+        label_bottom = max(label_bottom, base + tick + pad + _px(size_pt))
+    draw.text((left + w_px / 2, label_bottom + pad), "x (m)", fill="black", font=font, anchor="mt")
+    ys = nice_ticks(geo.y0, geo.y1, _tick_room(h_px, size_pt * 2))
+    edge = left - 2  # the column left of the frame
+    widest = 0.0
+    for v, text in zip(ys, tick_text(ys), strict=True):
+        y = top + h_px - (v - geo.y0) / (geo.y1 - geo.y0) * h_px
+        draw.line([(edge - tick, y), (edge, y)], fill="black", width=width)
+        draw.text((edge - tick - pad, y), text, fill="black", font=font, anchor="rm")
+        widest = max(widest, font.getlength(text))
+    _vertical_text(page, "y (m)", font, (edge - tick - 2 * pad - widest, top + h_px / 2), anchor_right=True)
+
+
+#: at most this many intervals between ticks on an axis (matplotlib's automatic locator has the same cap)
+MAX_TICK_INTERVALS = 9
+
+
+def _tick_room(length_px: int, label_pt: float) -> int:
+    """Intervals between ticks along an axis of ``length_px``: one per ``label_pt`` of length, at most 9."""
+    return int(max(1, min(MAX_TICK_INTERVALS, length_px * 72.0 / DPI // label_pt)))
+
+
+def _vertical_text(
+    page: Image.Image,
+    text: str,
+    font: ImageFont.FreeTypeFont | ImageFont.ImageFont,
+    at: tuple[float, float],
+    *,
+    anchor_right: bool,
+) -> None:
+    """``text`` turned 90 degrees (read bottom to top), centred on ``at[1]``, its right (or left) edge at ``at[0]``."""
+    lines = text.split("\n")
+    line_h = _line_height(font)
+    w = max(1, math.ceil(max(font.getlength(line) for line in lines)))
+    h = line_h * len(lines)
+    band = Image.new("L", (w, h), 0)
+    d = ImageDraw.Draw(band)
+    for n, line in enumerate(lines):
+        d.text((w / 2, n * line_h), line, fill=255, font=font, anchor="ma")
+    turned = band.rotate(90, expand=True)
+    x = round(at[0] - turned.width) if anchor_right else round(at[0])
+    y = round(at[1] - turned.height / 2)
+    page.paste((0, 0, 0), (x, y, x + turned.width, y + turned.height), turned)
+
+
+def _line_height(font: ImageFont.FreeTypeFont | ImageFont.ImageFont) -> int:
+    box = font.getbbox("Ag")
+    return max(1, round((box[3] - box[1]) * 1.25))
+
+
+def _legend(draw: ImageDraw.ImageDraw, at: tuple[float, float], k: float) -> None:
+    """The four colours of the map and what they mean, from ``at`` (upper left) down."""
+    font = _font(9 * k)
+    em = _px(9 * k)
+    swatch_w, swatch_h = round(1.2 * em), round(0.7 * em)
+    x0, y = at[0] + round(0.4 * em), at[1] + round(0.4 * em)
+    edge_grey = (102, 102, 102)
+    bar_mid = tuple(int(v) for v in np.floor(np.asarray(change_cmap()(0.5))[:3] * 255.0 + 0.5))
+    entries = (
+        ((0, 0, 0), (0, 0, 0), "occupied"),
+        ((255, 255, 255), edge_grey, "free"),
+        (tuple(UNKNOWN_RGB), edge_grey, "unknown"),
+        (bar_mid, edge_grey, "changes (colour bar)"),
+    )
+    for fill, edge, label in entries:
+        cy = y + em / 2
+        draw.rectangle([x0, cy - swatch_h / 2, x0 + swatch_w, cy + swatch_h / 2], fill=fill, outline=edge)
+        draw.text((x0 + swatch_w + round(0.8 * em), cy), label, fill="black", font=font, anchor="lm")
+        y += round(1.5 * em)
+
+
+def _colour_bar(
+    draw: ImageDraw.ImageDraw, page: Image.Image, norm: LogNorm, box: tuple[int, int, int, int], k: float
+) -> None:
+    """The colour bar of the time until change: seldom (dark) on top, often (light) below, log ticks right of it."""
+    x, y, w, h = box
+    h = max(h, 2)
+    frac = 1.0 - (np.arange(h, dtype=np.float64) + 0.5) / h  # top row = vmax
+    colours = np.floor(change_cmap()(frac)[:, :3] * 255.0 + 0.5).astype(np.uint8)
+    strip = np.repeat(colours[:, None, :], w, axis=1)
+    page.paste(Image.fromarray(strip, mode="RGB"), (x, y))
+    draw.rectangle([x - 1, y - 1, x + w, y + h], outline="black")
+    font = _font(10 * k)
+    tick, pad = _px(3.5 * k), _px(3.5 * k)
+    assert norm.vmin is not None
+    assert norm.vmax is not None
+    lo, hi = math.log10(float(norm.vmin)), math.log10(float(norm.vmax))
+    widest = 0.0
+    for t in time_ticks(norm):
+        ty = y + h - (math.log10(t) - lo) / (hi - lo) * h
+        draw.line([(x + w, ty), (x + w + tick, ty)], fill="black", width=max(1, round(0.8 * k * DPI / 72.0)))
+        text = tick_label(t)
+        draw.text((x + w + tick + pad, ty), text, fill="black", font=font, anchor="lm")
+        widest = max(widest, font.getlength(text))
+    label = "time until change (s)\nlight: often, dark: seldom"
+    _vertical_text(page, label, _font(9 * k), (x + w + tick + 2 * pad + widest, y + h / 2), anchor_right=False)
 
 
 def text_scale(w_px: int, h_px: int) -> float:

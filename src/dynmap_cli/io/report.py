@@ -100,8 +100,9 @@ SAVE_DPI = 110
 SAVE_PAD_INCHES = 0.1
 
 
-def _save(fig: Any, path: Path) -> None:
-    fig.savefig(path, dpi=SAVE_DPI, bbox_inches="tight", pad_inches=SAVE_PAD_INCHES)
+def _save(fig: Any, path: Path, tight: Any = None) -> None:
+    """Save cut to the figure's tight box (``tight``, padded, when already measured: no second layout pass)."""
+    fig.savefig(path, dpi=SAVE_DPI, bbox_inches="tight" if tight is None else tight, pad_inches=SAVE_PAD_INCHES)
     pyplot().close(fig)
 
 
@@ -210,7 +211,7 @@ def draw_map_areas(
 
     boxes_px = [png_box(note.get_bbox_patch().get_window_extent(renderer)) for note in drawn]
     axes_px = png_box(ax.get_window_extent(renderer))
-    _save(fig, path)
+    _save(fig, path, tight)
     with Image.open(path) as img:
         image = img.size
     labels_out = [{**lab.as_dict(), "box_px": b} for lab, b in zip(placed, boxes_px, strict=True)]
