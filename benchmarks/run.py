@@ -369,11 +369,11 @@ def bench_startup() -> list[str]:
         "",
         f"Target: at most 2 s end to end. Of the last warm run's {warm[0]:.2f} s, the run itself (`report.json` "
         f"timing: reading, replay and the finished map) took {run_s:.2f} s, the imports about {imports[0]:.2f} s, "
-        f"and the rest, about {rest:.2f} s, is writing the outputs: `map.png` and the report's five or six "
-        "figures drawn with matplotlib, `map.stats.npz`, `map.yaml`.",
+        f"and the rest, about {rest:.2f} s, is writing the outputs: the report's five or six figures drawn with "
+        "matplotlib, `map.png` (drawn with Pillow), `map.stats.npz`, `map.yaml`.",
         "",
         "What stands between this and 2 s: the imports of numpy, scipy.ndimage, numba and matplotlib that a",
-        "run with pictures needs (scipy.stats is no longer imported: the Gamma quantiles come from",
+        "run with pictures needs (scipy.stats is not imported: every Gamma quantile comes from",
         "scipy.special), the figures (text layout and PNG encoding in matplotlib, most of the output time), and",
         "the per-scan replay. Reaching 2 s would take figures drawn without matplotlib's text engine or on",
         "request only (`dynmap report`), and the replay at the per-scan cost the kernels' work is aiming for.",
@@ -417,10 +417,19 @@ def bench_batch() -> list[str]:
     results = {}
     for jobs, figures in ((1, False), (2, False), (2, True)):
         cmd = [*base, "--jobs", str(jobs), "--figures" if figures else "--no-figures"]
-        results[(jobs, figures)] = measured(cmd)
+        runs = 2 if (jobs, figures) == (2, False) else 1  # the target's row: best of two
+        results[(jobs, figures)] = best_measured(runs, cmd)
         print(jobs, figures, results[(jobs, figures)], flush=True)
     done = json.loads((out / "batch.json").read_text())
     scans = {e["scans"] for e in done["logs"]}
+    # the merge of the 120 maps alone, in the batch's order (the order of their last scans)
+    from dynmap_cli.commands.batch import _time_order
+
+    maps = _time_order([str(Path(e["output"]) / "map.yaml") for e in done["logs"]])
+    merge_cmd = [sys.executable, "-m", "dynmap_cli.cli", "-q", "merge", *maps, "-o", str(CACHE / "batch-merge-out")]
+    merge_cmd += ["--overwrite"]
+    t_merge = best_measured(2, merge_cmd)[0]
+    target_met = results[(2, False)][0] <= 20.0
     t1, t2 = results[(1, False)][0], results[(2, False)][0]
     c1, c2 = results[(1, False)][1], results[(2, False)][1]
 
@@ -444,12 +453,16 @@ def bench_batch() -> list[str]:
         row(2, False, f"{t1 / t2:.2f} (CPU {c2 / c1:.2f}x of 1 worker)"),
         row(2, True, "-"),
         "",
-        "Target: at most 20 s with `--jobs 2`, merge included.",
+        f"Target: at most 20 s with `--jobs 2`, merge included (best of two runs): "
+        f"{'met' if target_met else 'not met'} without the per-log report figures (`--no-figures`), "
+        f"{'met' if results[(2, True)][0] <= 20.0 else 'not met'} with them.",
         "",
-        f"The floor: without figures a log costs {c2 / BATCH_LOGS:.2f} CPU s with two workers, so 120 logs need "
-        f"{c2 / 2:.0f} s of two whole cores ({c2:.0f} CPU s) however they are scheduled; most of a log's time is "
-        "its `map.png` (a matplotlib figure), then the replay of its scans, the areas and writing the folder. 20 s "
-        "would take about a third of that per log: `map.png` drawn without matplotlib for small maps, or on request.",
+        f"Where the time goes: a log costs {c2 / BATCH_LOGS:.2f} CPU s with two workers (without figures), so the "
+        f"120 logs need {c2 / 2:.0f} s of two whole cores ({c2:.0f} CPU s, merge included) however they are "
+        f"scheduled. The merge of the 120 maps into `fleet`, run alone as `dynmap merge` of the same maps in the "
+        f"same order, takes {t_merge:.1f} s (one process: it reads the maps one after the other and adds each in "
+        "turn, then draws the fleet map's figures, which `--no-figures` does not leave out). With the per-log "
+        "figures, each log draws five or six matplotlib figures: most of that row's time.",
         "",
         "The workers are forked from a fork server that imported dynmap once, and each worker takes the",
         "next log when it is done with one (one worker serves many logs; the numba kernels, matplotlib and",

@@ -110,6 +110,23 @@ def test_batch_merge_equals_merging_the_results(sessions: dict[str, Path], tmp_p
     assert json.loads((out / "batch.json").read_text())["merged"] == str(out / "fleet")
 
 
+@pytest.mark.parametrize("budget", [0, 1, 1 << 30])
+def test_maps_read_ahead_or_not_merge_the_same(
+    sessions: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, budget: int
+) -> None:
+    from dynmap_cli.commands import batch
+
+    monkeypatch.setattr(batch, "PRELOAD_BYTES", budget)  # none, none that fits, all read while the workers run
+    out = tmp_path / "out"
+    run_batch([str(sessions[k]) for k in "abc"], out, build_config(), jobs=2, merge="fleet")
+    merge_maps([out / k / "map.yaml" for k in "abc"], tmp_path / "by-hand")
+    with np.load(out / "fleet" / "map.stats.npz") as x, np.load(tmp_path / "by-hand" / "map.stats.npz") as y:
+        assert sorted(x.files) == sorted(y.files)
+        for k in x.files:
+            if k != "timing":
+                np.testing.assert_array_equal(x[k], y[k], err_msg=k)  # bit for bit, NaN included
+
+
 def test_batch_refuses_a_bad_merge_name(sessions: dict[str, Path], tmp_path: Path) -> None:
     with pytest.raises(DynmapError, match="plain folder name"):
         run_batch([str(sessions["a"])], tmp_path / "o", build_config(), merge="../up")

@@ -250,7 +250,10 @@ def _npy_header(f: IO[bytes], name: str) -> tuple[tuple[int, ...], bool, np.dtyp
         head = io.BytesIO(magic + head_size + raw)
         np.lib.format.read_magic(head)
         reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-        got_shape, fortran, dtype = reader(head)
+        try:
+            got_shape, fortran, dtype = reader(head)
+        except (ValueError, SyntaxError, TypeError) as err:
+            raise ValueError(f"member {short(name)} has an unreadable .npy header") from err
         shape = tuple(int(n) for n in got_shape)
     if dtype.hasobject:
         raise ValueError(f"member {short(name)} holds Python objects; refused")

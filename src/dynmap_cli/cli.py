@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import re
 import signal
 import sys
@@ -532,6 +533,10 @@ def batch(
     or glob patterns. One failing log does not stop the others; exit 2 if any failed. Logs whose output
     is complete are skipped (an interrupted batch resumes) unless --overwrite.
     """
+    if scheduler is None and (jobs or os.cpu_count() or 1) > 1:
+        from dynmap_cli.commands.workers import start_early
+
+        start_early()  # its imports run beside those below
     from dynmap_cli.commands.batch import format_table, run_batch
     from dynmap_cli.config import build_config
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -235,3 +236,23 @@ def test_title_of_a_narrow_map_is_not_cut_off() -> None:
     assert cols.size > 100  # the title is drawn
     assert cols.min() > 3  # and neither edge of the page cuts it
     assert cols.max() < width - 4
+
+
+def test_metre_ticks_are_nice_steps_and_their_labels_never_touch() -> None:
+    from dynmap_cli.io import picture
+
+    assert picture.nice_ticks(-6.4, 6.4, 9) == [-6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0]
+    assert picture.nice_ticks(0.0, 1.0, 4) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert picture.tick_text([-2.5, -2.0, -1.5]) == ["\u22122.5", "\u22122.0", "\u22121.5"]
+    assert picture.tick_text([1.65]) == ["1.65"]  # a lone tick keeps its digits
+    font = picture._font(10)
+    for w, x0 in ((1, 1.6), (3, 0.0), (10, 0.0), (14, -0.7), (15, -2.7), (256, -6.4), (1600, -40.0)):
+        geo = GridGeometry(0.05, x0, 0.0, w, 9)
+        w_px = w * cell_scale(geo)
+        room = picture._tick_room(w_px, 30)
+        ticks = picture._spaced_ticks(geo.x0, geo.x1, w_px, room, lambda t: font.getlength(t) + 14)
+        assert 1 <= len(ticks) <= 10
+        labels = picture.tick_text(ticks)
+        centres = [(t - geo.x0) / (geo.x1 - geo.x0) * w_px for t in ticks]
+        for (a, la), (b, lb) in itertools.pairwise(zip(centres, labels, strict=True)):
+            assert b - a >= (font.getlength(la) + font.getlength(lb)) / 2, (w, labels)

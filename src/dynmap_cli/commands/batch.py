@@ -16,7 +16,6 @@ import gzip
 import hashlib
 import json
 import math
-import multiprocessing
 import os
 import re
 import signal
@@ -33,6 +32,7 @@ from dynmap_cli import __version__
 from dynmap_cli.bags import detect_format
 from dynmap_cli.bags.carmen import CARMEN_SUFFIXES
 from dynmap_cli.bounds import return_freed_arrays
+from dynmap_cli.commands.workers import context
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.errors import DynmapError, Terminated
 from dynmap_cli.io.fingerprint import changed, input_fingerprints, input_paths
@@ -318,7 +318,7 @@ def _run_local(
             done(entry)
             out.append(entry)
         return out
-    ctx = _context()
+    ctx = context()
     results: dict[str, Entry] = {}
     queue = list(jobs)
     pool: list[_Worker] = []
@@ -351,21 +351,6 @@ def _run_local(
             w.stop()
         raise
     return [results[j.name] for j in jobs]
-
-
-def _context() -> Any:
-    """The multiprocessing context of the workers.
-
-    Workers fork from a server that has imported dynmap once (fast start, no state of this process:
-    no signal handlers, no threads); spawn where fork is not available.
-    """
-    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    ctx = multiprocessing.get_context(method)
-    if method == "forkserver":
-        ctx.set_forkserver_preload(
-            ["dynmap_cli.commands.batch", "dynmap_cli.mapping.run", "dynmap_cli.core.markov", "dynmap_cli.io.report"]
-        )
-    return ctx
 
 
 def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figures: bool = True) -> None:
@@ -756,10 +741,17 @@ def _run_batch(
             out.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             raise DynmapError(f"{out}: cannot create the output folder ({err.strerror})") from err
+        workers = jobs or os.cpu_count() or 1
+        ahead = _ReadAhead(PRELOAD_BYTES if merge is not None and client is None and workers > 1 else 0)
         if client is not None:
             entries = _run_dask(client, planned, cfg_dict, overwrite, salvage, done, figures)
         else:
-            entries = _run_local(planned, cfg_dict, overwrite, salvage, jobs or os.cpu_count() or 1, done, figures)
+
+            def finished(entry: Entry) -> None:
+                done(entry)
+                ahead.read(entry)
+
+            entries = _run_local(planned, cfg_dict, overwrite, salvage, workers, finished, figures)
         merged = merge_error = None
         if merge is not None:
             maps = _time_order([str(Path(e.output) / "map.yaml") for e in entries if e.status != STATUS_FAILED])
@@ -770,9 +762,9 @@ def _run_batch(
                 if client is not None:
                     part = _reduce_dask(client, maps)
                 else:
-                    part = partial_from_map(maps[0])
+                    part = ahead.take(maps[0])
                     for m in maps[1:]:
-                        part = combine(part, partial_from_map(m))
+                        part = combine(part, ahead.take(m))
                 write_partial(part, target, overwrite=True)
                 merged = str(target)
             except DynmapError as err:
@@ -783,6 +775,47 @@ def _run_batch(
     result = BatchResult(out, entries, merged, merge_error, time.perf_counter() - started, notes)
     _write_json(out / "batch.json", result.as_dict())
     return result
+
+
+#: bytes of merge sessions (their state layers) read ahead while the workers still process logs
+PRELOAD_BYTES = 512 * 2**20
+
+
+class _ReadAhead:
+    """The maps of finished logs read as sessions of ``--merge`` while the workers go on.
+
+    The batch process only waits for the workers then; reading a map is most of a merge's
+    time. At most ``budget`` bytes of sessions are held; the others are read at the merge.
+    The merge itself stays in time order (the order of the last scans), so it is the same,
+    bit for bit, as ``dynmap merge`` of the same maps.
+    """
+
+    def __init__(self, budget: int) -> None:
+        self.budget = budget
+        self.used = 0
+        self.parts: dict[str, Partial] = {}
+
+    def read(self, entry: Entry) -> None:
+        """Read the map of a finished log if the budget holds it; a map that fails is left to the merge."""
+        if entry.status == STATUS_FAILED or self.used >= self.budget:
+            return
+        m = str(Path(entry.output) / "map.yaml")
+        try:
+            part = partial_from_map(m)
+        except Exception:  # noqa: BLE001 (read again at the merge, which reports what is wrong)
+            return
+        size = sum(int(a.nbytes) for a in part.live.layers.values())
+        if self.used + size <= self.budget:
+            self.parts[m] = part
+            self.used += size
+
+    def take(self, m: str) -> Partial:
+        """The session of map ``m``: read ahead, or read now."""
+        part = self.parts.pop(m, None)
+        if part is None:
+            return partial_from_map(m)
+        self.used -= sum(int(a.nbytes) for a in part.live.layers.values())
+        return part
 
 
 def _time_order(maps: list[str]) -> list[str]:

@@ -56,7 +56,14 @@ def _problem(err: BaseException) -> str:
     if isinstance(err, OSError) and err.strerror:
         return cut(reason(err))
     if isinstance(err, zipfile.BadZipFile):
+        crc = re.search(r"Bad CRC-32 for file '([^']*)'", str(err))
+        if crc:
+            return f"member {short(crc.group(1))} is damaged (its CRC-32 does not match)"
         return "not a zip archive: damaged or cut off"
+    if isinstance(err, KeyError) and err.args and isinstance(err.args[0], str):
+        missing = re.match(r"(.*) is not a file in the archive$", err.args[0])
+        if missing:
+            return f"the member {short(missing.group(1))} is missing"
     return cut(f"{type(err).__name__}: {err}")
 
 
@@ -235,6 +242,8 @@ def _number(meta: dict[str, Any], key: str, path: Path, default: float | None = 
         return default
     try:
         value = float(meta[key])
+    except OverflowError as err:  # an integer of hundreds of digits
+        raise MapFileError(f"{path}: {key!r} is too large ({short(meta[key])})") from err
     except (TypeError, ValueError) as err:
         raise MapFileError(f"{path}: {key!r} is not a number ({short(meta[key])})") from err
     if not math.isfinite(value):

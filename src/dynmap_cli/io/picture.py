@@ -25,6 +25,7 @@ import functools
 import io
 import itertools
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -277,7 +278,8 @@ def nice_ticks(lo: float, hi: float, most: int) -> list[float]:
 
 def tick_text(values: list[float]) -> list[str]:
     """Tick labels with as many decimals as the step needs (0, 2.5, 5.0 ...), minus as U+2212."""
-    step = min((abs(b - a) for a, b in itertools.pairwise(values)), default=1.0)
+    # the step between ticks; a lone tick shows the digits of its own value
+    step = min((abs(b - a) for a, b in itertools.pairwise(values)), default=abs(values[0]) if values else 1.0)
     decimals = 0
     while decimals < 6 and abs(step * 10**decimals - round(step * 10**decimals)) > 1e-6:
         decimals += 1
@@ -294,7 +296,8 @@ def _metre_axes(
     tick, pad = _px(3.5 * k), _px(3.5 * k)
     width = max(1, round(0.8 * k * DPI / 72.0))
     base = top + h_px + 1  # the row below the frame
-    xs = nice_ticks(geo.x0, geo.x1, _tick_room(w_px, size_pt * 3))
+    em = _px(size_pt)
+    xs = _spaced_ticks(geo.x0, geo.x1, w_px, _tick_room(w_px, size_pt * 3), lambda t: font.getlength(t) + em)
     label_bottom = base
     for v, text in zip(xs, tick_text(xs), strict=True):
         x = left + (v - geo.x0) / (geo.x1 - geo.x0) * w_px
@@ -302,7 +305,7 @@ def _metre_axes(
         draw.text((x, base + tick + pad), text, fill="black", font=font, anchor="mt")
         label_bottom = max(label_bottom, base + tick + pad + _px(size_pt))
     draw.text((left + w_px / 2, label_bottom + pad), "x (m)", fill="black", font=font, anchor="mt")
-    ys = nice_ticks(geo.y0, geo.y1, _tick_room(h_px, size_pt * 2))
+    ys = _spaced_ticks(geo.y0, geo.y1, h_px, _tick_room(h_px, size_pt * 2), lambda _t: 1.5 * _line_height(font))
     edge = left - 2  # the column left of the frame
     widest = 0.0
     for v, text in zip(ys, tick_text(ys), strict=True):
@@ -320,6 +323,23 @@ MAX_TICK_INTERVALS = 9
 def _tick_room(length_px: int, label_pt: float) -> int:
     """Intervals between ticks along an axis of ``length_px``: one per ``label_pt`` of length, at most 9."""
     return int(max(1, min(MAX_TICK_INTERVALS, length_px * 72.0 / DPI // label_pt)))
+
+
+def _spaced_ticks(lo: float, hi: float, length_px: int, most: int, room: Callable[[str], float]) -> list[float]:
+    """:func:`nice_ticks` with as many intervals as fit: each label given ``room(label)`` pixels along the axis.
+
+    Where not even two ticks fit (a map a few cells wide), the one tick nearest the middle.
+    """
+    ticks = [lo]
+    for m in range(max(1, most), 0, -1):
+        ticks = nice_ticks(lo, hi, m)
+        if len(ticks) < 2:
+            return ticks
+        spacing = (ticks[1] - ticks[0]) / (hi - lo) * length_px
+        if spacing >= max(room(t) for t in tick_text(ticks)):
+            return ticks
+    middle = (lo + hi) / 2
+    return [min(ticks, key=lambda t: abs(t - middle))]
 
 
 def _vertical_text(
