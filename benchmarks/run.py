@@ -508,9 +508,9 @@ def merge_inputs() -> tuple[list[Any], list[str]]:
     return states, folders
 
 
-def npz_levels(path: Path) -> list[str]:
+def npz_levels(path: Path, times: dict[str, tuple[float, float]] | None = None) -> list[str]:
     """Table rows: the arrays of ``path`` written at zlib level 6 (numpy's savez_compressed), 1 (dynmap's)
-    and stored (savez): file MB, CPU s to write and to read back every array."""
+    and stored (savez): file MB, CPU s to write and to read back every array (also into ``times``)."""
     import io
     import zipfile
 
@@ -536,6 +536,8 @@ def npz_levels(path: Path) -> list[str]:
                 z[k]
         t_read = time.process_time() - t0
         rows.append(f"| {label} | {buf.getbuffer().nbytes / 1e6:.1f} | {t_write:.2f} | {t_read:.2f} |")
+        if times is not None:
+            times[str(level)] = (t_write, t_read)
     return rows
 
 
@@ -552,6 +554,7 @@ def bench_merge() -> list[str]:
         return 0
 
     t_core, _ = best_of(3, core)
+    times: dict[str, tuple[float, float]] = {}
     cmd = [sys.executable, "-m", "dynmap_cli.cli", "-q", "merge", *folders, "-o", str(CACHE / "merge-out")]
     t_cli, c_cli, rss = best_measured(2, [*cmd, "--overwrite"])
     merged = CACHE / "merge-out" / "map.stats.npz"
@@ -576,7 +579,16 @@ def bench_merge() -> list[str]:
         "",
         "| `map.stats.npz` | MB | write CPU s | read CPU s |",
         "|---|---|---|---|",
-        *npz_levels(merged),
+        *npz_levels(merged, times),
+        "",
+        f"The floor that stops the target: at zlib level 1, writing the merged statistics ({times['1'][0]:.2f} s) "
+        f"and reading the two maps' (about {2 * times['1'][1]:.2f} s, each as large) take "
+        f"{times['1'][0] + 2 * times['1'][1]:.2f} s of CPU before anything is merged; with the interpreter's "
+        'imports (about 1 s, "Startup" above) and the merged map\'s five or six report figures (matplotlib), '
+        "2 s is out of reach. It would take statistics stored "
+        f"uncompressed ({raw_mb:.0f} MB a map on disk instead of {stats_mb:.0f} MB; "
+        f"{times['None'][0] + 2 * times['None'][1]:.2f} s to write and read) and the figures on request "
+        "(`dynmap report`).",
         "",
     ]
     print(*rows, sep="\n", flush=True)

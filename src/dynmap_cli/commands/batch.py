@@ -778,7 +778,7 @@ def _run_batch(
 
 
 #: bytes of merge sessions (their state layers) read ahead while the workers still process logs
-PRELOAD_BYTES = 512 * 2**20
+PRELOAD_BYTES = 256 * 2**20
 
 
 class _ReadAhead:
