@@ -461,8 +461,9 @@ def bench_batch() -> list[str]:
         f"120 logs need {c2 / 2:.0f} s of two whole cores ({c2:.0f} CPU s, merge included) however they are "
         f"scheduled. The merge of the 120 maps into `fleet`, run alone as `dynmap merge` of the same maps in the "
         f"same order, takes {t_merge:.1f} s (one process: it reads the maps one after the other and adds each in "
-        "turn, then draws the fleet map's figures, which `--no-figures` does not leave out). With the per-log "
-        "figures, each log draws five or six matplotlib figures: most of that row's time.",
+        "turn, then writes the merged map with its report figures, which `batch --no-figures` leaves out; with "
+        "more than one worker the batch reads the maps of the logs that are done while the others run). With "
+        "the figures, each log and the merged map draw five or six matplotlib figures: most of that row's time.",
         "",
         "The workers are forked from a fork server that imported dynmap once, and each worker takes the",
         "next log when it is done with one (one worker serves many logs; the numba kernels, matplotlib and",

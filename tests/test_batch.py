@@ -127,6 +127,27 @@ def test_maps_read_ahead_or_not_merge_the_same(
                 np.testing.assert_array_equal(x[k], y[k], err_msg=k)  # bit for bit, NaN included
 
 
+def test_linked_folders_are_searched_once_and_a_linked_bag_folder_is_a_log(tmp_path: Path) -> None:
+    root = tmp_path / "logs"
+    (root / "sub").mkdir(parents=True)
+    (root / "walking").symlink_to(SAMPLES / "walking", target_is_directory=True)  # a ROS 2 bag folder
+    (root / "sub" / "up").symlink_to(root, target_is_directory=True)  # a loop
+    shutil.copy(SAMPLES / "doors.mcap", root / "sub" / "doors.mcap")
+    found = discover([str(root)])
+    assert sorted(p.name for p in found) == ["doors.mcap", "walking"]
+
+
+def test_no_figures_leaves_out_the_figures_of_the_merged_map_too(sessions: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    run_batch([str(sessions["a"]), str(sessions["b"])], out, build_config(), jobs=1, merge="fleet", figures=False)
+    assert (out / "fleet" / "map.yaml").is_file()
+    assert not (out / "fleet" / "figures").exists()
+    assert json.loads((out / "fleet" / "report.json").read_text())["figures"] == {}
+    res = CliRunner().invoke(main, ["-q", "report", str(out / "fleet" / "map.yaml")])
+    assert res.exit_code == 0, res.output
+    assert (out / "fleet" / "figures" / "map_areas.png").is_file()
+
+
 def test_batch_refuses_a_bad_merge_name(sessions: dict[str, Path], tmp_path: Path) -> None:
     with pytest.raises(DynmapError, match="plain folder name"):
         run_batch([str(sessions["a"])], tmp_path / "o", build_config(), merge="../up")

@@ -80,6 +80,10 @@ def test_duplicate_keys_in_a_map_yaml(small_map: Path, tmp_path: Path) -> None:
     path = copy_map(small_map, tmp_path / "m")
     path.write_text(path.read_text() + "resolution: 0.1\n")
     one_line_error(["areas", path], path, "duplicate key 'resolution'")
+    text = path.read_text().replace("resolution: 0.1\n", "")
+    line = next(x for x in text.splitlines() if x.startswith("dynamic: ["))
+    path.write_text(text + line + "\n")  # the array lines are read apart from the rest: the same check
+    one_line_error(["areas", path], path, "duplicate key 'dynamic'")
 
 
 def test_duplicate_keys_in_a_config_file(tmp_path: Path) -> None:

@@ -62,3 +62,16 @@ def test_a_report_without_a_section_is_one_error_line(doors: Path, tmp_path: Pat
     expected = f"Error: {folder / 'report.json'}: not a report of dynmap (section 'scans' missing or malformed)"
     assert output.strip().splitlines() == [expected]
     assert not (tmp_path / "out").exists()
+
+
+def test_a_report_is_never_written_over_another_maps_folder(doors: Path, tmp_path: Path) -> None:
+    other = tmp_path / "other"
+    other.mkdir()
+    for name in ("map.yaml", "report.json"):
+        (other / name).write_text(f"{name} of another map\n")
+    code, output = _report(doors / "map.yaml", other)
+    assert code == 2
+    assert f"{other}: holds another map (map.yaml)" in output
+    assert (other / "report.json").read_text() == "report.json of another map\n"  # untouched
+    code, _output = _report(doors / "map.yaml", doors)  # the map's own folder, given with -o: fine
+    assert code == 0

@@ -511,7 +511,7 @@ def process(
     "--figures/--no-figures",
     default=True,
     show_default=True,
-    help="Draw each log's report figures (--no-figures: later, with dynmap report).",
+    help="Draw the report figures of each log and of the --merge map (--no-figures: later, with dynmap report).",
 )
 @topic_options
 def batch(

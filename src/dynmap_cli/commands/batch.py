@@ -123,11 +123,20 @@ def _carmen_content(path: Path, lines: int = 200, limit: int = 1 << 16) -> bool:
 
 
 def _walk(folder: Path, exclude: Path | None, notes: list[str] | None = None) -> list[Path]:
-    """Logs in ``folder`` and below: ROS 2 bag folders (not looked into), .bag, .mcap, CARMEN logs."""
+    """Logs in ``folder`` and below: ROS 2 bag folders (not looked into), .bag, .mcap, CARMEN logs.
+
+    Links to folders are followed (a linked ROS 2 bag folder is a log), each real folder once, so a
+    link back up the tree ends there.
+    """
     found: list[Path] = []
-    for root, dirs, files in os.walk(folder):
+    visited: set[Path] = set()
+    for root, dirs, files in os.walk(folder, followlinks=True):
         here = Path(root)
         real = resolved(here)
+        if real in visited:
+            dirs[:] = []
+            continue
+        visited.add(real)
         if (here / "metadata.yaml").is_file():  # a log even when it is OUT (refused then, never written into)
             found.append(here)
             dirs[:] = []
@@ -765,7 +774,7 @@ def _run_batch(
                     part = ahead.take(maps[0])
                     for m in maps[1:]:
                         part = combine(part, ahead.take(m))
-                write_partial(part, target, overwrite=True)
+                write_partial(part, target, overwrite=True, figures=figures)
                 merged = str(target)
             except DynmapError as err:
                 merge_error = " ".join(str(err).split())

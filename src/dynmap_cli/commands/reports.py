@@ -86,6 +86,11 @@ def regenerate_report(map_yaml: str | Path, out: str | Path | None = None) -> li
     inputs = {resolved(p) for p in map_files(m.path, m.meta)}
     if folder.exists() and not folder.is_dir():
         raise DynmapError(f"{folder}: exists and is not a folder")
+    if resolved(folder) != resolved(m.path.parent) and (folder / "map.yaml").exists():
+        raise DynmapError(
+            f"{folder}: holds another map (map.yaml), whose report this would replace; "
+            "leave out -o to write the report beside the map, or choose another folder"
+        )
     with output_lock(folder, inside=True):
         try:
             folder.mkdir(parents=True, exist_ok=True)

@@ -162,6 +162,8 @@ def read_map_yaml(path: Path) -> tuple[dict[str, Any], dict[str, NDArray[np.int6
         m = _ARRAY_LINE.match(line)
         if m:
             key, body = m.group(1), m.group(2).strip()
+            if key in arrays:
+                raise MapFileError(f"{path}: not valid YAML (duplicate key {key!r})")
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("error")

@@ -380,8 +380,11 @@ def write_partial(
     area_size: int | None = None,
     overwrite: bool = False,
     started: float | None = None,
+    figures: bool = True,
 ) -> ProcessResult:
     """Finalize ``part`` and write it as a map folder (like ``dynmap process``) into ``out``.
+
+    ``figures``: False leaves the report's figures out (``dynmap report`` draws them later).
 
     Raises:
         DynmapError: the output cannot be written.
@@ -389,7 +392,7 @@ def write_partial(
     t0 = time.perf_counter() if started is None else started
     result, cfg, kept = finish(part, min_events=min_events, area_size=area_size)
     run = merged_result(part, part.live, result, cfg, time.perf_counter() - t0, kept)
-    return write_map_folder(Path(out), run, overwrite=overwrite)
+    return write_map_folder(Path(out), run, overwrite=overwrite, figures=figures)
 
 
 __all__ = [
