@@ -454,8 +454,8 @@ def bench_batch() -> list[str]:
         row(2, True, "-"),
         "",
         f"Target: at most 20 s with `--jobs 2`, merge included (best of two runs): "
-        f"{'met' if target_met else 'not met'} without the per-log report figures (`--no-figures`), "
-        f"{'met' if results[(2, True)][0] <= 20.0 else 'not met'} with them.",
+        f"{'met' if target_met else 'not met'} without the report figures (`--no-figures`), "
+        f"{'met' if results[(2, True)][0] <= 20.0 else 'not met'} with them (the default).",
         "",
         f"Where the time goes: a log costs {c2 / BATCH_LOGS:.2f} CPU s with two workers (without figures), so the "
         f"120 logs need {c2 / 2:.0f} s of two whole cores ({c2:.0f} CPU s, merge included) however they are "
@@ -467,8 +467,8 @@ def bench_batch() -> list[str]:
         "",
         "The workers are forked from a fork server that imported dynmap once, and each worker takes the",
         "next log when it is done with one (one worker serves many logs; the numba kernels, matplotlib and",
-        "the message types parsed from a log are loaded once per worker). `--no-figures` leaves out each log's",
-        "report figures (`figures/`; `report.json` then lists none); `dynmap report OUT/<log>/map.yaml`",
+        "the message types parsed from a log are loaded once per worker). `--no-figures` leaves out the",
+        "report figures of each log and of the merged map (`figures/`; `report.json` then lists none); `dynmap report OUT/<log>/map.yaml`",
         "draws them later. The default draws them, as `dynmap process` does.",
         "",
     ]
