@@ -468,8 +468,8 @@ def bench_batch() -> list[str]:
         "The workers are forked from a fork server that imported dynmap once, and each worker takes the",
         "next log when it is done with one (one worker serves many logs; the numba kernels, matplotlib and",
         "the message types parsed from a log are loaded once per worker). `--no-figures` leaves out the",
-        "report figures of each log and of the merged map (`figures/`; `report.json` then lists none); `dynmap report OUT/<log>/map.yaml`",
-        "draws them later. The default draws them, as `dynmap process` does.",
+        "report figures of each log and of the merged map (`figures/`; `report.json` then lists none);",
+        "`dynmap report OUT/<log>/map.yaml` draws them later. The default draws them, as `dynmap process` does.",
         "",
     ]
 
