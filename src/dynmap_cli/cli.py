@@ -534,7 +534,7 @@ def batch(
     is complete are skipped (an interrupted batch resumes) unless --overwrite.
     """
     if scheduler is None and (jobs or os.cpu_count() or 1) > 1:
-        from dynmap_cli.commands.workers import start_early
+        from dynmap_cli.mapping.workers import start_early
 
         start_early()  # its imports run beside those below
     from dynmap_cli.commands.batch import format_table, run_batch

@@ -32,7 +32,6 @@ from dynmap_cli import __version__
 from dynmap_cli.bags import detect_format
 from dynmap_cli.bags.carmen import CARMEN_SUFFIXES
 from dynmap_cli.bounds import return_freed_arrays
-from dynmap_cli.commands.workers import context
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.errors import DynmapError, Terminated
 from dynmap_cli.io.fingerprint import changed, input_fingerprints, input_paths
@@ -40,6 +39,7 @@ from dynmap_cli.io.outdir import atomic_file, check_not_input, check_output_name
 from dynmap_cli.io.report import read_report
 from dynmap_cli.mapping.run import process_to_folder
 from dynmap_cli.mapping.sessions import Partial, combine, partial_from_map, write_partial
+from dynmap_cli.mapping.workers import context
 
 LOG_SUFFIXES = (".bag", ".mcap", ".db3")
 #: names whose content is looked at: CARMEN's names and text or gzip files that may be CARMEN logs
