@@ -153,6 +153,8 @@ def _npz_with(src: Path, dst: Path, **members: Any) -> None:
             if info.filename[:-4] not in members:
                 zd.writestr(info.filename, zs.read(info))
         for name, arr in members.items():
+            if arr is None:  # the member left out
+                continue
             with zd.open(f"{name}.npy", "w") as f:
                 np.lib.format.write_array(f, np.asarray(arr), allow_pickle=False)
 
@@ -291,6 +293,7 @@ def test_an_extent_of_1e308(tmp_path: Path) -> None:
         ),
         ({"events_x": np.full(0, np.nan, np.float32)}, "the event arrays disagree in length"),
         ({"geometry": np.float64(0.05)}, "'geometry' has shape () float64, expected 5 numbers"),
+        ({"events_t": None}, "the event log lacks events_t (it has events_x, events_y)"),
         ({"polygon": np.zeros((2, 20_000_000), np.float32)}, "'polygon' has 20,000,000 points, more than 1,048,577"),
         ({"polygon": np.zeros(7)}, "'polygon' has shape (7,) float64, expected (2, N) floats"),
         ({"info": np.array("x" * 2_000_000)}, "'info' holds 2,000,000 characters"),

@@ -66,6 +66,10 @@ def check_members(path: Path, members: _Members, *, checkpoint: bool = False) ->
             raise MapFileError(f"{path}: 'polygon' has shape {got} {_dtype_name(dtype)}, expected (2, N) floats")
         if got[1] > MAX_POLYGON_POINTS:
             raise MapFileError(f"{path}: 'polygon' has {got[1]:,} points, more than {MAX_POLYGON_POINTS:,}")
+    present = [n for n in _EVENTS if n in members]
+    if present and len(present) < len(_EVENTS) and not checkpoint:  # a merge would drop the whole event log
+        missing = [n for n in _EVENTS if n not in members]
+        raise MapFileError(f"{path}: the event log lacks {', '.join(missing)} (it has {', '.join(present)})")
     lengths = set()
     for name in _EVENTS:
         if name in members:
