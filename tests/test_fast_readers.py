@@ -89,7 +89,7 @@ def test_the_npz_reader_refuses_objects_and_a_damaged_member(tmp_path: Path) -> 
     stored.write_bytes(bytes(raw))
     with NpzArrays(stored) as z, pytest.raises(zipfile.BadZipFile) as err:
         z["grid"]
-    assert _problem(err.value) == "member 'grid.npy' is damaged (its CRC-32 does not match)"
+    assert _problem(err.value) == "member 'grid.npy' is damaged: its CRC-32 does not match"
     assert _problem(KeyError("geometry is not a file in the archive")) == "the member 'geometry' is missing"
 
 

@@ -58,7 +58,7 @@ def _problem(err: BaseException) -> str:
     if isinstance(err, zipfile.BadZipFile):
         crc = re.search(r"Bad CRC-32 for file '([^']*)'", str(err))
         if crc:
-            return f"member {short(crc.group(1))} is damaged (its CRC-32 does not match)"
+            return f"member {short(crc.group(1))} is damaged: its CRC-32 does not match"
         return "not a zip archive: damaged or cut off"
     if isinstance(err, KeyError) and err.args and isinstance(err.args[0], str):
         missing = re.match(r"(.*) is not a file in the archive$", err.args[0])
@@ -245,7 +245,7 @@ def _number(meta: dict[str, Any], key: str, path: Path, default: float | None = 
     try:
         value = float(meta[key])
     except OverflowError as err:  # an integer of hundreds of digits
-        raise MapFileError(f"{path}: {key!r} is too large ({short(meta[key])})") from err
+        raise MapFileError(f"{path}: {key!r} is out of range ({short(meta[key])})") from err
     except (TypeError, ValueError) as err:
         raise MapFileError(f"{path}: {key!r} is not a number ({short(meta[key])})") from err
     if not math.isfinite(value):
