@@ -151,6 +151,10 @@ def test_fixed_extent_and_resolution(tmp_path: Path) -> None:
     cfg = build_config(extent=(-2.0, -2.0, 2.0, 1.0), resolution=0.1, end=10.0)
     r = process([SAMPLES / "doors.mcap"], tmp_path / "o", cfg).report
     assert (r["map"]["width"], r["map"]["height"], r["map"]["origin"][:2]) == (40, 30, [-2.0, -2.0])
+    # extents whose size in cells is a whole number only up to float rounding: no extra row or column
+    cfg = build_config(extent=(-2.7, 1.6, -2.0, 2.05), resolution=0.05, end=2.0)
+    r = process([SAMPLES / "doors.mcap"], tmp_path / "p", cfg).report
+    assert (r["map"]["width"], r["map"]["height"]) == (14, 9)
 
 
 def test_map_topic_input(tmp_path: Path) -> None:

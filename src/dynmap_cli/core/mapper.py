@@ -100,8 +100,9 @@ class Mapper:
                     p.resolution,
                     ex0,
                     ey0,
-                    max(1, math.ceil((ex1 - ex0) / p.resolution)),
-                    max(1, math.ceil((ey1 - ey0) / p.resolution)),
+                    # a tolerance as in mapping/diff.py: (-2.0 - -2.7) / 0.05 is 14.000000000000004, 14 cells
+                    max(1, math.ceil((ex1 - ex0) / p.resolution - 1e-9)),
+                    max(1, math.ceil((ey1 - ey0) / p.resolution - 1e-9)),
                 )
                 geo.check(p.max_cells, p.memory)
             else:
