@@ -802,7 +802,7 @@ class _ReadAhead:
     def __init__(self, budget: int) -> None:
         self.budget = budget
         self.used = 0
-        self.parts: dict[str, Partial] = {}
+        self.parts: dict[str, tuple[Partial, int]] = {}  # map -> (session, bytes of its layers)
 
     def read(self, entry: Entry) -> None:
         """Read the map of a finished log if the budget holds it; a map that fails is left to the merge."""
@@ -815,16 +815,16 @@ class _ReadAhead:
             return
         size = sum(int(a.nbytes) for a in part.live.layers.values())
         if self.used + size <= self.budget:
-            self.parts[m] = part
+            self.parts[m] = (part, size)
             self.used += size
 
     def take(self, m: str) -> Partial:
         """The session of map ``m``: read ahead, or read now."""
-        part = self.parts.pop(m, None)
-        if part is None:
+        held = self.parts.pop(m, None)
+        if held is None:
             return partial_from_map(m)
-        self.used -= sum(int(a.nbytes) for a in part.live.layers.values())
-        return part
+        self.used -= held[1]
+        return held[0]
 
 
 def _time_order(maps: list[str]) -> list[str]:

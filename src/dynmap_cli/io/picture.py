@@ -248,14 +248,14 @@ FONT_FILE = "DejaVuSans.ttf"
 @functools.lru_cache(maxsize=32)
 def _font(points: float) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
     """DejaVu Sans at ``points`` (at ``DPI``); Pillow's built-in font where that file cannot be read."""
-    px = max(1, round(points * DPI / 72.0))
     try:
-        return ImageFont.truetype(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / FONT_FILE), px)
+        return ImageFont.truetype(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / FONT_FILE), _px(points))
     except OSError:
-        return ImageFont.load_default(px)
+        return ImageFont.load_default(_px(points))
 
 
 def _px(points: float) -> int:
+    """Whole pixels of a length in points at ``DPI`` (at least 1)."""
     return max(1, round(points * DPI / 72.0))
 
 
@@ -294,7 +294,7 @@ def _metre_axes(
     font = _font(10 * k)
     size_pt = 10 * k
     tick, pad = _px(3.5 * k), _px(3.5 * k)
-    width = max(1, round(0.8 * k * DPI / 72.0))
+    width = _px(0.8 * k)
     base = top + h_px + 1  # the row below the frame
     em = _px(size_pt)
     xs = _spaced_ticks(geo.x0, geo.x1, w_px, _tick_room(w_px, size_pt * 3), lambda t: font.getlength(t) + em)
@@ -410,7 +410,7 @@ def _colour_bar(
     widest = 0.0
     for t in time_ticks(norm):
         ty = y + h - (math.log10(t) - lo) / (hi - lo) * h
-        draw.line([(x + w, ty), (x + w + tick, ty)], fill="black", width=max(1, round(0.8 * k * DPI / 72.0)))
+        draw.line([(x + w, ty), (x + w + tick, ty)], fill="black", width=_px(0.8 * k))
         text = tick_label(t)
         draw.text((x + w + tick + pad, ty), text, fill="black", font=font, anchor="lm")
         widest = max(widest, font.getlength(text))
