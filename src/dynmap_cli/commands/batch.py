@@ -33,6 +33,8 @@ from dynmap_cli.bags import detect_format
 from dynmap_cli.bags.carmen import CARMEN_SUFFIXES
 from dynmap_cli.bounds import return_freed_arrays
 from dynmap_cli.config import ProcessConfig, config_from_dict
+from dynmap_cli.core import sidework
+from dynmap_cli.core.sidework import usable_cpus
 from dynmap_cli.errors import DynmapError, Terminated
 from dynmap_cli.io.fingerprint import changed, input_fingerprints, input_paths
 from dynmap_cli.io.outdir import atomic_file, check_not_input, check_output_name, output_lock, resolved
@@ -331,13 +333,15 @@ def _run_local(
     results: dict[str, Entry] = {}
     queue = list(jobs)
     pool: list[_Worker] = []
+    # each worker's ray traversal on a second thread (core/sidework.py) only where the cores outnumber the workers
+    side = workers * 2 <= usable_cpus()
     try:
         while queue or any(w.job is not None for w in pool):
             for w in [w for w in pool if w.job is None]:
                 if queue:
                     w.give(queue.pop(0))
             while queue and len(pool) < workers:
-                pool.append(_Worker.start(ctx, cfg, overwrite, salvage, figures))
+                pool.append(_Worker.start(ctx, cfg, overwrite, salvage, figures, side=side))
                 pool[-1].give(queue.pop(0))
             busy = [w for w in pool if w.job is not None]
             sentinels = [w.proc.sentinel for w in busy if not w.orphan]
@@ -362,8 +366,12 @@ def _run_local(
     return [results[j.name] for j in jobs]
 
 
-def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figures: bool = True) -> None:
+def _child(
+    conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figures: bool = True, side: bool = False
+) -> None:
     """A worker process: logs from ``conn`` one after the other, each entry sent back, until None.
+
+    ``side``: whether its ray traversal may use a second thread (core/sidework.py).
 
     SIGTERM unwinds the log being processed (removing its temporary output) and ends the worker.
     """
@@ -374,6 +382,7 @@ def _child(conn: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figur
     signal.signal(signal.SIGTERM, terminate)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the main process, which stops the workers
     return_freed_arrays()  # as the command line does (bounds.py)
+    sidework.set_enabled(side)
     try:
         while (job := conn.recv()) is not None:
             conn.send(run_job(job, cfg, overwrite, salvage, figures))
@@ -399,11 +408,13 @@ class _Worker:
     orphan: bool = False
 
     @classmethod
-    def start(cls, ctx: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figures: bool = True) -> _Worker:
+    def start(
+        cls, ctx: Any, cfg: dict[str, Any], overwrite: bool, salvage: bool, figures: bool = True, *, side: bool = False
+    ) -> _Worker:
         """A new worker; a fork server that died is started again (multiprocessing does) once it is gone."""
         for attempt in range(_START_ATTEMPTS):
             ours, theirs = ctx.Pipe(duplex=True)
-            proc = ctx.Process(target=_child, args=(theirs, cfg, overwrite, salvage, figures), daemon=True)
+            proc = ctx.Process(target=_child, args=(theirs, cfg, overwrite, salvage, figures, side), daemon=True)
             try:
                 proc.start()
             except (EOFError, ConnectionError) as err:  # the fork server was killed: it is not reaped yet

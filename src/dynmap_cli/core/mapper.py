@@ -8,12 +8,14 @@ growth of the grid and the per-scan tri-state maps; the estimator does the rest.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from concurrent.futures import Future
+from dataclasses import InitVar, dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from dynmap_cli.core import sidework
 from dynmap_cli.core.beams import NO_RETURN_RANGE, BeamStats, classify
 from dynmap_cli.core.estimator import Estimator, LaserScanMaps
 from dynmap_cli.core.grid import GridGeometry
@@ -61,7 +63,7 @@ class Mapper:
 
     params: MapperParams
     estimator: Estimator
-    state: MapState | None = None
+    initial: InitVar[MapState | None] = None
     beam_stats: BeamStats = field(default_factory=BeamStats)
     final_events: list[Any] = field(default_factory=list)
     external_maps: int = 0
@@ -70,6 +72,29 @@ class Mapper:
     _prev_hits: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     _ray_mark: NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, np.int32))
     _ray_code: int = 3
+    _state: MapState | None = field(default=None, init=False)
+    #: the ray traversal of the latest scan, still running on the second thread (core/sidework.py)
+    _rays: Future[Any] | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self, initial: MapState | None) -> None:
+        self._state = initial
+
+    @property
+    def state(self) -> MapState | None:
+        """The live state, every scan's rays in it (waits for the latest scan's traversal)."""
+        self.settle()
+        return self._state
+
+    @state.setter
+    def state(self, value: MapState | None) -> None:
+        self.settle()
+        self._state = value
+
+    def settle(self) -> None:
+        """Wait until the ray traversal of the latest scan is in the ``ray_*`` layers (raising its error)."""
+        job, self._rays = self._rays, None
+        if job is not None:
+            job.result()
 
     def restore(self, beams: BeamStats, external_maps: int, events: list[Any]) -> None:
         """Continue a run interrupted at a checkpoint: its beam counts, slam maps used and change events."""
@@ -93,7 +118,7 @@ class Mapper:
 
     def _grow(self, x0: float, y0: float, x1: float, y1: float) -> MapState:
         p = self.params
-        if self.state is None:
+        if self._state is None:
             if p.extent is not None:
                 ex0, ey0, ex1, ey1 = p.extent
                 geo = GridGeometry(
@@ -107,20 +132,21 @@ class Mapper:
                 geo.check(p.max_cells, p.memory)
             else:
                 geo = GridGeometry.around(p.resolution, x0, y0, x1, y1, max_cells=p.max_cells, memory=p.memory)
-            self.state = MapState.empty(geo)
-        elif p.extent is None and not self.state.geometry.contains(x0, y0, x1, y1):
-            geo, dx, dy = self.state.geometry.union(x0, y0, x1, y1, max_cells=p.max_cells, memory=p.memory)
+            self._state = MapState.empty(geo)
+        elif p.extent is None and not self._state.geometry.contains(x0, y0, x1, y1):
+            geo, dx, dy = self._state.geometry.union(x0, y0, x1, y1, max_cells=p.max_cells, memory=p.memory)
             # the per-scan work arrays are rebuilt at the new size anyway: freed before the layers are
             # re-embedded, the old and the new ones never exist at once
             self.release()
-            self.state.grow(geo, dx, dy)
-        return self.state
+            self._state.grow(geo, dx, dy)
+        return self._state
 
     def sync(self) -> None:
         """Write the latest tri-state map into ``state.layers['laser_prev']`` (int8)."""
-        if self.state is not None and self._maps is not None and self._last is not None:
+        state = self.state  # settled
+        if state is not None and self._maps is not None and self._last is not None:
             arr, code = self._last
-            self.state.layers["laser_prev"] = decode_tristate(arr, code).reshape(self.state.geometry.shape)
+            state.layers["laser_prev"] = decode_tristate(arr, code).reshape(state.geometry.shape)
 
     def _tristate_maps(self, state: MapState) -> None:
         """(Re)build the two stamp-coded maps from ``laser_prev`` (a new, resumed or grown grid)."""
@@ -257,7 +283,7 @@ class Mapper:
         if self._ray_mark.size != geo.cells or self._ray_code > RAY_CODE_MAX:
             self._ray_mark = np.zeros(geo.cells, np.int32)  # a new or grown grid: no cell seen in this scan yet
             self._ray_code = 3
-        trace_rays(
+        rays = (
             float(px[0]),
             float(py[0]),
             px[1:],
@@ -275,6 +301,14 @@ class Mapper:
             state.layers["ray_near_passes"].reshape(-1),
             near_steps(geo.resolution),
         )
+        # the rays' layers and marks are the mapper's own: traced on a second core (in scan order, one
+        # traversal after the other) while the estimator takes this scan and the replay reads the next;
+        # ``state`` and every method that reads or regrows the layers wait for it (:meth:`settle`)
+        job = sidework.submit(trace_rays, *rays)
+        if job is None:
+            trace_rays(*rays)
+        else:
+            self._rays = job
         self._ray_code += 3
         self.estimator.on_scan(state, maps, t_ns)
         self._last = (cur, code)
