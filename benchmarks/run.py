@@ -289,9 +289,12 @@ def bench_scaling() -> list[str]:
             print(rows[-1], flush=True)
     rows += [
         "",
-        "One log is one process whose replay is one thread: a second core is used only by the timeline writer",
-        "(`--timeline`) and by what else runs on the machine, so the speed-up of one log with a second core",
-        "stays near 1; many logs use the cores through `dynmap batch --jobs`.",
+        "One log is one process. With two CPUs the ray traversal of each scan (the navigation layer's counts,",
+        "`core/occupancy.trace_rays`) runs on a second thread while the estimator takes the same scan and the",
+        "replay reads the next (`core/sidework.py`; the map is the same, bit for bit). With one CPU everything",
+        "runs on one thread. The Markov estimator's own per-scan work is longer than the traversal, so the",
+        "traversal is hidden behind it; the thesis estimator's is shorter, and the traversal and the replay's",
+        "reading share the time. Many logs use the cores through `dynmap batch --jobs` (its section).",
         "",
     ]
     return rows

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -14,7 +15,7 @@ import pytest
 from dynmap_cli.core import mapper as mapper_module
 from dynmap_cli.core import sidework
 from dynmap_cli.core.estimator import ThesisParams
-from dynmap_cli.core.mapper import Mapper, MapperParams
+from dynmap_cli.core.mapper import RAYS_QUEUED, Mapper, MapperParams
 from dynmap_cli.core.markov import MarkovEstimator, MarkovParams
 from dynmap_cli.core.occupancy import trace_rays
 from dynmap_cli.core.thesis import ThesisEstimator
@@ -76,28 +77,47 @@ def test_the_second_thread_gives_the_same_map_bit_for_bit(make: Any) -> None:
 
 
 def test_a_traversal_still_running_is_waited_for_before_the_layers_are_read(monkeypatch: pytest.MonkeyPatch) -> None:
-    import threading
-
     gate = threading.Event()
-    real = trace_rays
 
     def slow(*args: Any) -> None:
         gate.wait(5)
-        real(*args)
+        trace_rays(*args)
 
     monkeypatch.setattr(mapper_module, "trace_rays", slow)
     sidework.set_enabled(True)
     m = Mapper(MapperParams(resolution=0.05, no_return_range=4.0), MarkovEstimator(MarkovParams()))
     angles = np.linspace(-math.pi, math.pi, 361, endpoint=False)
     m.add_scan(0, (0.0, 0.0), angles, _room_ranges((0.0, 0.0), angles, 0), 0.05, 8.0)
-    job = m._rays
-    assert job is not None
-    assert not job.done()  # the traversal has not run yet
+    jobs = list(m._rays)
+    assert len(jobs) == 1
+    assert not jobs[0].done()  # the traversal has not run yet
     threading.Timer(0.2, gate.set).start()
     state = m.state  # waits for it
     assert state is not None
-    assert job.done()
+    assert jobs[0].done()
+    assert not m._rays
     assert int(state.layers["ray_hits"].sum()) > 0
+
+
+def test_the_queue_of_traversals_stays_bounded(monkeypatch: pytest.MonkeyPatch) -> None:
+    gate = threading.Event()
+
+    def slow(*args: Any) -> None:
+        gate.wait(5)
+        trace_rays(*args)
+
+    monkeypatch.setattr(mapper_module, "trace_rays", slow)
+    sidework.set_enabled(True)
+    m = Mapper(MapperParams(resolution=0.05, no_return_range=4.0), MarkovEstimator(MarkovParams()))
+    angles = np.linspace(-math.pi, math.pi, 361, endpoint=False)
+    threading.Timer(0.5, gate.set).start()
+    most = 0
+    for t in range(3 * RAYS_QUEUED):  # the traversals wait at the gate: the scans past the bound wait for them
+        m.add_scan(t * 100_000_000, (0.0, 0.0), angles, _room_ranges((0.0, 0.0), angles, t), 0.05, 8.0)
+        most = max(most, len(m._rays))
+    assert most == RAYS_QUEUED
+    assert m.state is not None
+    assert not m._rays
 
 
 def test_an_error_of_the_traversal_is_raised_where_the_layers_are_read(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -114,12 +134,15 @@ def test_an_error_of_the_traversal_is_raised_where_the_layers_are_read(monkeypat
     assert m.state is not None  # raised once; the state itself is there
 
 
-def test_without_the_second_thread_the_traversal_runs_in_place(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_without_the_second_thread_the_traversal_runs_in_place() -> None:
     sidework.set_enabled(False)
     m = Mapper(MapperParams(resolution=0.05, no_return_range=4.0), MarkovEstimator(MarkovParams()))
     angles = np.linspace(-math.pi, math.pi, 361, endpoint=False)
     m.add_scan(0, (0.0, 0.0), angles, _room_ranges((0.0, 0.0), angles, 0), 0.05, 8.0)
-    assert m._rays is None
+    assert not m._rays
+    live = m._state  # read without waiting: the rays are in already
+    assert live is not None
+    assert int(live.layers["ray_hits"].sum()) > 0
     assert sidework.submit(len, "x") is None
 
 

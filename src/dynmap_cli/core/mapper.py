@@ -8,6 +8,7 @@ growth of the grid and the per-scan tri-state maps; the estimator does the rest.
 from __future__ import annotations
 
 import math
+from collections import deque
 from concurrent.futures import Future
 from dataclasses import InitVar, dataclass, field
 from typing import Any
@@ -39,6 +40,8 @@ RAY_CODE_MAX = 2**31 - 8
 TRISTATE_CODE_MAX = 2**31 - 8
 #: a gap between two scans longer than this (10 min) pauses the thesis clock (counted as a clock jump)
 CLOCK_JUMP_NS = 600 * 1_000_000_000
+#: ray traversals queued or running on the second thread at most (a scan waits for the oldest beyond)
+RAYS_QUEUED = 8
 
 
 @dataclass(frozen=True)
@@ -73,8 +76,8 @@ class Mapper:
     _ray_mark: NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, np.int32))
     _ray_code: int = 3
     _state: MapState | None = field(default=None, init=False)
-    #: the ray traversal of the latest scan, still running on the second thread (core/sidework.py)
-    _rays: Future[Any] | None = field(default=None, init=False, repr=False)
+    #: ray traversals of the latest scans queued or running on the second thread, oldest first (core/sidework.py)
+    _rays: deque[Future[Any]] = field(default_factory=deque, init=False, repr=False)
 
     def __post_init__(self, initial: MapState | None) -> None:
         self._state = initial
@@ -91,10 +94,9 @@ class Mapper:
         self._state = value
 
     def settle(self) -> None:
-        """Wait until the ray traversal of the latest scan is in the ``ray_*`` layers (raising its error)."""
-        job, self._rays = self._rays, None
-        if job is not None:
-            job.result()
+        """Wait until the ray traversal of every scan is in the ``ray_*`` layers (raising the first error)."""
+        while self._rays:
+            self._rays.popleft().result()
 
     def restore(self, beams: BeamStats, external_maps: int, events: list[Any]) -> None:
         """Continue a run interrupted at a checkpoint: its beam counts, slam maps used and change events."""
@@ -301,14 +303,16 @@ class Mapper:
             state.layers["ray_near_passes"].reshape(-1),
             near_steps(geo.resolution),
         )
-        # the rays' layers and marks are the mapper's own: traced on a second core (in scan order, one
-        # traversal after the other) while the estimator takes this scan and the replay reads the next;
-        # ``state`` and every method that reads or regrows the layers wait for it (:meth:`settle`)
+        # the rays' layers and marks are the mapper's own: traced on a second core, in scan order, while
+        # the estimator takes this scan and the replay reads the next ones; ``state`` and every method
+        # that reads or regrows the layers wait for them (:meth:`settle`)
+        while len(self._rays) >= RAYS_QUEUED:  # the queue, and the scans' arrays it holds, stays bounded
+            self._rays.popleft().result()
         job = sidework.submit(trace_rays, *rays)
         if job is None:
             trace_rays(*rays)
         else:
-            self._rays = job
+            self._rays.append(job)
         self._ray_code += 3
         self.estimator.on_scan(state, maps, t_ns)
         self._last = (cur, code)
