@@ -233,11 +233,12 @@ def bench_process() -> list[str]:
         "two doors, two walking people and a crate (simulated `drive` scenario, ROS 1 bag, "
         f"{path.stat().st_size / 1e6:.0f} MB). Processed with `--resolution 0.02 --max-urange 5`, in its own "
         f"process, reports and figures included. Plain rosbags needs {t_read:.1f} s to read and deserialise "
-        f"the same file ({n_msg} messages).",
+        f"the same file ({n_msg} messages). Measured {_now()}, {load_note()}; best of two runs.",
         "",
         "| estimator | scans | map cells | wall s | real-time factor | peak RSS MB | wall / rosbags |",
         "|---|---|---|---|---|---|---|",
     ]
+    got: dict[str, tuple[float, float, float]] = {}
     for est in ("thesis", "markov"):
         cmd = [*base, "--estimator", est]
         subprocess.run([*cmd[:4], "--help"], check=True, capture_output=True)  # warm the imports
@@ -246,14 +247,28 @@ def bench_process() -> list[str]:
         rss = max(r[1] for r in runs)
         report = json.loads((out / "report.json").read_text())
         m = report["map"]
+        got[est] = (report["time"]["duration_s"] / best, best / t_read, rss)
         rows.append(
             f"| {est} | {report['scans']['used']} | {m['width']} x {m['height']} | {best:.1f} | "
-            f"{report['time']['duration_s'] / best:.0f}x | {rss:.0f} | {best / t_read:.1f} |"
+            f"{got[est][0]:.0f}x | {rss:.0f} | {got[est][1]:.1f} |"
         )
         print(rows[-1], flush=True)
+    rows += ["", "Targets, on this machine (two cores):", ""]
+    for est, rtf, floor in (("thesis", 100, 5), ("markov", 50, 10)):
+        speed, ratio, _rss = got[est]
+        verdict = "met" if speed >= rtf and ratio <= floor else "not met"
+        rows.append(
+            f"- {est}: at least {rtf}x real time and at most {floor}x the read floor (plain rosbags): "
+            f"{speed:.0f}x and {ratio:.1f}x, {verdict};"
+        )
+    most = max(r[2] for r in got.values())
     rows += [
+        f"- peak RSS under 700 MB, either estimator: {most:.0f} MB at most, {'met' if most < 700 else 'not met'}.",
         "",
-        "Targets: at least 20x real time (aim 100x), peak RSS under 1 GB, one process on this machine.",
+        "What stops the real-time targets is the per-scan work over the cells each scan sees (its update",
+        "area and its beams' cells), not reading: the read floor is a small part of the time (the last",
+        'column). With two CPUs the ray traversal of each scan runs beside the estimator ("Throughput with',
+        'cores" below). Reaching the targets would take per-scan kernels several times faster than these.',
         "",
     ]
     return rows

@@ -178,3 +178,13 @@ def test_a_forked_child_gets_its_own_thread() -> None:
     assert ours.recv() == proc.pid
     proc.join(10)
     assert proc.exitcode == 0
+
+
+def test_a_batch_job_can_keep_its_process_on_one_thread(tmp_path: Any) -> None:
+    from dynmap_cli.commands.batch import STATUS_FAILED, Job, run_job
+
+    sidework.set_enabled(True)
+    job = Job("missing", str(tmp_path / "missing.bag"), str(tmp_path / "out"))
+    entry = run_job(job, {}, overwrite=True, side=False)  # as a Dask worker runs it
+    assert entry.status == STATUS_FAILED
+    assert not sidework.enabled()

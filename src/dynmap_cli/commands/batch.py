@@ -284,11 +284,22 @@ def _entry(job: Job, status: str, duration: float, report: dict[str, Any]) -> En
     )
 
 
-def run_job(job: Job, cfg: dict[str, Any], overwrite: bool, salvage: bool = False, figures: bool = True) -> Entry:
+def run_job(
+    job: Job,
+    cfg: dict[str, Any],
+    overwrite: bool,
+    salvage: bool = False,
+    figures: bool = True,
+    side: bool | None = None,
+) -> Entry:
     """Process one log (in whichever process or worker runs it); never raises for a bad log.
 
     ``figures``: False leaves out the report's figures (``dynmap report`` draws them later).
+    ``side``: whether the ray traversal may use a second thread in this process (core/sidework.py;
+    None leaves the process's setting as it is).
     """
+    if side is not None:
+        sidework.set_enabled(side)
     started = time.perf_counter()
     out = Path(job.out)
     if not overwrite:
@@ -591,7 +602,15 @@ def _run_dask(
     from distributed import as_completed  # noqa: PLC0415 (an optional extra)
 
     futures = client.map(
-        run_job, list(jobs), cfg=cfg, overwrite=overwrite, salvage=salvage, figures=figures, pure=False
+        # one thread a job: a Dask cluster runs a worker process per core (docs/batch.md)
+        run_job,
+        list(jobs),
+        cfg=cfg,
+        overwrite=overwrite,
+        salvage=salvage,
+        figures=figures,
+        side=False,
+        pure=False,
     )
     owner = {f.key: job for f, job in zip(futures, jobs, strict=True)}
     results: dict[str, Entry] = {}

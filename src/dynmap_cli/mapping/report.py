@@ -92,6 +92,7 @@ def build_report(r: RunResult) -> dict[str, Any]:
             "wall_s": r.timing.wall_s,
             "scans_per_s": r.timing.scans_per_s,
             "realtime_factor": r.timing.realtime_factor,
+            **({} if r.timing.threads is None else {"threads": r.timing.threads}),
         },
     }
     if r.command == "process":

@@ -86,14 +86,17 @@ class Timing:
     wall_s: float = 0.0
     scans_per_s: float | None = None
     realtime_factor: float | None = None
+    #: threads the replay used: 2 with the ray traversal on a second thread (core/sidework.py), None unknown
+    threads: int | None = None
 
     @classmethod
-    def of(cls, wall: float, scans: int, duration_s: float) -> Timing:
+    def of(cls, wall: float, scans: int, duration_s: float, threads: int | None = None) -> Timing:
         """The timing of a run of ``wall`` s that mapped ``scans`` scans of ``duration_s`` s of log."""
         return cls(
             round(wall, 3),
             round(scans / wall, 1) if wall > 0 else None,
             round(duration_s / wall, 1) if wall > 0 else None,
+            threads,
         )
 
 

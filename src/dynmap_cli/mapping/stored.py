@@ -83,7 +83,12 @@ def stored_result(m: LoadedMap, analysis: Analysis, report: dict[str, Any], *, s
         notes=None if report.get("notes") is None else dict(report["notes"]),
         time=TimeSpan(**report["time"]),
         imported=None if imported is None else ImportInfo(**imported),
-        timing=Timing(timing["wall_s"], timing["scans_per_s"], timing["realtime_factor"]),
+        timing=Timing(
+            timing["wall_s"],
+            timing["scans_per_s"],
+            timing["realtime_factor"],
+            threads if isinstance(threads := timing.get("threads"), int) and not isinstance(threads, bool) else None,
+        ),
         sessions=None if "sessions" not in report else tuple(Session(**s) for s in report["sessions"]),
         salvage=report.get("salvage") if process else None,
         input_files=report.get("input_files") if process else None,
