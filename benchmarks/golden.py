@@ -101,7 +101,18 @@ def _json_same(a: bytes, b: bytes) -> bool:
 
 
 def _text_lines(raw: bytes) -> list[str]:
-    return [x for x in raw.decode("utf-8").splitlines() if not x.startswith(TIMING_LINES)]
+    """The lines of a report without its timing line (in report.html it goes on to the line that ends the item)."""
+    out: list[str] = []
+    timing = False
+    for line in raw.decode("utf-8").splitlines():
+        if line.startswith(TIMING_LINES):
+            timing = line.startswith("<li>") and not line.endswith("</li>")
+            continue
+        if timing:
+            timing = not line.endswith("</li>")
+            continue
+        out.append(line)
+    return out
 
 
 def _mcap_records(path: Path) -> list[tuple[str, Any]]:

@@ -156,6 +156,20 @@ def test_golden_compare_ignores_only_timing_and_folder_names(tmp_path: Path) -> 
     assert "extra: only in after" in golden.compare(tmp_path / "a", tmp_path / "c")
 
 
+def test_golden_compare_ignores_the_timing_item_of_report_html_across_its_lines(tmp_path: Path) -> None:
+    def html(root: Path, wall: float, rest: str) -> None:
+        text = f"<ul>\n<li>wall time {wall} s (reading, replay and the finished map; writing the outputs comes\n"
+        text += f"after), {180 / wall:.1f}x real time</li>\n<li>{rest}</li>\n</ul>\n"
+        (root / "m").mkdir(parents=True)
+        (root / "m" / "report.html").write_text(text, encoding="utf-8")
+
+    html(tmp_path / "a", 1.0, "900 scans")
+    html(tmp_path / "b", 2.5, "900 scans")
+    html(tmp_path / "c", 2.5, "901 scans")
+    assert golden.compare(tmp_path / "a", tmp_path / "b") == []
+    assert golden.compare(tmp_path / "a", tmp_path / "c") == ["m/report.html: differs"]
+
+
 @pytest.mark.parametrize("name", ["box_removed", "box_placed", "walking", "doors"])
 def test_info_and_process_choose_the_same_pose_source(processed: dict[str, Path], name: str) -> None:
     from dynmap_cli.commands.info import log_info
