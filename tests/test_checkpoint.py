@@ -57,6 +57,31 @@ def test_an_interrupted_run_resumes_to_the_same_map(tmp_path: Path, estimator: s
     same_maps(out, tmp_path / "whole")
 
 
+def test_a_resumed_run_reports_the_counts_of_the_whole_run(tmp_path: Path) -> None:
+    """The report's notes and scan counts go on from the checkpoint: they equal those of a run never stopped."""
+    import json
+
+    bag = SAMPLES / "walking"
+    # every scan interval is longer than --max-gap (counted in the notes), every hit beyond the free reach
+    cfg = build_config(max_gap=0.05)
+    whole = process([bag], tmp_path / "whole", cfg).report
+    out = tmp_path / "run"
+
+    def stop(scans: int, _total: int | None) -> None:
+        if scans >= 700:  # of 1200
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        process([bag], out, cfg, progress=stop, checkpoint_every=10.0)
+    meta = json.loads((tmp_path / "run.checkpoint" / "checkpoint.json").read_text())
+    assert meta["counts"]["estimator"]["long_intervals"] > 0
+    resumed = process([bag], out, cfg, resume=True).report
+    assert any("max-gap" in k for k in whole["notes"])
+    assert resumed["notes"] == whole["notes"]
+    assert resumed["scans"] == whole["scans"]
+    assert resumed["beams"] == whole["beams"]
+
+
 def test_resume_refuses_another_run(tmp_path: Path) -> None:
     bag = SAMPLES / "walking"
 

@@ -98,11 +98,28 @@ class Mapper:
         while self._rays:
             self._rays.popleft().result()
 
-    def restore(self, beams: BeamStats, external_maps: int, events: list[Any]) -> None:
-        """Continue a run interrupted at a checkpoint: its beam counts, slam maps used and change events."""
+    def restore(
+        self, beams: BeamStats, external_maps: int, events: list[Any], counts: dict[str, Any] | None = None
+    ) -> None:
+        """Continue a run interrupted at a checkpoint: its beam counts, slam maps, events and notes' counts."""
         self.beam_stats = beams
         self.external_maps = external_maps
         self.estimator.event_log.prepend(events)
+        counts = counts or {}
+        self.clock_jumps = int(counts.get("clock_jumps") or 0)
+        self.skipped_scans = int(counts.get("skipped_scans") or 0)
+        restore = getattr(self.estimator, "restore_counts", None)
+        if restore is not None:
+            restore(counts.get("estimator") or {})
+
+    def counts(self) -> dict[str, Any]:
+        """The counts so far of the report's notes, the mapper's and the estimator's (for a checkpoint)."""
+        own = getattr(self.estimator, "counts", None)
+        return {
+            "clock_jumps": self.clock_jumps,
+            "skipped_scans": self.skipped_scans,
+            "estimator": own() if own is not None else {},
+        }
 
     # -- grid ---------------------------------------------------------------------------------
     def _ensure(self, x0: float, y0: float, x1: float, y1: float) -> MapState:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +34,8 @@ class Resumed:
     events: list[tuple[int, NDArray[np.float32], NDArray[np.float32]]]
     beams: BeamStats
     external_maps: int
+    #: the counts of the report's notes (``Mapper.counts``; empty from a checkpoint written before them)
+    counts: dict[str, Any] = field(default_factory=dict)
 
 
 class Checkpoint:
@@ -60,6 +63,7 @@ class Checkpoint:
             "stamp_ns": int(stamp_ns),
             "beams": mapper.beam_stats.as_dict(),
             "external_maps": mapper.external_maps,
+            "counts": mapper.counts(),  # the report's notes go on counting from here
         }
         # interrupted or failing while writing: the previous checkpoint stays as it was
         with atomic_folder(self.folder, overwrite=True) as tmp:
@@ -114,6 +118,7 @@ class Checkpoint:
             events=parts,
             beams=BeamStats.from_dict(meta["beams"]),
             external_maps=int(meta["external_maps"]),
+            counts=meta["counts"] if isinstance(meta.get("counts"), dict) else {},
         )
 
     def remove(self) -> None:

@@ -239,7 +239,7 @@ class MappingRun:
         mapper = Mapper(params, estimator, state)
         self.pose_refiner = refine.refiner(self.refine_poses, res)
         if resumed is not None:
-            mapper.restore(resumed.beams, resumed.external_maps, resumed.events)
+            mapper.restore(resumed.beams, resumed.external_maps, resumed.events, resumed.counts)
         return estimator, mapper
 
     @contextmanager
@@ -309,6 +309,9 @@ class MappingRun:
         grid_skips: Counter[str] = Counter()
         with self._opened() as o:
             bag, sel, total, log_start, replay = o.bag, o.sel, o.total, o.log_start, o.replay
+            if skip_to is not None and mapper.skipped_scans:  # those before the checkpoint, as the loop counts them
+                replay.stats.scans_used -= mapper.skipped_scans
+                replay.stats.skipped[NO_VALID_BEAM] += mapper.skipped_scans
             for item in o.items:
                 check_signal()  # a stop signal whose exception a library's cleanup swallowed
                 if self.progress is not None:

@@ -66,6 +66,20 @@ class MarkovEstimator:
         #: ... and those it kept from being dynamic because they were seen free only just in front of a hit
         self.near_hit_cells = 0
 
+    #: the counts of the report's notes a checkpoint keeps (:meth:`counts`, :meth:`restore_counts`)
+    COUNTS = ("intervals", "long_intervals", "hits", "hits_beyond_reach")
+
+    def counts(self) -> dict[str, int | None]:
+        """The counts so far of the report's notes, and the latest scan's stamp (for a checkpoint)."""
+        return {**{k: int(getattr(self, k)) for k in self.COUNTS}, "last_stamp": self._last_stamp}
+
+    def restore_counts(self, counts: dict[str, int | None]) -> None:
+        """Continue the counts of :meth:`counts` (a resumed run); a count missing from ``counts`` stays 0."""
+        for k in self.COUNTS:
+            setattr(self, k, int(counts.get(k) or 0))
+        last = counts.get("last_stamp")
+        self._last_stamp = None if last is None else int(last)
+
     def on_scan(self, state: MapState, scan: LaserScanMaps, stamp_ns: int) -> None:
         """Evidence of one scan: filtered state, observed time and changes."""
         if self._last_stamp is not None:
