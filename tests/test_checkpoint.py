@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from dynmap_cli.cli import main
 from dynmap_cli.commands.process import process
-from dynmap_cli.config import build_config
+from dynmap_cli.config import ProcessConfig, build_config
 from dynmap_cli.core.state import LAYERS
 from dynmap_cli.errors import DynmapError
 from dynmap_cli.io.mapfile import load_map
@@ -35,19 +35,24 @@ def same_maps(a: Path, b: Path) -> None:
     assert (a / "map.ppm").read_bytes() == (b / "map.ppm").read_bytes()
 
 
+def _stopped_at_scan_700(bag: Path, out: Path, cfg: ProcessConfig) -> None:
+    """``process`` with a checkpoint every 10 s of log, stopped (Ctrl-C) at scan 700 of the log's 1200."""
+
+    def stop(scans: int, _total: int | None) -> None:
+        if scans >= 700:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        process([bag], out, cfg, progress=stop, checkpoint_every=10.0)
+
+
 @pytest.mark.parametrize("estimator", ["markov", "thesis"])
 def test_an_interrupted_run_resumes_to_the_same_map(tmp_path: Path, estimator: str) -> None:
     bag = SAMPLES / "walking"
     cfg = build_config(estimator=estimator)
     process([bag], tmp_path / "whole", cfg)
     out = tmp_path / "run"
-
-    def stop(scans: int, _total: int | None) -> None:
-        if scans >= 700:  # of 1200
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        process([bag], out, cfg, progress=stop, checkpoint_every=10.0)
+    _stopped_at_scan_700(bag, out, cfg)
     assert not out.exists()
     ckpt = tmp_path / "run.checkpoint"
     assert (ckpt / "checkpoint.json").exists()
@@ -66,13 +71,7 @@ def test_a_resumed_run_reports_the_counts_of_the_whole_run(tmp_path: Path) -> No
     cfg = build_config(max_gap=0.05)
     whole = process([bag], tmp_path / "whole", cfg).report
     out = tmp_path / "run"
-
-    def stop(scans: int, _total: int | None) -> None:
-        if scans >= 700:  # of 1200
-            raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        process([bag], out, cfg, progress=stop, checkpoint_every=10.0)
+    _stopped_at_scan_700(bag, out, cfg)
     meta = json.loads((tmp_path / "run.checkpoint" / "checkpoint.json").read_text())
     assert meta["counts"]["estimator"]["long_intervals"] > 0
     resumed = process([bag], out, cfg, resume=True).report

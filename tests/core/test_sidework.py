@@ -67,6 +67,7 @@ def test_the_second_thread_gives_the_same_map_bit_for_bit(make: Any) -> None:
     two = _run(make(), side=True)
     assert one.state is not None
     assert two.state is not None
+    assert (one.side_scans, two.side_scans) == (0, 80)  # on one thread, then every traversal on the second
     assert one.state.layers.keys() == two.state.layers.keys()
     for name, layer in one.state.layers.items():
         assert np.array_equal(layer, two.state.layers[name]), name
@@ -76,7 +77,8 @@ def test_the_second_thread_gives_the_same_map_bit_for_bit(make: Any) -> None:
         assert np.array_equal(a.layers[name], b.layers[name]), name
 
 
-def test_a_traversal_still_running_is_waited_for_before_the_layers_are_read(monkeypatch: pytest.MonkeyPatch) -> None:
+def _gated_mapper(monkeypatch: pytest.MonkeyPatch) -> tuple[threading.Event, Mapper, np.ndarray]:
+    """A mapper on the second thread whose traversals wait until the event is set (at most 5 s)."""
     gate = threading.Event()
 
     def slow(*args: Any) -> None:
@@ -86,7 +88,11 @@ def test_a_traversal_still_running_is_waited_for_before_the_layers_are_read(monk
     monkeypatch.setattr(mapper_module, "trace_rays", slow)
     sidework.set_enabled(True)
     m = Mapper(MapperParams(resolution=0.05, no_return_range=4.0), MarkovEstimator(MarkovParams()))
-    angles = np.linspace(-math.pi, math.pi, 361, endpoint=False)
+    return gate, m, np.linspace(-math.pi, math.pi, 361, endpoint=False)
+
+
+def test_a_traversal_still_running_is_waited_for_before_the_layers_are_read(monkeypatch: pytest.MonkeyPatch) -> None:
+    gate, m, angles = _gated_mapper(monkeypatch)
     m.add_scan(0, (0.0, 0.0), angles, _room_ranges((0.0, 0.0), angles, 0), 0.05, 8.0)
     jobs = list(m._rays)
     assert len(jobs) == 1
@@ -100,16 +106,7 @@ def test_a_traversal_still_running_is_waited_for_before_the_layers_are_read(monk
 
 
 def test_the_queue_of_traversals_stays_bounded(monkeypatch: pytest.MonkeyPatch) -> None:
-    gate = threading.Event()
-
-    def slow(*args: Any) -> None:
-        gate.wait(5)
-        trace_rays(*args)
-
-    monkeypatch.setattr(mapper_module, "trace_rays", slow)
-    sidework.set_enabled(True)
-    m = Mapper(MapperParams(resolution=0.05, no_return_range=4.0), MarkovEstimator(MarkovParams()))
-    angles = np.linspace(-math.pi, math.pi, 361, endpoint=False)
+    gate, m, angles = _gated_mapper(monkeypatch)
     threading.Timer(0.5, gate.set).start()
     most = 0
     for t in range(3 * RAYS_QUEUED):  # the traversals wait at the gate: the scans past the bound wait for them
@@ -140,6 +137,7 @@ def test_without_the_second_thread_the_traversal_runs_in_place() -> None:
     angles = np.linspace(-math.pi, math.pi, 361, endpoint=False)
     m.add_scan(0, (0.0, 0.0), angles, _room_ranges((0.0, 0.0), angles, 0), 0.05, 8.0)
     assert not m._rays
+    assert m.side_scans == 0
     live = m._state  # read without waiting: the rays are in already
     assert live is not None
     assert int(live.layers["ray_hits"].sum()) > 0

@@ -179,6 +179,8 @@ class Mapper:
     clock_jumps = 0
     #: scans without a single beam of evidence (all invalid), not mapped
     skipped_scans = 0
+    #: scans whose ray traversal ran on the second thread (core/sidework.py)
+    side_scans = 0
 
     def _advance(self, state: MapState, t_ns: int) -> None:
         """Run the clock ticks and own slam-map merges due up to ``t_ns``, in time order."""
@@ -327,9 +329,11 @@ class Mapper:
             self._rays.popleft().result()
         job = sidework.submit(trace_rays, *rays)
         if job is None:
+            self.settle()  # the traversals of the scans before come first
             trace_rays(*rays)
         else:
             self._rays.append(job)
+            self.side_scans += 1
         self._ray_code += 3
         self.estimator.on_scan(state, maps, t_ns)
         self._last = (cur, code)

@@ -27,7 +27,6 @@ from dynmap_cli.bags import Bag, Selection, open_bag
 from dynmap_cli.bags.carmen import STAMPS_RAISED_NOTE
 from dynmap_cli.bounds import BYTES_PER_CELL, memory_budget_mb
 from dynmap_cli.config import ProcessConfig
-from dynmap_cli.core import sidework
 from dynmap_cli.core.areas import dynamic_cells
 from dynmap_cli.core.estimator import Estimator
 from dynmap_cli.core.mapper import Mapper, MapperParams
@@ -478,7 +477,7 @@ class MappingRun:
             imported=None
             if loaded is None
             else ImportInfo(str(loaded.path), loaded.encoding, loaded.state is not None),
-            timing=Timing.of(wall, st.scans_used, duration, 2 if sidework.enabled() else 1),
+            timing=Timing.of(wall, st.scans_used, duration, 2 if mapper.side_scans else 1),
             salvage=read.salvage,
             input_files=input_fingerprints(self.inputs),
             resumed_from_s=None if resumed is None else resumed.stamp_ns / NS,
