@@ -34,7 +34,6 @@ from dynmap_cli.bags.carmen import CARMEN_SUFFIXES
 from dynmap_cli.bounds import return_freed_arrays
 from dynmap_cli.config import ProcessConfig, config_from_dict
 from dynmap_cli.core import sidework
-from dynmap_cli.core.sidework import usable_cpus
 from dynmap_cli.errors import DynmapError, Terminated
 from dynmap_cli.io.fingerprint import changed, input_fingerprints, input_paths
 from dynmap_cli.io.outdir import atomic_file, check_not_input, check_output_name, output_lock, resolved
@@ -345,7 +344,7 @@ def _run_local(
     queue = list(jobs)
     pool: list[_Worker] = []
     # each worker's ray traversal on a second thread (core/sidework.py) only where the cores outnumber the workers
-    side = workers * 2 <= usable_cpus()
+    side = workers * 2 <= sidework.usable_cpus()
     try:
         while queue or any(w.job is not None for w in pool):
             for w in [w for w in pool if w.job is None]:

@@ -84,7 +84,7 @@ class Mapper:
 
     @property
     def state(self) -> MapState | None:
-        """The live state, every scan's rays in it (waits for the latest scan's traversal)."""
+        """The live state, every scan's rays in it (waits for the queued traversals)."""
         self.settle()
         return self._state
 

@@ -2,10 +2,11 @@
 
 The numba kernels release the GIL. The ray traversal of a scan (:func:`~dynmap_cli.core.occupancy.trace_rays`)
 writes only the ``ray_*`` layers and the mapper's own marks, which no estimator reads or writes, so it
-runs on a second core while the estimator takes the same scan and the replay reads the next one. The
-traversals run one after the other, in scan order, on one thread; the mapper waits for the latest one
-before anything reads or regrows its layers (:meth:`~dynmap_cli.core.mapper.Mapper.settle`). The map is
-the same, bit for bit, as with everything on one thread.
+runs on a second core while the estimator takes the same scan and the replay reads the next ones. The
+traversals run one after the other, in scan order, on one thread, at most
+:data:`~dynmap_cli.core.mapper.RAYS_QUEUED` of them queued; the mapper waits for all of them before
+anything reads or regrows its layers (:meth:`~dynmap_cli.core.mapper.Mapper.settle`). The map is the
+same, bit for bit, as with everything on one thread.
 
 It is used when the process may run on at least two CPUs (``os.sched_getaffinity``); ``dynmap batch``
 uses it in its workers only where the CPUs number at least twice the workers.
@@ -23,12 +24,20 @@ _pool: ThreadPoolExecutor | None = None
 _pool_pid: int | None = None
 
 
+_cpus: tuple[int, int] | None = None  # (pid, CPUs): asked once per process, not once per scan
+
+
 def usable_cpus() -> int:
-    """The CPUs this process may run on (its affinity mask where the system has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - macOS and Windows have no affinity call
-        return os.cpu_count() or 1
+    """The CPUs this process may run on (its affinity mask where the system has one), read once per process."""
+    global _cpus  # noqa: PLW0603 - one answer for the process
+    pid = os.getpid()
+    if _cpus is None or _cpus[0] != pid:
+        try:
+            n = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):  # pragma: no cover - macOS and Windows have no affinity call
+            n = os.cpu_count() or 1
+        _cpus = (pid, n)
+    return _cpus[1]
 
 
 def set_enabled(flag: bool | None) -> None:
